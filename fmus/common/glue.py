@@ -1,0 +1,281 @@
+"""FMI glue shared by the four vrtcosim FMUs (written once, copied into each FMU).
+
+Each unit's slave is a thin subclass of :class:`VrtSlave` that declares
+
+* ``SPEC``: a tuple of :class:`Var` (name, type, causality, unit, description,
+  start, and for outputs the inputs they depend on directly), and
+* ``make_model(params)``: returns the unit's pure-numpy physics object.
+
+The physics object implements the small protocol documented in
+:class:`ModelProtocol`.  The glue does everything else:
+
+* registers the variables with pythonfmu (value references in SPEC order);
+* validates parameters at ``exit_initialization_mode`` (a ``ValueError`` from
+  the model becomes a logged fmi2Error message; every later ``do_step`` returns
+  fmi2Discard with the same message -- never fmi2Fatal, never a NaN output);
+* checks inputs for NaN/inf before each step and outputs after it;
+* recomputes direct-feedthrough outputs lazily after an input is set, so a
+  master that propagates values at one time instant sees consistent outputs;
+* saves *all* hidden state (integrators, filters, RNG position) in
+  get/set FMU state, not only the registered variables.
+
+pythonfmu turns any Python exception into fmi2Fatal, after which FMI 2.0 allows
+no further call, so every entry point here catches its own errors.
+
+This file must not import scipy (see README: exit-time heap corruption).
+"""
+from __future__ import annotations
+
+import math
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional, Sequence, Tuple
+
+try:  # pythonfmu is needed only inside an FMU or at build time
+    from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
+    from pythonfmu.enums import Fmi2Status, Fmi2Initial
+    from pythonfmu.default_experiment import DefaultExperiment
+    _HAVE_PYTHONFMU = True
+except ImportError:  # pragma: no cover - physics can be used without it
+    _HAVE_PYTHONFMU = False
+    Fmi2Slave = object  # type: ignore
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMU variable.
+
+    ``depends`` (outputs only): names of the inputs this output depends on
+    *directly* (feedthrough at one time instant).  ``()`` means the output is
+    a function of the unit's state only and changes only in ``do_step``.
+    """
+
+    name: str
+    type: str  # "Real" | "Integer" | "Boolean" | "String"
+    causality: str  # "parameter" | "input" | "output" | "calculatedParameter" | "local"
+    unit: str = ""
+    description: str = ""
+    start: Any = None
+    depends: Tuple[str, ...] = ()
+    variability: Optional[str] = None  # derived when None
+
+    @property
+    def resolved_variability(self) -> str:
+        if self.variability:
+            return self.variability
+        if self.causality in ("parameter", "calculatedParameter"):
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+
+def real_param(name, start, unit, description):
+    return Var(name, "Real", "parameter", unit, description, float(start))
+
+
+def int_param(name, start, description, unit=""):
+    return Var(name, "Integer", "parameter", unit, description, int(start))
+
+
+def bool_param(name, start, description):
+    return Var(name, "Boolean", "parameter", "", description, bool(start))
+
+
+def real_input(name, start, unit, description):
+    return Var(name, "Real", "input", unit, description, float(start))
+
+
+def real_output(name, unit, description, depends=()):
+    return Var(name, "Real", "output", unit, description, 0.0, tuple(depends))
+
+
+def calc_param(name, unit, description):
+    return Var(name, "Real", "calculatedParameter", unit, description, 0.0)
+
+
+class ModelProtocol:  # documentation only
+    """What a unit's physics object provides (pure Python/numpy, no FMI).
+
+    ``validate()``             raise ValueError("<parameter>: why") on bad parameters
+    ``initialize(t0, inputs)`` set the state at the start time
+    ``step(t, h, inputs)``     advance the state from t to t+h, inputs held over the step
+    ``outputs(inputs)``        dict of output values at the current state and inputs
+    ``derived()``              dict of calculated parameters (may be empty)
+    ``get_state()``            JSON-serialisable dict of *all* hidden state
+    ``set_state(state)``       restore it
+    """
+
+
+def _finite(x) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+class VrtSlave(Fmi2Slave):
+    """Base class for the vrtcosim slaves.  Subclasses set SPEC, make_model, metadata."""
+
+    SPEC: Tuple[Var, ...] = ()
+    DESCRIPTION: str = ""
+    DEFAULT_EXPERIMENT = (0.0, 10.0, 0.001)  # start, stop, step [s]
+
+    # pythonfmu reads these as class attributes
+    author = "vrtcosim developers"
+    license = "MIT"
+    version = "0.1.0"
+
+    @staticmethod
+    def make_model(params: Dict[str, Any]):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = self.DESCRIPTION
+        start, stop, step = self.DEFAULT_EXPERIMENT
+        self.default_experiment = DefaultExperiment(start_time=start, stop_time=stop, step_size=step)
+        self._model = None
+        self._failure: Optional[str] = None
+        self._dirty = False
+        self._time = 0.0
+        self._inputs = [v for v in self.SPEC if v.causality == "input"]
+        self._outputs = [v for v in self.SPEC if v.causality == "output"]
+        self._params = [v for v in self.SPEC if v.causality == "parameter"]
+        self._calc = [v for v in self.SPEC if v.causality == "calculatedParameter"]
+        self._feedthrough = any(v.depends for v in self._outputs)
+        for v in self.SPEC:
+            setattr(self, v.name, v.start)
+            self._register(v)
+
+    # ----------------------------------------------------------- registration
+    def _register(self, v: Var):
+        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}[v.type]
+        causality = getattr(Fmi2Causality, v.causality)
+        variability = getattr(Fmi2Variability, v.resolved_variability)
+        kwargs = dict(causality=causality, variability=variability, description=v.description)
+        if v.causality in ("output", "calculatedParameter"):
+            kwargs["initial"] = Fmi2Initial.calculated
+        self.register_variable(cls(v.name, **kwargs))
+
+    # ------------------------------------------------------------------ helpers
+    def _fail(self, msg: str):
+        """Record a failure: logged as fmi2Error, later steps return Discard."""
+        if self._failure is None:
+            self._failure = msg
+        self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
+
+    def _input_values(self) -> Dict[str, float]:
+        return {v.name: getattr(self, v.name) for v in self._inputs}
+
+    def _publish(self):
+        """Write the model's outputs (and calculated parameters) to the attributes."""
+        inputs = self._input_values()
+        values = self._model.outputs(inputs)
+        for v in self._outputs:
+            val = values[v.name]
+            if v.type == "Real" and not _finite(val):
+                raise FloatingPointError(f"output '{v.name}' became {val}")
+            setattr(self, v.name, val)
+        self._dirty = False
+
+    def _check_inputs(self) -> Optional[str]:
+        for v in self._inputs:
+            if v.type == "Real" and not _finite(getattr(self, v.name)):
+                return f"input '{v.name}' is {getattr(self, v.name)!r} (must be a finite number)"
+        return None
+
+    # -------------------------------------------------------------- lifecycle
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._time = float(start_time or 0.0)
+
+    def exit_initialization_mode(self):
+        try:
+            params = {v.name: getattr(self, v.name) for v in self._params}
+            for v in self._params:
+                if v.type == "Real" and not _finite(params[v.name]):
+                    raise ValueError(f"parameter '{v.name}' is {params[v.name]!r} (must be a finite number)")
+            model = self.make_model(params)
+            model.validate()
+            bad = self._check_inputs()
+            if bad:
+                self._fail(f"bad input: {bad}")
+                return
+            model.initialize(self._time, self._input_values())
+            self._model = model
+            for name, val in model.derived().items():
+                setattr(self, name, val)
+            self._publish()
+        except ValueError as e:
+            self._model = None
+            self._fail(f"bad parameter: {e}")
+        except Exception as e:  # noqa: BLE001 - never let an exception reach pythonfmu
+            self._model = None
+            self._fail(f"initialization failed: {type(e).__name__}: {e}")
+            self.log(traceback.format_exc(), Fmi2Status.error)
+
+    def do_step(self, current_time, step_size):
+        try:
+            if self._failure is not None:
+                self.log(f"{self.instance_name}: cannot step, {self._failure}", Fmi2Status.discard)
+                return False
+            if self._model is None:
+                self._fail("do_step called before initialization")
+                return False
+            if not (_finite(step_size) and step_size > 0):
+                self.log(f"{self.instance_name}: step size {step_size!r} must be > 0", Fmi2Status.discard)
+                return False
+            bad = self._check_inputs()
+            if bad:
+                self._fail(f"{bad} at t={current_time:.9g} s")
+                return False
+            self._model.step(float(current_time), float(step_size), self._input_values())
+            self._time = current_time + step_size
+            self._publish()
+            return True
+        except Exception as e:  # noqa: BLE001
+            self._fail(f"step at t={current_time:.9g} s failed: {type(e).__name__}: {e}")
+            return False
+
+    # ----------------------------------------- lazy direct-feedthrough outputs
+    def set_real(self, vrs, values):
+        try:
+            super().set_real(vrs, values)
+            self._dirty = True
+        except Exception as e:  # noqa: BLE001
+            self._fail(f"set_real failed: {e}")
+
+    def get_real(self, vrs):
+        try:
+            if self._dirty and self._feedthrough and self._model is not None and self._failure is None:
+                if self._check_inputs() is None:
+                    self._publish()
+            return super().get_real(vrs)
+        except Exception as e:  # noqa: BLE001
+            self._fail(f"get_real failed: {e}")
+            return [0.0 for _ in vrs]
+
+    # ------------------------------------------------------------ FMU state
+    def _get_fmu_state(self) -> Dict[str, Any]:
+        state = super()._get_fmu_state()
+        state["__vrt_hidden__"] = {
+            "model": None if self._model is None else self._model.get_state(),
+            "failure": self._failure,
+            "time": self._time,
+        }
+        return state
+
+    def _set_fmu_state(self, state: Dict[str, Any]):
+        state = dict(state)
+        hidden = state.pop("__vrt_hidden__", None)
+        super()._set_fmu_state(state)
+        if hidden is not None:
+            self._failure = hidden["failure"]
+            self._time = hidden["time"]
+            if hidden["model"] is not None:
+                try:
+                    if self._model is None:  # restored into an instance not yet initialized
+                        params = {v.name: getattr(self, v.name) for v in self._params}
+                        self._model = self.make_model(params)
+                    self._model.set_state(hidden["model"])
+                except Exception as e:  # noqa: BLE001
+                    self._fail(f"could not restore FMU state: {type(e).__name__}: {e}")
+        self._dirty = False

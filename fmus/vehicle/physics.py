@@ -1,0 +1,165 @@
+"""1-DOF drag vehicle (Krieg & Mohseni 2010, Sec. V, eq. 9) -- pure numpy/math.
+
+    M x'' = T - C_d v_r |v_r|,     v_r = x' - u_c,     C_d = 1/2 rho S C_D,  S = sigma d^2
+
+Sign convention (shared by all four units, see README "Sign convention"):
+x, thrust T and the current u_c are all positive along +x; ``u_c`` is the water
+velocity in the inertial frame, so the vehicle's velocity relative to the water
+is v_r = x' - u_c.  The paper writes x'_r = x' + u_fluid (eq. 9), i.e. its
+u_fluid is -u_c; we depart from it so that "current = +0.1 m/s" means water
+flowing towards +x, as a current meter would report it.
+
+S is the projected (frontal) area of a cylinder in cross flow, length sigma*d
+times diameter d, which is what eq. 15 implies (C ~ sqrt(rho C_D sigma ...)).
+
+Integration: over one communication step the inputs are held (thrust and
+current constant), and the velocity relative to the water then obeys the
+autonomous Riccati equation M v_r' = F - C_d v_r|v_r| with F = T.  It has a
+closed-form solution (tanh/coth for motion with the force, tan for motion
+against it, 1/(1+k v0 t) when coasting), and so has its integral, the
+position.  :func:`drag_step` evaluates it exactly (to round-off) for any step
+size: no sub-steps, no stiffness limit for small vehicles, no drift.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, asdict
+from typing import Dict, Tuple
+
+_LOG2 = math.log(2.0)
+
+
+def _logcosh_diff(b: float, a: float) -> float:
+    """log cosh(b) - log cosh(a) for 0 <= a <= b, without overflow."""
+    return (b - a) + math.log1p(math.exp(-2.0 * b)) - math.log1p(math.exp(-2.0 * a))
+
+
+def _logsinh_diff(b: float, a: float) -> float:
+    """log sinh(b) - log sinh(a) for 0 < a <= b, without overflow."""
+    return (b - a) + math.log1p(-math.exp(-2.0 * b)) - math.log1p(-math.exp(-2.0 * a))
+
+
+def drag_step(v0: float, g: float, k: float, h: float) -> Tuple[float, float]:
+    """Exact solution of v' = g - k v|v| over a time h.
+
+    Returns (v(h), integral of v over [0, h]).  g = F/M [m/s2], k = C_d/M [1/m].
+    """
+    if h <= 0.0:
+        return v0, 0.0
+    if k == 0.0:
+        return v0 + g * h, v0 * h + 0.5 * g * h * h
+    if g < 0.0 or (g == 0.0 and v0 < 0.0):  # mirror: solve for -v
+        v, d = drag_step(-v0, -g, k, h)
+        return -v, -d
+    # from here g >= 0, and v0 >= 0 when g == 0
+    if g == 0.0:
+        kv = k * v0
+        return v0 / (1.0 + kv * h), math.log1p(kv * h) / k
+    vt = math.sqrt(g / k)  # terminal velocity
+    w = math.sqrt(g * k)  # rate [1/s]
+    dist = 0.0
+    if v0 < 0.0:
+        # moving against the force: v' = g + k v^2, v = vt tan(w t + a0), reaches 0 at t0
+        a0 = math.atan(v0 / vt)  # in (-pi/2, 0)
+        t0 = -a0 / w
+        if h <= t0:
+            a1 = w * h + a0
+            return vt * math.tan(a1), math.log(math.cos(a0) / math.cos(a1)) / k
+        dist = math.log(math.cos(a0)) / k  # integral from 0 to t0 (negative)
+        h -= t0
+        v0 = 0.0
+    if v0 == vt:
+        return vt, dist + vt * h
+    if v0 < vt:
+        a0 = math.atanh(v0 / vt)
+        a1 = a0 + w * h
+        return vt * math.tanh(a1), dist + _logcosh_diff(a1, a0) / k
+    a0 = math.atanh(vt / v0)  # acoth(v0/vt) > 0
+    a1 = a0 + w * h
+    return vt / math.tanh(a1), dist + _logsinh_diff(a1, a0) / k
+
+
+@dataclass
+class VehicleParams:
+    mass: float = 10.602875  # kg, rho*pi*d^3 (Sec. V-B), i.e. the displaced water for sigma = 4
+    rho: float = 1000.0  # kg/m3
+    diameter: float = 0.15  # m
+    aspect_ratio: float = 4.0  # 1, sigma = length / diameter
+    drag_coefficient: float = 1.2  # 1, C_D of a cylinder in sub-critical cross flow
+    x0: float = 0.0  # m
+    v0: float = 0.0  # m/s
+
+
+def drag_constant(rho: float, diameter: float, aspect_ratio: float, drag_coefficient: float) -> float:
+    """C_d = 1/2 rho S C_D with S = sigma d^2 [kg/m]."""
+    return 0.5 * rho * aspect_ratio * diameter ** 2 * drag_coefficient
+
+
+class VehicleModel:
+    """State: position x [m], velocity v [m/s] (inertial)."""
+
+    def __init__(self, params: VehicleParams):
+        self.p = params
+        self.x = params.x0
+        self.v = params.v0
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, float]) -> "VehicleModel":
+        return cls(VehicleParams(**{k: float(v) for k, v in d.items() if k in VehicleParams.__dataclass_fields__}))
+
+    @property
+    def C_d(self) -> float:
+        p = self.p
+        return drag_constant(p.rho, p.diameter, p.aspect_ratio, p.drag_coefficient)
+
+    def validate(self):
+        p = self.p
+        for name in ("mass", "rho", "diameter", "aspect_ratio"):
+            val = getattr(p, name)
+            if not (math.isfinite(val) and val > 0.0):
+                raise ValueError(f"'{name}' = {val!r} must be > 0")
+        if not (math.isfinite(p.drag_coefficient) and p.drag_coefficient >= 0.0):
+            raise ValueError(f"'drag_coefficient' = {p.drag_coefficient!r} must be >= 0")
+        for name in ("x0", "v0"):
+            if not math.isfinite(getattr(p, name)):
+                raise ValueError(f"'{name}' must be finite")
+
+    def initialize(self, t0: float, inputs: Dict[str, float]):
+        self.x = self.p.x0
+        self.v = self.p.v0
+
+    def step(self, t: float, h: float, inputs: Dict[str, float]):
+        T = float(inputs["thrust"])
+        uc = float(inputs["current_velocity"])
+        vr, dist_r = drag_step(self.v - uc, T / self.p.mass, self.C_d / self.p.mass, h)
+        self.x += dist_r + uc * h
+        self.v = vr + uc
+
+    def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
+        T = float(inputs["thrust"])
+        vr = self.v - float(inputs["current_velocity"])
+        drag = -self.C_d * vr * abs(vr)
+        return {
+            "position": self.x,
+            "velocity": self.v,
+            "relative_velocity": vr,
+            "drag_force": drag,
+            "acceleration": (T + drag) / self.p.mass,
+        }
+
+    def derived(self) -> Dict[str, float]:
+        return {"drag_constant": self.C_d}
+
+    def get_state(self) -> Dict[str, float]:
+        return {"x": self.x, "v": self.v}
+
+    def set_state(self, state: Dict[str, float]):
+        self.x = float(state["x"])
+        self.v = float(state["v"])
+
+    def terminal_velocity(self, thrust: float) -> float:
+        """sqrt(|T|/C_d) with the sign of T (still water)."""
+        return math.copysign(math.sqrt(abs(thrust) / self.C_d), thrust) if self.C_d > 0 else math.inf
+
+
+__all__ = ["VehicleParams", "VehicleModel", "drag_step", "drag_constant", "asdict"]

@@ -1,0 +1,221 @@
+"""``vrtcosim build``: package the four units as validated FMI 2.0 CS FMUs.
+
+pythonfmu writes a bare modelDescription.xml; this step completes it:
+UnitDefinitions and a unit on every Real, ``initial="calculated"`` (and no
+start) on outputs and calculated parameters, ModelStructure with the outputs'
+direct-feedthrough ``dependencies`` and the InitialUnknowns FMI 2.0 requires,
+and the DefaultExperiment.  Each FMU is then checked with ``fmpy validate``.
+
+Each FMU carries its own copy of the unit's code under a unique top-level
+package (``vrtcosim_<unit>_fmu``): pythonfmu FMUs in one process share one
+interpreter and module cache, so module names must not collide.
+"""
+from __future__ import annotations
+
+import importlib
+import shutil
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional
+
+FMUS_DIR = Path(__file__).resolve().parent.parent / "fmus"
+
+# unit folder -> (FMU model identifier, slave class name)
+FMU_NAMES = {
+    "thruster": "Thruster",
+    "vehicle": "Vehicle",
+    "controller": "Controller",
+    "ocean": "Ocean",
+}
+
+
+class BuildError(RuntimeError):
+    pass
+
+
+def _fmus_source() -> Path:
+    """The fmus/ source folder (works for an editable or a regular install)."""
+    import vrtcosim_fmus
+
+    return Path(vrtcosim_fmus.__file__).resolve().parent
+
+
+def slave_class(unit: str):
+    mod = importlib.import_module(f"vrtcosim_fmus.{unit}.slave")
+    return getattr(mod, FMU_NAMES[unit])
+
+
+def _copy_py(src: Path, dst: Path):
+    dst.mkdir(parents=True, exist_ok=True)
+    for f in sorted(src.glob("*.py")):
+        shutil.copy2(f, dst / f.name)
+    init = dst / "__init__.py"
+    if not init.exists():
+        init.write_text("")
+
+
+def _unit_definitions(used: Iterable[str]) -> ET.Element:
+    from vrtcosim_fmus.common.units import UNITS
+
+    node = ET.Element("UnitDefinitions")
+    for name in sorted(set(used)):
+        if name not in UNITS:
+            raise BuildError(f"unit '{name}' is not in fmus/common/units.py")
+        u = ET.SubElement(node, "Unit", name=name)
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
+    return node
+
+
+def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
+    """Rewrite pythonfmu's modelDescription.xml with units, initial, structure."""
+    root = ET.fromstring(xml_bytes)
+    spec = {v.name: v for v in cls.SPEC}
+    root.set("version", version)
+    root.set("description", cls.DESCRIPTION)
+    mv = root.find("ModelVariables")
+    svs = list(mv)
+    names = [sv.get("name") for sv in svs]
+    missing = set(spec) - set(names)
+    if missing:
+        raise BuildError(f"{cls.__name__}: variables {sorted(missing)} not registered")
+    index = {n: i + 1 for i, n in enumerate(names)}
+    used_units = []
+    for sv in svs:
+        v = spec.get(sv.get("name"))
+        if v is None:
+            continue
+        if v.description:
+            sv.set("description", v.description)
+        sv.set("variability", v.resolved_variability)
+        type_node = sv[0]
+        if v.causality in ("output", "calculatedParameter"):
+            sv.set("initial", "calculated")
+            type_node.attrib.pop("start", None)
+        elif v.causality in ("parameter",):
+            sv.set("initial", "exact")
+        elif v.causality == "input":
+            sv.attrib.pop("initial", None)
+        if v.type == "Real":
+            unit = v.unit or "1"
+            type_node.set("unit", unit)
+            used_units.append(unit)
+        if v.type == "Boolean" and "start" in type_node.attrib:
+            type_node.set("start", "true" if type_node.get("start") in ("True", "true", "1") else "false")
+
+    # element order required by the FMI 2.0 schema
+    cosim = root.find("CoSimulation")
+    pos = list(root).index(cosim) + 1
+    old = root.find("UnitDefinitions")
+    if old is not None:
+        root.remove(old)
+    root.insert(pos, _unit_definitions(used_units))
+
+    de = root.find("DefaultExperiment")
+    if de is None:
+        de = ET.Element("DefaultExperiment")
+        root.insert(list(root).index(root.find("ModelVariables")), de)
+    start, stop, step = cls.DEFAULT_EXPERIMENT
+    de.attrib.clear()
+    de.set("startTime", repr(float(start)))
+    de.set("stopTime", repr(float(stop)))
+    de.set("stepSize", repr(float(step)))
+
+    ms = root.find("ModelStructure")
+    for child in list(ms):
+        ms.remove(child)
+    outputs = [v for v in cls.SPEC if v.causality == "output"]
+    if outputs:
+        onode = ET.SubElement(ms, "Outputs")
+        for v in sorted(outputs, key=lambda v: index[v.name]):
+            for d in v.depends:
+                if d not in spec or spec[d].causality != "input":
+                    raise BuildError(f"{cls.__name__}.{v.name} depends on '{d}', which is not an input")
+            deps = " ".join(str(index[d]) for d in sorted(v.depends, key=lambda d: index[d]))
+            ET.SubElement(onode, "Unknown", index=str(index[v.name]), dependencies=deps)
+    initial = [v for v in cls.SPEC if v.causality in ("output", "calculatedParameter")]
+    if initial:
+        inode = ET.SubElement(ms, "InitialUnknowns")
+        for v in sorted(initial, key=lambda v: index[v.name]):
+            ET.SubElement(inode, "Unknown", index=str(index[v.name]))
+    ET.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+
+
+def _rewrite_zip(fmu: Path, name: str, data: bytes):
+    tmp = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            if item.filename == name:
+                zout.writestr(name, data)
+            else:
+                zout.writestr(item, zin.read(item.filename))
+    tmp.replace(fmu)
+
+
+def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
+    from pythonfmu import FmuBuilder
+
+    from . import __version__
+
+    if unit not in FMU_NAMES:
+        raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(FMU_NAMES)})")
+    src = _fmus_source()
+    cls = slave_class(unit)
+    model_id = FMU_NAMES[unit]
+    pkg = f"vrtcosim_{unit}_fmu"
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dest = out_dir / f"{model_id}.fmu"
+    with tempfile.TemporaryDirectory(prefix=f"vrtcosim_build_{unit}_") as td:
+        td = Path(td)
+        root = td / pkg
+        root.mkdir()
+        (root / "__init__.py").write_text(f'"""vrtcosim {unit} FMU code (v{__version__})."""\n')
+        _copy_py(src / "common", root / "common")
+        _copy_py(src / unit, root / unit)
+        entry = td / f"{pkg}_entry.py"
+        entry.write_text(
+            f'"""pythonfmu entry point of the vrtcosim {model_id} FMU."""\n'
+            f"from {pkg}.{unit}.slave import {model_id}  # noqa: F401\n"
+        )
+        sys.path.insert(0, str(td))
+        try:
+            FmuBuilder.build_FMU(
+                entry,
+                dest=dest,
+                project_files=[root],
+                canGetAndSetFMUstate=True,
+                canSerializeFMUstate=True,
+                canHandleVariableCommunicationStepSize=True,
+            )
+        finally:
+            sys.path.remove(str(td))
+            for m in [m for m in sys.modules if m == pkg or m.startswith(pkg + ".") or m == f"{pkg}_entry"]:
+                del sys.modules[m]
+    with zipfile.ZipFile(dest) as z:
+        md = z.read("modelDescription.xml")
+    _rewrite_zip(dest, "modelDescription.xml", complete_model_description(md, cls, __version__))
+    if validate:
+        problems = validate_fmu(dest)
+        if problems:
+            raise BuildError(f"{dest.name} does not validate:\n  " + "\n  ".join(problems))
+    return dest
+
+
+def validate_fmu(path: Path) -> List[str]:
+    from fmpy.validation import validate_fmu as _validate
+
+    return list(_validate(str(path)))
+
+
+def build_all(out_dir: Path = Path("build/fmus"), units: Optional[Iterable[str]] = None,
+              validate: bool = True, log=print) -> Dict[str, Path]:
+    result = {}
+    for unit in units or FMU_NAMES:
+        path = build_unit(unit, Path(out_dir), validate=validate)
+        log(f"built {path} ({'validated' if validate else 'not validated'})")
+        result[unit] = path
+    return result

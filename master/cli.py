@@ -1,0 +1,102 @@
+"""The ``vrtcosim`` console script.
+
+Every subcommand reports bad input as one line ``vrtcosim <cmd>: error: ...``
+and a non-zero exit status, never a bare traceback (``--debug`` shows it).
+Subcommands register themselves through :data:`COMMANDS`: a function that
+adds its arguments to a sub-parser and returns the function to call.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from pathlib import Path
+from typing import Callable, Dict
+
+from . import __version__
+
+
+class UserError(Exception):
+    """An error caused by the user's input: printed as one line, exit 2."""
+
+
+# name -> (help, setup(parser) -> handler(args) -> int)
+COMMANDS: Dict[str, tuple] = {}
+
+
+def command(name: str, help: str):
+    def deco(setup: Callable):
+        COMMANDS[name] = (help, setup)
+        return setup
+
+    return deco
+
+
+@command("build", "build the four FMUs (Thruster, Vehicle, Controller, Ocean) and validate them")
+def _setup_build(p: argparse.ArgumentParser):
+    p.add_argument("--out", type=Path, default=Path("build/fmus"), help="output folder (default build/fmus)")
+    p.add_argument("--unit", action="append", choices=["thruster", "vehicle", "controller", "ocean"],
+                   help="build only this unit (repeatable)")
+    p.add_argument("--no-validate", action="store_true", help="skip fmpy validation")
+
+    def run(args) -> int:
+        from .build import build_all
+
+        build_all(args.out, args.unit, validate=not args.no_validate)
+        return 0
+
+    return run
+
+
+def _register_optional():
+    """Import the modules that add further subcommands (run, reproduce, rig, ...)."""
+    import importlib
+
+    for mod in ("cli_run", "cli_reproduce", "cli_hil"):
+        try:
+            importlib.import_module(f"{__package__}.{mod}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__package__}.{mod}":
+                raise
+
+
+def make_parser() -> argparse.ArgumentParser:
+    _register_optional()
+    parser = argparse.ArgumentParser(prog="vrtcosim", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"vrtcosim {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    handlers = {}
+    for name, (help_, setup) in COMMANDS.items():
+        sp = sub.add_parser(name, help=help_, description=help_)
+        handlers[name] = setup(sp)
+    parser.set_defaults(_handlers=handlers)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return 2
+    handler = args._handlers[args.command]
+    try:
+        return int(handler(args) or 0)
+    except KeyboardInterrupt:
+        print(f"vrtcosim {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - one line for the user, traceback on --debug
+        if args.debug:
+            traceback.print_exc()
+        msg = str(e).strip() or type(e).__name__
+        kind = "error" if isinstance(e, (UserError, ValueError, FileNotFoundError, KeyError)) else f"error ({type(e).__name__})"
+        first, *rest = msg.splitlines()
+        print(f"vrtcosim {args.command}: {kind}: {first}", file=sys.stderr)
+        for line in rest:
+            print(f"  {line}", file=sys.stderr)
+        return 2 if isinstance(e, UserError) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
