@@ -1,0 +1,116 @@
+"""The one interface every unit of a system implements.
+
+An FMU unit (fmpy's C functions), a plain-Python unit (tests), a unit in a
+child process (isolation) and a hardware unit (a real rig behind a serial/UDP
+link) all look the same to the algorithms in this package: they see only
+:class:`Unit`.  Values are exchanged in batches, in an order fixed once by
+:meth:`Unit.bind`, so the per-step path does no name look-ups.
+
+Time is integer nanoseconds (``t_ns``, ``h_ns``) everywhere in the master; a
+unit converts to seconds only at its own boundary (FMI wants doubles).
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional, Sequence, Tuple
+
+NS = 1_000_000_000  # nanoseconds per second
+
+
+def to_ns(seconds: float) -> int:
+    """Seconds -> integer nanoseconds, rounded to the nearest ns."""
+    return int(round(float(seconds) * NS))
+
+
+def to_s(ns: int) -> float:
+    return ns / NS
+
+
+@dataclass(frozen=True)
+class VarInfo:
+    name: str
+    type: str  # "Real" | "Integer" | "Boolean" | "String"
+    causality: str  # "parameter" | "calculatedParameter" | "input" | "output" | "local" | "independent"
+    unit: str = ""
+    description: str = ""
+    start: Any = None
+    depends: Optional[Tuple[str, ...]] = None  # outputs: direct-feedthrough inputs; None = unknown (= all inputs)
+
+
+class UnitError(RuntimeError):
+    """A unit failed.  The message names the unit, the call and the time.
+
+    ``fatal`` is True when the unit may not be called again (FMI fmi2Fatal, a
+    crashed child process, a dead hardware link): the master then only frees
+    what it safely can.
+    """
+
+    def __init__(self, unit: str, call: str, t: Optional[float], detail: str, fatal: bool = False):
+        self.unit, self.call, self.t, self.detail, self.fatal = unit, call, t, detail, fatal
+        where = f" at t={t:.9g} s" if t is not None else ""
+        super().__init__(f"unit '{unit}': {call} failed{where}: {detail}")
+
+
+class Unit(ABC):
+    """A co-simulation unit.  Lifecycle, in order:
+
+    ``variables()`` (any time) -> ``setup(params, start_ns, stop_ns)`` ->
+    ``bind(inputs, outputs)`` -> ``set_inputs``/``get_outputs`` during
+    initialization -> ``exit_initialization()`` -> repeated
+    ``set_inputs(values)``, ``step(t_ns, h_ns)``, ``get_outputs()`` ->
+    ``terminate()`` -> ``free()`` (``free`` must be safe to call at any point,
+    also after a failure, and more than once).
+    """
+
+    name: str
+    #: the unit needs wall-clock pacing (hardware); the master then runs in real time
+    real_time: bool = False
+
+    @abstractmethod
+    def variables(self) -> Dict[str, VarInfo]:
+        ...
+
+    @abstractmethod
+    def setup(self, params: Dict[str, Any], start_ns: int, stop_ns: Optional[int]) -> None:
+        """Instantiate, set parameters, enter initialization mode."""
+
+    @abstractmethod
+    def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
+        """Fix the order of the values passed to set_inputs / returned by get_outputs."""
+
+    @abstractmethod
+    def set_inputs(self, values: Sequence[float]) -> None:
+        ...
+
+    @abstractmethod
+    def get_outputs(self) -> Sequence[float]:
+        ...
+
+    @abstractmethod
+    def exit_initialization(self) -> None:
+        ...
+
+    @abstractmethod
+    def step(self, t_ns: int, h_ns: int) -> None:
+        """Advance from t to t+h.  Raise UnitError on failure."""
+
+    def terminate(self) -> None:
+        pass
+
+    def free(self) -> None:
+        pass
+
+    def safe_state(self) -> None:
+        """Put real hardware into a safe state (e.g. zero thrust).  No-op for simulations."""
+
+    # optional capabilities
+    def get_state(self) -> Any:
+        raise NotImplementedError(f"unit '{self.name}' cannot save its state")
+
+    def set_state(self, state: Any) -> None:
+        raise NotImplementedError(f"unit '{self.name}' cannot restore its state")
+
+    def provenance(self) -> Dict[str, Any]:
+        """What to record about this unit in the results' sidecar JSON."""
+        return {"kind": type(self).__name__}
