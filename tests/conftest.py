@@ -1,0 +1,51 @@
+"""Shared fixtures: the four FMUs are built once per test session."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+UNITS = ("thruster", "vehicle", "controller", "ocean")
+
+
+def _build(unit: str, out: Path) -> Path:
+    from vrtcosim.build import build_unit
+
+    return build_unit(unit, out)
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    """Folder holding the session's FMUs (VRTCOSIM_FMU_DIR reuses prebuilt ones)."""
+    pre = os.environ.get("VRTCOSIM_FMU_DIR")
+    if pre:
+        return Path(pre)
+    return tmp_path_factory.mktemp("fmus")
+
+
+@pytest.fixture(scope="session")
+def built_fmus(fmu_dir) -> dict:
+    """{unit: Path} of all four FMUs, built and validated once per session."""
+    out = {}
+    for unit in UNITS:
+        path = fmu_dir / f"{unit.capitalize()}.fmu"
+        out[unit] = path if (os.environ.get("VRTCOSIM_FMU_DIR") and path.exists()) else _build(unit, fmu_dir)
+    return out
+
+
+def fmu_fixture(unit: str):
+    @pytest.fixture(scope="session")
+    def _f(fmu_dir):
+        path = fmu_dir / f"{unit.capitalize()}.fmu"
+        if os.environ.get("VRTCOSIM_FMU_DIR") and path.exists():
+            return path
+        return _build(unit, fmu_dir)
+
+    return _f
+
+
+thruster_fmu = fmu_fixture("thruster")
+vehicle_fmu = fmu_fixture("vehicle")
+controller_fmu = fmu_fixture("controller")
+ocean_fmu = fmu_fixture("ocean")
