@@ -10,8 +10,12 @@ UNITS = ("thruster", "vehicle", "controller", "ocean")
 
 
 def _build(unit: str, out: Path) -> Path:
-    from vrtcosim.build import build_unit
+    """Build once per session (the folder is fresh per session unless VRTCOSIM_FMU_DIR is set)."""
+    from vrtcosim.build import FMU_NAMES, build_unit
 
+    path = out / f"{FMU_NAMES[unit]}.fmu"
+    if path.exists():
+        return path
     return build_unit(unit, out)
 
 
@@ -29,17 +33,13 @@ def built_fmus(fmu_dir) -> dict:
     """{unit: Path} of all four FMUs, built and validated once per session."""
     out = {}
     for unit in UNITS:
-        path = fmu_dir / f"{unit.capitalize()}.fmu"
-        out[unit] = path if (os.environ.get("VRTCOSIM_FMU_DIR") and path.exists()) else _build(unit, fmu_dir)
+        out[unit] = _build(unit, fmu_dir)
     return out
 
 
 def fmu_fixture(unit: str):
     @pytest.fixture(scope="session")
     def _f(fmu_dir):
-        path = fmu_dir / f"{unit.capitalize()}.fmu"
-        if os.environ.get("VRTCOSIM_FMU_DIR") and path.exists():
-            return path
         return _build(unit, fmu_dir)
 
     return _f
