@@ -32,6 +32,21 @@ FMU_NAMES = {
 }
 
 
+# The FMU's entry module.  pythonfmu 0.7.0's C loader (findClass) imports this
+# module, then Py_DECREFs the module's __dict__, which PyModule_GetDict
+# returned as a *borrowed* reference: every instantiation drops one reference
+# too many.  The module dict is then freed while still in use: the second
+# instance in a process fails ("module has no attribute ...") and the host
+# crashes later, typically at exit.  The guard list below holds two spare
+# references from import time, and every slave instance adds one more
+# (VrtSlave.__init__ -> glue.pin_entry_module), so the count never reaches 0.
+ENTRY_TEMPLATE = '''"""pythonfmu entry point of the vrtcosim {model_id} FMU."""
+from {pkg}.{unit}.slave import {model_id}  # noqa: F401
+
+_VRT_DICT_GUARD = [globals(), globals()]  # see vrtcosim.build.ENTRY_TEMPLATE
+'''
+
+
 class BuildError(RuntimeError):
     pass
 
@@ -177,10 +192,7 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
         _copy_py(src / "common", root / "common")
         _copy_py(src / unit, root / unit)
         entry = td / f"{pkg}_entry.py"
-        entry.write_text(
-            f'"""pythonfmu entry point of the vrtcosim {model_id} FMU."""\n'
-            f"from {pkg}.{unit}.slave import {model_id}  # noqa: F401\n"
-        )
+        entry.write_text(ENTRY_TEMPLATE.format(model_id=model_id, pkg=pkg, unit=unit))
         sys.path.insert(0, str(td))
         try:
             FmuBuilder.build_FMU(

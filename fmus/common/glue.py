@@ -105,6 +105,33 @@ class ModelProtocol:  # documentation only
     """
 
 
+_PINNED = []
+
+
+def pin_entry_module(resources) -> None:
+    """Hold one more reference to the FMU entry module's globals (one per instance).
+
+    Works around pythonfmu 0.7.0's loader, which drops one reference to that
+    dict per instantiation (see vrtcosim.build.ENTRY_TEMPLATE).
+    """
+    try:
+        import os
+        import sys
+
+        if not resources:
+            return
+        path = str(resources)
+        if path.startswith("file://"):
+            path = path[7:]
+        with open(os.path.join(path, "slavemodule.txt")) as f:
+            name = f.readline().strip()
+        mod = sys.modules.get(name)
+        if mod is not None:
+            _PINNED.append(mod.__dict__)
+    except Exception:  # noqa: BLE001 - best effort, never fatal
+        pass
+
+
 def _finite(x) -> bool:
     try:
         return math.isfinite(float(x))
@@ -130,6 +157,7 @@ class VrtSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        pin_entry_module(kwargs.get("resources"))
         self.description = self.DESCRIPTION
         start, stop, step = self.DEFAULT_EXPERIMENT
         self.default_experiment = DefaultExperiment(start_time=start, stop_time=stop, step_size=step)

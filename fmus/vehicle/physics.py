@@ -81,7 +81,7 @@ def drag_step(v0: float, g: float, k: float, h: float) -> Tuple[float, float]:
 
 @dataclass
 class VehicleParams:
-    mass: float = 10.602875  # kg, rho*pi*d^3 (Sec. V-B), i.e. the displaced water for sigma = 4
+    mass: float = 1000.0 * math.pi * 0.15 ** 3  # kg, rho*pi*d^3 (Sec. V-B) = 10.603 kg, the displaced water for sigma = 4
     rho: float = 1000.0  # kg/m3
     diameter: float = 0.15  # m
     aspect_ratio: float = 4.0  # 1, sigma = length / diameter
