@@ -1,0 +1,505 @@
+"""Position controller with a fluid-velocity observer (Krieg & Mohseni 2010, Sec. VI-B, VII) -- numpy only.
+
+Sign convention (shared by all units): x, thrust T and the current u_c are positive along +x, u_c is the
+water velocity in the inertial frame, the plant is M x'' = T - C_d v_r|v_r| with v_r = x' - u_c and
+C_d = 1/2 rho sigma d^2 C_D.  The voltage's sign selects the thrust direction (bidirectional pair), so the
+thruster's steady map is T = C_v (K_MC V)|K_MC V|.
+
+Control laws (parameter ``law``)
+--------------------------------
+``law = 0``, PD (eq. 16, Fig. 13).  D(s) = K (1 + T_D s / (1 + T_f s)) acting on the error x~ = x_d - x,
+with the derivative filtered by the time constant T_f = ``derivative_filter`` (the printed ideal derivative
+K T_D s is improper and cannot be sampled).  V = clip(D(s) x~, -V_max, V_max).
+The paper's K = 4 lives in its scaled space of unit maneuver amplitude (Sec. V-B: 1 m there *is* the
+amplitude A); for a physical maneuver of amplitude A the same loop is K/A [V/m], which the master /
+experiments set.  Default T_f = 0.05 s: its pole (20 rad/s) is 15x the PD zero 1/T_D = 1.33 rad/s, so
+it costs < 6 deg of phase below ~2 rad/s (the closed-loop cutoffs of Fig. 14 are below that), and it
+attenuates the thruster's pulsation at 2 pi 20 Hz = 126 rad/s in the derivative path by ~6x; the
+high-frequency gain is K (1 + T_D/T_f) = 16 K.
+
+``law = 1``, observer law (eq. 18), computed as a force demand
+    F = F_c + K_F (x~ + T_D x~'_f),
+where x~'_f is the same filtered derivative and F_c the current compensation (below), then converted to a
+voltage by inverting the thruster's steady map: V = sign(F) sqrt(|F|/C_v) / K_MC, clipped at V_max
+(C_v = rho pi^3/16 L^2 D^2 with L = stroke_ratio * D, eq. 1).
+Default K_F = ``K_force``: the PD mode's small-signal loop gain at the trim point,
+    K_F = K dT/dV|trim = K * 2 K_MC sqrt(C_v C_d) v_trim     (T_trim = C_d v_trim^2 = C_v (K_MC V_trim)^2),
+so that both laws have the same linearised closed loop about the trim (the comparison of PD vs the
+observer law then isolates the current compensation).  For the default design and K = 4 V/m,
+v_trim = 0.08 m/s this is 0.932 N/m.  :func:`equivalent_force_gain` computes it for other designs.
+
+Current compensation.  With our sign convention the current acts on the vehicle through the drag
+difference  -C_d (v - u_c)|v - u_c| + C_d v|v|  relative to still water.  Cancelling it,
+    F_c = C_d [ (v^ - u^)|v^ - u^| - v^|v^| ]          (observer_form 0, quadratic),
+makes the vehicle under the PD part behave exactly as in still water (M x'' = F_PD - C_d x'|x'|) when
+the estimates are right.  Linearising the drag, C_d v_r|v_r| ~ C2 v_r, gives F_c = -C2 u^: the paper's
+"-C2 u_f" of eq. 18, whose sign is right in *our* convention (u_c > 0 pushes the vehicle to +x, the
+compensation pulls to -x).  Only the current's effect is cancelled, not the drag itself (the paper's
+linear C2 x' stays in the loop, as in its Fig. 14 closed loop).
+
+Observer (eq. 17, eq. 20), realisable form
+------------------------------------------
+The printed observer U_f = (M/C2 s^2 + s) X + T^/C2 is improper (s^2 on X), uses a linear drag C2 against
+the quadratic plant, and has a sign inconsistent with eq. 9.  We implement:
+
+1. A proper state-variable filter F(s) = w_v^2/(s + w_v)^2 (critically damped, w_v =
+   ``velocity_filter_bandwidth`` = 40 rad/s = 5x the default cutoff) gives the velocity v^ = s F x and the
+   acceleration a^ = s^2 F x from the measured position.  The *same* F filters the thrust, T^ = F T, so
+   that M a^ - T^ = F (M x'' - T) = -F(drag) exactly: the thruster's pulsation (which is in both the
+   thrust and the position's second derivative) cancels instead of leaking into the estimate.
+2. The drag estimate D^ = T^ - M a^ (= C_d v_r|v_r|) is inverted:
+     observer_form 0 (default): u^_raw = v^ - sign(D^) sqrt(|D^|/C_d)   (exact quadratic-drag inverse)
+     observer_form 1 (paper):   u^_raw = v^ - D^/C2 = v^ + (M a^ - T^)/C2
+   with C2 from ``trim_velocity`` (eq. 10/15): ``linearization`` 0 = secant C2 = C_d v_trim (the paper's
+   eq. 10 C = 1/2 rho S C_D x'_trim, equal to eq. 15; exact drag at |v_r| = v_trim, so it is the right
+   one for an *absolute* velocity estimate), 1 = tangent C2 = 2 C_d v_trim (the small-signal slope).
+   The quadratic inverse is exact at every relative velocity; the linear form is biased away from trim
+   by v_r - v_r|v_r|/v_trim (secant).  The quadratic inverse has an infinite slope at D^ = 0 (vehicle
+   drifting with the water), where measurement noise is amplified; the low-pass below smooths it.
+3. The first-order low-pass L(s) = 1/(1 + s tau) (eq. 20) gives u^ = L u^_raw.  Default tau = 1/w_c,
+   the true -3 dB point of a first-order filter at w_c = ``filter_cutoff`` = 8 rad/s; the Boolean
+   ``paper_time_constant`` uses the printed tau = 0.4125/w_c instead, whose -3 dB point is w_c/0.4125 =
+   2.42 w_c (19.4 rad/s at w_c = 8).
+
+Discretisation ("exact for the step it is given")
+-------------------------------------------------
+All filters except the nonlinear inverse are one linear ODE system  xi' = A xi + B u  with
+u = (position, setpoint, thrust), and the built-in reference x_d = A_r sin(w_r t) + offset is generated by
+a harmonic oscillator inside the same system.  Over a communication step [t, t+h] the position and the
+setpoint are taken linear between their samples (first-order hold: exact for ramps), and the thrust is
+held constant at the value given with the step (the master connects the thruster's
+``thrust_step_average``, the exact average over [t, t+h], i.e. exactly the constant thrust the vehicle
+integrated).  The step is the exact matrix exponential of the augmented system (scaling-and-squaring with
+a [13/13] Pade approximant, :func:`expm`, no scipy), cached per distinct h.  With observer_form 1 the
+low-pass is part of that linear system (exact); with form 0 its input u^_raw is nonlinear and is taken
+linear between its samples (first-order hold, error O(h^2) of u^_raw'').
+
+Timing.  In the master's Gauss-Seidel order the controller steps [t, t+h] after the vehicle, so the
+inputs set before ``do_step(t, h)`` are treated as the samples at t+h, and the outputs after the step are
+the values at t+h (continuous-time output equation: the states at t+h plus the direct feedthrough of
+the current position / setpoint).  Before the first step the filters are at rest consistent with the
+current inputs (filtered position = position, zero velocity and derivative, filtered thrust = thrust):
+no derivative kick at t0.
+
+Direct dependencies (for the master's algebraic-loop check): ``voltage``, ``force_demand`` and
+``position_error`` depend directly on ``position`` and ``position_setpoint`` (the K x~ feedthrough),
+``reference`` on ``position_setpoint``, ``acceleration_estimate`` and ``raw_current_estimate`` on
+``position``; nothing depends directly on ``thrust`` (it enters only the filter F, a state), and
+``current_estimate``, ``velocity_estimate``, ``current_compensation`` are state-only.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Dict, Tuple
+
+import numpy as np
+
+# ----------------------------------------------------------------------------- design helpers
+
+
+def steady_thrust_coefficient(rho: float, nozzle_diameter: float, stroke_ratio: float) -> float:
+    """C_v of eq. 1, T_ss = C_v f^2 with C_v = rho pi^3/16 L^2 D^2, L = stroke_ratio * D [N/Hz^2]."""
+    L = stroke_ratio * nozzle_diameter
+    return rho * math.pi ** 3 / 16.0 * L * L * nozzle_diameter * nozzle_diameter
+
+
+def drag_constant(rho: float, diameter: float, aspect_ratio: float, drag_coefficient: float) -> float:
+    """C_d = 1/2 rho S C_D with S = sigma d^2 [kg/m] (same as the vehicle unit)."""
+    return 0.5 * rho * aspect_ratio * diameter ** 2 * drag_coefficient
+
+
+def thrust_of_voltage(V: float, C_v: float, K_MC: float) -> float:
+    """The thruster's steady map T = C_v (K_MC V)|K_MC V| (sign of V = thrust direction)."""
+    f = K_MC * V
+    return C_v * f * abs(f)
+
+
+def voltage_for_force(F: float, C_v: float, K_MC: float, V_max: float) -> float:
+    """Inverse steady map V = sign(F) sqrt(|F|/C_v)/K_MC, clipped to [-V_max, V_max]."""
+    V = math.copysign(math.sqrt(abs(F) / C_v) / K_MC, F)
+    return min(V_max, max(-V_max, V))
+
+
+def linear_drag(C_d: float, trim_velocity: float, linearization: int = 0) -> float:
+    """C2 of the linear observer [kg/s]: 0 = secant C_d v_trim (eq. 10/15), 1 = tangent 2 C_d v_trim."""
+    return (2.0 if linearization == 1 else 1.0) * C_d * abs(trim_velocity)
+
+
+def equivalent_force_gain(K: float, C_v: float, K_MC: float, C_d: float, trim_velocity: float) -> float:
+    """Force gain [N/m] with the PD law's small-signal loop gain at the trim: K dT/dV at T = C_d v_trim^2."""
+    return K * 2.0 * K_MC * math.sqrt(C_v * C_d) * abs(trim_velocity)
+
+
+def lowpass_time_constant(filter_cutoff: float, paper: bool = False) -> float:
+    """tau of L(s) = 1/(1 + s tau): 1/w_c (true -3 dB at w_c), or the paper's printed 0.4125/w_c."""
+    return (0.4125 if paper else 1.0) / filter_cutoff
+
+
+# ----------------------------------------------------------------------------- matrix exponential
+
+_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+           129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+           40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+_THETA13 = 5.371920351148152
+
+
+def expm(A: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring with the [13/13] Pade approximant (Higham 2005).
+
+    Double-precision accurate for the small, well-scaled systems used here (numpy only, no scipy).
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    norm = np.linalg.norm(A, 1)
+    if norm == 0.0:
+        return np.eye(n)
+    s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
+    A = A / (2.0 ** s)
+    b = _PADE13
+    ident = np.eye(n)
+    A2 = A @ A
+    A4 = A2 @ A2
+    A6 = A4 @ A2
+    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * ident)
+    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * ident
+    R = np.linalg.solve(V - U, V + U)
+    for _ in range(s):
+        R = R @ R
+    return R
+
+
+def foh_discretization(A: np.ndarray, B: np.ndarray, h: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact step of xi' = A xi + B u with u linear from u0 (at t) to u1 (at t+h).
+
+    Returns (Phi, G0, G1) with xi(t+h) = Phi xi(t) + G0 u0 + G1 u1.  A constant input (u0 = u1) is the
+    zero-order hold.  From the exponential of [[A h, B h, 0], [0, 0, I], [0, 0, 0]].
+    """
+    n, m = B.shape
+    M = np.zeros((n + 2 * m, n + 2 * m))
+    M[:n, :n] = A * h
+    M[:n, n:n + m] = B * h
+    M[n:n + m, n + m:] = np.eye(m)
+    E = expm(M)
+    Phi = E[:n, :n]
+    Ga = E[:n, n:n + m]  # response to u0 held
+    Gb = E[:n, n + m:]  # response to the ramp (u1 - u0) s/h
+    return Phi, Ga - Gb, Gb
+
+
+def lowpass_foh(h: float, tau: float) -> Tuple[float, float, float]:
+    """(a, b0, b1): exact step y1 = a y0 + b0 u0 + b1 u1 of tau y' = u - y with u linear over [0, h]."""
+    x = h / tau
+    a = math.exp(-x)
+    one_minus_a = -math.expm1(-x)
+    # c = 1 - (1 - a)/x = x/2 - x^2/6 + x^3/24 - ...  (series where the difference cancels)
+    if x < 1e-3:
+        c = x / 2.0 - x * x / 6.0 + x ** 3 / 24.0 - x ** 4 / 120.0
+    else:
+        c = 1.0 - one_minus_a / x
+    return a, one_minus_a - c, c
+
+
+# ----------------------------------------------------------------------------- parameters
+
+_DEF_RHO = 1000.0
+_DEF_NOZZLE = 0.015
+_DEF_LD = 5.0
+_DEF_KMC = 4.0
+_DEF_D = 0.15
+_DEF_SIGMA = 4.0
+_DEF_CD = 1.2
+_DEF_K = 4.0
+_DEF_VTRIM = 0.08
+DEFAULT_K_FORCE = equivalent_force_gain(
+    _DEF_K, steady_thrust_coefficient(_DEF_RHO, _DEF_NOZZLE, _DEF_LD), _DEF_KMC,
+    drag_constant(_DEF_RHO, _DEF_D, _DEF_SIGMA, _DEF_CD), _DEF_VTRIM)
+
+
+@dataclass
+class ControllerParams:
+    law: int = 0  # 0 = PD (eq. 16), 1 = observer law (eq. 18)
+    K: float = _DEF_K  # V/m, PD gain (the paper's 4 in its unit-amplitude scaled space; K/A physically)
+    T_D: float = 0.75  # s, derivative time
+    derivative_filter: float = 0.05  # s, T_f of the filtered derivative
+    K_force: float = DEFAULT_K_FORCE  # N/m, force gain of the observer law
+    rho: float = _DEF_RHO  # kg/m3
+    nozzle_diameter: float = _DEF_NOZZLE  # m, thruster nozzle D
+    stroke_ratio: float = _DEF_LD  # 1, L/D
+    K_MC: float = _DEF_KMC  # Hz/V
+    V_max: float = 6.0  # V
+    mass: float = _DEF_RHO * math.pi * _DEF_D ** 3  # kg, incl. added mass (rho pi d^3, Sec. V-B)
+    diameter: float = _DEF_D  # m
+    aspect_ratio: float = _DEF_SIGMA  # 1
+    drag_coefficient: float = _DEF_CD  # 1
+    filter_cutoff: float = 8.0  # rad/s, w_c of the low-pass L (eq. 20)
+    paper_time_constant: bool = False  # tau = 0.4125/w_c as printed instead of 1/w_c
+    velocity_filter_bandwidth: float = 40.0  # rad/s, w_v of the state-variable filter F
+    observer_form: int = 0  # 0 = quadratic-drag inverse, 1 = paper's linear form with C2
+    trim_velocity: float = _DEF_VTRIM  # m/s, for C2
+    linearization: int = 0  # 0 = secant C2 = C_d v_trim (eq. 10/15), 1 = tangent 2 C_d v_trim
+    initial_current_estimate: float = 0.0  # m/s
+    use_reference: bool = False  # x_d = ref_amplitude sin(ref_omega t) + ref_offset (eq. 11)
+    ref_amplitude: float = 0.15  # m (A* = 1 for d = 0.15 m)
+    ref_omega: float = 0.5  # rad/s
+    ref_offset: float = 0.0  # m
+
+
+_INT_FIELDS = {"law", "observer_form", "linearization"}
+_BOOL_FIELDS = {"paper_time_constant", "use_reference"}
+
+# state vector layout
+_P, _Q, _R, _RD, _W, _S1, _S2, _UF = range(8)
+_NS = 8
+
+
+class ControllerModel:
+    """State: filtered position p, velocity q = v^, filtered thrust r and r', derivative-filter state w,
+    reference oscillator (sin, cos), low-passed current estimate u^; plus the previous input samples."""
+
+    def __init__(self, params: ControllerParams):
+        self.p = params
+        self._ready = False
+        self._cache: Dict[float, tuple] = {}
+        self.xi = np.zeros(_NS)
+        self.x_prev = 0.0
+        self.sp_prev = 0.0
+        self.t = 0.0
+        self.started = False
+
+    @classmethod
+    def from_dict(cls, d) -> "ControllerModel":
+        kw = {}
+        for f in fields(ControllerParams):
+            if f.name not in d:
+                continue
+            v = d[f.name]
+            if f.name in _INT_FIELDS:
+                kw[f.name] = int(v)
+            elif f.name in _BOOL_FIELDS:
+                kw[f.name] = bool(v)
+            else:
+                kw[f.name] = float(v)
+        return cls(ControllerParams(**kw))
+
+    # ------------------------------------------------------------------ parameters
+    def validate(self):
+        p = self.p
+        for name in ("mass", "rho", "diameter", "aspect_ratio", "drag_coefficient", "nozzle_diameter",
+                     "stroke_ratio", "K_MC", "V_max", "derivative_filter", "filter_cutoff",
+                     "velocity_filter_bandwidth", "trim_velocity"):
+            val = getattr(p, name)
+            if not (math.isfinite(val) and val > 0.0):
+                raise ValueError(f"'{name}' = {val!r} must be > 0")
+        for name in ("K", "T_D", "K_force", "ref_omega"):
+            val = getattr(p, name)
+            if not (math.isfinite(val) and val >= 0.0):
+                raise ValueError(f"'{name}' = {val!r} must be >= 0")
+        for name in ("initial_current_estimate", "ref_amplitude", "ref_offset"):
+            if not math.isfinite(getattr(p, name)):
+                raise ValueError(f"'{name}' = {getattr(p, name)!r} must be finite")
+        for name in ("law", "observer_form", "linearization"):
+            if getattr(p, name) not in (0, 1):
+                raise ValueError(f"'{name}' = {getattr(p, name)!r} must be 0 or 1")
+        self._derive()
+
+    def _derive(self):
+        p = self.p
+        self.C_v = steady_thrust_coefficient(p.rho, p.nozzle_diameter, p.stroke_ratio)
+        self.C_d = drag_constant(p.rho, p.diameter, p.aspect_ratio, p.drag_coefficient)
+        self.C2 = linear_drag(self.C_d, p.trim_velocity, p.linearization)
+        self.tau = lowpass_time_constant(p.filter_cutoff, p.paper_time_constant)
+        self.T_max = thrust_of_voltage(p.V_max, self.C_v, p.K_MC)
+        self.A, self.B = self._system()
+        self._cache.clear()
+        self._ready = True
+
+    def _ensure(self):
+        if not self._ready:
+            self.validate()
+
+    def _system(self) -> Tuple[np.ndarray, np.ndarray]:
+        """xi' = A xi + B u, u = (position, setpoint, thrust)."""
+        p = self.p
+        wv = p.velocity_filter_bandwidth
+        A = np.zeros((_NS, _NS))
+        B = np.zeros((_NS, 3))
+        # F(s) = wv^2/(s + wv)^2 on the position: p'' = wv^2 (x - p) - 2 wv p'
+        A[_P, _Q] = 1.0
+        A[_Q, _P] = -wv * wv
+        A[_Q, _Q] = -2.0 * wv
+        B[_Q, 0] = wv * wv
+        # the same F on the thrust
+        A[_R, _RD] = 1.0
+        A[_RD, _R] = -wv * wv
+        A[_RD, _RD] = -2.0 * wv
+        B[_RD, 2] = wv * wv
+        # derivative filter  T_f w' = e - w,  e = setpoint (+ A_r sin) - x
+        Tf = p.derivative_filter
+        A[_W, _W] = -1.0 / Tf
+        B[_W, 1] = 1.0 / Tf
+        B[_W, 0] = -1.0 / Tf
+        if p.use_reference:
+            A[_W, _S1] = p.ref_amplitude / Tf
+            A[_S1, _S2] = p.ref_omega
+            A[_S2, _S1] = -p.ref_omega
+        if p.observer_form == 1:
+            # tau u' = u_raw - u,  u_raw = q + (M a - r)/C2,  a = wv^2 (x - p) - 2 wv q
+            c = 1.0 / self.C2
+            M = p.mass
+            it = 1.0 / self.tau
+            A[_UF, _P] = -M * wv * wv * c * it
+            A[_UF, _Q] = (1.0 - 2.0 * M * wv * c) * it
+            A[_UF, _R] = -c * it
+            A[_UF, _UF] = -it
+            B[_UF, 0] = M * wv * wv * c * it
+        return A, B
+
+    def _disc(self, h: float):
+        d = self._cache.get(h)
+        if d is None:
+            if len(self._cache) > 64:  # a variable-step master: do not grow without bound
+                self._cache.clear()
+            Phi, G0, G1 = foh_discretization(self.A, self.B, h)
+            d = (Phi, G0, G1, lowpass_foh(h, self.tau))
+            self._cache[h] = d
+        return d
+
+    # ------------------------------------------------------------------ signals
+    def reference_at(self, t: float, setpoint: float) -> float:
+        p = self.p
+        if p.use_reference:
+            return p.ref_amplitude * math.sin(p.ref_omega * t) + p.ref_offset
+        return setpoint
+
+    def _sp_channel(self, inputs) -> float:
+        """The setpoint input of the linear system (the reference's oscillator part is a state)."""
+        return self.p.ref_offset if self.p.use_reference else float(inputs["position_setpoint"])
+
+    def _accel(self, xi, x: float) -> float:
+        wv = self.p.velocity_filter_bandwidth
+        return wv * wv * (x - xi[_P]) - 2.0 * wv * xi[_Q]
+
+    def raw_estimate(self, v_hat: float, a_hat: float, T_hat: float) -> float:
+        """u^_raw from the velocity, acceleration and thrust estimates (before the low-pass)."""
+        D = T_hat - self.p.mass * a_hat  # drag estimate C_d v_r|v_r|
+        if self.p.observer_form == 1:
+            return v_hat - D / self.C2
+        return v_hat - math.copysign(math.sqrt(abs(D) / self.C_d), D)
+
+    def compensation(self, v_hat: float, u_hat: float) -> float:
+        """Current-compensation force F_c of eq. 18 (our sign convention)."""
+        if self.p.observer_form == 1:
+            return -self.C2 * u_hat
+        vr = v_hat - u_hat
+        return self.C_d * (vr * abs(vr) - v_hat * abs(v_hat))
+
+    # ------------------------------------------------------------------ protocol
+    def _init_states(self, t0: float, inputs):
+        p = self.p
+        x = float(inputs["position"])
+        sp = self._sp_channel(inputs)
+        xi = np.zeros(_NS)
+        xi[_P] = x
+        xi[_R] = float(inputs["thrust"])
+        xi[_W] = self.reference_at(t0, float(inputs["position_setpoint"])) - x
+        if p.use_reference:
+            xi[_S1] = math.sin(p.ref_omega * t0)
+            xi[_S2] = math.cos(p.ref_omega * t0)
+        xi[_UF] = p.initial_current_estimate
+        self.xi = xi
+        self.x_prev = x
+        self.sp_prev = sp
+        self.t = float(t0)
+
+    def initialize(self, t0: float, inputs):
+        self._ensure()
+        self._init_states(t0, inputs)
+        self.started = False
+
+    def step(self, t: float, h: float, inputs):
+        self._ensure()
+        p = self.p
+        x1 = float(inputs["position"])
+        T1 = float(inputs["thrust"])
+        sp1 = self._sp_channel(inputs)
+        Phi, G0, G1, (a, b0, b1) = self._disc(h)
+        xi = self.xi
+        if p.use_reference:  # exact phase at the step's start (no drift of the oscillator)
+            xi = xi.copy()
+            xi[_S1] = math.sin(p.ref_omega * t)
+            xi[_S2] = math.cos(p.ref_omega * t)
+        new = Phi @ xi + G0 @ np.array([self.x_prev, self.sp_prev, T1]) + G1 @ np.array([x1, sp1, T1])
+        if p.observer_form == 0:
+            raw0 = self.raw_estimate(xi[_Q], self._accel(xi, self.x_prev), xi[_R])
+            raw1 = self.raw_estimate(new[_Q], self._accel(new, x1), new[_R])
+            new[_UF] = a * xi[_UF] + b0 * raw0 + b1 * raw1
+        self.xi = new
+        self.x_prev = x1
+        self.sp_prev = sp1
+        self.t = t + h
+        self.started = True
+
+    def outputs(self, inputs) -> Dict[str, float]:
+        self._ensure()
+        p = self.p
+        if not self.started:  # at rest consistent with the inputs as they are now (no kick at t0)
+            self._init_states(self.t, inputs)
+        xi = self.xi
+        x = float(inputs["position"])
+        x_d = self.reference_at(self.t, float(inputs["position_setpoint"]))
+        e = x_d - x
+        de = (e - xi[_W]) / p.derivative_filter  # filtered derivative of the error
+        pd = e + p.T_D * de
+        v_hat = float(xi[_Q])
+        a_hat = self._accel(xi, x)
+        u_hat = float(xi[_UF])
+        F_c = self.compensation(v_hat, u_hat)
+        if p.law == 0:
+            V_pd = p.K * pd
+            V = min(p.V_max, max(-p.V_max, V_pd))
+            force = thrust_of_voltage(V_pd, self.C_v, p.K_MC)
+        else:
+            force = F_c + p.K_force * pd
+            V = voltage_for_force(force, self.C_v, p.K_MC, p.V_max)
+        out = {
+            "voltage": V,
+            "current_estimate": u_hat,
+            "position_error": e,
+            "force_demand": force,
+            "velocity_estimate": v_hat,
+            "acceleration_estimate": a_hat,
+            "reference": x_d,
+            "current_compensation": F_c,
+            "raw_current_estimate": self.raw_estimate(v_hat, a_hat, float(xi[_R])),
+        }
+        return {k: float(v) for k, v in out.items()}
+
+    def derived(self) -> Dict[str, float]:
+        self._ensure()
+        p = self.p
+        return {
+            "C_v": self.C_v,
+            "drag_constant": self.C_d,
+            "C2": self.C2,
+            "filter_time_constant": self.tau,
+            "max_thrust": self.T_max,
+            "K_force_equivalent": equivalent_force_gain(p.K, self.C_v, p.K_MC, self.C_d, p.trim_velocity),
+        }
+
+    def get_state(self) -> Dict[str, object]:
+        return {"xi": [float(v) for v in self.xi], "x_prev": self.x_prev, "sp_prev": self.sp_prev,
+                "t": self.t, "started": self.started}
+
+    def set_state(self, state):
+        self._ensure()
+        self.xi = np.array(state["xi"], dtype=float)
+        self.x_prev = float(state["x_prev"])
+        self.sp_prev = float(state["sp_prev"])
+        self.t = float(state["t"])
+        self.started = bool(state["started"])
+
+
+__all__ = ["ControllerParams", "ControllerModel", "DEFAULT_K_FORCE", "expm", "foh_discretization",
+           "lowpass_foh", "steady_thrust_coefficient", "drag_constant", "thrust_of_voltage",
+           "voltage_for_force", "linear_drag", "equivalent_force_gain", "lowpass_time_constant"]
