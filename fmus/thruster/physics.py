@@ -1,0 +1,517 @@
+"""Vortex-ring thruster (VRT) pair (Krieg & Mohseni 2010, Sec. II-IV) -- pure numpy/math.
+
+Command (Sec. IV-B): the motor controller maps the voltage to the pulsation
+frequency, ``f_cmd = K_MC * min(|V|, V_max)`` [Hz]; |V| saturates at V_max
+(Sec. V-B: the slug model holds up to C_v (K_MC V_max)^2).
+
+Bidirectional pair.  A VRT only pushes, so a thrust of either sign needs two
+opposed thrusters.  The unit models two identical VRTs, each with its own
+state (mean thrust Tbar_k >= 0 and pulsation phase phi_k): ``V > 0`` drives the
+unit that pushes towards +x (f+ = f_cmd, f- = 0), ``V < 0`` the one pushing
+towards -x (f+ = 0, f- = f_cmd), ``V = 0`` neither.  Every output is the net
+value along +x, (+x unit) - (-x unit).  A unit that is switched off keeps
+decaying on its own (see "Settling"), so a sign reversal of V is not an
+instantaneous reversal of the thrust.
+
+Steady thrust, eq. (1), slug model with a sinusoidal exit velocity:
+    Tss = C_v f^2,   C_v = rho pi^3/16 L^2 D^2,   D = nozzle_diameter, L = stroke_ratio * D.
+
+Settling, eqs. (2)-(3).  The paper's lag is self-similar in the normalized time
+t* = t f (Fig. 8: tau = tau*/f, tau* = 0.38), so with a frequency that changes
+the lag is written as
+    dTbar/dt = (Tss - Tbar) * f_rate / tau*,
+i.e. eq. (3), dTbar/dt* = (Tss - Tbar)/tau*, in the normalized clock
+dt* = f_rate dt.  Rising (Tbar <= Tss): f_rate = f_cmd, a linear ODE, solved
+exactly for a voltage held over the step (zero-order hold):
+    Tbar(t) = Tss + (Tbar0 - Tss) exp(-f t/tau*)                      (2)
+which from rest is Tss (1 - exp(-t f/tau*)) and reaches 95 % at t = 3 tau*/f.
+Falling (Tbar > Tss, including f_cmd -> 0): the literal tau = tau*/f would
+freeze a stopped thruster at its last thrust (tau -> infinity).  A thruster
+that is slowing down or stopped has no command period of its own, so the lag
+runs on the thruster's current pulsation frequency fbar = sqrt(Tbar/C_v)
+(the frequency whose steady thrust is Tbar): f_rate = max(f_cmd, fbar) = fbar.
+With y = sqrt(Tbar/C_v) this is the constant-coefficient Riccati equation
+    y' = -(y^2 - f^2)/(2 tau*),
+solved in closed form: with q = (y - f)/(y + f),
+    q(t) = q0 exp(-f t/tau*),  y = f (1 + q)/(1 - q)                   (f > 0)
+    y(t) = y0 / (1 + y0 t/(2 tau*))                                    (f = 0)
+so Tbar decays on the time scale of its own pulsation period.  At Tbar = Tss
+the two branches meet with the same (zero) rate; both are exact, so a step of
+any size gives the same state as many small ones (to round-off).
+
+Pulsation, eqs. (4)-(5).  The phase is phi = 2 pi * integral of f_phase dt
+(not 2 pi f t), with f_phase = f_cmd while the motor is commanded (f_cmd > 0),
+and f_phase = fbar = sqrt(Tbar/C_v) for a unit whose command is zero but whose
+thrust has not yet decayed (its residual thrust then arrives as pulses at its
+own, decreasing, pulsation frequency; with f_phase = f_cmd = 0 the phase would
+freeze and the waveform would deliver a constant 0..eta*Tbar instead of
+Tbar).  Both are integrated exactly: f t, or 2 tau* log(1 + y0 t/(2 tau*)).
+Integer parameter ``waveform``:
+
+* 0 = slug (default): T = Tbar w(phi) with the slug model's waveform for a
+  sinusoidal exit velocity during an expulsion occupying the fraction
+  r = 2/eta of the cycle,  w = eta sin^2(pi x/r) for x = (phi/2pi mod 1) < r,
+  else 0.  Mean 1, peak eta (eta = 4: half-sine expulsion of the sinusoidal
+  cam, ingestion the other half).  Non-negative, as the slug model's momentum
+  flux rho A U_j^2 >= 0 is: the slug model never pulls (requires eta >= 2).
+* 1 = paper: eq. (5) as printed, T = Tbar + eta Tss sin(phi).  Mean Tbar, but
+  with eta = 4 it swings to -3 Tss, i.e. it pulls on the vehicle for part of
+  each cycle, which no jet does; kept for comparison with the paper.
+
+Boolean ``pulsation`` false: T = Tbar (the dc model, eq. 3 only).
+
+Step-averaged thrust (the exact impulse of a communication step divided by
+the step).  Without pulsation and for the paper waveform the impulse is
+analytic.  For the slug waveform it is computed by composite Gauss-Legendre
+quadrature (10 nodes per panel) on panels whose ends lie on the waveform's
+kinks (expulsion start/end, each expulsion split into >= 2 panels) and on a
+grid of the lag's normalized time (every tau*/2), so every panel holds an
+entire, smooth (C-infinity) integrand; once the transient has decayed below
+e^-40 the integrand is periodic and whole cycles contribute Tss/f each
+exactly.  Relative error <= ~1e-13 (tests check it against scipy quad).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Dict, Tuple
+
+import numpy as np
+
+SLUG = 0
+PAPER = 1
+WAVEFORMS = {SLUG: "slug", PAPER: "paper eq. 5"}
+
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(10)
+_TWO_PI = 2.0 * math.pi
+
+
+# --------------------------------------------------------------------- basics
+def slug_cv(rho: float, D: float, L: float) -> float:
+    """Eq. (1) coefficient C_v = rho pi^3/16 L^2 D^2 [N/Hz^2]."""
+    return rho * math.pi ** 3 / 16.0 * L * L * D * D
+
+
+def command(voltage: float, K_MC: float, V_max: float) -> Tuple[float, int, bool]:
+    """(f_cmd >= 0 [Hz], direction -1/0/+1, saturated) for a motor-controller voltage."""
+    v = float(voltage)
+    if not math.isfinite(v):
+        raise ValueError(f"input 'voltage' is {voltage!r} (must be a finite number)")
+    a = abs(v)
+    sat = a > V_max
+    f = K_MC * (V_max if sat else a)
+    return f, (1 if v > 0 else (-1 if v < 0 else 0)), sat
+
+
+def slug_waveform(phase, eta: float):
+    """Slug-model pulsation shape w(phi): mean 1, peak eta, >= 0.  ``phase`` in rad."""
+    return _slug_w_cycles(np.asarray(phase, dtype=float) / _TWO_PI, eta)
+
+
+def _slug_w_cycles(x, eta: float):
+    """w as a function of the phase in cycles (x = phi/2pi)."""
+    x = np.mod(x, 1.0)
+    r = 2.0 / eta
+    return np.where(x < r, eta * np.sin(np.pi * np.minimum(x, r) / r) ** 2, 0.0)
+
+
+def waveform(phase, eta: float, kind: int = SLUG):
+    """The pulsation term per unit thrust for ``kind``: slug -> w(phi) (T = Tbar w);
+    paper -> eta sin(phi) (T = Tbar + Tss eta sin phi, eq. 5)."""
+    if kind == SLUG:
+        return slug_waveform(phase, eta)
+    if kind == PAPER:
+        return eta * np.sin(np.asarray(phase, dtype=float))
+    raise ValueError(f"'waveform' = {kind!r} must be 0 (slug) or 1 (paper eq. 5)")
+
+
+def instantaneous_thrust(mean, steady, phase, eta: float, kind: int = SLUG, pulsation: bool = True):
+    """Thrust of ONE thruster (>= 0 for slug): mean Tbar, steady Tss = C_v f^2, phase [rad]."""
+    mean = np.asarray(mean, dtype=float)
+    if not pulsation:
+        return mean + 0.0 * np.asarray(phase, dtype=float)
+    if kind == SLUG:
+        return mean * slug_waveform(phase, eta)
+    return mean + np.asarray(steady, dtype=float) * waveform(phase, eta, PAPER)
+
+
+# --------------------------------------------- one thruster, constant command
+def advance(T0: float, f: float, t, C_v: float, tau: float):
+    """Exact state of ONE thruster after a time t (scalar or array) at constant f.
+
+    Returns (Tbar(t), phase advance in cycles).  T0 >= 0 is the mean thrust at t = 0.
+    """
+    t = np.asarray(t, dtype=float)
+    Tss = C_v * f * f
+    if T0 <= Tss:  # rising or steady: linear lag at the command frequency
+        if f <= 0.0:
+            return np.zeros_like(t), np.zeros_like(t)
+        return Tss + (T0 - Tss) * np.exp(-f * t / tau), f * t
+    y0 = math.sqrt(T0 / C_v)
+    if f > 0.0:  # falling towards Tss on the thruster's own pulsation frequency
+        q0 = (y0 - f) / (y0 + f)
+        e = np.exp(-f * t / tau)
+        fac = (1.0 - q0) / (1.0 - q0 * e)
+        return Tss + (T0 - Tss) * e * fac * fac, f * t
+    a = y0 * t / (2.0 * tau)  # stopped: y = y0/(1 + a), phase clock = integral of y
+    return T0 / ((1.0 + a) * (1.0 + a)), 2.0 * tau * np.log1p(a)
+
+
+def mean_impulse(T0: float, f: float, h: float, C_v: float, tau: float) -> float:
+    """Exact integral of Tbar over [0, h] (analytic)."""
+    Tss = C_v * f * f
+    if T0 <= Tss:
+        if f <= 0.0:
+            return 0.0
+        return Tss * h + (T0 - Tss) * (tau / f) * (-math.expm1(-f * h / tau))
+    y0 = math.sqrt(T0 / C_v)
+    if f > 0.0:
+        q0 = (y0 - f) / (y0 + f)
+        e = math.exp(-f * h / tau)
+        return Tss * h + (T0 - Tss) * (tau / f) * (-math.expm1(-f * h / tau)) * (1.0 - q0) / (1.0 - q0 * e)
+    return T0 * h / (1.0 + y0 * h / (2.0 * tau))
+
+
+def _lag_time(u, T0: float, f: float, C_v: float, tau: float):
+    """Time at which the lag's normalized clock (integral of f_rate dt) reaches u."""
+    u = np.asarray(u, dtype=float)
+    Tss = C_v * f * f
+    if T0 <= Tss:
+        return u / f
+    y0 = math.sqrt(T0 / C_v)
+    if f <= 0.0:
+        return (2.0 * tau / y0) * np.expm1(u / (2.0 * tau))
+    # t(u) = (2 tau/f) [asinh(b v) - asinh(b)], v = e^(u/2tau), b = f/sqrt(y0^2 - f^2),
+    # written without cancellation for v -> 1
+    b = f / math.sqrt((y0 - f) * (y0 + f))
+    v = np.exp(u / (2.0 * tau))
+    z = b * np.expm1(u / tau) / (v * math.sqrt(1.0 + b * b) + np.sqrt(1.0 + b * b * v * v))
+    return (2.0 * tau / f) * np.arcsinh(z)
+
+
+def _clock_time(c, T0: float, f: float, tau: float, C_v: float):
+    """Time at which the phase clock has advanced by c cycles."""
+    c = np.asarray(c, dtype=float)
+    if f > 0.0:
+        return c / f
+    y0 = math.sqrt(T0 / C_v)
+    return (2.0 * tau / y0) * np.expm1(c / (2.0 * tau))
+
+
+def slug_impulse(T0: float, x0: float, f: float, h: float, C_v: float, tau: float, eta: float) -> float:
+    """Integral over [0, h] of Tbar(t) w(x0 + clock(t)) for ONE thruster, slug waveform.
+
+    x0: phase at t = 0 in cycles.  Composite Gauss-Legendre on kink-aligned panels
+    (see module docstring), whole periodic cycles exactly.
+    """
+    Tss = C_v * f * f
+    if h <= 0.0 or (T0 <= 0.0 and f <= 0.0):
+        return 0.0
+    _, c_h = advance(T0, f, h, C_v, tau)
+    c_h = float(c_h)
+    total = 0.0
+    # --- periodic tail: once |Tbar - Tss| < e^-40 of its start (falling from far above: more)
+    if f > 0.0:
+        if T0 == Tss:
+            u_cut = 0.0
+        elif T0 < Tss:
+            u_cut = 40.0 * tau
+        else:
+            u_cut = tau * (40.0 + math.log(max(1.0, math.sqrt(T0 / C_v) / f)))
+        t_cut = float(_lag_time(u_cut, T0, f, C_v, tau))
+        if t_cut < h:
+            xa = math.ceil(x0 + f * t_cut)  # first cycle start after the transient
+            n = math.floor(x0 + c_h - xa)
+            if n >= 1:
+                total += n * Tss / f
+                # quadrature on [0, t(xa)] and [t(xa + n), h]
+                ta = (xa - x0) / f
+                tb = (xa + n - x0) / f
+                total += _slug_quad(T0, x0, f, 0.0, min(ta, h), C_v, tau, eta)
+                total += _slug_quad(T0, x0, f, min(tb, h), h, C_v, tau, eta)
+                return total
+    return total + _slug_quad(T0, x0, f, 0.0, h, C_v, tau, eta)
+
+
+def _slug_quad(T0, x0, f, ta, tb, C_v, tau, eta) -> float:
+    """Gauss-Legendre over [ta, tb] on panels aligned to kinks and the lag grid."""
+    if tb <= ta:
+        return 0.0
+    r = 2.0 / eta
+    m = max(2, math.ceil(4.0 * r))  # panels per expulsion (each <= 1/4 cycle, >= 2)
+    _, ca = advance(T0, f, ta, C_v, tau)
+    _, cb = advance(T0, f, tb, C_v, tau)
+    xa, xb = x0 + float(ca), x0 + float(cb)
+    # phase breakpoints (cycles): expulsion k .. k + r split into m panels, rest of cycle is w = 0
+    k0, k1 = math.floor(xa), math.floor(xb)
+    ks = np.arange(k0, k1 + 1, dtype=float)
+    pts = (ks[:, None] + (r / m) * np.arange(m + 1)[None, :]).ravel()
+    if r < 1.0:
+        pts = np.concatenate([pts, ks + 1.0])
+    pts = pts[(pts > xa) & (pts < xb)]
+    tp = _clock_time(pts - x0, T0, f, tau, C_v)
+    # lag breakpoints: every tau/2 of the lag's normalized time while the transient matters
+    Tss = C_v * f * f
+    if T0 != Tss:
+        ua = _lag_u(T0, f, ta, C_v, tau)
+        ub = _lag_u(T0, f, tb, C_v, tau)
+        if f > 0.0:  # beyond this Tbar = Tss to round-off: no lag grid needed (and no overflow)
+            ub = min(ub, tau * (60.0 + math.log(max(1.0, math.sqrt(max(T0, 0.0) / C_v) / f))))
+        j = np.arange(math.floor(ua / (0.5 * tau)) + 1, math.floor(ub / (0.5 * tau)) + 1)
+        if j.size:
+            tl = _lag_time(j * (0.5 * tau), T0, f, C_v, tau)
+            tp = np.concatenate([tp, tl])
+    tp = tp[(tp > ta) & (tp < tb)]
+    if tp.size:
+        edges = np.unique(np.concatenate([[ta], tp, [tb]]))
+        a, b = edges[:-1], edges[1:]
+    else:
+        a, b = np.array([ta]), np.array([tb])
+    half = 0.5 * (b - a)
+    nodes = (0.5 * (a + b))[:, None] + half[:, None] * _GL_X[None, :]
+    Tb, c = advance(T0, f, nodes, C_v, tau)
+    w = _slug_w_cycles(x0 + c, eta)
+    return float(np.sum(half * ((Tb * w) @ _GL_W)))
+
+
+def _lag_u(T0, f, t, C_v, tau) -> float:
+    """The lag's normalized clock after time t (integral of f_rate dt)."""
+    Tss = C_v * f * f
+    if T0 <= Tss:
+        return f * t
+    y0 = math.sqrt(T0 / C_v)
+    if f <= 0.0:
+        return 2.0 * tau * math.log1p(y0 * t / (2.0 * tau))
+    q0 = (y0 - f) / (y0 + f)
+    q = q0 * math.exp(-f * t / tau)
+    return f * t + 2.0 * tau * (math.log1p(-q) - math.log1p(-q0))
+
+
+def impulse(T0, x0, f, h, C_v, tau, eta, kind=SLUG, pulsation=True) -> float:
+    """Exact integral of ONE thruster's instantaneous thrust over a step [0, h]."""
+    if not pulsation:
+        return mean_impulse(T0, f, h, C_v, tau)
+    if kind == SLUG:
+        return slug_impulse(T0, x0, f, h, C_v, tau, eta)
+    out = mean_impulse(T0, f, h, C_v, tau)
+    if f > 0.0:  # the phase runs at f: integral of eta Tss sin(2 pi (x0 + f t))
+        Tss = C_v * f * f
+        out += eta * Tss / (_TWO_PI * f) * (math.cos(_TWO_PI * x0) - math.cos(_TWO_PI * (x0 + f * h)))
+    return out
+
+
+# ------------------------------------------------------------ the unit's model
+@dataclass
+class ThrusterParams:
+    rho: float = 1000.0  # kg/m3
+    nozzle_diameter: float = 0.015  # m, D
+    stroke_ratio: float = 5.0  # 1, L/D (paper: about 5, below pinch-off)
+    tau_star: float = 0.38  # 1, normalized lag time constant (Fig. 8-9)
+    eta: float = 4.0  # 1, peak/mean (slug) or amplitude/mean (eq. 5)
+    K_MC: float = 4.0  # Hz/V, motor-controller gain
+    V_max: float = 6.0  # V, saturation of |voltage|
+    pulsation: bool = True
+    waveform: int = SLUG
+    start_steady: bool = False  # start at the steady state of the initial voltage
+
+    @classmethod
+    def from_dict(cls, d: Dict) -> "ThrusterParams":
+        kw = {}
+        for fld in fields(cls):
+            if fld.name in d:
+                val = d[fld.name]
+                if fld.type in ("bool", bool):
+                    val = bool(val)
+                elif fld.type in ("int", int):
+                    val = int(val)
+                else:
+                    val = float(val)
+                kw[fld.name] = val
+        return cls(**kw)
+
+
+class ThrusterModel:
+    """A bidirectional VRT pair: unit 0 pushes along +x (V > 0), unit 1 along -x (V < 0).
+
+    State: mean thrust Tbar_k >= 0 [N] and phase x_k in [0, 1) cycles of each unit,
+    the impulse delivered since the start [N s] and the last step's average thrust.
+    """
+
+    def __init__(self, params: ThrusterParams = None):
+        self.p = params or ThrusterParams()
+        self.Tbar = [0.0, 0.0]
+        self.phase = [0.0, 0.0]
+        self.impulse = 0.0
+        self.step_average = 0.0
+
+    @classmethod
+    def from_dict(cls, d: Dict) -> "ThrusterModel":
+        return cls(ThrusterParams.from_dict(d))
+
+    # ---------------------------------------------------------- parameters
+    @property
+    def stroke_length(self) -> float:
+        return self.p.stroke_ratio * self.p.nozzle_diameter
+
+    @property
+    def C_v(self) -> float:
+        return slug_cv(self.p.rho, self.p.nozzle_diameter, self.stroke_length)
+
+    @property
+    def max_thrust(self) -> float:
+        return self.C_v * (self.p.K_MC * self.p.V_max) ** 2
+
+    def validate(self):
+        p = self.p
+        for name in ("rho", "nozzle_diameter", "stroke_ratio", "tau_star", "K_MC", "V_max"):
+            val = getattr(p, name)
+            if not (math.isfinite(val) and val > 0.0):
+                raise ValueError(f"'{name}' = {val!r} must be > 0")
+        if p.waveform not in WAVEFORMS:
+            raise ValueError(f"'waveform' = {p.waveform!r} must be 0 (slug) or 1 (paper eq. 5)")
+        if not math.isfinite(p.eta):
+            raise ValueError(f"'eta' = {p.eta!r} must be finite")
+        if p.waveform == SLUG and p.eta < 2.0:
+            raise ValueError(f"'eta' = {p.eta!r} must be >= 2 for the slug waveform "
+                             "(the expulsion 2/eta cannot exceed the cycle)")
+        if p.waveform == PAPER and p.eta < 0.0:
+            raise ValueError(f"'eta' = {p.eta!r} must be >= 0")
+
+    # --------------------------------------------------------------- helpers
+    def unit_frequencies(self, voltage: float) -> Tuple[float, float, int, bool]:
+        f, d, sat = command(voltage, self.p.K_MC, self.p.V_max)
+        return (f if d > 0 else 0.0), (f if d < 0 else 0.0), d, sat
+
+    # -------------------------------------------------------------- protocol
+    def initialize(self, t0: float, inputs: Dict[str, float]):
+        self.Tbar = [0.0, 0.0]
+        self.phase = [0.0, 0.0]
+        self.impulse = 0.0
+        self.step_average = 0.0
+        if self.p.start_steady:
+            fp, fm, _, _ = self.unit_frequencies(inputs.get("voltage", 0.0))
+            self.Tbar = [self.C_v * fp * fp, self.C_v * fm * fm]
+            self.step_average = self.Tbar[0] - self.Tbar[1]
+
+    def step(self, t: float, h: float, inputs: Dict[str, float]):
+        if not (math.isfinite(h) and h > 0.0):
+            raise ValueError(f"step size {h!r} must be > 0")
+        fs = self.unit_frequencies(inputs["voltage"])[:2]
+        p, C_v = self.p, self.C_v
+        net = 0.0
+        for k in (0, 1):
+            T0, x0, f = self.Tbar[k], self.phase[k], fs[k]
+            I = impulse(T0, x0, f, h, C_v, p.tau_star, p.eta, p.waveform, p.pulsation)
+            Tb, c = advance(T0, f, h, C_v, p.tau_star)
+            self.Tbar[k] = max(0.0, float(Tb))
+            self.phase[k] = float((x0 + float(c)) % 1.0)
+            net += I if k == 0 else -I
+        self.impulse += net
+        self.step_average = net / h
+
+    def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
+        fp, fm, d, sat = self.unit_frequencies(inputs["voltage"])
+        p, C_v = self.p, self.C_v
+        thrust = 0.0
+        for k, f in ((0, fp), (1, fm)):
+            Tk = float(instantaneous_thrust(self.Tbar[k], C_v * f * f, _TWO_PI * self.phase[k],
+                                            p.eta, p.waveform, p.pulsation))
+            thrust += Tk if k == 0 else -Tk
+        f = max(fp, fm)
+        return {
+            "thrust": thrust,
+            "mean_thrust": self.Tbar[0] - self.Tbar[1],
+            "steady_thrust": d * C_v * f * f,
+            "frequency": f,
+            "thrust_step_average": self.step_average,
+            "impulse": self.impulse,
+            "saturated": 1.0 if sat else 0.0,
+            "direction": float(d),
+        }
+
+    def derived(self) -> Dict[str, float]:
+        return {"C_v": self.C_v, "stroke_length": self.stroke_length, "max_thrust": self.max_thrust}
+
+    def get_state(self) -> Dict:
+        return {"Tbar": list(self.Tbar), "phase": list(self.phase),
+                "impulse": self.impulse, "step_average": self.step_average}
+
+    def set_state(self, state: Dict):
+        self.Tbar = [float(v) for v in state["Tbar"]]
+        self.phase = [float(v) for v in state["phase"]]
+        self.impulse = float(state["impulse"])
+        self.step_average = float(state["step_average"])
+
+
+# ------------------------------------------------------- vectorized evaluator
+def thrust_series(params: ThrusterParams, t, voltage, state: Dict = None, step_average: bool = False):
+    """Thrust of the pair at sample times t for a voltage held from t[i] to t[i+1].
+
+    ``t``: increasing sample times [s]; ``voltage``: the voltage from t[i] on (zero-order
+    hold, as a DAC or a digital controller).  Exact (closed form); vectorized over every
+    run of equal voltage, so a 10 kHz record with few voltage changes is fast.
+    ``state``: a :meth:`ThrusterModel.get_state` dict at t[0] (default: at rest).
+    Returns a dict of arrays at t[i] (value just after t[i], i.e. with voltage[i]):
+    thrust, mean_thrust, steady_thrust, frequency, and the model state at t[-1] ("state";
+    its impulse/step_average entries are carried over unchanged unless ``step_average``).
+    With ``step_average`` also "step_average": the exact mean thrust over [t[i], t[i+1]]
+    (length len(t) - 1; a per-interval loop, slower).
+    """
+    p = params if isinstance(params, ThrusterParams) else ThrusterParams.from_dict(dict(params))
+    model = ThrusterModel(p)
+    model.validate()
+    if state is not None:
+        model.set_state(state)
+    t = np.asarray(t, dtype=float)
+    V = np.asarray(voltage, dtype=float)
+    if t.ndim != 1 or V.shape != t.shape:
+        raise ValueError("'t' and 'voltage' must be 1-D arrays of the same length")
+    if t.size and not np.all(np.isfinite(V)):
+        i = int(np.flatnonzero(~np.isfinite(V))[0])
+        raise ValueError(f"input 'voltage' is {V[i]!r} at t={t[i]!r} (must be a finite number)")
+    if np.any(np.diff(t) <= 0.0):
+        raise ValueError("'t' must be strictly increasing")
+    C_v, tau = model.C_v, p.tau_star
+    n = t.size
+    out = {k: np.zeros(n) for k in ("thrust", "mean_thrust", "steady_thrust", "frequency")}
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(V) != 0.0) + 1, [n]]).astype(int) if n else [0]
+    for i0, i1 in zip(starts[:-1], starts[1:]):
+        fp, fm, d, _ = model.unit_frequencies(V[i0])
+        dt = t[i0:i1] - t[i0]
+        thrust = np.zeros(dt.size)
+        mean = np.zeros(dt.size)
+        for k, f in ((0, fp), (1, fm)):
+            Tb, c = advance(model.Tbar[k], f, dt, C_v, tau)
+            Tk = instantaneous_thrust(Tb, C_v * f * f, _TWO_PI * (model.phase[k] + c), p.eta, p.waveform,
+                                      p.pulsation)
+            sgn = 1.0 if k == 0 else -1.0
+            thrust += sgn * Tk
+            mean += sgn * Tb
+        f = max(fp, fm)
+        out["thrust"][i0:i1] = thrust
+        out["mean_thrust"][i0:i1] = mean
+        out["steady_thrust"][i0:i1] = d * C_v * f * f
+        out["frequency"][i0:i1] = f
+        # advance the state to the next segment's start
+        h_seg = (t[i1] if i1 < n else t[i1 - 1]) - t[i0]
+        for k, fk in ((0, fp), (1, fm)):
+            Tb, c = advance(model.Tbar[k], fk, h_seg, C_v, tau)
+            model.Tbar[k] = max(0.0, float(Tb))
+            model.phase[k] = float((model.phase[k] + float(c)) % 1.0)
+    out["state"] = model.get_state()
+    if step_average:
+        m2 = ThrusterModel(p)
+        if state is not None:
+            m2.set_state(state)
+        avg = np.zeros(max(n - 1, 0))
+        for i in range(n - 1):
+            m2.step(t[i], t[i + 1] - t[i], {"voltage": V[i]})
+            avg[i] = m2.step_average
+        out["step_average"] = avg
+        out["state"] = m2.get_state()
+    return out
+
+
+__all__ = ["SLUG", "PAPER", "slug_cv", "command", "slug_waveform", "waveform", "instantaneous_thrust",
+           "advance", "mean_impulse", "slug_impulse", "impulse", "ThrusterParams", "ThrusterModel",
+           "thrust_series"]
