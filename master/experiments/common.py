@@ -1,0 +1,345 @@
+"""Helpers shared by the experiments of issue 4: regimes, defaults, figure style, tables, provenance.
+
+Every experiment is a function that returns a dict of numbers *beside the
+settings that produced them* and writes its PNG figures and CSV tables into an
+output folder.  This module holds what they share:
+
+* :data:`REGIMES`: the paper's three maneuver regimes (Sec. VI-A, Figs. 12 and
+  14): scale factor A* = A/d and the trim pulsation frequency f0 the paper's
+  linear models assume;
+* :class:`PhysicalDesign`: the physical vehicle-thruster design the
+  experiments start from (the project's default design of issue 3; a
+  ``vrtcosim.design.Design`` is accepted wherever a design is, see
+  :func:`as_physical_design`);
+* figure style (matplotlib with the Agg backend, one colour per regime);
+* CSV table writing and provenance (package versions, git revision).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import platform
+import subprocess
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Sequence
+
+import numpy as np
+
+# --------------------------------------------------------------------------- regimes
+
+
+@dataclass(frozen=True)
+class Regime:
+    """A maneuver regime: scale factor A* = A/d (Sec. V-A) and the linear model's trim frequency f0 [Hz]."""
+
+    name: str
+    A_star: float
+    f0: float
+    label: str
+
+    def amplitude(self, d0: float) -> float:
+        """Physical maneuver amplitude A = A* d0 [m] (the paper's rig 'adjusted the amplitude')."""
+        return self.A_star * d0
+
+
+REGIMES: Dict[str, Regime] = {
+    "cruising": Regime("cruising", 3.0, 20.0, "Cruising ($A^*=3$)"),
+    "transition": Regime("transition", 1.0, 9.0, "Transition ($A^*=1$)"),
+    "docking": Regime("docking", 0.5, 5.0, "Docking ($A^*=0.5$)"),
+}
+REGIME_ORDER = ("cruising", "transition", "docking")
+REGIME_COLORS = {"cruising": "tab:red", "transition": "tab:green", "docking": "tab:blue"}
+
+#: Paper values used as defaults by the experiments (Sec. IV, VI-B, VII)
+PAPER = {
+    "tau_star": 0.38,  # normalized thrust time constant (Fig. 8/9 mean)
+    "eta": 4.0,  # pulsation amplitude / mean thrust (Sec. IV)
+    "stroke_ratio": 5.0,  # L/D (Sec. III)
+    "pd_gain": 4.0,  # K of eq. 16 (Sec. VI-B)
+    "pd_derivative_time": 0.75,  # T_D of eq. 16 [s]
+    "filter_cutoff": 8.0,  # observer low-pass cutoff [rad/s] (Sec. VII)
+    "load_cell_rate": 10_000.0,  # load cell sampling rate [Hz] (Sec. III)
+}
+
+
+def get_regime(name: str) -> Regime:
+    try:
+        return REGIMES[name]
+    except KeyError:
+        raise ValueError(f"unknown regime {name!r}: choose one of {', '.join(REGIME_ORDER)}") from None
+
+
+# --------------------------------------------------------------------------- physical design
+
+
+def slug_cv(rho: float, nozzle_diameter: float, stroke_ratio: float) -> float:
+    """C_v = rho pi^3/16 L^2 D^2 (eq. 1) [N/Hz2], L = stroke_ratio * D.
+
+    The thruster unit's own model computes it when it is importable, so the
+    experiments and the FMU can never disagree on eq. 1.
+    """
+    try:
+        from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams  # type: ignore
+
+        return float(ThrusterModel(ThrusterParams(rho=rho, nozzle_diameter=nozzle_diameter,
+                                                  stroke_ratio=stroke_ratio)).C_v)
+    except (ImportError, AttributeError, TypeError):  # pragma: no cover - unit not importable
+        L = stroke_ratio * nozzle_diameter
+        return rho * math.pi ** 3 / 16.0 * L * L * nozzle_diameter * nozzle_diameter
+
+
+def nozzle_diameter_for(C_v: float, rho: float, stroke_ratio: float) -> float:
+    """Inverse of :func:`slug_cv`: the nozzle diameter D giving C_v at this rho and L/D [m]."""
+    if not (math.isfinite(C_v) and C_v > 0):
+        raise ValueError(f"'C_v' = {C_v!r} must be > 0 N/Hz2")
+    return (16.0 * C_v / (rho * math.pi ** 3 * stroke_ratio ** 2)) ** 0.25
+
+
+@dataclass(frozen=True)
+class PhysicalDesign:
+    """A physical vehicle + thruster design (the project's default design, issue 3).
+
+    Vehicle: a cylinder in cross flow, diameter ``diameter`` (d0), aspect ratio
+    sigma, drag coefficient C_D, mass M (default rho pi d0^3, Sec. V-B).
+    Thruster: slug-model constant C_v (eq. 1, from the nozzle), motor-controller
+    gain K_MC [Hz/V] and saturation V_max [V].
+    """
+
+    rho: float = 1000.0  # kg/m3
+    diameter: float = 0.15  # m, d0
+    aspect_ratio: float = 4.0  # sigma
+    drag_coefficient: float = 1.2  # C_D
+    nozzle_diameter: float = 0.015  # m
+    stroke_ratio: float = 5.0  # L/D
+    K_MC: float = 4.0  # Hz/V
+    V_max: float = 6.0  # V
+    tau_star: float = 0.38
+    eta: float = 4.0
+    mass: Optional[float] = None  # kg; None -> rho pi d0^3
+
+    def validate(self) -> "PhysicalDesign":
+        for name in ("rho", "diameter", "aspect_ratio", "nozzle_diameter", "stroke_ratio", "K_MC", "V_max",
+                     "tau_star"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"design '{name}' = {v!r} must be a finite number > 0")
+        for name in ("drag_coefficient", "eta"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"design '{name}' = {v!r} must be a finite number >= 0")
+        if self.mass is not None and not (math.isfinite(self.mass) and self.mass > 0):
+            raise ValueError(f"design 'mass' = {self.mass!r} must be a finite number > 0")
+        return self
+
+    @property
+    def M(self) -> float:
+        """Vehicle mass [kg] (rho pi d0^3 unless given)."""
+        return self.mass if self.mass is not None else self.rho * math.pi * self.diameter ** 3
+
+    @property
+    def C_d(self) -> float:
+        """Quadratic drag constant 1/2 rho sigma d^2 C_D [kg/m]."""
+        return 0.5 * self.rho * self.aspect_ratio * self.diameter ** 2 * self.drag_coefficient
+
+    @property
+    def C_v(self) -> float:
+        return slug_cv(self.rho, self.nozzle_diameter, self.stroke_ratio)
+
+    @property
+    def f_max(self) -> float:
+        return self.K_MC * self.V_max
+
+    @property
+    def T_max(self) -> float:
+        """Largest mean thrust C_v (K_MC V_max)^2 [N]."""
+        return self.C_v * self.f_max ** 2
+
+    def to_dict(self) -> Dict[str, Any]:
+        d = asdict(self)
+        d.update(M=self.M, C_d=self.C_d, C_v=self.C_v, f_max=self.f_max, T_max=self.T_max)
+        return d
+
+
+_DESIGN_ALIASES = {
+    # PhysicalDesign field -> names a vrtcosim.design.Design may use for it
+    "rho": ("rho", "water_density"),
+    "diameter": ("diameter", "vehicle_diameter", "d0"),
+    "aspect_ratio": ("aspect_ratio", "sigma"),
+    "drag_coefficient": ("drag_coefficient", "C_D"),
+    "nozzle_diameter": ("nozzle_diameter",),
+    "stroke_ratio": ("stroke_ratio",),
+    "K_MC": ("K_MC",),
+    "V_max": ("V_max",),
+    "tau_star": ("tau_star",),
+    "eta": ("eta",),
+    "mass": ("mass", "vehicle_mass", "M"),
+}
+
+
+def as_physical_design(design: Any = None) -> PhysicalDesign:
+    """A :class:`PhysicalDesign` from None (the default), itself, a mapping, or any object with the attributes."""
+    if design is None:
+        return PhysicalDesign().validate()
+    if isinstance(design, PhysicalDesign):
+        return design.validate()
+    get = (lambda k: design.get(k)) if isinstance(design, Mapping) else (lambda k: getattr(design, k, None))
+    kw = {}
+    for fname, aliases in _DESIGN_ALIASES.items():
+        for a in aliases:
+            v = get(a)
+            if v is not None and not callable(v):
+                kw[fname] = float(v)
+                break
+    return PhysicalDesign(**kw).validate()
+
+
+# --------------------------------------------------------------------------- output folder, tables
+
+
+def out_dir(path) -> Path:
+    """Create (if needed) and return the output folder; a clear error if it is a file."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"output folder '{p}' exists and is not a folder")
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def write_table(path, columns: Mapping[str, Sequence], fmt: str = "%.10g") -> Path:
+    """Write equal-length columns as a CSV with a header row; returns the path."""
+    names = list(columns)
+    cols = [list(columns[n]) for n in names]
+    n = {len(c) for c in cols}
+    if len(n) > 1:
+        raise ValueError(f"table {path}: columns of unequal length {sorted(n)}")
+    path = Path(path)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(names)
+        for row in zip(*cols):
+            w.writerow([fmt % v if isinstance(v, (float, np.floating)) else v for v in row])
+    return path
+
+
+def write_rows(path, rows: Sequence[Mapping[str, Any]], fmt: str = "%.10g") -> Path:
+    """Write a list of dicts (same keys) as a CSV table."""
+    if not rows:
+        raise ValueError(f"table {path}: no rows")
+    names = list(rows[0])
+    return write_table(path, {k: [r[k] for r in rows] for k in names}, fmt)
+
+
+def jsonable(obj):
+    """Convert numpy scalars/arrays and Paths so json.dump accepts the summary."""
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.floating,)):
+        obj = float(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(path, data) -> Path:
+    path = Path(path)
+    with open(path, "w") as f:
+        json.dump(jsonable(data), f, indent=2, sort_keys=False)
+        f.write("\n")
+    return path
+
+
+# --------------------------------------------------------------------------- provenance
+
+
+def _git_revision() -> Optional[str]:
+    try:
+        here = Path(__file__).resolve().parent
+        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
+                           timeout=5)
+        if r.returncode == 0:
+            rev = r.stdout.strip()
+            d = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=5)
+            return rev + ("+dirty" if d.returncode == 0 and d.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return None
+
+
+def versions() -> Dict[str, Optional[str]]:
+    """Versions of the packages an experiment's numbers depend on, and the git revision."""
+    out: Dict[str, Optional[str]] = {"python": platform.python_version()}
+    try:
+        from vrtcosim import __version__ as v
+
+        out["vrtcosim"] = v
+    except ImportError:  # pragma: no cover
+        out["vrtcosim"] = None
+    for mod in ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib"):
+        try:
+            m = __import__(mod)
+            out[mod] = getattr(m, "__version__", None)
+        except ImportError:
+            out[mod] = None
+    out["git"] = _git_revision()
+    return out
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (no display needed), with the experiments' style."""
+    import matplotlib
+
+    if matplotlib.get_backend().lower() != "agg":
+        matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({
+        "figure.dpi": 110,
+        "savefig.dpi": 130,
+        "axes.grid": True,
+        "grid.alpha": 0.35,
+        "axes.spines.top": False,
+        "axes.spines.right": False,
+        "legend.frameon": False,
+        "font.size": 9,
+    })
+    return plt
+
+
+def save_figure(fig, path) -> Path:
+    path = Path(path)
+    fig.tight_layout()
+    fig.savefig(path)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path
+
+
+def log_grid(lo: float, hi: float, n: int) -> np.ndarray:
+    """n points log-spaced on [lo, hi] (a clear error on a bad range)."""
+    if not (lo > 0 and hi > lo and n >= 2):
+        raise ValueError(f"frequency grid [{lo}, {hi}] with {n} points: need 0 < lo < hi and n >= 2")
+    return np.logspace(math.log10(lo), math.log10(hi), int(n))
+
+
+__all__ = [
+    "Regime", "REGIMES", "REGIME_ORDER", "REGIME_COLORS", "PAPER", "get_regime", "slug_cv", "nozzle_diameter_for", "PhysicalDesign",
+    "as_physical_design", "out_dir", "write_table", "write_rows", "write_json", "jsonable", "versions", "pyplot",
+    "save_figure", "log_grid",
+]

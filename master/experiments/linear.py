@@ -1,0 +1,337 @@
+"""Linear models of the thruster-vehicle system (Krieg & Mohseni 2010, eqs. 7, 8, 10, 16) with python-control.
+
+Thruster, eq. 8 (input: pulsation frequency f [Hz], output: thrust [N])::
+
+    G_VRT(s) = C_v ( f0^2 / (tau* s + f0)  +  eta 2 pi f0^2 s / (s^2 + 4 pi^2 f0^2) )
+
+Secant, not tangent.  Eq. 8 is the Laplace transform of the response to a
+*step* of f from 0 to f0 (eq. 7) divided by the step's transform f0/s: a
+large-signal (secant) description.  Its static gain is G_VRT(0) = C_v f0 =
+T_ss(f0)/f0, the slope of the chord of T_ss = C_v f^2 from 0 to f0, whereas
+the small-signal (tangent) gain about f0 is dT_ss/df = 2 C_v f0.  The secant
+is the right choice for a command that swings through zero (a bidirectional
+thruster following a sinusoidal maneuver: the first-harmonic gain of
+C_v f|f| for an amplitude a is (8/3pi) C_v a = 0.85 C_v a, near the secant at
+f0 = a and far from the tangent 2 C_v a); the tangent describes small
+deviations about a biased trim (e.g. holding against a mean current).  Both
+are offered (``gain='secant'|'tangent'``); the tangent's lag is the same
+pole f0/tau* (linearising dT/dt = (C_v f^2 - T) f/tau* about T = C_v f0^2).
+The same holds for the drag of eq. 10: the paper's C = C_d x'_trim is the
+secant of C_d v|v|; the tangent is 2 C_d |x'_trim| (:func:`linear_drag`).
+
+Vehicle, eq. 10: G_sub(s) = 1/(m s^2 + C s) (thrust -> position).
+
+Open loop: how the command is formed from x_d (our choice; the paper does
+not say).  The thruster is commanded in proportion to the desired
+*velocity*, V(t) = k_ff x'_d(t), with k_ff = C / (K_MC G_VRT(0)) [V s/m]: the
+linear model's steady-state inverse of the drag (thrust C x'_d holds the
+vehicle at x'_d).  Then
+
+    X/X_d = k_ff s K_MC G_VRT(s) G_sub(s) = [G_VRT(s)/G_VRT(0)] C/(m s + C),
+
+0 dB at low frequency (the maneuver amplitude is reached) with a -3 dB
+cutoff near C/m.  With the paper's terminal-velocity trim (eq. 15: C =
+sqrt(C_d C_v) f0) k_ff = sqrt(C_d/C_v)/K_MC does not depend on f0, and the
+nonlinear thruster then produces C_v (K_MC k_ff x'_d)^2 = C_d x'_d^2: this
+command is also the exact steady-state inverse of the *nonlinear* drag, so
+the linear model and the co-simulation share their input.  An alternative
+(``law='thrust'``) realises the linear thrust demand C x'_d through the
+inverse square law (:func:`open_loop_voltage`).
+
+Closed loop (Fig. 13): D(s) = K (T_D s + 1) (eq. 16) acting on the error,
+L = D K_MC G_VRT G_sub, X/X_d = L/(1 + L).  In the scaled space (unit
+amplitude) the error is in units of the maneuver amplitude, so on the
+physical vehicle the same K means K/A volts per metre: see
+:meth:`RegimeModel.physical_pd_gain`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Dict, Optional, Sequence
+
+import numpy as np
+
+from .common import PAPER, as_physical_design
+from .scaling import ScaledSystem, scaled_system, terminal_velocity
+
+TWO_PI = 2.0 * math.pi
+
+
+def _tf():
+    try:
+        import control  # noqa: F401
+    except ImportError as e:  # pragma: no cover - a declared dependency
+        raise ImportError("python-control is needed for the linear models: pip install control") from e
+    import control
+
+    return control
+
+
+# --------------------------------------------------------------------------- building blocks
+
+
+def g_vrt(C_v: float, f0: float, tau_star: float = PAPER["tau_star"], eta: float = PAPER["eta"],
+          pulsation: bool = True, gain: str = "secant"):
+    """Eq. 8, thruster plant from pulsation frequency [Hz] to thrust [N] (``gain='tangent'``: 2x, see module doc)."""
+    ct = _tf()
+    for name, v in (("C_v", C_v), ("f0", f0), ("tau_star", tau_star)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"'{name}' = {v!r} must be > 0")
+    if gain not in ("secant", "tangent"):
+        raise ValueError(f"'gain' = {gain!r} must be 'secant' or 'tangent'")
+    k = 1.0 if gain == "secant" else 2.0
+    lag = ct.tf([k * C_v * f0 ** 2], [tau_star, f0])
+    if not pulsation or eta == 0.0:
+        return lag
+    w = TWO_PI * f0
+    puls = ct.tf([k * C_v * eta * TWO_PI * f0 ** 2, 0.0], [1.0, 0.0, w * w])
+    return lag + puls
+
+
+def g_sub(m: float, C: float):
+    """Eq. 10, vehicle plant from thrust [N] to position [m]: 1/(m s^2 + C s)."""
+    ct = _tf()
+    if not (math.isfinite(m) and m > 0):
+        raise ValueError(f"vehicle mass 'm' = {m!r} must be > 0")
+    if not (math.isfinite(C) and C >= 0):
+        raise ValueError(f"linear drag 'C' = {C!r} must be >= 0")
+    return ct.tf([1.0], [m, C, 0.0])
+
+
+def pd_controller(K: float = PAPER["pd_gain"], T_D: float = PAPER["pd_derivative_time"]):
+    """Eq. 16, D(s) = K (T_D s + 1)."""
+    ct = _tf()
+    return ct.tf([K * T_D, K], [1.0])
+
+
+def linear_drag(C_d: float, v_trim: float, kind: str = "secant") -> float:
+    """Linear drag constant of C_d v|v| at a trim velocity: secant C_d |v| (eq. 10) or tangent 2 C_d |v| [kg/s]."""
+    if kind == "secant":
+        return C_d * abs(v_trim)
+    if kind == "tangent":
+        return 2.0 * C_d * abs(v_trim)
+    raise ValueError(f"'kind' = {kind!r} must be 'secant' or 'tangent'")
+
+
+def describing_gain_square_law(amplitude: float) -> float:
+    """First-harmonic gain of y = x|x| for x = a sin(wt): (8/(3 pi)) a."""
+    return 8.0 / (3.0 * math.pi) * abs(amplitude)
+
+
+# --------------------------------------------------------------------------- frequency-response helpers
+
+
+def freqresp(sys, omega) -> np.ndarray:
+    """Complex frequency response sys(i w) at the angular frequencies ``omega`` [rad/s]."""
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    num = np.asarray(sys.num[0][0], dtype=float)
+    den = np.asarray(sys.den[0][0], dtype=float)
+    s = 1j * w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.polyval(num, s) / np.polyval(den, s)
+
+
+def gain_db(sys, omega):
+    """20 log10 |sys(i w)| [dB] (scalar in, scalar out)."""
+    h = freqresp(sys, omega)
+    with np.errstate(divide="ignore"):
+        g = 20.0 * np.log10(np.abs(h))
+    return float(g[0]) if np.ndim(omega) == 0 else g
+
+
+def phase_deg(sys, omega):
+    h = freqresp(sys, omega)
+    p = np.degrees(np.unwrap(np.angle(h)))
+    return float(p[0]) if np.ndim(omega) == 0 else p
+
+
+def cutoff(sys, level_db: float = -3.0, omega_lo: float = 1e-4, omega_hi: float = 1e3, n: int = 4000) -> float:
+    """Lowest w in [omega_lo, omega_hi] where the gain crosses ``level_db`` downwards [rad/s]; nan if none."""
+    from scipy.optimize import brentq
+
+    w = np.logspace(math.log10(omega_lo), math.log10(omega_hi), n)
+    g = gain_db(sys, w) - level_db
+    idx = np.flatnonzero((g[:-1] >= 0) & (g[1:] < 0))
+    if idx.size == 0:
+        return float("nan")
+    i = int(idx[0])
+    f = lambda lw: gain_db(sys, 10.0 ** lw) - level_db  # noqa: E731
+    return float(10.0 ** brentq(f, math.log10(w[i]), math.log10(w[i + 1]), xtol=1e-12))
+
+
+def cutoff_from_samples(omega: Sequence[float], gain: Sequence[float], level_db: float = -3.0) -> float:
+    """First downward crossing of ``level_db`` by sampled gains [dB], interpolated linearly in log w; nan if none."""
+    w = np.asarray(omega, dtype=float)
+    g = np.asarray(gain, dtype=float) - level_db
+    order = np.argsort(w)
+    w, g = w[order], g[order]
+    idx = np.flatnonzero((g[:-1] >= 0) & (g[1:] < 0))
+    if idx.size == 0:
+        return float("nan")
+    i = int(idx[0])
+    lw0, lw1 = math.log10(w[i]), math.log10(w[i + 1])
+    lw = lw0 + (lw1 - lw0) * g[i] / (g[i] - g[i + 1])
+    return float(10.0 ** lw)
+
+
+# --------------------------------------------------------------------------- regime models
+
+
+@dataclass(frozen=True)
+class RegimeModel:
+    """The linear open- and closed-loop models of one regime.
+
+    ``space='scaled'`` (the paper's, unit amplitude: m = M_s, C = C_s (eq. 15),
+    thruster C_v,s = lam^4 C_v) or ``'physical'`` (m = M, C = C_d v_trim, C_v);
+    the normalized responses X/X_d are identical (see :mod:`.scaling`).
+    """
+
+    system: ScaledSystem
+    space: str = "scaled"
+    tau_star: float = PAPER["tau_star"]
+    eta: float = PAPER["eta"]
+    pulsation: bool = True
+    gain: str = "secant"
+    K: float = PAPER["pd_gain"]
+    T_D: float = PAPER["pd_derivative_time"]
+
+    def __post_init__(self):
+        if self.space not in ("scaled", "physical"):
+            raise ValueError(f"'space' = {self.space!r} must be 'scaled' or 'physical'")
+
+    # ---------------------------------------------------------------- parameters in the chosen space
+    @property
+    def m(self) -> float:
+        return self.system.M_s if self.space == "scaled" else self.system.physical.M
+
+    @property
+    def C(self) -> float:
+        return self.system.C_s if self.space == "scaled" else self.system.C
+
+    @property
+    def C_v(self) -> float:
+        return self.system.C_v_s if self.space == "scaled" else self.system.physical.C_v
+
+    @property
+    def K_MC(self) -> float:
+        return self.system.physical.K_MC
+
+    @property
+    def f0(self) -> float:
+        return self.system.f0
+
+    @property
+    def amplitude(self) -> float:
+        """The maneuver amplitude in this space [m]."""
+        return self.system.unit_amplitude if self.space == "scaled" else self.system.amplitude
+
+    # ---------------------------------------------------------------- transfer functions
+    def G_VRT(self):
+        return g_vrt(self.C_v, self.f0, self.tau_star, self.eta, self.pulsation, self.gain)
+
+    def G_sub(self):
+        return g_sub(self.m, self.C)
+
+    def plant(self):
+        """Voltage -> position: K_MC G_VRT G_sub."""
+        return self.K_MC * self.G_VRT() * self.G_sub()
+
+    @property
+    def feedforward_gain(self) -> float:
+        """k_ff = C / (K_MC G_VRT(0)) [V s/m] in this space (open-loop command V = k_ff x'_d)."""
+        G0 = float(np.real(freqresp(self.G_VRT(), 0.0)[0]))
+        return self.C / (self.K_MC * G0)
+
+    def open_loop(self):
+        """X/X_d with V = k_ff x'_d: k_ff K_MC G_VRT(s) / (m s + C) (the s of x'_d cancels G_sub's integrator)."""
+        ct = _tf()
+        return self.feedforward_gain * self.K_MC * self.G_VRT() * ct.tf([1.0], [self.m, self.C])
+
+    def D(self):
+        """PD law acting on the error in this space's metres (scaled: units of the amplitude)."""
+        K = self.K if self.space == "scaled" else self.physical_pd_gain
+        return pd_controller(K, self.T_D)
+
+    @property
+    def physical_pd_gain(self) -> float:
+        """K / A [V/m]: the scaled space's K (volts per unit normalized error) on the physical vehicle."""
+        return self.K * self.system.unit_amplitude / self.system.amplitude
+
+    def loop(self):
+        return self.D() * self.plant()
+
+    def closed_loop(self):
+        ct = _tf()
+        return ct.feedback(self.loop(), 1)
+
+    def closed_loop_poles(self) -> np.ndarray:
+        return np.asarray(self.closed_loop().poles())
+
+    # ---------------------------------------------------------------- numbers
+    def summary(self, omega_lo: float = 1e-3, omega_hi: Optional[float] = None) -> Dict[str, Any]:
+        hi = omega_hi if omega_hi is not None else 0.5 * TWO_PI * self.f0  # below the pulsation resonance
+        ol, cl = self.open_loop(), self.closed_loop()
+        poles = self.closed_loop_poles()
+        return {
+            "space": self.space,
+            "m_kg": self.m,
+            "C_kg_s": self.C,
+            "C_v_N_Hz2": self.C_v,
+            "f0_Hz": self.f0,
+            "feedforward_gain_V_s_m": self.feedforward_gain,
+            "open_loop_cutoff_rad_s": cutoff(ol, -3.0, omega_lo, hi),
+            "closed_loop_cutoff_rad_s": cutoff(cl, -3.0, omega_lo, hi),
+            "linear_corner_C_over_m_rad_s": self.C / self.m,
+            "closed_loop_stable": bool(np.all(np.real(poles) < 0)),
+            "closed_loop_max_pole_real": float(np.max(np.real(poles))),
+            "pd_gain_physical_V_m": self.physical_pd_gain,
+        }
+
+
+def regime_model(regime: str, design: Any = None, space: str = "scaled", **kw) -> RegimeModel:
+    """The paper's linear model for a regime ('cruising', 'transition', 'docking') of a design."""
+    p = as_physical_design(design)
+    sysk = {k: kw.pop(k) for k in ("A_star", "f0", "V_trim") if k in kw}
+    s = scaled_system(p, regime=regime, **sysk)
+    kw.setdefault("tau_star", p.tau_star)
+    kw.setdefault("eta", p.eta)
+    return RegimeModel(s, space=space, **kw)
+
+
+# --------------------------------------------------------------------------- the command for co-simulation
+
+
+def open_loop_voltage(t, amplitude: float, omega: float, k_ff: float, V_max: float, law: str = "velocity",
+                      C: Optional[float] = None, C_v: Optional[float] = None, K_MC: Optional[float] = None,
+                      phase: float = 0.0) -> np.ndarray:
+    """Open-loop voltage for x_d = A sin(w t + phase), saturated at +-V_max [V].
+
+    ``law='velocity'``: V = k_ff x'_d (the default, see module doc).
+    ``law='thrust'``: the linear thrust demand C x'_d through the inverse steady
+    map, V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC (needs C, C_v, K_MC).
+    """
+    t = np.asarray(t, dtype=float)
+    xd_dot = amplitude * omega * np.cos(omega * t + phase)
+    if law == "velocity":
+        V = k_ff * xd_dot
+    elif law == "thrust":
+        if None in (C, C_v, K_MC):
+            raise ValueError("law='thrust' needs C, C_v and K_MC")
+        V = np.sign(xd_dot) * np.sqrt(C * np.abs(xd_dot) / C_v) / K_MC
+    else:
+        raise ValueError(f"'law' = {law!r} must be 'velocity' or 'thrust'")
+    return np.clip(V, -V_max, V_max)
+
+
+def quasi_steady_velocity(xd_dot, C_d: float, C_v: float, K_MC: float, k_ff: float) -> np.ndarray:
+    """Velocity at which the nonlinear drag balances the steady thrust of V = k_ff x'_d (no saturation)."""
+    T = C_v * (K_MC * k_ff) ** 2 * np.asarray(xd_dot) * np.abs(xd_dot)
+    return np.sign(T) * np.sqrt(np.abs(T) / C_d)
+
+
+__all__ = [
+    "g_vrt", "g_sub", "pd_controller", "linear_drag", "describing_gain_square_law", "freqresp", "gain_db",
+    "phase_deg", "cutoff", "cutoff_from_samples", "RegimeModel", "regime_model", "open_loop_voltage",
+    "quasi_steady_velocity", "terminal_velocity",
+]
