@@ -271,15 +271,48 @@ class VrtSlave(Fmi2Slave):
         except Exception as e:  # noqa: BLE001
             self._fail(f"set_real failed: {e}")
 
+    def _refresh(self):
+        if self._dirty and self._feedthrough and self._model is not None and self._failure is None:
+            if self._check_inputs() is None:
+                self._publish()
+
     def get_real(self, vrs):
         try:
-            if self._dirty and self._feedthrough and self._model is not None and self._failure is None:
-                if self._check_inputs() is None:
-                    self._publish()
+            self._refresh()
             return super().get_real(vrs)
         except Exception as e:  # noqa: BLE001
             self._fail(f"get_real failed: {e}")
             return [0.0 for _ in vrs]
+
+    def get_integer(self, vrs):
+        try:
+            self._refresh()
+            return super().get_integer(vrs)
+        except Exception as e:  # noqa: BLE001
+            self._fail(f"get_integer failed: {e}")
+            return [0 for _ in vrs]
+
+    def get_boolean(self, vrs):
+        try:
+            self._refresh()
+            return super().get_boolean(vrs)
+        except Exception as e:  # noqa: BLE001
+            self._fail(f"get_boolean failed: {e}")
+            return [False for _ in vrs]
+
+    def set_integer(self, vrs, values):
+        try:
+            super().set_integer(vrs, values)
+            self._dirty = True
+        except Exception as e:  # noqa: BLE001
+            self._fail(f"set_integer failed: {e}")
+
+    def set_boolean(self, vrs, values):
+        try:
+            super().set_boolean(vrs, values)
+            self._dirty = True
+        except Exception as e:  # noqa: BLE001
+            self._fail(f"set_boolean failed: {e}")
 
     # ------------------------------------------------------------ FMU state
     def _get_fmu_state(self) -> Dict[str, Any]:
