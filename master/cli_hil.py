@@ -1,0 +1,118 @@
+"""Hardware-in-the-loop subcommands: ``vrtcosim rig`` (the emulator) and ``vrtcosim rig-ping``."""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from .cli import UserError, command
+
+
+@command("rig", "serve a unit's physics over the HIL protocol (a stand-in for a test stand)")
+def _setup_rig(p: argparse.ArgumentParser):
+    p.add_argument("--unit", default="thruster", choices=["thruster", "vehicle", "controller", "ocean"],
+                   help="which unit's physics to serve (default thruster)")
+    p.add_argument("--listen", default="udp://127.0.0.1:5555",
+                   help="udp://HOST:PORT, tcp://HOST:PORT (masters use socket://HOST:PORT) or pty:// "
+                        "(prints the serial:// path to open); port 0 picks a free one (default udp://127.0.0.1:5555)")
+    p.add_argument("--noise", type=float, default=0.0, help="white sensor noise, rms per sample [N for the thruster]")
+    p.add_argument("--drift", type=float, default=0.0, help="linear sensor drift [N/s]")
+    p.add_argument("--walk", type=float, default=0.0, help="random-walk sensor drift [N/sqrt(s)]")
+    p.add_argument("--sample-rate", type=float, default=10_000.0, help="load-cell sample rate [Hz] (default 10000)")
+    p.add_argument("--latency", type=float, default=0.0, help="extra delay of every MEASUREMENT [s]")
+    p.add_argument("--jitter", type=float, default=0.0, help="plus a uniform random delay in [0, jitter] [s]")
+    p.add_argument("--drop", type=float, default=0.0, help="probability of not sending a MEASUREMENT")
+    p.add_argument("--corrupt", type=float, default=0.0, help="probability of corrupting a MEASUREMENT (bad CRC)")
+    p.add_argument("--watchdog", type=float, default=0.1,
+                   help="safe state when no valid COMMAND arrives for this long [s] (default 0.1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise and the fault injection (default 0)")
+    p.add_argument("--timebase", choices=["sim", "wall"], default="sim",
+                   help="interval ends from the COMMANDs' simulation time stamps (sim, default) or the rig's clock")
+    p.add_argument("--once", action="store_true", help="exit after the first session's STOP")
+    p.add_argument("--idle-exit", type=float, default=0.0, help="exit after this long without a frame [s] (0: never)")
+    p.add_argument("--quiet", action="store_true", help="log only the ready line, watchdog trips and errors")
+
+    def run(args) -> int:
+        from .hil_rig import RigServer
+        from .hil_transport import LinkError
+
+        try:
+            server = RigServer(args.unit, args.listen, noise=args.noise, drift=args.drift, walk=args.walk,
+                               latency=args.latency, jitter=args.jitter, drop=args.drop, corrupt=args.corrupt,
+                               watchdog=args.watchdog, seed=args.seed, sample_rate=args.sample_rate,
+                               timebase=args.timebase, once=args.once, idle_exit=args.idle_exit, quiet=args.quiet)
+        except (ValueError, LinkError) as e:
+            raise UserError(str(e)) from None
+
+        def _term(signum, frame):
+            server.stop()
+            raise KeyboardInterrupt
+
+        signal.signal(signal.SIGTERM, _term)
+        print(f"vrtcosim rig: serving {args.unit} on {server.url} (watchdog {args.watchdog:g} s, "
+              f"timebase {args.timebase}, seed {args.seed})", flush=True)
+        try:
+            stats = server.serve()
+        except KeyboardInterrupt:
+            stats = server.stats
+        finally:
+            server.close()
+        if not args.quiet:
+            print("vrtcosim rig: " + ", ".join(f"{k} {v}" for k, v in stats.items()), file=sys.stderr, flush=True)
+        return 0
+
+    return run
+
+
+@command("rig-ping", "check a rig: HELLO handshake, then N round trips at rest (safe inputs); prints the RTT")
+def _setup_ping(p: argparse.ArgumentParser):
+    p.add_argument("url", help="the rig's URL (udp://HOST:PORT, serial:///dev/ttyUSB0?baudrate=..., socket://...)")
+    p.add_argument("--unit", default="thruster", choices=["thruster", "vehicle", "controller", "ocean"])
+    p.add_argument("--inputs", default=None, help="comma-separated input channels (default: the unit's inputs)")
+    p.add_argument("--outputs", default=None, help="comma-separated output channels (default: the unit's outputs)")
+    p.add_argument("--count", type=int, default=100, help="round trips (default 100)")
+    p.add_argument("--step", type=float, default=1e-3, help="step between round trips [s] (default 0.001)")
+    p.add_argument("--timeout", type=float, default=2.0, help="HELLO timeout [s]")
+
+    def run(args) -> int:
+        from .hil_protocol import ChannelMap, Channel
+        from .hil_unit import SAFE_INPUTS, HardwareUnit, spec_variables
+        from .realtime import Pacer
+        from .unit_api import UnitError, to_ns
+
+        vs = spec_variables(args.unit)
+        ins = args.inputs.split(",") if args.inputs else [n for n, v in vs.items() if v.causality == "input"]
+        outs = args.outputs.split(",") if args.outputs else [n for n, v in vs.items() if v.causality == "output"]
+        for n in ins + outs:
+            if n not in vs:
+                raise UserError(f"unit '{args.unit}' has no variable '{n}'")
+        safe = SAFE_INPUTS.get(args.unit, {})
+        cmap = ChannelMap(args.unit, [Channel(n, vs[n].unit, safe.get(n, 0.0)) for n in ins],
+                          [Channel(n, vs[n].unit) for n in outs])
+        u = HardwareUnit(args.unit, args.url, cmap, variables=vs, hello_timeout_s=args.timeout, hold_steps=args.count)
+        h = to_ns(args.step)
+        try:
+            u.setup({}, 0, None)
+            u.bind(cmap.input_names, cmap.output_names)
+            u.set_inputs(cmap.safe_values)
+            u.exit_initialization()
+            pacer = Pacer(gc_off=False)
+            pacer.start(0)
+            for k in range(args.count):
+                pacer.wait(k * h)
+                u.step(k * h, h)
+            pacer.stop()
+        except UnitError as e:
+            raise UserError(str(e)) from None
+        finally:
+            u.free()
+        pr = u.provenance()
+        print(f"rig: {pr['rig'].get('rig', '?')} (watchdog {pr['rig'].get('watchdog_s')} s)")
+        r = pr["rtt_s"]
+        if r["p50"] is not None:
+            print(f"round trip: p50 {r['p50'] * 1e3:.3f} ms, p99 {r['p99'] * 1e3:.3f} ms, max {r['max'] * 1e3:.3f} ms")
+        print("frames: " + ", ".join(f"{k} {v}" for k, v in pr["frames"].items()))
+        print("last reading: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(cmap.output_names, u.get_outputs())))
+        return 0
+
+    return run

@@ -1,0 +1,319 @@
+"""The vrtcosim hardware-in-the-loop wire protocol (version 1).
+
+One frame, all fields little-endian (full description in docs/hil.md)::
+
+    offset size field
+     0     2    magic      b"\\xA5\\x5A"  (sync bytes; a stream reader scans for them)
+     2     1    version    1
+     3     1    type       1 HELLO, 2 HELLO_ACK, 3 COMMAND, 4 MEASUREMENT, 5 SAFE, 6 STOP, 7 ERROR
+     4     1    format     payload format: 0 = UTF-8 JSON, 4 = float32 values, 8 = float64 values
+     5     1    flags      bit 0 WATCHDOG (the rig's watchdog has tripped), bit 1 SAFE (rig in safe state),
+                           bit 2 SATURATED (a channel hit its limit)
+     6     2    length     payload length in bytes (0..65535)
+     8     4    seq        sequence number (COMMAND: step counter from 0; MEASUREMENT echoes the COMMAND's)
+    12     8    t_ns       master simulation time [ns, int64]: COMMAND = start of the step it commands;
+                           MEASUREMENT = start of the interval it measured
+    20     8    h_ns       COMMAND = the step's length; MEASUREMENT = length of the measured interval [ns]
+    28     8    clock_ns   sender's monotonic clock at sending [ns] (master: perf_counter; rig: its own clock)
+    36     L    payload    values in the channel order declared in HELLO (or JSON for HELLO/ACK/ERROR)
+    36+L   4    crc32      zlib.crc32 of bytes 0 .. 36+L-1 (magic and header included)
+
+A datagram transport (UDP) carries exactly one frame per datagram; a stream
+transport (serial, TCP) carries frames back to back, and
+:class:`FrameDecoder` finds them again after garbage or a lost byte by
+scanning for the magic and validating the length and the CRC.
+
+The channel map (:class:`ChannelMap`) says which unit variable sits at which
+position of a COMMAND / MEASUREMENT payload; it travels in the HELLO and is
+checked in the HELLO_ACK, so nothing about the unit is hard-coded here.
+"""
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+MAGIC = b"\xa5\x5a"
+VERSION = 1
+
+HELLO, HELLO_ACK, COMMAND, MEASUREMENT, SAFE, STOP, ERROR = 1, 2, 3, 4, 5, 6, 7
+TYPE_NAMES = {HELLO: "HELLO", HELLO_ACK: "HELLO_ACK", COMMAND: "COMMAND", MEASUREMENT: "MEASUREMENT",
+              SAFE: "SAFE", STOP: "STOP", ERROR: "ERROR"}
+
+FMT_JSON, FMT_F32, FMT_F64 = 0, 4, 8
+_DTYPES = {FMT_F32: np.dtype("<f4"), FMT_F64: np.dtype("<f8")}
+DTYPE_FMT = {"f4": FMT_F32, "float32": FMT_F32, "f8": FMT_F64, "float64": FMT_F64}
+
+FLAG_WATCHDOG, FLAG_SAFE, FLAG_SATURATED = 1, 2, 4
+
+_HEADER = struct.Struct("<2sBBBBHIqqq")
+HEADER_SIZE = _HEADER.size  # 36
+CRC_SIZE = 4
+MAX_PAYLOAD = 0xFFFF
+MAX_FRAME = HEADER_SIZE + MAX_PAYLOAD + CRC_SIZE
+
+
+class ProtocolError(ValueError):
+    """A frame or channel map that does not follow the protocol."""
+
+
+@dataclass
+class Frame:
+    type: int
+    seq: int = 0
+    t_ns: int = 0
+    h_ns: int = 0
+    clock_ns: int = 0
+    flags: int = 0
+    fmt: int = FMT_JSON
+    payload: bytes = b""
+
+    @property
+    def type_name(self) -> str:
+        return TYPE_NAMES.get(self.type, f"type {self.type}")
+
+    def values(self) -> np.ndarray:
+        """The payload as float64 values (COMMAND / MEASUREMENT / SAFE)."""
+        dt = _DTYPES.get(self.fmt)
+        if dt is None:
+            raise ProtocolError(f"{self.type_name} frame has payload format {self.fmt}, not float values")
+        if len(self.payload) % dt.itemsize:
+            raise ProtocolError(f"{self.type_name} payload of {len(self.payload)} bytes is not a whole number "
+                                f"of {dt.itemsize}-byte values")
+        return np.frombuffer(self.payload, dtype=dt).astype(np.float64)
+
+    def json(self) -> Any:
+        if self.fmt != FMT_JSON:
+            raise ProtocolError(f"{self.type_name} frame has payload format {self.fmt}, not JSON")
+        try:
+            return json.loads(self.payload.decode("utf-8")) if self.payload else {}
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ProtocolError(f"{self.type_name} frame has malformed JSON payload: {e}") from None
+
+
+def encode(frame: Frame) -> bytes:
+    """Frame -> bytes (header, payload, CRC-32)."""
+    n = len(frame.payload)
+    if n > MAX_PAYLOAD:
+        raise ProtocolError(f"payload of {n} bytes exceeds the protocol's {MAX_PAYLOAD}")
+    head = _HEADER.pack(MAGIC, VERSION, frame.type, frame.fmt, frame.flags & 0xFF, n, frame.seq & 0xFFFFFFFF,
+                        int(frame.t_ns), int(frame.h_ns), int(frame.clock_ns))
+    body = head + bytes(frame.payload)
+    return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
+
+
+def decode(data: bytes) -> Frame:
+    """Bytes of exactly one frame (a datagram) -> Frame; ProtocolError says what is wrong."""
+    if len(data) < HEADER_SIZE + CRC_SIZE:
+        raise ProtocolError(f"frame of {len(data)} bytes is shorter than the {HEADER_SIZE + CRC_SIZE}-byte minimum")
+    magic, ver, typ, fmt, flags, n, seq, t_ns, h_ns, clk = _HEADER.unpack_from(data, 0)
+    if magic != MAGIC:
+        raise ProtocolError(f"bad magic {magic.hex()} (expected {MAGIC.hex()})")
+    if len(data) != HEADER_SIZE + n + CRC_SIZE:
+        raise ProtocolError(f"frame length {len(data)} does not match its declared payload of {n} bytes")
+    (crc,) = struct.unpack_from("<I", data, HEADER_SIZE + n)
+    if crc != (zlib.crc32(data[: HEADER_SIZE + n]) & 0xFFFFFFFF):
+        raise ProtocolError("CRC-32 mismatch (corrupted frame)")
+    if ver != VERSION:
+        raise ProtocolError(f"protocol version {ver} (this master speaks version {VERSION})")
+    return Frame(type=typ, seq=seq, t_ns=t_ns, h_ns=h_ns, clock_ns=clk, flags=flags, fmt=fmt,
+                 payload=bytes(data[HEADER_SIZE: HEADER_SIZE + n]))
+
+
+class FrameDecoder:
+    """Finds frames in a byte stream (serial/TCP), resynchronising after corruption.
+
+    ``feed(data)`` returns the complete, valid frames found so far.  A candidate
+    whose length or CRC is wrong is dropped by advancing one byte past its
+    magic and scanning again; ``corrupted`` counts those, ``skipped_bytes``
+    the bytes thrown away.
+    """
+
+    def __init__(self):
+        self._buf = bytearray()
+        self.corrupted = 0
+        self.skipped_bytes = 0
+
+    def feed(self, data: bytes) -> List[Frame]:
+        buf = self._buf
+        buf += data
+        out: List[Frame] = []
+        while True:
+            i = buf.find(MAGIC)
+            if i < 0:
+                keep = 1 if buf[-1:] == MAGIC[:1] else 0
+                self.skipped_bytes += len(buf) - keep
+                del buf[: len(buf) - keep]
+                return out
+            if i:
+                self.skipped_bytes += i
+                del buf[:i]
+            if len(buf) < HEADER_SIZE:
+                return out
+            n = struct.unpack_from("<H", buf, 6)[0]
+            total = HEADER_SIZE + n + CRC_SIZE
+            if len(buf) < total:
+                return out
+            try:
+                out.append(decode(bytes(buf[:total])))
+                del buf[:total]
+            except ProtocolError:
+                self.corrupted += 1
+                self.skipped_bytes += 1
+                del buf[:1]
+
+    def pending(self) -> int:
+        return len(self._buf)
+
+
+# ------------------------------------------------------------------ builders
+def json_frame(typ: int, obj: Any, seq: int = 0, flags: int = 0, clock_ns: int = 0, t_ns: int = 0) -> Frame:
+    data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    return Frame(type=typ, seq=seq, flags=flags, clock_ns=clock_ns, t_ns=t_ns, fmt=FMT_JSON, payload=data)
+
+
+def values_frame(typ: int, values: Sequence[float], seq: int, t_ns: int, h_ns: int, clock_ns: int,
+                 flags: int = 0, fmt: int = FMT_F64) -> Frame:
+    return Frame(type=typ, seq=seq, t_ns=t_ns, h_ns=h_ns, clock_ns=clock_ns, flags=flags, fmt=fmt,
+                 payload=np.asarray(values, dtype=_DTYPES[fmt]).tobytes())
+
+
+class ValuesCodec:
+    """Fast encoder for the per-step COMMAND/MEASUREMENT frames (preallocated struct)."""
+
+    def __init__(self, n_values: int, fmt: int = FMT_F64):
+        if fmt not in _DTYPES:
+            raise ProtocolError(f"payload format {fmt} is not a float format (4 or 8)")
+        self.n = int(n_values)
+        self.fmt = fmt
+        code = "f" if fmt == FMT_F32 else "d"
+        self._s = struct.Struct(f"<2sBBBBHIqqq{self.n}{code}")
+        self._plen = self.n * _DTYPES[fmt].itemsize
+
+    def encode(self, typ: int, values: Sequence[float], seq: int, t_ns: int, h_ns: int, clock_ns: int,
+               flags: int = 0) -> bytes:
+        body = self._s.pack(MAGIC, VERSION, typ, self.fmt, flags, self._plen, seq & 0xFFFFFFFF, t_ns, h_ns,
+                            clock_ns, *values)
+        return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
+
+
+# -------------------------------------------------------------- channel map
+@dataclass(frozen=True)
+class Channel:
+    """One value of a frame: a unit variable, its unit, and (inputs) its safe value."""
+
+    name: str
+    unit: str = ""
+    safe: float = 0.0
+    start: Optional[float] = None
+
+    def to_dict(self) -> Dict[str, Any]:
+        d: Dict[str, Any] = {"name": self.name, "unit": self.unit}
+        if self.safe != 0.0:
+            d["safe"] = self.safe
+        if self.start is not None:
+            d["start"] = self.start
+        return d
+
+    @classmethod
+    def from_any(cls, x) -> "Channel":
+        if isinstance(x, Channel):
+            return x
+        if isinstance(x, str):
+            return cls(x)
+        if isinstance(x, dict) and isinstance(x.get("name"), str) and x["name"]:
+            unknown = set(x) - {"name", "unit", "safe", "start"}
+            if unknown:
+                raise ProtocolError(f"channel {x['name']!r}: unknown key(s) {', '.join(sorted(unknown))}")
+            try:
+                safe = float(x.get("safe", 0.0))
+                start = None if x.get("start") is None else float(x["start"])
+            except (TypeError, ValueError):
+                raise ProtocolError(f"channel {x['name']!r}: 'safe'/'start' must be numbers") from None
+            return cls(x["name"], str(x.get("unit", "")), safe, start)
+        raise ProtocolError(f"channel {x!r} must be a name or {{'name': ..., 'unit': ..., 'safe': ...}}")
+
+
+@dataclass
+class ChannelMap:
+    """Which variables a frame carries, in which order.
+
+    ``model``: what the rig is (``"thruster"``, ``"vehicle"``, ...; the
+    emulator serves that unit's physics).  ``inputs``: the COMMAND payload
+    (master -> rig), with the safe value the rig applies on SAFE or when its
+    watchdog trips.  ``outputs``: the MEASUREMENT payload (rig -> master).
+    ``dtype``: ``"f8"`` (float64, default) or ``"f4"`` (float32, for slow serial links).
+    """
+
+    model: str
+    inputs: List[Channel] = field(default_factory=list)
+    outputs: List[Channel] = field(default_factory=list)
+    dtype: str = "f8"
+
+    def __post_init__(self):
+        self.inputs = [Channel.from_any(c) for c in self.inputs]
+        self.outputs = [Channel.from_any(c) for c in self.outputs]
+        if self.dtype not in DTYPE_FMT:
+            raise ProtocolError(f"channel map dtype {self.dtype!r} must be 'f8' or 'f4'")
+        for kind, chans in (("input", self.inputs), ("output", self.outputs)):
+            names = [c.name for c in chans]
+            dup = {n for n in names if names.count(n) > 1}
+            if dup:
+                raise ProtocolError(f"channel map: {kind} channel(s) {', '.join(sorted(dup))} listed twice")
+        if not self.outputs:
+            raise ProtocolError("channel map: at least one output channel (measured by the rig) is needed")
+        size = max(len(self.inputs), len(self.outputs)) * _DTYPES[self.fmt].itemsize
+        if size > MAX_PAYLOAD:
+            raise ProtocolError("channel map: too many channels for one frame")
+
+    @property
+    def fmt(self) -> int:
+        return DTYPE_FMT[self.dtype]
+
+    @property
+    def input_names(self) -> List[str]:
+        return [c.name for c in self.inputs]
+
+    @property
+    def output_names(self) -> List[str]:
+        return [c.name for c in self.outputs]
+
+    @property
+    def safe_values(self) -> List[float]:
+        return [c.safe for c in self.inputs]
+
+    def to_dict(self) -> Dict[str, Any]:
+        return {"model": self.model, "dtype": self.dtype, "inputs": [c.to_dict() for c in self.inputs],
+                "outputs": [c.to_dict() for c in self.outputs]}
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "ChannelMap":
+        if isinstance(d, ChannelMap):
+            return d
+        if not isinstance(d, dict) or not isinstance(d.get("model"), str):
+            raise ProtocolError("channel map must be a dict with 'model', 'inputs', 'outputs'")
+        unknown = set(d) - {"model", "inputs", "outputs", "dtype"}
+        if unknown:
+            raise ProtocolError(f"channel map: unknown key(s) {', '.join(sorted(unknown))}")
+        return cls(d["model"], list(d.get("inputs", [])), list(d.get("outputs", [])), d.get("dtype", "f8"))
+
+    def check_against(self, other: "ChannelMap") -> None:
+        """Raise ProtocolError naming the first channel on which the two maps disagree (names, order, units)."""
+        if other.model != self.model:
+            raise ProtocolError(f"the rig serves model {other.model!r}, the master expects {self.model!r}")
+        if other.dtype != self.dtype:
+            raise ProtocolError(f"the rig uses dtype {other.dtype!r}, the master {self.dtype!r}")
+        for kind, mine, theirs in (("input", self.inputs, other.inputs), ("output", self.outputs, other.outputs)):
+            if [c.name for c in mine] != [c.name for c in theirs]:
+                raise ProtocolError(f"{kind} channels differ: master {[c.name for c in mine]}, "
+                                    f"rig {[c.name for c in theirs]}")
+            for a, b in zip(mine, theirs):
+                if a.unit and b.unit and a.unit != b.unit:
+                    raise ProtocolError(f"{kind} channel '{a.name}': master unit {a.unit!r}, rig unit {b.unit!r}")
+
+
+__all__ = [n for n in dir() if not n.startswith("_")]

@@ -1,0 +1,620 @@
+"""Rig emulator: serves a unit's physics over the HIL protocol, as a stand-in for a test stand.
+
+``vrtcosim rig --unit thruster --listen udp://127.0.0.1:5555`` runs
+:class:`RigServer` in its own process.  What it does, per frame (see
+docs/hil.md for the protocol):
+
+* **HELLO**: checks the master's channel map against the unit's variables
+  (names, causality, units), builds the unit's physics with the parameters
+  the master sent (the same code as the FMU: ``vrtcosim_fmus.<unit>``),
+  answers HELLO_ACK with its own map, the initial readings, the watchdog
+  time, the sample rate.  Inputs are at their safe values until the first COMMAND.
+* **COMMAND k**: measures the interval since COMMAND k-1 with the inputs of
+  COMMAND k-1 applied, answers MEASUREMENT k, then applies COMMAND k's
+  inputs.  Interval ends come from the frames' simulation timestamps
+  (``timebase="sim"``, default: deterministic, comparable with an all-FMU run)
+  or from the rig's own clock at arrival (``timebase="wall"``: what a real rig
+  sees, master jitter included).
+* **SAFE**: applies the safe inputs and confirms with a MEASUREMENT flagged
+  SAFE.  **STOP**: safe state, end of the session.
+* **Watchdog**: armed by the first COMMAND; when no valid COMMAND arrives for
+  ``watchdog_s``, the rig applies the safe inputs (zero voltage: the thrust
+  decays), reports it at once with an unsolicited MEASUREMENT flagged
+  WATCHDOG|SAFE and flags every later answer so; it stays latched until a new HELLO.
+
+The thruster is measured like the paper's PCB 1102 load cell: the thrust is
+sampled at ``sample_rate`` (10 kHz) on a fixed grid from the session's start
+time; for each frame the samples inside its interval are computed at once
+(``vrtcosim_fmus.thruster.physics.thrust_series``, exact closed form,
+vectorized), each reading = thrust + white noise (``noise`` N rms per
+sample) + drift (``drift`` N/s linear, plus a random walk of ``walk``
+N/sqrt(s)); ``thrust_step_average`` is their mean, ``thrust`` the last
+reading.  No busy 10 kHz loop: the rig sleeps in ``select`` between frames.
+The other units (vehicle, controller, ocean) are served from their physics
+stepped over each interval; their readings get the same noise/drift.
+
+Fault injection (seeded, ``seed``): ``latency`` + uniform ``[0, jitter]``
+delay of each MEASUREMENT, ``drop`` probability of not sending it,
+``corrupt`` probability of flipping a byte after the CRC was computed.
+"""
+from __future__ import annotations
+
+import heapq
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Dict, List, Optional, Tuple
+
+import numpy as np
+
+from . import __version__
+from .hil_protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_SATURATED, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT,
+                           SAFE, STOP, VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
+from .hil_transport import LinkError, TcpServer, listen_link
+
+_clock = time.perf_counter_ns
+TIMEBASES = ("sim", "wall")
+
+
+@dataclass
+class Sensor:
+    """Load-cell-like measurement error: white noise [unit rms per sample], linear drift [unit/s],
+    random walk [unit/sqrt(s)]."""
+
+    noise: float = 0.0
+    drift: float = 0.0
+    walk: float = 0.0
+
+    def validate(self):
+        for k in ("noise", "drift", "walk"):
+            v = getattr(self, k)
+            if not math.isfinite(v) or (k != "drift" and v < 0):
+                raise ValueError(f"sensor {k} = {v!r} must be a finite number" + (" >= 0" if k != "drift" else ""))
+
+
+def _typed(var, value):
+    if var.type == "Boolean":
+        if isinstance(value, str):
+            return value.strip().lower() in ("1", "true", "yes")
+        return bool(value)
+    if var.type == "Integer":
+        return int(value)
+    return float(value)
+
+
+def _split_params(spec, params: Dict[str, Any]):
+    """(parameter values, fixed input values, applied names, ignored names) from a HELLO's parameters."""
+    pv = {v.name: v.start for v in spec if v.causality == "parameter"}
+    iv = {v.name: v.start for v in spec if v.causality == "input"}
+    byname = {v.name: v for v in spec}
+    applied, ignored = [], []
+    for k, val in (params or {}).items():
+        v = byname.get(k)
+        if v is None or v.causality not in ("parameter", "input"):
+            ignored.append(k)
+            continue
+        try:
+            (pv if v.causality == "parameter" else iv)[k] = _typed(v, val)
+        except (TypeError, ValueError):
+            raise ValueError(f"parameter '{k}' = {val!r} is not a valid {v.type}") from None
+        applied.append(k)
+    return pv, iv, applied, ignored
+
+
+class ModelRig:
+    """A unit's physics (the FMU's own model object) measured at the end of each interval."""
+
+    measured: Optional[Tuple[str, ...]] = None  # outputs that get sensor error (None = all)
+
+    def __init__(self, model: str, cmap: ChannelMap, params: Dict[str, Any], sensor: Sensor,
+                 rng: np.random.Generator, t0_ns: int, sample_rate: float):
+        from .hil_unit import slave_class
+
+        cls = slave_class(model)
+        self.spec = cls.SPEC
+        pv, iv, self.applied, self.ignored = _split_params(self.spec, params)
+        self.params = pv
+        self.fixed_inputs = iv
+        self.cmap = cmap
+        self.sensor = sensor
+        self.rng = rng
+        self.t0_ns = self.t_ns = int(t0_ns)
+        self.sample_rate = sample_rate
+        self._walk = 0.0
+        self._make(cls, pv)
+
+    def _make(self, cls, pv):
+        self.model = cls.make_model(dict(pv))
+        self.model.validate()
+        self.model.initialize(self.t0_ns * 1e-9, dict(self.fixed_inputs))
+
+    def _inputs(self, values) -> Dict[str, float]:
+        d = dict(self.fixed_inputs)
+        for c, v in zip(self.cmap.inputs, values):
+            d[c.name] = float(v)
+        return d
+
+    def _error(self, n: int, t_ns: np.ndarray) -> np.ndarray:
+        """Sensor error of n readings at times t_ns (advances the random walk)."""
+        s = self.sensor
+        e = np.zeros(n)
+        if s.noise:
+            e += s.noise * self.rng.standard_normal(n)
+        if s.drift:
+            e += s.drift * (t_ns - self.t0_ns) * 1e-9
+        if s.walk:
+            dt = 1.0 / self.sample_rate
+            w = self._walk + np.cumsum(s.walk * math.sqrt(dt) * self.rng.standard_normal(n))
+            self._walk = float(w[-1])
+            e += w
+        return e
+
+    def initial(self, inputs) -> List[float]:
+        out = self.model.outputs(self._inputs(inputs))
+        return self._read(out, np.array([self.t_ns]))
+
+    def _read(self, out: Dict[str, float], t_ns) -> List[float]:
+        vals = []
+        for c in self.cmap.outputs:
+            v = float(out[c.name])
+            if self.measured is None or c.name in self.measured:
+                v += float(self._error(1, np.asarray(t_ns)[-1:])[0])
+            vals.append(v)
+        return vals
+
+    # ---- speculation: the next interval is known (inputs held, end = this command's t + h)
+    # except for its end; compute it right after answering, commit it if the next COMMAND
+    # confirms the end time and nothing changed, else roll back.  Keeps the physics off the
+    # round trip's critical path.
+    _spec = None
+
+    def _snapshot(self):
+        return (self.model.get_state(), self.t_ns, self._walk, self.rng.bit_generator.state)
+
+    def _restore(self, snap):
+        state, self.t_ns, self._walk, rs = snap
+        self.model.set_state(state)
+        self.rng.bit_generator.state = rs
+
+    def speculate(self, t_end_ns: int, inputs) -> None:
+        before = self._snapshot()
+        key = (self.t_ns, int(t_end_ns), tuple(inputs))
+        res = self._advance(t_end_ns, inputs)
+        after = self._snapshot()
+        self._restore(before)
+        self._spec = (key, res, after)
+
+    def advance(self, t_end_ns: int, inputs) -> Tuple[List[float], int, int, int]:
+        """Measure [t, t_end) with ``inputs`` held; returns (values, interval start, length [ns], flags)."""
+        spec, self._spec = self._spec, None
+        if spec is not None and spec[0] == (self.t_ns, int(t_end_ns), tuple(inputs)):
+            self._restore(spec[2])
+            return spec[1]
+        return self._advance(t_end_ns, inputs)
+
+    def _advance(self, t_end_ns: int, inputs) -> Tuple[List[float], int, int, int]:
+        a = self.t_ns
+        h = max(0, int(t_end_ns) - a)
+        d = self._inputs(inputs)
+        if h:
+            self.model.step(a * 1e-9, h * 1e-9, d)
+            self.t_ns = a + h
+        return self._read(self.model.outputs(d), np.array([self.t_ns])), a, h, 0
+
+
+class ThrusterRig(ModelRig):
+    """The thruster on a load cell sampled at ``sample_rate`` (default 10 kHz)."""
+
+    measured = ("thrust", "thrust_step_average")
+
+    def _make(self, cls, pv):
+        from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, command, thrust_series
+
+        self._series, self._command = thrust_series, command
+        self.p = ThrusterParams.from_dict(pv)
+        m = ThrusterModel(self.p)
+        m.validate()
+        m.initialize(self.t0_ns * 1e-9, {"voltage": float(self.fixed_inputs.get("voltage", 0.0))})
+        self.state = m.get_state()
+        self._C_v = m.C_v
+        self.dt_ns = int(round(1e9 / self.sample_rate))
+        self._reading = None
+        self.impulse = 0.0
+        self._cls = ThrusterModel
+
+    def _voltage(self, inputs) -> float:
+        return float(self._inputs(inputs).get("voltage", 0.0))
+
+    def _values(self, V: float, thrust_last: float, avg: float, mean: float) -> Tuple[List[float], int]:
+        f, d, sat = self._command(V, self.p.K_MC, self.p.V_max)
+        C_v = self._C_v
+        model_vals = {"thrust": thrust_last, "thrust_step_average": avg, "mean_thrust": mean,
+                      "steady_thrust": d * C_v * f * f, "frequency": f, "impulse": self.impulse,
+                      "saturated": 1.0 if sat else 0.0, "direction": float(d)}
+        out = []
+        for c in self.cmap.outputs:
+            if c.name not in model_vals:
+                raise ValueError(f"the thruster rig does not measure '{c.name}'")
+            out.append(float(model_vals[c.name]))
+        return out, (FLAG_SATURATED if sat else 0)
+
+    def initial(self, inputs) -> List[float]:
+        r = float(self.state["Tbar"][0] - self.state["Tbar"][1]) + float(self._error(1, np.array([self.t_ns]))[0])
+        self._reading = r
+        mean = float(self.state["Tbar"][0] - self.state["Tbar"][1])
+        return self._values(self._voltage(inputs), r, r, mean)[0]
+
+    def _snapshot(self):
+        return (self.state, self.t_ns, self._walk, self._reading, self.impulse, self.rng.bit_generator.state)
+
+    def _restore(self, snap):
+        self.state, self.t_ns, self._walk, self._reading, self.impulse, rs = snap
+        self.rng.bit_generator.state = rs
+
+    def _advance(self, t_end_ns: int, inputs) -> Tuple[List[float], int, int, int]:
+        a = self.t_ns
+        b = max(a, int(t_end_ns))
+        h = b - a
+        V = self._voltage(inputs)
+        if h == 0:
+            mean = float(self.state["Tbar"][0] - self.state["Tbar"][1])
+            vals, flags = self._values(V, self._reading, self._reading, mean)
+            return vals, a, 0, flags
+        dt, t0 = self.dt_ns, self.t0_ns
+        n0 = -((t0 - a) // dt)  # ceil((a - t0)/dt)
+        n1 = -((t0 - b) // dt)  # first sample at or after b: not in [a, b)
+        ts = t0 + dt * np.arange(n0, n1, dtype=np.int64)  # sample instants in [a, b)
+        rel = (ts - a) * 1e-9
+        grid = rel if (rel.size and rel[0] == 0.0) else np.concatenate([[0.0], rel])
+        grid = np.concatenate([grid, [h * 1e-9]])
+        res = self._series(self.p, grid, np.full(grid.size, V), self.state)
+        self.state = res["state"]
+        k0 = grid.size - 1 - rel.size  # index of the first sample in grid
+        samples = res["thrust"][k0:k0 + rel.size]
+        if samples.size:
+            readings = samples + self._error(samples.size, ts)
+            avg = float(readings.mean())
+            self._reading = float(readings[-1])
+        else:  # interval shorter than one sample period: the last reading holds
+            avg = self._reading
+        self.impulse += avg * h * 1e-9
+        vals, flags = self._values(V, self._reading, avg, float(res["mean_thrust"][-1]))
+        self.t_ns = b
+        return vals, a, h, flags
+
+
+def make_rig_model(model: str, cmap: ChannelMap, params, sensor, rng, t0_ns, sample_rate) -> ModelRig:
+    cls = ThrusterRig if model == "thruster" else ModelRig
+    return cls(model, cmap, params, sensor, rng, t0_ns, sample_rate)
+
+
+def check_map(model: str, cmap: ChannelMap) -> ChannelMap:
+    """The rig's view of the master's map (its own units), or ValueError naming the bad channel."""
+    from .hil_unit import spec_variables
+    from .system import suggest
+
+    if cmap.model != model:
+        raise ValueError(f"this rig serves '{model}', the master asked for '{cmap.model}'")
+    spec = spec_variables(model)
+    ins, outs = [], []
+    for kind, chans, dst in (("input", cmap.inputs, ins), ("output", cmap.outputs, outs)):
+        for c in chans:
+            v = spec.get(c.name)
+            if v is None or v.causality != kind:
+                cands = [n for n, x in spec.items() if x.causality == kind]
+                raise ValueError(f"'{model}' has no {kind} '{c.name}'{suggest(c.name, cands)}")
+            if c.unit and v.unit and c.unit != v.unit:
+                raise ValueError(f"{kind} channel '{c.name}': the master says unit '{c.unit}', the rig measures "
+                                 f"'{v.unit}'")
+            dst.append(Channel(c.name, v.unit, c.safe, c.start))
+    return ChannelMap(model, ins, outs, cmap.dtype)
+
+
+class _Session:
+    def __init__(self, seq, cmap, rig, start_ns, rtf, now):
+        self.seq = seq
+        self.cmap = cmap
+        self.rig = rig
+        self.start_ns = start_ns
+        self.rtf = rtf
+        self.codec = ValuesCodec(len(cmap.outputs), cmap.fmt)
+        self.n_in = len(cmap.inputs)
+        self.applied = list(cmap.safe_values)
+        self.armed = False
+        self.tripped = False
+        self.safe = False
+        self.hello_wall = now
+        self.last_cmd_wall = now
+        self.last_cmd_t = start_ns
+        self.first_cmd_wall = now
+        self.last_seq = 0
+        self.commands = 0
+        self.ack: bytes = b""
+
+
+class RigServer:
+    """Serve ``model`` on ``listen`` (``udp://``, ``tcp://``, ``pty://``) until STOP (``once``), idle or stop()."""
+
+    def __init__(self, model: str, listen: str = "udp://127.0.0.1:5555", *, noise: float = 0.0,
+                 drift: float = 0.0, walk: float = 0.0, latency: float = 0.0, jitter: float = 0.0,
+                 drop: float = 0.0, corrupt: float = 0.0, watchdog: float = 0.1, seed: int = 0,
+                 sample_rate: float = 10_000.0, timebase: str = "sim", once: bool = False,
+                 idle_exit: float = 0.0, quiet: bool = False, log=None):
+        from .hil_unit import KNOWN_MODELS
+
+        if model not in KNOWN_MODELS:
+            raise ValueError(f"--unit {model!r} must be one of {', '.join(KNOWN_MODELS)}")
+        for k, v in (("latency", latency), ("jitter", jitter), ("idle_exit", idle_exit)):
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"--{k.replace('_', '-')} {v!r} must be >= 0 (seconds)")
+        for k, v in (("drop", drop), ("corrupt", corrupt)):
+            if not (0.0 <= v <= 1.0):
+                raise ValueError(f"--{k} {v!r} must be a probability in [0, 1]")
+        if not (math.isfinite(watchdog) and watchdog > 0):
+            raise ValueError(f"--watchdog {watchdog!r} must be > 0 (seconds)")
+        if not (math.isfinite(sample_rate) and sample_rate > 0):
+            raise ValueError(f"--sample-rate {sample_rate!r} must be > 0 (Hz)")
+        if timebase not in TIMEBASES:
+            raise ValueError(f"--timebase {timebase!r} must be one of {', '.join(TIMEBASES)}")
+        self.sensor = Sensor(noise, drift, walk)
+        self.sensor.validate()
+        self.model = model
+        self.latency_ns, self.jitter_ns = int(latency * 1e9), int(jitter * 1e9)
+        self.drop, self.corrupt = float(drop), float(corrupt)
+        self.watchdog_ns = int(watchdog * 1e9)
+        self.watchdog_s = float(watchdog)
+        self.seed = int(seed)
+        self.sample_rate = float(sample_rate)
+        self.timebase = timebase
+        self.once = once
+        self.idle_exit_ns = int(idle_exit * 1e9)
+        self.quiet = quiet
+        self._log = log or (lambda msg: print(f"vrtcosim rig: {msg}", file=sys.stderr, flush=True))
+        self._fault_rng = np.random.default_rng([self.seed, 1])
+        self._pending: List[Tuple[int, int, bytes]] = []
+        self._n = 0
+        self.session: Optional[_Session] = None
+        self.stats = {"received": 0, "sent": 0, "dropped": 0, "corrupted_out": 0, "delayed": 0,
+                      "rejected_in": 0, "sessions": 0, "watchdog_trips": 0}
+        self._running = True
+        self._server = None
+        self._link = None
+        obj = listen_link(listen)
+        if isinstance(obj, TcpServer):
+            self._server = obj
+            self.url = obj.client_url
+        else:
+            self._link = obj
+            self.url = obj.url
+
+    def log(self, msg: str, always: bool = False):
+        if always or not self.quiet:
+            self._log(msg)
+
+    # ----------------------------------------------------------- sending
+    def _send_now(self, data: bytes):
+        if self._link is None:
+            return
+        try:
+            self._link.send(data)
+            self.stats["sent"] += 1
+        except LinkError as e:
+            self.log(f"send failed: {e}")
+
+    def _send_measurement(self, data: bytes, now: int):
+        """Per-step answers go through the fault injector."""
+        r = self._fault_rng
+        if self.drop and r.random() < self.drop:
+            self.stats["dropped"] += 1
+            return
+        if self.corrupt and r.random() < self.corrupt:
+            b = bytearray(data)
+            i = int(r.integers(2, len(b)))  # keep the magic: the CRC must catch it
+            b[i] ^= 1 << int(r.integers(0, 8))
+            data = bytes(b)
+            self.stats["corrupted_out"] += 1
+        delay = self.latency_ns + (int(r.integers(0, self.jitter_ns + 1)) if self.jitter_ns else 0)
+        if delay <= 0:
+            self._send_now(data)
+        else:
+            self.stats["delayed"] += 1
+            self._n += 1
+            heapq.heappush(self._pending, (now + delay, self._n, data))
+
+    def _flush(self, now: int):
+        while self._pending and self._pending[0][0] <= now:
+            _, _, data = heapq.heappop(self._pending)
+            self._send_now(data)
+
+    def _error(self, msg: str, seq: int = 0):
+        self.log(f"error sent to the master: {msg}")
+        self._send_now(encode(json_frame(ERROR, {"message": msg}, seq=seq, clock_ns=_clock())))
+
+    # --------------------------------------------------------- handling
+    def _rig_time(self, s: _Session, now: int) -> int:
+        """The rig's estimate of the master's simulation time now."""
+        if not s.commands:
+            return s.rig.t_ns
+        if self.timebase == "wall":
+            return s.start_ns + int((now - s.first_cmd_wall) * s.rtf)
+        return s.last_cmd_t + int((now - s.last_cmd_wall) * s.rtf)
+
+    def _hello(self, fr, now: int):
+        s = self.session
+        if s is not None and s.seq == fr.seq and s.ack:  # a resent HELLO: answer again, keep the state
+            self._send_now(s.ack)
+            return
+        try:
+            d = fr.json()
+            if not isinstance(d, dict):
+                raise ValueError("HELLO payload must be a JSON object")
+            if d.get("protocol") != VERSION:
+                raise ValueError(f"protocol {d.get('protocol')!r}: this rig speaks version {VERSION}")
+            cmap = check_map(self.model, ChannelMap.from_dict(d.get("channels")))
+            start_ns = int(d.get("start_ns", 0))
+            rtf = float(d.get("rtf", 1.0) or 1.0)
+            rng = np.random.default_rng([self.seed, 0])
+            rig = make_rig_model(self.model, cmap, d.get("parameters") or {}, self.sensor, rng, start_ns,
+                                 self.sample_rate)
+            initial = rig.initial(cmap.safe_values)
+        except (ProtocolError, ValueError, TypeError, KeyError) as e:
+            self._error(f"HELLO rejected: {e}", fr.seq)
+            return
+        if hasattr(self._link, "last_addr"):
+            self._link.peer = self._link.last_addr  # UDP: answer this master from now on
+        s = _Session(fr.seq, cmap, rig, start_ns, rtf, now)
+        ack = {"protocol": VERSION, "rig": f"vrtcosim rig emulator {__version__}", "model": self.model,
+               "channels": cmap.to_dict(), "initial": initial, "watchdog_s": self.watchdog_s,
+               "sample_rate_hz": self.sample_rate if self.model == "thruster" else None,
+               "timebase": self.timebase, "applied_parameters": rig.applied, "ignored_parameters": rig.ignored,
+               "sensor": {"noise": self.sensor.noise, "drift": self.sensor.drift, "walk": self.sensor.walk},
+               "seed": self.seed}
+        s.ack = encode(json_frame(HELLO_ACK, ack, seq=fr.seq, clock_ns=_clock()))
+        self.session = s
+        self.stats["sessions"] += 1
+        self._send_now(s.ack)
+        self.log(f"session {self.stats['sessions']}: {d.get('master', 'a master')} drives '{self.model}' "
+                 f"(inputs {cmap.input_names}, outputs {cmap.output_names})")
+
+    def _measure(self, s: _Session, t_end: int):
+        vals, a, h, flags = s.rig.advance(t_end, s.applied)
+        if s.tripped:
+            flags |= FLAG_WATCHDOG | FLAG_SAFE
+        elif s.safe:
+            flags |= FLAG_SAFE
+        return vals, a, h, flags
+
+    def _command(self, fr, now: int):
+        s = self.session
+        if s is None:
+            self._error("COMMAND without a session: send HELLO first", fr.seq)
+            return
+        try:
+            vals = fr.values()
+        except ProtocolError:
+            vals = None
+        if vals is None or len(vals) != s.n_in or not np.all(np.isfinite(vals)):
+            self.stats["rejected_in"] += 1
+            return
+        if not s.commands:
+            s.first_cmd_wall = now
+        t_end = fr.t_ns if self.timebase == "sim" else self._rig_time(s, now)
+        out, a, h, flags = self._measure(s, t_end)
+        if not (s.tripped or s.safe):
+            s.applied = vals.tolist()
+            s.armed = True
+        s.commands += 1
+        s.last_cmd_wall = now
+        s.last_cmd_t = fr.t_ns if self.timebase == "sim" else t_end
+        s.last_seq = fr.seq
+        data = s.codec.encode(MEASUREMENT, out, fr.seq, a, h, _clock(), flags)
+        self._send_measurement(data, now)
+        if self.timebase == "sim" and fr.h_ns > 0 and not (s.tripped or s.safe):
+            s.rig.speculate(fr.t_ns + fr.h_ns, s.applied)
+
+    def _go_safe(self, s: _Session, now: int, why: str, flag: int):
+        t = max(s.rig.t_ns, self._rig_time(s, now))
+        out, a, h, flags = self._measure(s, t)  # up to now with the old inputs
+        s.applied = list(s.cmap.safe_values)
+        if flag == FLAG_WATCHDOG:
+            s.tripped = True
+        s.safe = True
+        flags |= FLAG_SAFE | flag
+        self._send_now(s.codec.encode(MEASUREMENT, out, s.last_seq, a, h, _clock(), flags))
+        self.log(why, always=flag == FLAG_WATCHDOG)
+
+    def _handle(self, fr, now: int):
+        self.stats["received"] += 1
+        if fr.type == HELLO:
+            self._hello(fr, now)
+        elif fr.type == COMMAND:
+            self._command(fr, now)
+        elif fr.type == SAFE:
+            s = self.session
+            if s is not None:
+                self._go_safe(s, now, "SAFE received: safe state "
+                              f"({', '.join(f'{c.name} = {c.safe:g}' for c in s.cmap.inputs)})", FLAG_SAFE)
+        elif fr.type == STOP:
+            s = self.session
+            if s is not None:
+                s.applied = list(s.cmap.safe_values)
+                self.log(f"STOP received after {s.commands} commands: session ended")
+            self.session = None
+            if self.once:
+                self._running = False
+        else:
+            self.stats["rejected_in"] += 1
+
+    def _check_watchdog(self, now: int):
+        s = self.session
+        if s is None or not s.armed or s.tripped or s.safe:
+            return
+        if now - s.last_cmd_wall > self.watchdog_ns:
+            self.stats["watchdog_trips"] += 1
+            self._go_safe(s, now, f"watchdog: no valid COMMAND for {self.watchdog_s:g} s -> safe state "
+                          f"({', '.join(f'{c.name} = {c.safe:g}' for c in s.cmap.inputs)})", FLAG_WATCHDOG)
+
+    # ------------------------------------------------------------- loop
+    def stop(self):
+        self._running = False
+
+    def serve(self, max_s: Optional[float] = None) -> Dict[str, int]:
+        t_end = None if max_s is None else _clock() + int(max_s * 1e9)
+        last_rx = _clock()
+        try:
+            while self._running:
+                now = _clock()
+                timeout = 200_000_000
+                if self._pending:
+                    timeout = min(timeout, self._pending[0][0] - now)
+                s = self.session
+                if s is not None and s.armed and not (s.tripped or s.safe):
+                    timeout = min(timeout, s.last_cmd_wall + self.watchdog_ns - now + 1000)
+                if t_end is not None:
+                    if now >= t_end:
+                        break
+                    timeout = min(timeout, t_end - now)
+                timeout = max(0, timeout) * 1e-9
+                if self._link is None:  # TCP: wait for a client
+                    self._link = self._server.accept(timeout)
+                    if self._link is not None:
+                        self.log(f"client connected on {self._server.url}")
+                    continue
+                try:
+                    fr = self._link.recv(timeout)
+                except LinkError as e:
+                    self.log(f"link closed ({e})")
+                    if self.session is not None:
+                        self.session.applied = list(self.session.cmap.safe_values)
+                        self.session = None
+                    if self._server is not None:
+                        self._link.close()
+                        self._link = None
+                        continue
+                    break
+                now = _clock()
+                self._flush(now)
+                if fr is not None:
+                    last_rx = now
+                    self._handle(fr, now)
+                self._check_watchdog(_clock())
+                if self.idle_exit_ns and _clock() - last_rx > self.idle_exit_ns:
+                    self.log(f"no frame for {self.idle_exit_ns * 1e-9:g} s: exiting")
+                    break
+        finally:
+            self.close()
+        return self.stats
+
+    def close(self):
+        for obj in (self._link, self._server):
+            if obj is not None:
+                try:
+                    obj.close()
+                except Exception:  # noqa: BLE001
+                    pass
+        self._link = self._server = None
+
+
+__all__ = ["RigServer", "Sensor", "ModelRig", "ThrusterRig", "make_rig_model", "check_map", "TIMEBASES"]

@@ -1,0 +1,598 @@
+"""A unit whose values come from real hardware over a link (hardware in the loop).
+
+:class:`HardwareUnit` implements :class:`vrtcosim.unit_api.Unit`, so the
+master's algorithms treat it like an FMU; it only sets ``real_time = True``,
+which makes the master pace the run to the wall clock.
+
+Per step ``k`` (simulation interval ``[t_k, t_k + h]``), ``step`` sends one
+COMMAND frame (seq ``k``, ``t_ns = t_k``, the inputs set for this step) and
+waits for the MEASUREMENT answering it (same seq) until the deadline
+(``deadline_s``, default ``h/2`` after sending).
+
+**Transport delay (one step).**  The rig answers COMMAND ``k`` with what it
+measured since COMMAND ``k-1``, i.e. while the inputs of step ``k-1`` were
+applied.  So the outputs the master sees after step ``k`` (and hands to the
+units after this one in Gauss-Seidel order) are the rig's response over
+``[t_{k-1}, t_k]``, i.e. what the replaced FMU would have output after step
+``k-1``.  After step 0 the outputs are the rig's
+reading at rest (the interval is empty).  An all-FMU run reproduces this
+exactly when the unit that consumes the hardware's outputs is stepped
+*before* the unit it replaces (e.g. Gauss-Seidel order ocean -> vehicle ->
+thruster -> controller instead of ocean -> thruster -> vehicle -> controller).
+
+**Faults.**  A MEASUREMENT that is lost, late past its deadline, or corrupted
+(bad CRC: rejected and counted) leaves the outputs at their last value; after
+``hold_steps`` consecutive steps without a valid measurement the unit sends
+the safe-state command (SAFE frame: every input at its channel's safe value,
+zero voltage for the thruster) and raises :class:`UnitError` (``fatal``).  A
+link that breaks (refused, closed) and a rig that never answers the HELLO
+(``hello_timeout_s``) raise ``UnitError`` at once; a MEASUREMENT flagged
+WATCHDOG (the rig's own watchdog went off) too.  Every wait has a timeout.
+:meth:`safe_state`, :meth:`terminate` and :meth:`free` send SAFE (then STOP);
+they never raise.
+
+:func:`swap` replaces a unit of a :class:`~vrtcosim.system.System` by a
+hardware unit keeping its connections, with the channel map inferred from the
+replaced unit's connected variables and their units.
+"""
+from __future__ import annotations
+
+import os
+import random
+import time
+from pathlib import Path
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
+from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+
+from . import __version__
+from .hil_protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT, SAFE, STOP,
+                           VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
+from .hil_transport import LinkError, open_link
+from .realtime import Series
+from .unit_api import NS, Unit, UnitError, VarInfo
+
+_clock = time.perf_counter_ns
+
+#: options a rig URL may carry in its query (removed before the URL reaches the transport)
+URL_OPTIONS = {"deadline": ("deadline_s", float), "hold": ("hold_steps", int),
+               "hello_timeout": ("hello_timeout_s", float), "dtype": ("dtype", str)}
+
+
+def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
+    """``udp://h:p?deadline=0.0008&hold=5`` -> (``udp://h:p``, {"deadline_s": 0.0008, "hold_steps": 5})."""
+    parts = urlsplit(url)
+    keep, opts = [], {}
+    for k, v in parse_qsl(parts.query, keep_blank_values=True):
+        if k in URL_OPTIONS:
+            key, conv = URL_OPTIONS[k]
+            try:
+                opts[key] = conv(v)
+            except ValueError:
+                raise ValueError(f"rig URL {url!r}: {k}={v!r} must be a {conv.__name__}") from None
+        else:
+            keep.append((k, v))
+    return urlunsplit(parts._replace(query=urlencode(keep))), opts
+
+
+def _jsonable(v):
+    if isinstance(v, (bool, int, float, str)) or v is None:
+        return v
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return str(v)
+
+
+class HardwareUnit(Unit):
+    """A rig behind ``url``, speaking the protocol of :mod:`vrtcosim.hil_protocol`.
+
+    ``channels``: the :class:`ChannelMap` (or its dict).  ``variables``: the
+    replaced unit's :class:`VarInfo` (for its parameters and the channels'
+    units/start values; optional).  ``deadline_s``: how long after sending a
+    COMMAND its MEASUREMENT may take (default: half the step).
+    ``hold_steps``: consecutive steps without a measurement that are bridged
+    by holding the last value.  ``hello_timeout_s``: how long the rig has to
+    answer the HELLO.  ``safe_ack_s``: how long :meth:`safe_state` waits for
+    the rig to confirm (it re-sends SAFE up to three times).
+    """
+
+    real_time = True
+
+    def __init__(self, name: str, url: str, channels, *, variables: Optional[Dict[str, VarInfo]] = None,
+                 deadline_s: Optional[float] = None, hold_steps: int = 5, hello_timeout_s: float = 2.0,
+                 safe_ack_s: float = 0.05, dtype: Optional[str] = None, rtf: float = 1.0):
+        self.name = name
+        url, url_opts = split_url_options(url)
+        deadline_s = url_opts.get("deadline_s", deadline_s)
+        hold_steps = url_opts.get("hold_steps", hold_steps)
+        hello_timeout_s = url_opts.get("hello_timeout_s", hello_timeout_s)
+        cm = ChannelMap.from_dict(channels) if not isinstance(channels, ChannelMap) else channels
+        dtype = url_opts.get("dtype", dtype)
+        if dtype is not None and dtype != cm.dtype:
+            cm = ChannelMap(cm.model, cm.inputs, cm.outputs, dtype)
+        self.url = url
+        self.channels = cm
+        if deadline_s is not None and not (deadline_s > 0):
+            raise ValueError(f"unit '{name}': deadline_s = {deadline_s!r} must be > 0")
+        if int(hold_steps) != hold_steps or hold_steps < 0:
+            raise ValueError(f"unit '{name}': hold_steps = {hold_steps!r} must be an integer >= 0")
+        if not (hello_timeout_s > 0):
+            raise ValueError(f"unit '{name}': hello_timeout_s = {hello_timeout_s!r} must be > 0")
+        self.deadline_s = deadline_s
+        self.hold_steps = int(hold_steps)
+        self.hello_timeout_s = float(hello_timeout_s)
+        self.safe_ack_s = float(safe_ack_s)
+        self.rtf = float(rtf)
+        self._vars = self._make_vars(variables or {})
+        self._codec = ValuesCodec(len(cm.inputs), cm.fmt)
+        self._n_out = len(cm.outputs)
+        self._in_vals: List[float] = [c.start if c.start is not None else
+                                      _start_of(self._vars, c.name) for c in cm.inputs]
+        self._out_vals: List[float] = [0.0] * self._n_out
+        self._in_idx: List[int] = []
+        self._out_idx: List[int] = []
+        self._link = None
+        self._seq = 0
+        self._session = 0
+        self._misses = 0
+        self._last_good_t: Optional[float] = None
+        self._params: Dict[str, Any] = {}
+        self._rig: Dict[str, Any] = {}
+        self._dead = False
+        self._freed = False
+        self._safe_pending = False  # a COMMAND went out since the last SAFE
+        self.fatal = False
+        self.stats = {"sent": 0, "received": 0, "missed": 0, "late": 0, "corrupted": 0, "malformed": 0,
+                      "unexpected": 0, "safe_sent": 0, "safe_acked": 0}
+        self._rtt = Series(4096)
+        self.watchdog_tripped = False
+        self._start_ns = 0
+
+    # ----------------------------------------------------------- variables
+    def _make_vars(self, variables: Dict[str, VarInfo]) -> Dict[str, VarInfo]:
+        out: Dict[str, VarInfo] = {}
+        for v in variables.values():
+            if v.causality in ("parameter",):
+                out[v.name] = v
+        for c in self.channels.inputs:
+            v = variables.get(c.name)
+            out[c.name] = VarInfo(c.name, "Real", "input", c.unit or (v.unit if v else ""),
+                                  (v.description if v else "") + " [hardware channel]",
+                                  c.start if c.start is not None else (v.start if v else 0.0), None)
+        for c in self.channels.outputs:
+            v = variables.get(c.name)
+            out[c.name] = VarInfo(c.name, "Real", "output", c.unit or (v.unit if v else ""),
+                                  (v.description if v else "") + " [measured by the rig, one step late]",
+                                  0.0, ())  # measured: changes only in step() (no direct feedthrough)
+        return out
+
+    def variables(self) -> Dict[str, VarInfo]:
+        return self._vars
+
+    # ------------------------------------------------------------ helpers
+    def _err(self, call: str, t_ns: Optional[int], detail: str, fatal: bool = True) -> UnitError:
+        if fatal:
+            self.fatal = True
+        return UnitError(self.name, call, None if t_ns is None else t_ns / NS, detail, fatal=fatal)
+
+    def _send(self, data: bytes) -> None:
+        self._link.send(data)
+
+    # ---------------------------------------------------------- lifecycle
+    def setup(self, params: Dict[str, Any], start_ns: int, stop_ns: Optional[int]) -> None:
+        for k, v in (params or {}).items():
+            var = self._vars.get(k)
+            if var is None:
+                continue  # parameters of the replaced unit that the map does not know: sent anyway
+            if var.causality == "input":
+                i = self.channels.input_names.index(k)
+                try:
+                    self._in_vals[i] = float(v)
+                except (TypeError, ValueError):
+                    raise ValueError(f"unit '{self.name}': input '{k}' start value {v!r} must be a number") from None
+        self._params = {k: _jsonable(v) for k, v in (params or {}).items()}
+        self._start_ns = int(start_ns)
+        try:
+            self._link = open_link(self.url, timeout_s=self.hello_timeout_s)
+        except LinkError as e:
+            raise self._err("setup (open link)", start_ns, str(e)) from None
+        self._hello(start_ns, stop_ns)
+
+    def _hello(self, start_ns: int, stop_ns: Optional[int]) -> None:
+        self._session = random.SystemRandom().randrange(1, 1 << 31)
+        hello = {"protocol": VERSION, "master": f"vrtcosim {__version__}", "unit": self.name,
+                 "channels": self.channels.to_dict(), "parameters": self._params,
+                 "start_ns": int(start_ns), "stop_ns": None if stop_ns is None else int(stop_ns), "rtf": self.rtf}
+        try:
+            data = encode(json_frame(HELLO, hello, seq=self._session, clock_ns=_clock()))
+        except (ValueError, ProtocolError) as e:
+            raise self._err("setup (HELLO)", start_ns, f"cannot encode the HELLO: {e}") from None
+        t_end = time.perf_counter() + self.hello_timeout_s
+        resend = min(0.25, self.hello_timeout_s / 4)
+        try:
+            while True:
+                now = time.perf_counter()
+                if now >= t_end:
+                    raise self._err("setup (HELLO)", start_ns,
+                                    f"no answer from the rig at {self.url} within {self.hello_timeout_s:g} s "
+                                    "(is the rig, or `vrtcosim rig`, running and listening there?)")
+                self._send(data)
+                wait_end = min(t_end, now + resend)
+                while True:
+                    rem = wait_end - time.perf_counter()
+                    if rem <= 0:
+                        break
+                    fr = self._link.recv(rem)
+                    if fr is None:
+                        break
+                    if fr.type == ERROR:
+                        raise self._err("setup (HELLO)", start_ns, f"the rig refused the session: {_error_text(fr)}")
+                    if fr.type != HELLO_ACK or fr.seq != self._session:
+                        continue  # a stale frame of an earlier session
+                    self._accept_ack(fr, start_ns)
+                    return
+        except LinkError as e:
+            raise self._err("setup (HELLO)", start_ns, str(e)) from None
+
+    def _accept_ack(self, fr, start_ns) -> None:
+        try:
+            ack = fr.json()
+            theirs = ChannelMap.from_dict(ack.get("channels"))
+            self.channels.check_against(theirs)
+            initial = ack.get("initial")
+            if initial is not None:
+                if len(initial) != self._n_out:
+                    raise ProtocolError(f"HELLO_ACK has {len(initial)} initial values for {self._n_out} outputs")
+                self._out_vals = [float(x) for x in initial]
+        except (ProtocolError, TypeError, ValueError, AttributeError) as e:
+            raise self._err("setup (HELLO)", start_ns, f"the rig's HELLO_ACK does not match: {e}") from None
+        self._rig = {k: v for k, v in ack.items() if k not in ("channels", "initial")}
+
+    def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
+        ins, outs = self.channels.input_names, self.channels.output_names
+        for n in inputs:
+            if n not in ins:
+                raise ValueError(f"unit '{self.name}': '{n}' is not an input channel of the rig "
+                                 f"(channels: {', '.join(ins) or 'none'}); add it to the channel map")
+        for n in outputs:
+            if n not in outs:
+                raise ValueError(f"unit '{self.name}': '{n}' is not an output channel of the rig "
+                                 f"(channels: {', '.join(outs)}); add it to the channel map")
+        self._in_idx = [ins.index(n) for n in inputs]
+        self._out_idx = [outs.index(n) for n in outputs]
+
+    def set_inputs(self, values: Sequence[float]) -> None:
+        iv = self._in_vals
+        for i, v in zip(self._in_idx, values):
+            iv[i] = float(v)
+
+    def get_outputs(self) -> Sequence[float]:
+        ov = self._out_vals
+        return [ov[i] for i in self._out_idx]
+
+    def set_value(self, name: str, value: Any) -> None:
+        if name in self.channels.input_names:
+            self._in_vals[self.channels.input_names.index(name)] = float(value)
+        else:
+            raise NotImplementedError(f"unit '{self.name}': only input channels can be set by name, not '{name}'")
+
+    def exit_initialization(self) -> None:
+        pass
+
+    # ------------------------------------------------------------- stepping
+    def step(self, t_ns: int, h_ns: int) -> None:
+        if self._dead:
+            raise self._err("step", t_ns, "the link to the rig is down")
+        link = self._link
+        st = self.stats
+        seq = self._seq
+        self._seq = seq + 1
+        try:
+            # frames that arrived after their deadline (answers to earlier steps)
+            while True:
+                fr = link.recv(0.0)
+                if fr is None:
+                    break
+                self._other_frame(fr, seq, t_ns)
+            sent = _clock()
+            link.send(self._codec.encode(COMMAND, self._in_vals, seq, t_ns, h_ns, sent))
+            st["sent"] += 1
+            self._safe_pending = True
+            dl = self.deadline_s if self.deadline_s is not None else 0.5 * h_ns / NS / self.rtf
+            deadline = sent + int(dl * NS)
+            got = None
+            while True:
+                rem = deadline - _clock()
+                if rem <= 0:
+                    break
+                fr = link.recv(rem * 1e-9)
+                if fr is None:
+                    break
+                if fr.type == MEASUREMENT and fr.seq == seq:
+                    got = fr
+                    break
+                self._other_frame(fr, seq, t_ns)
+        except LinkError as e:
+            self._dead = True
+            self.safe_state()
+            raise self._err("step", t_ns, f"lost the link to the rig: {e}") from None
+        if got is not None:
+            now = _clock()
+            try:
+                vals = got.values()
+            except ProtocolError:
+                vals = None
+            if vals is None or len(vals) != self._n_out:
+                st["malformed"] += 1
+                got = None
+            else:
+                st["received"] += 1
+                self._rtt.append((now - sent) * 1e-9)
+                self._out_vals = vals.tolist()
+                self._misses = 0
+                self._last_good_t = t_ns / NS
+                if got.flags & FLAG_WATCHDOG:
+                    self._watchdog(t_ns)
+        if got is None:
+            st["missed"] += 1
+            self._misses += 1
+            if self._misses > self.hold_steps:
+                self.safe_state()
+                last = (f"last valid measurement at t={self._last_good_t:.6g} s" if self._last_good_t is not None
+                        else "no valid measurement since the start")
+                raise self._err("step", t_ns,
+                                f"no valid measurement from the rig for {self._misses} consecutive steps "
+                                f"(deadline {dl * 1e3:.3g} ms, hold_steps={self.hold_steps}; {last}; "
+                                f"{st['corrupted'] + self._link_corrupted()} corrupted frames so far); "
+                                "safe-state command sent")
+
+    def _link_corrupted(self) -> int:
+        return int(getattr(self._link, "corrupted", 0) or 0)
+
+    def _other_frame(self, fr, seq: int, t_ns: int) -> None:
+        if fr.type == MEASUREMENT:
+            if fr.seq < seq:
+                self.stats["late"] += 1
+            else:
+                self.stats["unexpected"] += 1
+            if fr.flags & FLAG_WATCHDOG:
+                self._watchdog(t_ns)
+        elif fr.type == ERROR:
+            self.safe_state()
+            raise self._err("step", t_ns, f"the rig reported an error: {_error_text(fr)}")
+        else:
+            self.stats["unexpected"] += 1
+
+    def _watchdog(self, t_ns: int) -> None:
+        self.watchdog_tripped = True
+        wd = self._rig.get("watchdog_s")
+        within = f" within {wd:g} s" if isinstance(wd, (int, float)) else ""
+        self.safe_state()
+        raise self._err("step", t_ns, f"the rig's watchdog tripped (no valid COMMAND reached it{within}); "
+                                      "the rig is in its safe state")
+
+    # ------------------------------------------------------------- safety
+    def safe_state(self) -> None:
+        """Send SAFE (every input at its safe value) and wait briefly for the rig's confirmation. Never raises."""
+        link = self._link
+        if link is None or self._freed:
+            return
+        try:
+            data = self._codec.encode(SAFE, self.channels.safe_values, self._seq, 0, 0, _clock())
+            for _ in range(3):
+                link.send(data)
+                self.stats["safe_sent"] += 1
+                end = time.perf_counter() + self.safe_ack_s
+                while True:
+                    rem = end - time.perf_counter()
+                    if rem <= 0:
+                        break
+                    fr = link.recv(rem)
+                    if fr is None:
+                        break
+                    if fr.type == MEASUREMENT and fr.flags & FLAG_SAFE:
+                        self.stats["safe_acked"] += 1
+                        self._safe_pending = False
+                        return
+            self._safe_pending = False
+        except Exception:  # noqa: BLE001 - a dead link cannot do more; never raise from here
+            self._safe_pending = False
+
+    def _stop(self) -> None:
+        if self._link is None or self._freed:
+            return
+        try:
+            if self._safe_pending or not self.stats["safe_sent"]:
+                self.safe_state()
+            self._link.send(encode(json_frame(STOP, {"reason": "end of run"}, seq=self._seq, clock_ns=_clock())))
+        except Exception:  # noqa: BLE001
+            pass
+
+    def terminate(self) -> None:
+        self._stop()
+
+    def free(self) -> None:
+        if self._freed:
+            return
+        self._stop()
+        self._freed = True
+        if self._link is not None:
+            try:
+                self._link.close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def __del__(self):  # last resort: a unit dropped without free() still stops the rig
+        try:
+            self.free()
+        except Exception:  # noqa: BLE001
+            pass
+
+    # ---------------------------------------------------------- provenance
+    def provenance(self) -> Dict[str, Any]:
+        st = dict(self.stats)
+        st["corrupted"] += self._link_corrupted()
+        st["lost"] = st["missed"] - st["late"]
+        rtt = self._rtt.stats()
+        return {"kind": "HardwareUnit", "url": self.url, "channels": self.channels.to_dict(),
+                "deadline_s": self.deadline_s, "hold_steps": self.hold_steps, "rig": self._rig,
+                "frames": st, "rtt_s": rtt, "watchdog_tripped": self.watchdog_tripped,
+                "transport_delay": "one step: the outputs after step k are the rig's measurement over step k-1"}
+
+
+def _error_text(fr) -> str:
+    try:
+        d = fr.json()
+        return str(d.get("message", d))
+    except ProtocolError:
+        return "(unreadable ERROR frame)"
+
+
+def _start_of(variables: Dict[str, VarInfo], name: str) -> float:
+    v = variables.get(name)
+    try:
+        return float(v.start) if v is not None and v.start is not None else 0.0
+    except (TypeError, ValueError):
+        return 0.0
+
+
+# ----------------------------------------------------------------- swapping
+#: safe input values per model (anything not listed: 0.0)
+SAFE_INPUTS = {"thruster": {"voltage": 0.0}}
+
+
+def unit_variables(decl) -> Tuple[str, Dict[str, VarInfo]]:
+    """(model name, VarInfo per variable) of a declared unit: from its FMU, else from the physics' SPEC."""
+    model = decl.options.get("model") if decl.options else None
+    if decl.kind == "fmu" and decl.source and Path(decl.source).exists():
+        from .fmu_unit import extracted, variables_of
+
+        _, md, _ = extracted(decl.source)
+        return (model or md.modelName.lower()), variables_of(md)
+    model = model or decl.name
+    return model, spec_variables(model)
+
+
+def spec_variables(model: str) -> Dict[str, VarInfo]:
+    """VarInfo of one of the project's units from its slave's SPEC (no FMU needed)."""
+    from .python_unit import as_varinfo
+
+    cls = slave_class(model)
+    return {v.name: as_varinfo(v) for v in cls.SPEC}
+
+
+KNOWN_MODELS = ("thruster", "vehicle", "controller", "ocean")
+
+
+def slave_class(model: str):
+    import importlib
+
+    if model not in KNOWN_MODELS:
+        raise ValueError(f"unknown unit model {model!r} (known: {', '.join(KNOWN_MODELS)})")
+    mod = importlib.import_module(f"vrtcosim_fmus.{model}.slave")
+    from vrtcosim_fmus.common.glue import VrtSlave
+
+    for obj in vars(mod).values():
+        if isinstance(obj, type) and issubclass(obj, VrtSlave) and obj is not VrtSlave and obj.SPEC:
+            return obj
+    raise ValueError(f"vrtcosim_fmus.{model}.slave defines no VrtSlave subclass")
+
+
+def infer_channels(system, unit_name: str, *, model: Optional[str] = None, inputs: Iterable[str] = (),
+                   outputs: Iterable[str] = (), safe: Optional[Dict[str, float]] = None, dtype: str = "f8",
+                   variables: Optional[Dict[str, VarInfo]] = None) -> ChannelMap:
+    """The channel map for swapping ``unit_name``: its connected inputs and outputs (plus extra
+    ``inputs``/``outputs``), in the unit's declaration order, with their units and safe values."""
+    decl = system.unit(unit_name)
+    if variables is None:
+        m, variables = unit_variables(decl)
+        model = model or m
+    model = model or unit_name
+    conn_in = {c.dst_var for c in system.connections if c.dst_unit == unit_name}
+    conn_out = {c.src_var for c in system.connections if c.src_unit == unit_name}
+    want_in = conn_in | set(inputs)
+    want_out = conn_out | set(outputs)
+    for n, causality in [(n, "input") for n in want_in] + [(n, "output") for n in want_out]:
+        v = variables.get(n)
+        if v is None:
+            from .system import suggest
+
+            raise ValueError(f"unit '{unit_name}' has no variable '{n}'{suggest(n, variables)}")
+        if v.causality != causality:
+            raise ValueError(f"unit '{unit_name}': '{n}' is a {v.causality}, not an {causality}")
+        if v.type != "Real":
+            raise ValueError(f"unit '{unit_name}': '{n}' is {v.type}; hardware channels carry Real values only")
+    safe_vals = dict(SAFE_INPUTS.get(model, {}))
+    safe_vals.update(safe or {})
+    order = list(variables)
+    ins = [Channel(n, variables[n].unit, float(safe_vals.get(n, 0.0))) for n in order if n in want_in]
+    outs = [Channel(n, variables[n].unit) for n in order if n in want_out]
+    if not outs:
+        raise ValueError(f"unit '{unit_name}': nothing to measure (no connected output; pass outputs=[...])")
+    return ChannelMap(model, ins, outs, dtype)
+
+
+class HardwareFactory:
+    """Picklable factory stored in the swapped UnitDecl: ``factory()`` -> HardwareUnit."""
+
+    def __init__(self, name: str, url: str, channels: Dict[str, Any], variables: Dict[str, VarInfo],
+                 options: Dict[str, Any]):
+        self.name, self.url, self.channels, self.variables, self.options = name, url, channels, variables, options
+
+    def __call__(self, *args, **kwargs) -> HardwareUnit:
+        name = kwargs.pop("name", None) or (args[0] if args and isinstance(args[0], str) else self.name)
+        return HardwareUnit(name, self.url, self.channels, variables=self.variables, **self.options)
+
+    def __repr__(self):
+        return f"HardwareFactory({self.name!r}, {self.url!r})"
+
+
+_UNIT_OPTIONS = ("deadline_s", "hold_steps", "hello_timeout_s", "safe_ack_s", "dtype", "rtf")
+
+
+def swap(system, unit_name: str, url: str, *, model: Optional[str] = None, inputs: Iterable[str] = (),
+         outputs: Iterable[str] = (), safe: Optional[Dict[str, float]] = None, dtype: str = "f8", **options):
+    """Replace ``unit_name`` in ``system`` by the rig at ``url``, keeping its name, connections and parameters.
+
+    The channel map is inferred (:func:`infer_channels`); ``options`` go to
+    :class:`HardwareUnit` (``deadline_s``, ``hold_steps``, ``hello_timeout_s``,
+    ``safe_ack_s``, ``rtf``).  Options may also ride in the URL's query
+    (``?deadline=0.0008&hold=5``).  Returns the new UnitDecl (``kind="hardware"``,
+    ``source=url``, ``factory`` builds the unit; ``options["channels"]`` is the map).
+    """
+    bad = set(options) - set(_UNIT_OPTIONS)
+    if bad:
+        raise ValueError(f"swap: unknown option(s) {', '.join(sorted(bad))} (known: {', '.join(_UNIT_OPTIONS)})")
+    base_url, url_opts = split_url_options(url)
+    if "dtype" in url_opts:
+        dtype = url_opts.pop("dtype")
+    decl = system.unit(unit_name)
+    m, variables = unit_variables(decl)
+    cmap = infer_channels(system, unit_name, model=model or m, inputs=inputs, outputs=outputs, safe=safe,
+                          dtype=dtype, variables=variables)
+    opts = dict(options)
+    opts.update(url_opts)
+    # validate now (a clear error before anything runs)
+    HardwareUnit(unit_name, base_url, cmap, variables=variables, **opts)._freed = True
+    factory = HardwareFactory(unit_name, base_url, cmap.to_dict(), variables, opts)
+    return system.replace_unit(unit_name, kind="hardware", source=base_url, factory=factory,
+                               channels=cmap.to_dict(), model=cmap.model, **opts)
+
+
+def unit_from_decl(decl) -> HardwareUnit:
+    """The engine's constructor for ``kind == "hardware"`` declarations."""
+    if decl.factory is not None:
+        return decl.factory()
+    opts = dict(decl.options or {})
+    channels = opts.pop("channels", None)
+    opts.pop("model", None)
+    if channels is None:
+        raise ValueError(f"unit '{decl.name}': a hardware unit needs a channel map "
+                         "(use vrtcosim.hil_unit.swap(system, name, url) or give channels=...)")
+    if not decl.source:
+        raise ValueError(f"unit '{decl.name}': a hardware unit needs the rig's URL as its source")
+    return HardwareUnit(decl.name, decl.source, channels, **{k: v for k, v in opts.items() if k in _UNIT_OPTIONS})
+
+
+__all__ = ["HardwareUnit", "HardwareFactory", "swap", "infer_channels", "unit_from_decl", "unit_variables",
+           "spec_variables", "slave_class", "split_url_options", "SAFE_INPUTS"]
