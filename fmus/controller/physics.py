@@ -98,15 +98,12 @@ import numpy as np
 # ----------------------------------------------------------------------------- design helpers
 
 
+from ..common.formulas import drag_constant, slug_cv  # noqa: E402  (shared with thruster and vehicle)
+
+
 def steady_thrust_coefficient(rho: float, nozzle_diameter: float, stroke_ratio: float) -> float:
-    """C_v of eq. 1, T_ss = C_v f^2 with C_v = rho pi^3/16 L^2 D^2, L = stroke_ratio * D [N/Hz^2]."""
-    L = stroke_ratio * nozzle_diameter
-    return rho * math.pi ** 3 / 16.0 * L * L * nozzle_diameter * nozzle_diameter
-
-
-def drag_constant(rho: float, diameter: float, aspect_ratio: float, drag_coefficient: float) -> float:
-    """C_d = 1/2 rho S C_D with S = sigma d^2 [kg/m] (same as the vehicle unit)."""
-    return 0.5 * rho * aspect_ratio * diameter ** 2 * drag_coefficient
+    """C_v of eq. 1 from the nozzle diameter D and stroke ratio L/D [N/Hz^2]."""
+    return slug_cv(rho, nozzle_diameter, stroke_ratio * nozzle_diameter)
 
 
 def thrust_of_voltage(V: float, C_v: float, K_MC: float) -> float:

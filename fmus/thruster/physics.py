@@ -87,9 +87,7 @@ _TWO_PI = 2.0 * math.pi
 
 
 # --------------------------------------------------------------------- basics
-def slug_cv(rho: float, D: float, L: float) -> float:
-    """Eq. (1) coefficient C_v = rho pi^3/16 L^2 D^2 [N/Hz^2]."""
-    return rho * math.pi ** 3 / 16.0 * L * L * D * D
+from ..common.formulas import slug_cv  # noqa: E402  (eq. 1's C_v, shared with the controller)
 
 
 def command(voltage: float, K_MC: float, V_max: float) -> Tuple[float, int, bool]:

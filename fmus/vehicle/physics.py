@@ -90,9 +90,7 @@ class VehicleParams:
     v0: float = 0.0  # m/s
 
 
-def drag_constant(rho: float, diameter: float, aspect_ratio: float, drag_coefficient: float) -> float:
-    """C_d = 1/2 rho S C_D with S = sigma d^2 [kg/m]."""
-    return 0.5 * rho * aspect_ratio * diameter ** 2 * drag_coefficient
+from ..common.formulas import drag_constant  # noqa: E402  (shared with the controller)
 
 
 class VehicleModel:
