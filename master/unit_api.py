@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
 NS = 1_000_000_000  # nanoseconds per second
 
@@ -50,6 +50,32 @@ class UnitError(RuntimeError):
         self.unit, self.call, self.t, self.detail, self.fatal = unit, call, t, detail, fatal
         where = f" at t={t:.9g} s" if t is not None else ""
         super().__init__(f"unit '{unit}': {call} failed{where}: {detail}")
+
+
+@dataclass
+class CApi:
+    """Raw C entry points of a unit whose bound values are all Reals (FMI 2.0 CS).
+
+    A unit that returns one from :meth:`Unit.c_api` lets the master call
+    ``set_real(component, in_vr, len(in_buf), in_buf)``,
+    ``do_step(component, t_s, h_s, 0)`` and
+    ``get_real(component, out_vr, len(out_buf), out_buf)`` directly, and read
+    and write the ctypes arrays ``in_buf``/``out_buf`` in place (no copies,
+    no Python wrappers).  Each returns an fmi2Status int; a status > 1
+    (Discard, Error, Fatal) is turned into an exception by
+    ``error(call, status, t_ns)`` (which returns the UnitError to raise and
+    marks the unit fatal when it must not be called again).
+    """
+
+    component: Any
+    set_real: Callable
+    do_step: Callable
+    get_real: Callable
+    in_vr: Any
+    in_buf: Any
+    out_vr: Any
+    out_buf: Any
+    error: Callable[..., "UnitError"]
 
 
 class Unit(ABC):
@@ -105,6 +131,25 @@ class Unit(ABC):
         """Put real hardware into a safe state (e.g. zero thrust).  No-op for simulations."""
 
     # optional capabilities
+    #: True once the unit may not be called again (fmi2Fatal, dead child, dead link)
+    fatal: bool = False
+
+    def c_api(self) -> Optional[CApi]:
+        """Raw C entry points for the master's hot path, or None (then set_inputs/step/get_outputs are used).
+
+        Valid after :meth:`bind`.  Values set in ``in_buf`` and read from
+        ``out_buf`` are the bound inputs/outputs in bind order.
+        """
+        return None
+
+    def set_value(self, name: str, value: Any) -> None:
+        """Set one parameter or input by name outside the hot path (optional)."""
+        raise NotImplementedError(f"unit '{self.name}' cannot set '{name}' by name")
+
+    def reset(self) -> None:
+        """Back to the state right after setup() (initialization mode, same parameters), if cheap."""
+        raise NotImplementedError(f"unit '{self.name}' cannot reset")
+
     def get_state(self) -> Any:
         raise NotImplementedError(f"unit '{self.name}' cannot save its state")
 

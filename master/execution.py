@@ -1,0 +1,1159 @@
+"""The master algorithm: step the units of a :class:`~vrtcosim.system.System` together.
+
+    from vrtcosim.execution import simulate
+    res = simulate(system, stop=10.0, step=1e-3, output="results.csv")
+    res["time"], res["vehicle.position"]
+
+**Time** is integer nanoseconds: ``t_k = start_ns + k * h_ns``, never an
+accumulated float; a unit converts to seconds at its boundary (FMI wants
+doubles), always as ``t_ns / 1e9`` (correctly rounded).
+
+**Algorithms** (fixed base step ``h``):
+
+* ``gauss-seidel`` (default): the units step one after another; each unit's
+  inputs are sampled just before it steps, so a unit sees the outputs at
+  ``t + h`` of the units before it in the order and at ``t`` of those after
+  it.  The order is the *dependency order*: a topological order of the
+  unit-level connection graph, each feedback cycle cut at its first unit in
+  declaration order (recursively, inside strongly connected components).
+  The default system, declared ocean, thruster, vehicle, controller, so runs
+  in that order: the thruster steps ``[t, t+h]`` with the controller's voltage
+  from ``t`` (a zero-order hold), the vehicle with the thruster's thrust
+  averaged over the same step, the controller then sees ``position(t+h)``.
+  ``Experiment.order`` overrides the order.
+* ``jacobi``: every unit's inputs are sampled at ``t``, then all units step,
+  then all outputs are read: results do not depend on the order.
+
+**Multi-rate**: a unit with ``step_multiple = m`` steps at every ``m``-th base
+step with ``h_u = m h``; its inputs are sampled at its own communication
+points, and its outputs become visible at the end of its step (time
+``t + m h``), where the algorithm would show a single-rate unit's outputs at
+``t + h``.  If the run's length is not a multiple of ``m h``, the unit's last
+step is shortened to end at the stop time.
+
+**Initialization**: after setup, initial outputs are propagated in
+direct-feedthrough dependency order (a variable-level graph: connections,
+and each output's declared ``dependencies``, none declared = depends on all
+inputs), once in initialization mode and once more right after
+``exit_initialization`` (the project's FMUs compute their outputs only
+then).  A cycle in that graph is an *algebraic loop* and is reported by name
+before anything runs.
+
+**Hot path**: the stepping loop is generated once per run as straight-line
+Python with every unit, buffer and C function bound to a local name: per
+step and unit one batched set, one step, one get (FMU units: the FMU's C
+functions on preallocated ctypes arrays), connections as index copies, no
+dicts, no name look-ups, no allocation; recording only at the record
+interval.
+
+**Failures**: a unit failing mid-run stops the run at once: the rows so far
+are written, the sidecar JSON says ``failed`` with the message, every unit is
+freed (except those that failed fatally, which are not called again), and
+the :class:`~vrtcosim.unit_api.UnitError` (one line naming the unit, the
+call, the simulation time and the FMU's logged text) reaches the caller,
+with ``.result`` holding the rows so far.  Ctrl-C (SIGINT) stops at the end
+of the current step, writes everything and raises :class:`Interrupted` (a
+``KeyboardInterrupt``; the CLI exits 130).
+"""
+from __future__ import annotations
+
+import functools
+import gc
+import inspect
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import __version__
+from .fmu_unit import check_settable, convert
+from .recording import CsvWriter, git_revision, sidecar_path, to_structured, write_json_atomic
+from .system import ALGORITHMS, Connection, Experiment, System, SystemError_, suggest
+from .unit_api import NS, Unit, UnitError, VarInfo, to_ns
+
+#: default record interval [s] (rounded to a multiple of the step; at least one step)
+DEFAULT_INTERVAL = 0.01
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the run at the end of a step; ``.result`` holds the rows so far."""
+
+    def __init__(self, message: str, result=None):
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class Manipulator:
+    """Override a value before it is used (fault injection, libcosim style).
+
+    ``target`` is ``"unit.variable"``: an input (``fn`` is applied to the value
+    the master is about to set, just before the unit steps) or an output
+    (applied right after the master reads it, so every consumer and the
+    recorder see the override).  ``fn(t_s, value) -> value``; ``t_s`` is the
+    start of the step being computed (for outputs read after a step: its end).
+    """
+
+    target: str
+    fn: Callable[[float, float], float]
+
+
+# ====================================================================== graphs
+def _tarjan(nodes: Sequence, succ: Dict[Any, List]) -> List[List]:
+    """Strongly connected components (iterative Tarjan), in reverse topological order."""
+    index: Dict[Any, int] = {}
+    low: Dict[Any, int] = {}
+    on: set = set()
+    stack: List = []
+    out: List[List] = []
+    counter = 0
+    for root in nodes:
+        if root in index:
+            continue
+        work = [(root, iter(succ.get(root, ())))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            advanced = False
+            for w in it:
+                if w not in index:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(succ.get(w, ()))))
+                    advanced = True
+                    break
+                elif w in on:
+                    low[v] = min(low[v], index[w])
+            if advanced:
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                out.append(comp)
+    return out
+
+
+def dependency_order(names: Sequence[str], edges: Iterable[Tuple[str, str]]) -> List[str]:
+    """Topological order of ``names`` under ``edges`` (a -> b: a before b), ties and cycles by declaration order.
+
+    Each strongly connected component is ordered recursively after cutting
+    the edges into its first-declared unit.
+    """
+    rank = {n: i for i, n in enumerate(names)}
+    es = {(a, b) for a, b in edges if a != b and a in rank and b in rank}
+
+    def order(nodes: List[str], es: set) -> List[str]:
+        nodes = sorted(nodes, key=rank.get)
+        succ: Dict[str, List[str]] = {n: [] for n in nodes}
+        for a, b in sorted(es, key=lambda e: (rank[e[0]], rank[e[1]])):
+            succ[a].append(b)
+        comps = _tarjan(nodes, succ)
+        comp_of = {n: i for i, c in enumerate(comps) for n in c}
+        indeg = {i: 0 for i in range(len(comps))}
+        csucc: Dict[int, set] = {i: set() for i in range(len(comps))}
+        for a, b in es:
+            ca, cb = comp_of[a], comp_of[b]
+            if ca != cb and cb not in csucc[ca]:
+                csucc[ca].add(cb)
+                indeg[cb] += 1
+        key = {i: min(rank[n] for n in c) for i, c in enumerate(comps)}
+        ready = sorted((i for i in indeg if indeg[i] == 0), key=key.get)
+        result: List[str] = []
+        while ready:
+            i = ready.pop(0)
+            comp = comps[i]
+            if len(comp) == 1:
+                result.append(comp[0])
+            else:
+                first = min(comp, key=rank.get)
+                members = set(comp)
+                inner = {(a, b) for a, b in es if a in members and b in members and b != first}
+                result.extend(order(list(comp), inner))
+            for j in csucc[i]:
+                indeg[j] -= 1
+                if indeg[j] == 0:
+                    ready.append(j)
+            ready.sort(key=key.get)
+        return result
+
+    return order(list(names), es)
+
+
+def _find_cycle(comp: List, succ: Dict[Any, List], start) -> List:
+    """A cycle through ``start`` inside ``comp`` (list of nodes, start first, not repeated)."""
+    members = set(comp)
+    parent = {start: None}
+    stack = [start]
+    while stack:
+        v = stack.pop()
+        for w in succ.get(v, ()):
+            if w not in members:
+                continue
+            if w == start:
+                path = [v]
+                while parent[path[-1]] is not None:
+                    path.append(parent[path[-1]])
+                return list(reversed(path))
+            if w not in parent:
+                parent[w] = v
+                stack.append(w)
+    return [start]
+
+
+# ====================================================================== units
+def _call_factory(factory, name: str, options: Dict[str, Any]):
+    kwargs = dict(options or {})
+    try:
+        sig = inspect.signature(factory)
+        params = sig.parameters
+        takes_name = "name" in params or any(p.kind == p.VAR_KEYWORD for p in params.values())
+        if not any(p.kind == p.VAR_KEYWORD for p in params.values()):
+            kwargs = {k: v for k, v in kwargs.items() if k in params}
+    except (TypeError, ValueError):
+        takes_name = False
+    if takes_name and "name" not in kwargs:
+        kwargs["name"] = name
+    unit = factory(**kwargs)
+    if not isinstance(unit, Unit):
+        raise SystemError_(f"unit '{name}': its factory returned {type(unit).__name__}, not a vrtcosim Unit")
+    unit.name = name
+    return unit
+
+
+def resolve_fmu(decl, fmu_dir=None) -> Path:
+    if not decl.source:
+        raise SystemError_(f"unit '{decl.name}': no FMU given (source is empty)")
+    p = Path(decl.source)
+    if p.exists():
+        return p
+    if fmu_dir is not None:
+        for cand in (Path(fmu_dir) / p, Path(fmu_dir) / p.name):
+            if cand.exists():
+                return cand
+    raise FileNotFoundError(f"unit '{decl.name}': FMU '{decl.source}' not found"
+                            + (f" (also looked in '{fmu_dir}')" if fmu_dir is not None else ""))
+
+
+def make_unit(decl, fmu_dir=None, isolate: bool = False, timeout: Optional[float] = None) -> Unit:
+    """The Unit object for one declaration (not set up yet)."""
+    isolated = bool(isolate or decl.isolated)
+    if decl.kind == "fmu":
+        from .fmu_unit import FmuUnit
+
+        path = str(resolve_fmu(decl, fmu_dir))
+        if isolated:
+            from .fmu_unit import extracted
+            from .isolation import IsolatedUnit
+
+            extracted(path)  # a broken archive is reported here, in the parent
+            kw = {} if timeout is None else {"timeout": timeout}
+            return IsolatedUnit(decl.name, functools.partial(FmuUnit, decl.name, path), **kw)
+        return FmuUnit(decl.name, path)
+    if decl.kind in ("python", "physics"):
+        factory = decl.factory
+        if factory is None and decl.kind == "physics":
+            from .python_unit import PhysicsUnit
+
+            factory = functools.partial(PhysicsUnit, unit=decl.source or decl.name)
+        if factory is None:
+            raise SystemError_(f"unit '{decl.name}': a python unit needs a factory")
+        if isolated:
+            from .isolation import IsolatedUnit
+
+            kw = {} if timeout is None else {"timeout": timeout}
+            return IsolatedUnit(decl.name, functools.partial(_call_factory, factory, decl.name, decl.options), **kw)
+        return _call_factory(factory, decl.name, decl.options)
+    if decl.kind == "hardware":
+        try:
+            from . import hil_unit
+        except ModuleNotFoundError as e:  # pragma: no cover - part of the package
+            raise SystemError_(f"unit '{decl.name}': hardware units need vrtcosim.hil_unit ({e})") from None
+        unit = hil_unit.unit_from_decl(decl)
+        unit.name = decl.name
+        return unit
+    raise SystemError_(f"unit '{decl.name}': unknown kind '{decl.kind}' (fmu, python, physics or hardware)")
+
+
+# ================================================================= execution
+@dataclass
+class _UnitPlan:
+    name: str
+    unit: Unit
+    decl: Any
+    vars: Dict[str, VarInfo]
+    params: Dict[str, Any]
+    inputs: List[str] = field(default_factory=list)  # bound, in order
+    outputs: List[str] = field(default_factory=list)
+    m: int = 1
+    ibuf: Any = None
+    obuf: Any = None
+    capi: Any = None
+
+
+def _same_unit(a: str, b: str) -> bool:
+    return (not a) or (not b) or a == b
+
+
+class Execution:
+    """One run of a system: validate, set up, initialize, step, record, free.
+
+    Construction validates everything (unknown names with suggestions, types,
+    causalities, units, algebraic loops, the time grid) and creates the unit
+    objects (child processes for isolated units, nothing instantiated yet).
+    :meth:`initialize` instantiates and initializes; :meth:`run` steps to the
+    stop time; :meth:`close` frees.  ``with Execution(...) as ex: ex.run()``.
+
+    ``units``: ready Unit objects by name, used instead of building them from
+    the declarations (reuse of instances across runs: pass them and call
+    ``Execution.reset`` or restore states).
+    """
+
+    def __init__(self, system: System, *, fmu_dir=None, stop: Optional[float] = None, step: Optional[float] = None,
+                 start: Optional[float] = None, algorithm: Optional[str] = None,
+                 order: Optional[Sequence[str]] = None, record: Optional[Sequence[str]] = None,
+                 interval: Optional[float] = None, output=None, callbacks: Sequence[Callable] = (),
+                 observers: Sequence[Any] = (), manipulators: Sequence[Manipulator] = (),
+                 real_time: bool = False, rtf: float = 1.0, pacer=None, isolate: bool = False,
+                 progress: bool = False, units: Optional[Dict[str, Unit]] = None,
+                 handle_sigint: bool = True, timeout: Optional[float] = None, log: Optional[Callable] = None,
+                 extra_provenance: Optional[Dict[str, Any]] = None):
+        self.system = system
+        ex = system.experiment or Experiment()
+        self.start = float(ex.start if start is None else start)
+        self.stop = float(ex.stop if stop is None else stop)
+        self.step_size = float(ex.step if step is None else step)
+        self.algorithm = (algorithm or ex.algorithm or "gauss-seidel").lower().replace("_", "-")
+        self._order_override = list(order) if order is not None else (list(ex.order) if ex.order else None)
+        self.fmu_dir = fmu_dir
+        self.output = None if output is None else Path(output)
+        self.callbacks = list(callbacks)
+        self.observers = list(observers)
+        self.manipulators = list(manipulators)
+        self.real_time = bool(real_time)
+        self.rtf = float(rtf)
+        self.pacer = pacer
+        self.progress = progress
+        self.handle_sigint = handle_sigint
+        self.log = log
+        self.extra_provenance = dict(extra_provenance or {})
+        self.outcome = "created"
+        self.message: Optional[str] = None
+        self.result: Optional[np.ndarray] = None
+        self.wall_time: Optional[float] = None
+        self.realtime_summary: Optional[Dict[str, Any]] = None
+        self.k = 0
+        self._rows: List[tuple] = []
+        self._initialized = False
+        self._closed = False
+        self._plans: Dict[str, _UnitPlan] = {}
+        self._flag = [0]
+        self._check_experiment()
+        try:
+            self._build_units(units or {}, isolate, timeout)
+            self._validate(record, interval)
+        except BaseException:
+            self._free_units()
+            raise
+
+    # ----------------------------------------------------------- validation
+    def _check_experiment(self):
+        if self.algorithm not in ALGORITHMS:
+            raise SystemError_(f"unknown algorithm '{self.algorithm}'{suggest(self.algorithm, ALGORITHMS)} "
+                               f"(choose from {', '.join(ALGORITHMS)})")
+        for nm, v in (("start", self.start), ("stop", self.stop), ("step", self.step_size)):
+            if not math.isfinite(v):
+                raise SystemError_(f"experiment {nm} time {v!r} must be finite")
+        self.start_ns = to_ns(self.start)
+        self.stop_ns = to_ns(self.stop)
+        self.h_ns = to_ns(self.step_size)
+        if self.h_ns <= 0:
+            raise SystemError_(f"step {self.step_size!r} s must be > 0 (and at least 1 ns)")
+        if self.stop_ns <= self.start_ns:
+            raise SystemError_(f"stop time {self.stop!r} s must be after the start time {self.start!r} s")
+        span = self.stop_ns - self.start_ns
+        self.K, rem = divmod(span, self.h_ns)
+        if rem:
+            lo = (self.start_ns + self.K * self.h_ns) / NS
+            hi = (self.start_ns + (self.K + 1) * self.h_ns) / NS
+            raise SystemError_(f"stop time {self.stop!r} s is not on the step grid start + k*{self.step_size!r} s "
+                               f"(use {lo!r} or {hi!r})")
+        if not (self.rtf > 0 and math.isfinite(self.rtf)):
+            raise SystemError_(f"real-time factor {self.rtf!r} must be > 0")
+
+    def _build_units(self, given: Dict[str, Unit], isolate: bool, timeout):
+        sysm = self.system
+        if not sysm.units:
+            raise SystemError_(f"system '{sysm.name}' has no units")
+        for name in given:
+            if name not in sysm.units:
+                raise SystemError_(f"unit '{name}' given but not in system '{sysm.name}'{suggest(name, sysm.units)}")
+        # isolated units first: their child processes fork before anything is loaded here
+        decls = list(sysm.units.values())
+        first = [d for d in decls if (isolate or d.isolated) and d.name not in given]
+        rest = [d for d in decls if d not in first]
+        for d in first + rest:
+            if d.step_multiple < 1 or int(d.step_multiple) != d.step_multiple:
+                raise SystemError_(f"unit '{d.name}': step_multiple must be a positive integer")
+            u = given.get(d.name) or make_unit(d, self.fmu_dir, isolate, timeout)
+            self._plans[d.name] = _UnitPlan(d.name, u, d, dict(u.variables()), {}, m=int(d.step_multiple))
+        self._plans = {d.name: self._plans[d.name] for d in decls}  # declaration order
+
+    def _var(self, path: str, what: str) -> Tuple[str, str, VarInfo]:
+        if not isinstance(path, str) or "." not in path:
+            raise SystemError_(f"{what} {path!r} must be 'unit.variable'")
+        u, v = path.split(".", 1)
+        p = self._plans.get(u)
+        if p is None:
+            raise SystemError_(f"{what} '{path}': unknown unit '{u}'{suggest(u, self._plans)}")
+        var = p.vars.get(v)
+        if var is None:
+            raise SystemError_(f"{what} '{path}': unit '{u}' has no variable '{v}'{suggest(v, p.vars)}")
+        return u, v, var
+
+    def _validate(self, record, interval):
+        sysm = self.system
+        # ---- parameters: bindings of system-level parameters, then the units' own values
+        for b in sysm.bindings:
+            if b.parameter not in sysm.parameters:
+                raise SystemError_(f"binding of '{b.unit}.{b.variable}': unknown system parameter "
+                                   f"'{b.parameter}'{suggest(b.parameter, sysm.parameters)}")
+            u, v, var = self._var(f"{b.unit}.{b.variable}", "parameter binding")
+            value, unit = sysm.parameters[b.parameter]
+            if not _same_unit(unit or "", var.unit or ""):
+                raise SystemError_(f"unit mismatch: system parameter '{b.parameter}' is in '{unit}' but "
+                                   f"'{u}.{v}' is in '{var.unit}'")
+            self._plans[u].params[v] = value
+        for name, p in self._plans.items():
+            p.params.update(p.decl.parameters)
+            for k, val in list(p.params.items()):
+                try:
+                    var = check_settable(name, p.vars, k)
+                    p.params[k] = convert(name, var, val)
+                except ValueError as e:
+                    raise SystemError_(str(e)) from None
+        # ---- connections
+        seen: Dict[Tuple[str, str], Connection] = {}
+        self.connections: List[Connection] = []
+        for c in sysm.connections:
+            su, sv, svar = self._var(c.src, "connection source")
+            du, dv, dvar = self._var(c.dst, "connection destination")
+            if svar.causality != "output":
+                raise SystemError_(f"connection {c.src} -> {c.dst}: the source '{c.src}' is {_a(svar.causality)}, "
+                                   f"not an output")
+            if dvar.causality != "input":
+                raise SystemError_(f"connection {c.src} -> {c.dst}: the destination '{c.dst}' is "
+                                   f"{_a(dvar.causality)}, not an input")
+            if svar.type != dvar.type:
+                raise SystemError_(f"type mismatch: connection {c.src} ({svar.type}) -> {c.dst} ({dvar.type})")
+            if svar.type == "String":
+                raise SystemError_(f"connection {c.src} -> {c.dst}: String variables cannot be connected")
+            if not _same_unit(svar.unit, dvar.unit):
+                raise SystemError_(f"unit mismatch: connection {c.src} [{svar.unit}] -> {c.dst} [{dvar.unit}]")
+            if (du, dv) in seen:
+                raise SystemError_(f"input '{c.dst}' is connected twice (from '{seen[(du, dv)].src}' and '{c.src}')")
+            seen[(du, dv)] = c
+            self.connections.append(c)
+        # ---- manipulators
+        for m in self.manipulators:
+            u, v, var = self._var(m.target, "manipulator target")
+            if var.causality not in ("input", "output") or var.type == "String":
+                raise SystemError_(f"manipulator target '{m.target}' must be a numeric input or output "
+                                   f"(it is {_a(var.causality)})")
+            if not callable(m.fn):
+                raise SystemError_(f"manipulator of '{m.target}': fn is not callable")
+        # ---- recording
+        if record is None:
+            record = [f"{n}.{v.name}" for n, p in self._plans.items() for v in p.vars.values()
+                      if v.causality == "output" and v.type != "String"]
+        else:
+            record = [r.strip() for r in record if r and r.strip()]
+        self.record: List[str] = []
+        for r in record:
+            u, v, var = self._var(r, "recorded variable")
+            if var.type == "String":
+                raise SystemError_(f"recorded variable '{r}' is a String; only numbers can be recorded")
+            if r not in self.record:
+                self.record.append(r)
+        iv = DEFAULT_INTERVAL if interval is None else float(interval)
+        if not (math.isfinite(iv) and iv > 0):
+            raise SystemError_(f"record interval {interval!r} s must be > 0")
+        iv_ns = to_ns(iv)
+        if interval is None:
+            self.n_rec = max(1, int(round(iv_ns / self.h_ns)))
+        else:
+            n, rem = divmod(iv_ns, self.h_ns)
+            if n < 1 or rem:
+                raise SystemError_(f"record interval {iv!r} s must be a positive multiple of the step "
+                                   f"{self.step_size!r} s")
+            self.n_rec = n
+        self.interval = self.n_rec * self.h_ns / NS
+        # ---- binding lists (what crosses the hot path)
+        for c in self.connections:
+            _add(self._plans[c.src_unit].outputs, c.src_var)
+            _add(self._plans[c.dst_unit].inputs, c.dst_var)
+        for m in self.manipulators:
+            u, v, var = self._var(m.target, "manipulator target")
+            _add(self._plans[u].inputs if var.causality == "input" else self._plans[u].outputs, v)
+        for r in self.record:
+            u, v, var = self._var(r, "recorded variable")
+            _add(self._plans[u].inputs if var.causality == "input" else self._plans[u].outputs, v)
+        # ---- algebraic loops, then the order
+        self._check_loops()
+        names = list(self._plans)
+        if self._order_override is not None:
+            order = list(self._order_override)
+            for n in order:
+                if n not in self._plans:
+                    raise SystemError_(f"experiment order: unknown unit '{n}'{suggest(n, self._plans)}")
+            missing = [n for n in names if n not in order]
+            dup = {n for n in order if order.count(n) > 1}
+            if missing or dup:
+                raise SystemError_(f"experiment order must list every unit once"
+                                   + (f"; missing: {', '.join(missing)}" if missing else "")
+                                   + (f"; repeated: {', '.join(sorted(dup))}" if dup else ""))
+            self.order = order
+        elif self.algorithm == "gauss-seidel":
+            self.order = dependency_order(names, [(c.src_unit, c.dst_unit) for c in self.connections])
+        else:
+            self.order = sorted(names)  # Jacobi: any order gives the same results; sorted = independent of addition
+        if any(getattr(p.unit, "real_time", False) for p in self._plans.values()):
+            self.real_time = True
+
+    def _feedthrough(self, p: _UnitPlan, out: str) -> Sequence[str]:
+        d = p.vars[out].depends
+        ins = [v.name for v in p.vars.values() if v.causality == "input"]
+        return ins if d is None else [x for x in d if x in p.vars]
+
+    def _var_graph(self):
+        """Variable-level direct-feedthrough graph over bound variables: node (unit, var)."""
+        succ: Dict[Tuple[str, str], List[Tuple[str, str]]] = {}
+        nodes: List[Tuple[str, str]] = []
+        for n, p in self._plans.items():
+            for v in p.inputs:
+                nodes.append((n, v))
+            for v in p.outputs:
+                nodes.append((n, v))
+        for n in nodes:
+            succ[n] = []
+        for c in self.connections:
+            succ[(c.src_unit, c.src_var)].append((c.dst_unit, c.dst_var))
+        for n, p in self._plans.items():
+            for o in p.outputs:
+                if p.vars[o].causality != "output":
+                    continue
+                for i in self._feedthrough(p, o):
+                    if (n, i) in succ:
+                        succ[(n, i)].append((n, o))
+        return nodes, succ
+
+    def _check_loops(self):
+        nodes, succ = self._var_graph()
+        loops = []
+        for comp in _tarjan(nodes, succ):
+            if len(comp) == 1 and comp[0] not in succ.get(comp[0], ()):
+                continue
+            decl = list(self._plans)
+            outs = [n for n in comp if self._plans[n[0]].vars[n[1]].causality == "output"]
+            start = min(outs or comp, key=lambda n: (decl.index(n[0]), n[1]))
+            cyc = _find_cycle(comp, succ, start)
+            named = [f"{u}.{v}" for u, v in cyc if self._plans[u].vars[v].causality == "output"] or \
+                    [f"{u}.{v}" for u, v in cyc]
+            loops.append(" -> ".join(named + [named[0]]))
+        if loops:
+            raise SystemError_("algebraic loop: " + loops[0]
+                               + (f" (and {len(loops) - 1} more: " + "; ".join(loops[1:]) + ")" if len(loops) > 1
+                                  else "")
+                               + " (direct feedthrough all the way round; break it with a unit whose output "
+                                 "depends on its state only)")
+        self._init_nodes, self._init_succ = nodes, succ
+
+    # -------------------------------------------------------------- access
+    @property
+    def units(self) -> Dict[str, Unit]:
+        return {n: p.unit for n, p in self._plans.items()}
+
+    def time(self) -> float:
+        """Simulation time reached [s]."""
+        return (self.start_ns + self.k * self.h_ns) / NS
+
+    def reader(self, path: str) -> Callable[[], float]:
+        """A fast zero-argument function returning the current value of a bound variable."""
+        u, v, var = self._var(path, "variable")
+        p = self._plans[u]
+        if v in p.outputs and var.causality != "input":
+            buf, i = p.obuf, p.outputs.index(v)
+        elif v in p.inputs:
+            buf, i = p.ibuf, p.inputs.index(v)
+        else:
+            unit = p.unit
+            return lambda: unit.get_value(v)
+        if buf is None:
+            raise RuntimeError("Execution.reader: call initialize() first")
+        return lambda: buf[i]
+
+    def value(self, path: str) -> float:
+        return self.reader(path)()
+
+    # ------------------------------------------------------------ lifecycle
+    def initialize(self) -> None:
+        """Set up every unit, propagate initial values, exit initialization."""
+        if self._initialized:
+            return
+        self._wall0 = time.perf_counter()
+        self.outcome = "initializing"
+        try:
+            for n, p in self._plans.items():
+                p.unit.setup(dict(p.params), self.start_ns, self.stop_ns)
+            for n, p in self._plans.items():
+                p.unit.bind(list(p.inputs), list(p.outputs))
+                p.capi = p.unit.c_api()
+                if p.capi is not None:
+                    p.ibuf, p.obuf = p.capi.in_buf, p.capi.out_buf
+                else:
+                    p.ibuf, p.obuf = [0.0] * len(p.inputs), [0.0] * len(p.outputs)
+                for j, v in enumerate(p.inputs):
+                    var = p.vars[v]
+                    x = p.params.get(v, var.start)
+                    try:
+                        p.ibuf[j] = float(x if x is not None else 0.0)
+                    except (TypeError, ValueError):
+                        p.ibuf[j] = 0.0
+            self._propagate()
+            for n, p in self._plans.items():
+                p.unit.exit_initialization()
+            self._propagate()
+        except BaseException as e:
+            self._fail_cleanup(e)
+            raise
+        self._initialized = True
+        self.outcome = "initialized"
+
+    def _propagate(self):
+        """Initial values in direct-feedthrough dependency order (variable level)."""
+        order = self._topo_vars()
+        t0 = self.start / 1.0
+        man_in, man_out = self._manip_maps()
+        src_of = {(c.dst_unit, c.dst_var): (c.src_unit, c.src_var) for c in self.connections}
+        if not hasattr(self, "_base_inputs"):
+            self._base_inputs = {(n, j): p.ibuf[j] for n, p in self._plans.items() for j in range(len(p.inputs))}
+        for (u, v) in order:
+            p = self._plans[u]
+            if v in p.inputs and p.vars[v].causality == "input":
+                j = p.inputs.index(v)
+                s = src_of.get((u, v))
+                if s is not None:
+                    sp = self._plans[s[0]]
+                    p.ibuf[j] = sp.obuf[sp.outputs.index(s[1])]
+                elif man_in.get((u, j)):
+                    p.ibuf[j] = self._base_inputs[(u, j)]
+                for fn in man_in.get((u, j), ()):
+                    p.ibuf[j] = fn(t0, p.ibuf[j])
+                if p.inputs:
+                    p.unit.set_inputs(p.ibuf)
+            else:
+                if p.outputs:
+                    vals = p.unit.get_outputs()
+                    if vals is not p.obuf:
+                        p.obuf[:] = list(vals)
+                    for j in range(len(p.outputs)):
+                        for fn in man_out.get((u, j), ()):
+                            p.obuf[j] = fn(t0, p.obuf[j])
+        for p in self._plans.values():  # every unit's outputs, also those no one reads yet
+            if p.outputs:
+                vals = p.unit.get_outputs()
+                if vals is not p.obuf:
+                    p.obuf[:] = list(vals)
+                for j in range(len(p.outputs)):
+                    for fn in man_out.get((p.name, j), ()):
+                        p.obuf[j] = fn(t0, p.obuf[j])
+
+    def _topo_vars(self):
+        nodes, succ = self._init_nodes, self._init_succ
+        indeg = {n: 0 for n in nodes}
+        for a in nodes:
+            for b in succ[a]:
+                indeg[b] += 1
+        rank = {n: i for i, n in enumerate(nodes)}
+        ready = sorted((n for n in nodes if indeg[n] == 0), key=rank.get)
+        out = []
+        import heapq
+
+        heap = [(rank[n], n) for n in ready]
+        heapq.heapify(heap)
+        while heap:
+            _, n = heapq.heappop(heap)
+            out.append(n)
+            for b in succ[n]:
+                indeg[b] -= 1
+                if indeg[b] == 0:
+                    heapq.heappush(heap, (rank[b], b))
+        return out
+
+    def _manip_maps(self):
+        man_in: Dict[Tuple[str, int], List[Callable]] = {}
+        man_out: Dict[Tuple[str, int], List[Callable]] = {}
+        for m in self.manipulators:
+            u, v, var = self._var(m.target, "manipulator target")
+            p = self._plans[u]
+            if var.causality == "input":
+                man_in.setdefault((u, p.inputs.index(v)), []).append(m.fn)
+            else:
+                man_out.setdefault((u, p.outputs.index(v)), []).append(m.fn)
+        return man_in, man_out
+
+    # ------------------------------------------------------- code generation
+    def _generate(self):
+        """The stepping loop ``run_steps(k0, k1) -> k`` as straight-line code with local bindings."""
+        ns: Dict[str, Any] = {"NS": NS, "FLAG": self._flag}
+        K = self.K
+        seq = [self._plans[n] for n in self.order]
+        idx = {p.name: i for i, p in enumerate(seq)}
+        man_in, man_out = self._manip_maps()
+        lines_unit: Dict[int, Dict[str, List[str]]] = {}
+        for i, p in enumerate(seq):
+            ns[f"U{i}"], ns[f"I{i}"], ns[f"O{i}"] = p.unit, p.ibuf, p.obuf
+            m = p.m
+            h_u = m * self.h_ns
+            ns[f"HN{i}"], ns[f"HS{i}"] = h_u, h_u / NS
+            k_last = ((K - 1) // m) * m
+            trunc = m > 1 and (K - k_last) != m
+            if trunc:
+                ns[f"KL{i}"] = k_last
+                ns[f"HLN{i}"] = (K - k_last) * self.h_ns
+                ns[f"HLS{i}"] = (K - k_last) * self.h_ns / NS
+            copies = []
+            src_of = {c.dst_var: c for c in self.connections if c.dst_unit == p.name}
+            for j, v in enumerate(p.inputs):
+                c = src_of.get(v)
+                fns = man_in.get((p.name, j), ())
+                if c is not None:
+                    sp = self._plans[c.src_unit]
+                    src = f"O{idx[sp.name]}[{sp.outputs.index(c.src_var)}]"
+                elif fns:
+                    ns[f"B{i}_{j}"] = self._base_inputs[(p.name, j)]  # an unconnected input keeps its start value under the override
+                    src = f"B{i}_{j}"
+                else:
+                    continue
+                if not fns:
+                    copies.append(f"I{i}[{j}] = {src}")
+                for q, fn in enumerate(fns):
+                    ns[f"MI{i}_{j}_{q}"] = fn
+                    copies.append(f"I{i}[{j}] = MI{i}_{j}_{q}(t, {src if q == 0 else f'I{i}[{j}]'})")
+            hs = f"(HLS{i} if k == KL{i} else HS{i})" if trunc else f"HS{i}"
+            hn = f"(HLN{i} if k == KL{i} else HN{i})" if trunc else f"HN{i}"
+            post = []
+            for (u, j), fns in man_out.items():
+                if u == p.name:
+                    for q, fn in enumerate(fns):
+                        ns[f"MO{i}_{j}_{q}"] = fn
+                        post.append(f"O{i}[{j}] = MO{i}_{j}_{q}(t_end, O{i}[{j}])")
+            ni, no = len(p.inputs), len(p.outputs)
+            if p.capi is not None:
+                a = p.capi
+                ns.update({f"C{i}": a.component, f"SR{i}": a.set_real, f"DS{i}": a.do_step, f"GR{i}": a.get_real,
+                           f"VI{i}": a.in_vr, f"VO{i}": a.out_vr, f"E{i}": a.error})
+                set_ = [f"s = SR{i}(C{i}, VI{i}, {ni}, I{i})",
+                        f"if s > 1: raise E{i}('fmi2SetReal', s, t_ns)"] if ni else []
+                step_ = [f"s = DS{i}(C{i}, t, {hs}, 0)", f"if s > 1: raise E{i}('fmi2DoStep', s, t_ns)"]
+                get_ = [f"s = GR{i}(C{i}, VO{i}, {no}, O{i})",
+                        f"if s > 1: raise E{i}('fmi2GetReal', s, t_ns + H)"] if no else []
+            else:
+                set_ = [f"U{i}.set_inputs(I{i})"] if ni else []
+                step_ = [f"U{i}.step(t_ns, {hn})"]
+                get_ = [f"O{i}[:] = U{i}.get_outputs()"] if no else []
+            due = None if m == 1 else f"k % {m} == 0"
+            gdue = None if m == 1 else f"(k + 1) % {m} == 0" + (f" or k + 1 == {K}" if trunc else "")
+            lines_unit[i] = {"due": due, "gdue": gdue, "set": copies + set_, "step": step_, "get": get_ + post}
+
+        body: List[str] = []
+
+        def block(cond, stmts):
+            if not stmts:
+                return
+            if cond is None:
+                body.extend(stmts)
+            else:
+                body.append(f"if {cond}:")
+                body.extend("    " + s for s in stmts)
+
+        if self.algorithm == "jacobi":
+            for i in range(len(seq)):
+                block(lines_unit[i]["due"], lines_unit[i]["set"])
+            for i in range(len(seq)):
+                block(lines_unit[i]["due"], lines_unit[i]["step"])
+            for i in range(len(seq)):
+                block(lines_unit[i]["gdue"], lines_unit[i]["get"])
+        else:
+            for i in range(len(seq)):
+                L = lines_unit[i]
+                if L["due"] == L["gdue"]:
+                    block(L["due"], L["set"] + L["step"] + L["get"])
+                else:
+                    block(L["due"], L["set"] + L["step"])
+                    block(L["gdue"], L["get"])
+        for q, cb in enumerate(self.callbacks):
+            ns[f"CB{q}"] = cb
+            ns["EX"] = self
+            body.append(f"if CB{q}(EX, t_end): FLAG[0] = 2")
+        pace = []
+        if self._pacer is not None:
+            ns["PACE"] = self._pacer.wait
+            pace = ["PACE(t_ns)"]
+        ns["S0"], ns["H"] = self.start_ns, self.h_ns
+        need_tend = any("t_end" in s for s in body)
+        head = ["t_ns = S0 + k * H", "t = t_ns / NS"] + (["t_end = t_ns + H"] if need_tend else []) + pace
+        names = sorted(k for k in ns)
+        src = [f"def run_steps(k0, k1, {', '.join(f'{n}={n}' for n in names)}):",
+               "    for k in range(k0, k1):"]
+        src += ["        " + s for s in head + body]
+        src += ["        if FLAG[0]:", "            return k + 1", "    return k1"]
+        # the recorder
+        cols = []
+        for r in self.record:
+            u, v, var = self._var(r, "recorded variable")
+            p = self._plans[u]
+            i = idx[u]
+            if var.causality == "input":
+                cols.append(f"I{i}[{p.inputs.index(v)}]")
+            else:
+                cols.append(f"O{i}[{p.outputs.index(v)}]")
+        ns["ROWS"] = self._rows
+        rec_names = sorted({c.split("[")[0] for c in cols} | {"ROWS", "NS"})
+        src += ["", f"def record(t_ns, {', '.join(f'{n}={n}' for n in rec_names)}):",
+                f"    ROWS.append((t_ns / NS, {''.join(c + ', ' for c in cols)}))"]
+        code = "\n".join(src) + "\n"
+        self.generated_source = code
+        glb = dict(ns)
+        exec(compile(code, f"<vrtcosim step loop {self.system.name}>", "exec"), glb)
+        return glb["run_steps"], glb["record"]
+
+    # ------------------------------------------------------------------ run
+    def _make_pacer(self):
+        if not self.real_time:
+            return None
+        if self.pacer is not None:
+            return self.pacer
+        try:
+            from .realtime import Pacer
+        except ImportError as e:  # pragma: no cover - part of the package
+            raise SystemError_(f"real-time runs need vrtcosim.realtime ({e})") from None
+        return Pacer(rtf=self.rtf)
+
+    def run(self) -> np.ndarray:
+        """Initialize if needed, step to the stop time, free every unit; return the results."""
+        if self._closed:
+            raise RuntimeError("this Execution is closed; make a new one")
+        self._pacer = None
+        writer = None
+        self._t_start_wall = time.perf_counter()
+        old_handler = None
+        try:
+            if self.output is not None:
+                writer = CsvWriter(self.output, ["time"] + self.record)
+                self._writer = writer
+                self._write_sidecar("running")
+            self.initialize()
+            self._pacer = self._make_pacer()
+            run_steps, record = self._generate()
+            for ob in self.observers:
+                if hasattr(ob, "on_start"):
+                    ob.on_start(self)
+            if self.handle_sigint and threading.current_thread() is threading.main_thread():
+                old_handler = signal.getsignal(signal.SIGINT)
+                signal.signal(signal.SIGINT, self._on_sigint)
+            bar = None
+            if self.progress:
+                try:
+                    from tqdm import tqdm
+
+                    bar = tqdm(total=self.K, unit="step", unit_scale=True, delay=1.0, mininterval=0.5, leave=False,
+                               desc=self.system.name, file=sys.stderr)
+                except ImportError:  # pragma: no cover
+                    bar = None
+            K, n_rec = self.K, self.n_rec
+            chunk = max(1, K // 200) if bar is not None else K
+            k = self.k
+            emitted = len(self._rows)
+            record(self.start_ns + k * self.h_ns)
+            gc_was = gc.isenabled()
+            if self._pacer is not None:
+                self._pacer.start(self.start_ns + k * self.h_ns)
+            else:
+                gc.disable()
+            try:
+                while k < K:
+                    next_rec = (k // n_rec + 1) * n_rec
+                    k1 = min(next_rec, K, k + chunk)
+                    k = run_steps(k, k1)
+                    self.k = k
+                    if k == next_rec or k == K or self._flag[0]:
+                        record(self.start_ns + k * self.h_ns)
+                        new = self._rows[emitted:]
+                        emitted = len(self._rows)
+                        if writer is not None:
+                            writer.add(new)
+                        for ob in self.observers:
+                            if hasattr(ob, "on_rows"):
+                                ob.on_rows(self, new)
+                    if bar is not None:
+                        bar.n = k
+                        bar.refresh() if (k == K) else bar.update(0)
+                    if self._flag[0]:
+                        break
+                if self._pacer is not None and not self._flag[0]:
+                    self._pacer.wait(self.start_ns + k * self.h_ns)
+            finally:
+                if self._pacer is not None:
+                    self._pacer.stop()
+                    self.realtime_summary = self._pacer.summary()
+                elif gc_was:
+                    gc.enable()
+                if bar is not None:
+                    bar.close()
+            if self._flag[0] == 1:
+                self.outcome, self.message = "interrupted", f"interrupted at t={self.time():.9g} s"
+            elif self._flag[0] == 2:
+                self.outcome, self.message = "stopped", f"stopped by a callback at t={self.time():.9g} s"
+            else:
+                self.outcome, self.message = "completed", None
+            self._finish(writer)
+        except BaseException as e:
+            self._fail_cleanup(e, writer)
+            raise
+        finally:
+            if old_handler is not None:
+                signal.signal(signal.SIGINT, old_handler)
+        if self.outcome == "interrupted":
+            raise Interrupted(self.message, self.result)
+        return self.result
+
+    def _on_sigint(self, signum, frame):
+        if self._flag[0]:
+            raise KeyboardInterrupt  # second Ctrl-C: now
+        self._flag[0] = 1
+
+    def _finish(self, writer):
+        """Normal end (completed / interrupted / stopped): safe state, terminate, free, write."""
+        errors = []
+        for p in self._plans.values():
+            try:
+                p.unit.safe_state()
+            except Exception as e:  # noqa: BLE001
+                errors.append(e)
+        for p in self._plans.values():
+            try:
+                p.unit.terminate()
+            except Exception as e:  # noqa: BLE001
+                errors.append(e)
+        self._params_read = self._read_parameters()
+        self._free_units()
+        self.result = to_structured(["time"] + self.record, self._rows)
+        self.wall_time = time.perf_counter() - self._t_start_wall
+        if writer is not None:
+            writer.close()
+        if self.output is not None:
+            self._write_sidecar(self.outcome, self.message)
+        for ob in self.observers:
+            if hasattr(ob, "on_end"):
+                ob.on_end(self)
+        if errors and self.outcome == "completed":
+            e = errors[0]
+            self.outcome, self.message = "failed", str(e)
+            if self.output is not None:
+                self._write_sidecar(self.outcome, self.message)
+            raise e
+
+    def _fail_cleanup(self, exc: BaseException, writer=None):
+        """Failure: rows so far written, every unit freed (not fatal ones), sidecar says why."""
+        if isinstance(exc, KeyboardInterrupt):
+            self.outcome, self.message = "interrupted", f"interrupted at t={self.time():.9g} s"
+        else:
+            self.outcome = "failed"
+            self.message = str(exc).strip() or type(exc).__name__
+        failed = exc.unit if isinstance(exc, UnitError) else None
+        if getattr(self, "_cleaned", False):
+            return
+        self._cleaned = True
+        for p in self._plans.values():
+            try:
+                if not getattr(p.unit, "fatal", False):
+                    p.unit.safe_state()
+            except Exception:  # noqa: BLE001
+                pass
+        for p in self._plans.values():
+            if p.name == failed or getattr(p.unit, "fatal", False):
+                continue  # FMI 2.0: after Error only free; after Fatal nothing
+            try:
+                p.unit.terminate()
+            except Exception:  # noqa: BLE001
+                pass
+        try:
+            self._params_read = self._read_parameters(skip=failed)
+        except Exception:  # noqa: BLE001
+            self._params_read = None
+        self._free_units()
+        self.result = to_structured(["time"] + self.record, self._rows) if hasattr(self, "record") else None
+        self.wall_time = time.perf_counter() - getattr(self, "_t_start_wall", time.perf_counter())
+        if writer is not None:
+            try:
+                writer.close()
+            except Exception:  # noqa: BLE001
+                pass
+        if self.output is not None:
+            try:
+                self._write_sidecar(self.outcome, self.message)
+            except Exception:  # noqa: BLE001
+                pass
+        try:
+            exc.result = self.result  # type: ignore[attr-defined]
+        except Exception:  # noqa: BLE001
+            pass
+        for ob in self.observers:
+            if hasattr(ob, "on_end"):
+                try:
+                    ob.on_end(self)
+                except Exception:  # noqa: BLE001
+                    pass
+
+    def _free_units(self):
+        for p in self._plans.values():
+            try:
+                p.unit.free()
+            except Exception:  # noqa: BLE001
+                pass
+        self._closed = True
+
+    def close(self):
+        if not self._closed:
+            for p in self._plans.values():
+                try:
+                    p.unit.safe_state()
+                except Exception:  # noqa: BLE001
+                    pass
+            self._free_units()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    # ------------------------------------------------------------ provenance
+    def _read_parameters(self, skip=None) -> Dict[str, Dict[str, Any]]:
+        out: Dict[str, Dict[str, Any]] = {}
+        for n, p in self._plans.items():
+            vals: Dict[str, Any] = {}
+            readable = n != skip and not getattr(p.unit, "fatal", False) and hasattr(p.unit, "get_value")
+            for v in p.vars.values():
+                if v.causality not in ("parameter", "calculatedParameter"):
+                    continue
+                val = p.params.get(v.name, v.start)
+                if readable and self._initialized:
+                    try:
+                        val = p.unit.get_value(v.name)
+                    except Exception:  # noqa: BLE001
+                        pass
+                vals[v.name] = val
+            out[n] = vals
+        return out
+
+    def provenance(self) -> Dict[str, Any]:
+        sysm = self.system
+        seeds = dict(sysm.seeds)
+        params = getattr(self, "_params_read", None) or self._read_parameters()
+        for n, vals in params.items():
+            for k, v in vals.items():
+                if "seed" in k.lower():
+                    seeds.setdefault(f"{n}.{k}", v)
+        units = {}
+        for n, p in self._plans.items():
+            try:
+                prov = dict(p.unit.provenance())
+            except Exception as e:  # noqa: BLE001
+                prov = {"error": str(e)}
+            prov["step_multiple"] = p.m
+            units[n] = prov
+        d = {
+            "vrtcosim_version": __version__,
+            "git_revision": git_revision(),
+            "python": sys.version.split()[0],
+            "system": sysm.name,
+            "description": sysm.description,
+            "algorithm": self.algorithm,
+            "order": self.order,
+            "start": self.start, "stop": self.stop, "step": self.step_size,
+            "start_ns": self.start_ns, "stop_ns": self.stop_ns, "step_ns": self.h_ns,
+            "record_interval": self.interval,
+            "steps_done": self.k, "steps_total": self.K,
+            "time_reached": self.time(),
+            "real_time": self.real_time, "rtf": self.rtf if self.real_time else None,
+            "units": units,
+            "parameters": params,
+            "system_parameters": {k: {"value": v, "unit": u} for k, (v, u) in sysm.parameters.items()},
+            "connections": [f"{c.src} -> {c.dst}" for c in self.connections],
+            "seeds": seeds,
+            "columns": ["time"] + self.record,
+            "column_units": {r: self._var(r, "recorded variable")[2].unit for r in self.record},
+        }
+        d["column_units"]["time"] = "s"
+        if self.realtime_summary is not None:
+            d["realtime"] = self.realtime_summary
+        d.update(self.extra_provenance)
+        return d
+
+    def _write_sidecar(self, outcome: str, message: Optional[str] = None):
+        d = self.provenance()
+        wall = time.perf_counter() - getattr(self, "_t_start_wall", time.perf_counter())
+        d["outcome"] = outcome
+        d["message"] = message
+        d["wall_time_s"] = wall
+        d["rows"] = len(self._rows)
+        d["csv"] = Path(self.output).name
+        write_json_atomic(sidecar_path(self.output), d)
+
+
+def _a(word: str) -> str:
+    return ("an " if word[:1] in "aeiou" else "a ") + word
+
+
+def _add(lst: List[str], v: str):
+    if v not in lst:
+        lst.append(v)
+
+
+def simulate(system: System, stop: Optional[float] = None, step: Optional[float] = None, algorithm: Optional[str] = None,
+             record: Optional[Sequence[str]] = None, interval: Optional[float] = None, output=None, **kwargs
+             ) -> np.ndarray:
+    """Run ``system`` and return the results (structured array, ``time`` first, then ``unit.variable``).
+
+    Keyword arguments go to :class:`Execution` (``fmu_dir``, ``start``,
+    ``order``, ``callbacks``, ``observers``, ``manipulators``, ``real_time``,
+    ``rtf``, ``pacer``, ``isolate``, ``progress``, ``units``, ``timeout``).
+    """
+    ex = Execution(system, stop=stop, step=step, algorithm=algorithm, record=record, interval=interval,
+                   output=output, **kwargs)
+    try:
+        return ex.run()
+    finally:
+        ex.close()
