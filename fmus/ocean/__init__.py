@@ -1,0 +1,1 @@
+"""Ocean unit: current from a Pierson-Moskowitz sea at depth (physics.py), and its FMU slave (slave.py)."""
