@@ -433,6 +433,7 @@ class Execution:
     def _validate(self, record, interval):
         sysm = self.system
         # ---- parameters: bindings of system-level parameters, then the units' own values
+        self._bound: Dict[Tuple[str, str], str] = {}
         for b in sysm.bindings:
             if b.parameter not in sysm.parameters:
                 raise SystemError_(f"binding of '{b.unit}.{b.variable}': unknown system parameter "
@@ -443,14 +444,20 @@ class Execution:
                 raise SystemError_(f"unit mismatch: system parameter '{b.parameter}' is in '{unit}' but "
                                    f"'{u}.{v}' is in '{var.unit}'")
             self._plans[u].params[v] = value
+            self._bound[(u, v)] = b.parameter
         for name, p in self._plans.items():
-            p.params.update(p.decl.parameters)
-            for k, val in list(p.params.items()):
+            for k, val in list(p.params.items()) + list(p.decl.parameters.items()):
                 try:
                     var = check_settable(name, p.vars, k)
-                    p.params[k] = convert(name, var, val)
+                    val = convert(name, var, val)
                 except ValueError as e:
                     raise SystemError_(str(e)) from None
+                q = self._bound.get((name, k))
+                if k in p.params and q is not None and p.params[k] != val:
+                    # one quantity, two values: refuse rather than silently pick one
+                    raise SystemError_(f"'{name}.{k}' = {val!r} conflicts with the system parameter '{q}' = "
+                                       f"{p.params[k]!r} bound to it (set '{q}' instead, or remove the binding)")
+                p.params[k] = val
         # ---- connections
         seen: Dict[Tuple[str, str], Connection] = {}
         self.connections: List[Connection] = []
@@ -750,7 +757,8 @@ class Execution:
                     sp = self._plans[c.src_unit]
                     src = f"O{idx[sp.name]}[{sp.outputs.index(c.src_var)}]"
                 elif fns:
-                    ns[f"B{i}_{j}"] = self._base_inputs[(p.name, j)]  # an unconnected input keeps its start value under the override
+                    # an unconnected input keeps its start value under the override
+                    ns[f"B{i}_{j}"] = self._base_inputs[(p.name, j)]
                     src = f"B{i}_{j}"
                 else:
                     continue

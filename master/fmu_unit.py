@@ -244,7 +244,7 @@ class FmuUnit(Unit):
     def logged_text(self, since: int = 0, min_status: int = WARNING) -> str:
         msgs = list(self.messages)[since:]
         sel = [m for s, m in msgs if s >= min_status] or [m for s, m in msgs]
-        return " | ".join(m.strip() for m in sel[-3:] if m.strip())
+        return " | ".join(" ".join(m.split()) for m in sel[-3:] if m.strip())
 
     def _error(self, call: str, status: int, t_ns: Optional[int] = None, since: int = 0) -> UnitError:
         fatal = status == FATAL or status not in (OK, WARNING, DISCARD, ERROR)

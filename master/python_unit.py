@@ -263,3 +263,40 @@ class PhysicsUnit(PythonUnit):
         d["slave"] = _qualname(self.slave)
         d["version"] = getattr(self.slave, "version", None)
         return d
+
+
+def physics_unit_of(decl) -> Optional[str]:
+    """Which of the project's units an FMU declaration is (by the FMU's file name, then the unit's name)."""
+    from pathlib import Path
+
+    from .build import FMU_NAMES
+
+    by_model = {v.lower(): k for k, v in FMU_NAMES.items()}
+    if decl.source:
+        stem = Path(str(decl.source)).stem.lower()
+        if stem in by_model:
+            return by_model[stem]
+    return decl.name if decl.name in FMU_NAMES else None
+
+
+def physics_system(system, units: Optional[Iterable[str]] = None):
+    """A copy of ``system`` with its FMU units (or only ``units``) replaced by their PhysicsUnit.
+
+    Same names, connections, parameters and experiment; the physics runs in
+    process without FMI (bit-identical to the FMUs, much faster: the fast
+    reference for fine-step studies).
+    """
+    import functools
+
+    sysm = system.copy()
+    for name, decl in list(sysm.units.items()):
+        if units is not None and name not in units:
+            continue
+        if decl.kind != "fmu":
+            continue
+        which = physics_unit_of(decl)
+        if which is None:
+            raise ValueError(f"unit '{name}': no physics model for FMU '{decl.source}'")
+        new = sysm.replace_unit(name, kind="python", factory=functools.partial(PhysicsUnit, unit=which))
+        new.isolated = decl.isolated
+    return sysm

@@ -1,0 +1,182 @@
+"""``vrtcosim run`` (co-simulate a system) and ``vrtcosim plot`` (draw a results CSV)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Dict, List, Optional
+
+from .cli import UserError, command
+
+DEFAULT_FMU_DIR = Path("build/fmus")
+
+
+def _err(msg: str):
+    print(f"vrtcosim run: {msg}", file=sys.stderr, flush=True)
+
+
+def _records(items: Optional[List[str]]) -> Optional[List[str]]:
+    if not items:
+        return None
+    out: List[str] = []
+    for it in items:
+        out.extend(x.strip() for x in it.split(",") if x.strip())
+    return out
+
+
+def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> None:
+    """Build the four FMUs into ``fmu_dir`` if any is missing (saying so)."""
+    from .build import FMU_NAMES, build_unit
+
+    missing = [u for u, n in FMU_NAMES.items() if not (Path(fmu_dir) / f"{n}.fmu").exists()]
+    if not missing:
+        return
+    names = ", ".join(f"{FMU_NAMES[u]}.fmu" for u in missing)
+    print(f"vrtcosim run: building the missing FMUs into {fmu_dir} ({names})", file=sys.stderr, flush=True)
+    for u in missing:
+        build_unit(u, Path(fmu_dir))
+
+
+def load_system(args) -> "System":  # noqa: F821
+    """The system to run: the SSP given, or the default system; --params/--set/--swap applied."""
+    values: Dict[str, object] = {}
+    if args.params:
+        try:
+            from .design import load_params
+        except ImportError as e:
+            raise UserError(f"--params needs vrtcosim.design/vrtcosim.ssp ({e})") from None
+        if not Path(args.params).is_file():
+            raise UserError(f"--params: file '{args.params}' not found")
+        values.update(load_params(args.params))
+    if args.set:
+        from .design import parse_set
+
+        values.update(parse_set(args.set))
+    fmu_dir = Path(args.fmu_dir) if args.fmu_dir else None
+    if args.system:
+        path = Path(args.system)
+        if not path.is_file():
+            raise UserError(f"system file '{path}' not found")
+        try:
+            from .ssp import load_ssp
+        except ModuleNotFoundError as e:
+            if e.name and e.name.endswith("ssp"):
+                raise UserError("loading an SSP needs vrtcosim.ssp, which is not installed") from None
+            raise
+        system = load_ssp(path)
+        if values:
+            from .design import apply_values
+
+            apply_values(system, values, log=None if args.quiet else _err)
+    else:
+        from .design import configure
+
+        fmu_dir = fmu_dir or DEFAULT_FMU_DIR
+        ensure_fmus(fmu_dir, args.quiet)
+        system = configure(values, fmu_dir=str(fmu_dir), log=None if args.quiet else _err)
+    for item in args.swap or ():
+        if "=" not in item:
+            raise UserError(f"--swap {item!r}: expected UNIT=URL (e.g. thruster=udp://127.0.0.1:5555)")
+        unit, url = item.split("=", 1)
+        try:
+            from .hil_unit import swap
+        except ModuleNotFoundError:
+            raise UserError("--swap needs vrtcosim.hil_unit (hardware units), which is not installed") from None
+        swap(system, unit.strip(), url.strip())
+    return system, fmu_dir
+
+
+@command("run", "co-simulate a system (the default station-keeping system, or an SSP file)")
+def _setup_run(p: argparse.ArgumentParser):
+    p.add_argument("system", nargs="?", help="SSP file (.ssp) of the system; default: the built-in default system "
+                                             "(docking-regime vehicle holding station in a PM current, PD control)")
+    p.add_argument("--stop", type=float, help="stop time [s] (default: the system's experiment)")
+    p.add_argument("--step", type=float, help="base communication step [s] (default: the system's experiment)")
+    p.add_argument("--start", type=float, help="start time [s] (default: the system's experiment)")
+    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="master algorithm (default gauss-seidel)")
+    p.add_argument("--params", metavar="FILE.ssv", help="parameter set: design quantities and/or unit.variable")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="set a design quantity (K_MC=5) or a unit variable (vehicle.mass=12); repeatable")
+    p.add_argument("--record", action="append", metavar="unit.var,...",
+                   help="variables to record (comma-separated, repeatable; default: every output)")
+    p.add_argument("--interval", type=float, help="record interval [s], a multiple of the step (default 0.01 s)")
+    p.add_argument("--out", default="results.csv", help="results CSV (default results.csv; sidecar <out>.json)")
+    p.add_argument("--isolate", action="store_true", help="run every unit in its own child process")
+    p.add_argument("--real-time", action="store_true", help="pace the run to the wall clock")
+    p.add_argument("--rtf", type=float, default=1.0, help="real-time factor for --real-time (default 1.0)")
+    p.add_argument("--swap", action="append", metavar="UNIT=URL",
+                   help="replace a unit by hardware, e.g. thruster=udp://127.0.0.1:5555 (repeatable)")
+    p.add_argument("--fmu-dir", help="folder of the FMUs (default build/fmus; built there if missing)")
+    p.add_argument("--timeout", type=float, help="per-call timeout of isolated units [s] (default 60)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+    def run(args) -> int:
+        from .execution import Execution, Interrupted
+        from .unit_api import UnitError
+
+        if args.rtf <= 0:
+            raise UserError(f"--rtf {args.rtf} must be > 0")
+        system, fmu_dir = load_system(args)
+        if not args.quiet:
+            try:
+                from .design import check_system
+
+                for w in check_system(system):
+                    print(f"vrtcosim run: warning: {w}", file=sys.stderr)
+            except ImportError:
+                pass
+        ex = Execution(system, fmu_dir=fmu_dir, stop=args.stop, step=args.step, start=args.start,
+                       algorithm=args.algorithm, record=_records(args.record), interval=args.interval,
+                       output=args.out, real_time=args.real_time, rtf=args.rtf, isolate=args.isolate,
+                       progress=not args.quiet and sys.stderr.isatty(), timeout=args.timeout,
+                       extra_provenance={"command_line": ["vrtcosim", "run"] + sys.argv[2:]})
+        try:
+            ex.run()
+        except Interrupted:
+            _err(f"interrupted at t={ex.time():.6g} s; {len(ex._rows)} rows written to {args.out}")
+            return 130
+        except UnitError as e:
+            _err(f"error: {e}")
+            _err(f"{len(ex._rows)} rows so far written to {args.out} (outcome in {args.out}.json)")
+            return 1
+        finally:
+            ex.close()
+        if not args.quiet:
+            wall = ex.wall_time or float("nan")
+            print(f"vrtcosim run: {ex.K} steps ({ex.stop - ex.start:g} s, step {ex.step_size:g} s, {ex.algorithm}) "
+                  f"in {wall:.2f} s ({ex.K / wall:,.0f} steps/s); {len(ex._rows)} rows -> {args.out} "
+                  f"(+ {args.out}.json)")
+            if ex.realtime_summary:
+                s = ex.realtime_summary
+                print(f"vrtcosim run: real time: lateness p50 {_ms(s.get('lateness_p50_s'))}, "
+                      f"p99 {_ms(s.get('lateness_p99_s'))}, max {_ms(s.get('lateness_max_s'))}, "
+                      f"overruns {s.get('overruns')}")
+        return 0
+
+    return run
+
+
+def _ms(x) -> str:
+    return "n/a" if x is None else f"{x * 1e3:.3f} ms"
+
+
+@command("plot", "draw the signals of a results CSV to a PNG")
+def _setup_plot(p: argparse.ArgumentParser):
+    p.add_argument("csv", help="results CSV written by 'vrtcosim run'")
+    p.add_argument("--out", help="PNG file (default: the CSV's name with .png)")
+    p.add_argument("--vars", action="append", metavar="NAME,...",
+                   help="columns (unit.variable) or whole units to draw (comma-separated, repeatable; default all)")
+    p.add_argument("--per", choices=["unit", "variable"], default="unit",
+                   help="one subplot per unit (default) or per variable")
+    p.add_argument("--title", help="figure title")
+
+    def run(args) -> int:
+        from .plotting import plot_csv
+
+        if not Path(args.csv).is_file():
+            raise UserError(f"results file '{args.csv}' not found")
+        out = plot_csv(args.csv, out=args.out, variables=_records(args.vars), per=args.per, title=args.title)
+        print(f"vrtcosim plot: wrote {out}")
+        return 0
+
+    return run
