@@ -63,6 +63,9 @@ def test_velocity_spectrum_integrals_vs_closed_forms_and_quad():
         for f in (0.01, 0.5, 0.95):
             wc = P.velocity_cutoff(f, U, z)
             assert P.velocity_energy_fraction(wc, U, z) == pytest.approx(f, rel=1e-9)
+    grid = np.array([1.0, 1.5, 2.5])
+    np.testing.assert_array_equal(P.velocity_energy_fraction(grid, U, Z),
+                                  [P.velocity_energy_fraction(w, U, Z) for w in grid])
     lo, hi = P.band_for_fraction(0.999, U, Z)
     assert P.velocity_variance(U, Z, lo, hi) / P.velocity_variance(U, Z) == pytest.approx(0.999, abs=1e-9)
 

@@ -202,15 +202,22 @@ def acceleration_variance(U: float, depth: float = 0.0, omega_min: float = 0.0,
     return _simpson_log(lambda w: w * w * velocity_spectrum(w, U, depth), a, b)
 
 
-def velocity_energy_fraction(omega_c: float, U: float, depth: float = 0.0) -> float:
-    """Fraction of the orbital-velocity energy below a sharp cutoff w_c (numeric)."""
+def velocity_energy_fraction(omega_c, U: float, depth: float = 0.0):
+    """Fraction of the orbital-velocity energy below a sharp cutoff w_c (numeric; scalar or array w_c)."""
     lo, hi = _support(U, depth)
-    w = float(omega_c)
-    if w <= lo:
-        return 0.0
-    if w >= hi:
-        return 1.0
-    return velocity_variance(U, depth, lo, w) / velocity_variance(U, depth)
+    total = velocity_variance(U, depth)
+
+    def one(w: float) -> float:
+        if w <= lo:
+            return 0.0
+        if w >= hi:
+            return 1.0
+        return velocity_variance(U, depth, lo, w) / total
+
+    if np.ndim(omega_c):
+        wc = np.asarray(omega_c, dtype=float)
+        return np.array([one(float(w)) for w in wc.ravel()]).reshape(wc.shape)
+    return one(float(omega_c))
 
 
 def velocity_cutoff(fraction: float, U: float, depth: float = 0.0) -> float:
