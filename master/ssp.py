@@ -154,25 +154,22 @@ def _parse_value(typ: str, text: Optional[str], where: str) -> Any:
     if text is None:
         raise SspError(f"{where}: missing value")
     s = text.strip()
-    try:
-        if typ == "Real":
-            v = float(s)
-            if not math.isfinite(v):
-                raise SspError(f"{where}: value {text!r} is not finite")
-            return v
-        if typ in ("Integer", "Enumeration"):
-            return int(s)
-        if typ == "Boolean":
-            if s in ("true", "1"):
-                return True
-            if s in ("false", "0"):
-                return False
-            raise ValueError(s)
-    except ValueError:
-        raise SspError(f"{where}: value {text!r} is not a valid {typ}") from None
     if typ == "String":
         return text
-    raise SspError(f"{where}: parameter type {typ} is not supported")
+    if typ not in ("Real", "Integer", "Enumeration", "Boolean"):
+        raise SspError(f"{where}: parameter type {typ} is not supported")
+    try:
+        if typ == "Real":
+            value: Any = float(s)
+        elif typ == "Boolean":
+            value = {"true": True, "1": True, "false": False, "0": False}[s]
+        else:
+            value = int(s)
+    except (ValueError, KeyError):
+        raise SspError(f"{where}: value {text!r} is not a valid {typ}") from None
+    if typ == "Real" and not math.isfinite(value):
+        raise SspError(f"{where}: value {text!r} is not finite")
+    return value
 
 
 # ============================================================================ .ssv
@@ -229,7 +226,9 @@ def read_ssv(path, with_units: bool = False, validate: bool = True) -> Dict[str,
     if root.tag != _q("ssv", "ParameterSet"):
         raise SspError(f"{path} line {root.sourceline}: expected an ssv:ParameterSet, found {_local(root)}")
     out = _read_parameter_set(root, str(path))
-    return out if with_units else {k: v for k, (v, _u, _t) in out.items()}
+    if with_units:
+        return {k: (v, u) for k, (v, u, _t) in out.items()}
+    return {k: v for k, (v, _u, _t) in out.items()}
 
 
 def _read_parameter_set(root, where: str) -> Dict[str, Tuple[Any, str, str]]:
@@ -602,7 +601,14 @@ def _validate(root, kind: str, label: str) -> None:
         if e is None:  # pragma: no cover
             raise SspError(f"{label}: violates the SSP 1.0 schema")
         more = f" (and {len(schema.error_log) - 1} more)" if len(schema.error_log) > 1 else ""
-        raise SspError(f"{label} line {e.line}: SSP 1.0 schema violation: {e.message}{more}")
+        raise SspError(f"{label} line {e.line}: SSP 1.0 schema violation: {_short(e.message)}{more}")
+
+
+def _short(message: str) -> str:
+    """'{http://ssp-standard.org/SSP1/SystemStructureDescription}Connector' -> 'ssd:Connector'."""
+    for prefix, uri in NS.items():
+        message = message.replace("{" + uri + "}", prefix + ":")
+    return message
 
 
 def _local(el) -> str:
@@ -741,9 +747,9 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
         # parameter bindings of the component
         for pb in el.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
             values = _binding_values(src, pb, label, err)
-            for pname, (value, unit, typ, pel) in values.items():
+            for pname, (value, unit, typ, pel, pwhere) in values.items():
                 if check_fmus:
-                    value = _check_parameter(err, pel, name, pname, value, unit, typ, comp_vars[name])
+                    value = _check_parameter(_errf(pwhere), pel, name, pname, value, unit, typ, comp_vars[name])
                 decl.parameters[pname] = value
         # annotations
         for a in el.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
@@ -799,12 +805,14 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
             raise err(c, f"{text}: {e}") from None
 
     # ---------------------------------------------------------------- system-level parameters
+    origin: Dict[str, Tuple[Any, str]] = {}
     for pb in sysel.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
-        _system_binding(src, pb, label, err, system, comp_vars if check_fmus else None)
+        origin.update(_system_binding(src, pb, label, err, system, comp_vars if check_fmus else None))
     for b in system.bindings:
         value = system.parameters[b.parameter][0]
         if check_fmus:
-            value = _check_parameter(err, comp_el[b.unit], b.unit, b.variable, value,
+            pel, pwhere = origin[b.parameter]
+            value = _check_parameter(_errf(pwhere), pel, b.unit, b.variable, value,
                                      system.parameters[b.parameter][1], _type_of_value(value), comp_vars[b.unit],
                                      via=b.parameter)
         system.units[b.unit].parameters[b.variable] = value
@@ -917,25 +925,33 @@ def _binding_values(src: _Source, pb, label: str, err) -> Dict[str, Tuple[Any, s
     if mapping is None:
         return raw
     out = {}
-    for name, (value, unit, typ, el) in raw.items():
+    for name, (value, unit, typ, el, where) in raw.items():
         targets = mapping.get(name)
         if not targets:
-            out[name] = (value, unit, typ, el)
+            out[name] = (value, unit, typ, el, where)
             continue
-        for target, (factor, offset), mel in targets:
+        for target, (factor, offset), mel, mwhere in targets:
             v = value
             if factor != 1.0 or offset != 0.0:
                 if typ != "Real":
-                    raise err(mel, f"a LinearTransformation needs a Real parameter, '{name}' is {typ}")
+                    raise _at(mwhere, mel, f"a LinearTransformation needs a Real parameter, '{name}' is {typ}")
                 v = value * factor + offset
-            out[target] = (v, unit, typ, el)
+            out[target] = (v, unit, typ, el, where)
     return out
 
 
 def _read_parameter_set_el(ps, where: str) -> Dict[str, Tuple[Any, str, str, Any]]:
     vals = _read_parameter_set(ps, where)
     els = {p.get("name"): p for p in ps.iter(_q("ssv", "Parameter"))}
-    return {k: (v, u, t, els[k]) for k, (v, u, t) in vals.items()}
+    return {k: (v, u, t, els[k], where) for k, (v, u, t) in vals.items()}
+
+
+def _at(where: str, el, msg: str) -> SspError:
+    return SspError(f"{where} line {el.sourceline}: {msg}")
+
+
+def _errf(where: str):
+    return lambda el, msg: _at(where, el, msg)
 
 
 def _validate_fragment(el, kind: str, label: str, err) -> None:
@@ -944,10 +960,11 @@ def _validate_fragment(el, kind: str, label: str, err) -> None:
     copy = etree.fromstring(etree.tostring(el))
     if not schema.validate(copy):
         e = schema.error_log[0]
-        raise err(el, f"inline {etree.QName(el).localname}: SSP 1.0 schema violation: {e.message}")
+        raise err(el, f"inline {etree.QName(el).localname}: SSP 1.0 schema violation: {_short(e.message)}")
 
 
-def _mapping(src: _Source, pb, label: str, err) -> Optional[Dict[str, List[Tuple[str, Tuple[float, float], Any]]]]:
+def _mapping(src: _Source, pb, label: str, err) -> Optional[Dict[str, List[Tuple[str, Tuple[float, float], Any, str]]]]:
+    """source name -> [(target, (factor, offset), entry element, file label)] of a binding's mapping."""
     pm = pb.find(_q("ssd", "ParameterMapping"))
     if pm is None:
         return None
@@ -955,26 +972,30 @@ def _mapping(src: _Source, pb, label: str, err) -> Optional[Dict[str, List[Tuple
     if mtype != SSM_TYPE:
         raise err(pm, f"ParameterMapping of type {mtype!r} is not supported (only {SSM_TYPE})")
     if pm.get("source"):
-        root, _lab = _load_ref(src, pm.get("source"), label, pm, err, "ssm")
+        root, where = _load_ref(src, pm.get("source"), label, pm, err, "ssm")
     else:
         root = pm.find(_q("ssm", "ParameterMapping"))
         if root is None:
             raise err(pm, "ssd:ParameterMapping has neither a source nor an inline ssm:ParameterMapping")
         _validate_fragment(root, "ssm", label, err)
-    out: Dict[str, List[Tuple[str, Tuple[float, float], Any]]] = {}
+        where = label
+    out: Dict[str, List[Tuple[str, Tuple[float, float], Any, str]]] = {}
     for me in root.findall(_q("ssm", "MappingEntry")):
         tr = (1.0, 0.0)
         lt = me.find(_q("ssc", "LinearTransformation"))
         if lt is not None:
             tr = (float(lt.get("factor", 1.0)), float(lt.get("offset", 0.0)))
         elif [t for t in me if isinstance(t.tag, str) and _local(t).endswith("Transformation")]:
-            raise err(me, f"mapping of '{me.get('source')}': only ssc:LinearTransformation is supported")
-        out.setdefault(me.get("source"), []).append((me.get("target"), tr, me))
+            raise _at(where, me, f"mapping of '{me.get('source')}': only ssc:LinearTransformation is supported")
+        out.setdefault(me.get("source"), []).append((me.get("target"), tr, me, where))
     return out
 
 
-def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars) -> None:
-    """A system-level binding: its values become system parameters bound to unit variables."""
+def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars) -> Dict[str, Tuple[Any, str]]:
+    """A system-level binding: its values become system parameters bound to unit variables.
+
+    Returns name -> (element, file label) of each parameter, for later messages.
+    """
     ptype = pb.get("type", SSV_TYPE)
     if ptype != SSV_TYPE:
         raise err(pb, f"ParameterBinding of type {ptype!r} is not supported (only {SSV_TYPE})")
@@ -992,37 +1013,39 @@ def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars
     if prefix:
         raw = {k[len(prefix):]: v for k, v in raw.items() if k.startswith(prefix)}
     mapping = _mapping(src, pb, label, err)
-    for name, (value, unit, typ, pel) in raw.items():
+    origin = {}
+    for name, (value, unit, typ, pel, pwhere) in raw.items():
         system.parameters[name] = (value, unit)
-    entries: List[Tuple[str, str, Tuple[float, float], Any]] = []
+        origin[name] = (pel, pwhere)
+    entries: List[Tuple[str, str, Tuple[float, float], Any, str]] = []
     if mapping is not None:
         for source, targets in mapping.items():
             if source not in raw:
-                el = targets[0][2]
-                raise err(el, f"mapping entry for '{source}': the parameter set has no such parameter"
-                              f"{suggest(source, raw)}")
+                raise _at(targets[0][3], targets[0][2], f"mapping entry for '{source}': the parameter set has no "
+                                                        f"such parameter{suggest(source, raw)}")
         # in the mapping's document order
-        entries = sorted(((s, t, tr, mel) for s, ts in mapping.items() for (t, tr, mel) in ts),
+        entries = sorted(((s, t, tr, mel, mw) for s, ts in mapping.items() for (t, tr, mel, mw) in ts),
                          key=lambda e: e[3].sourceline or 0)
-    for name, (value, unit, typ, pel) in raw.items():
+    for name, (value, unit, typ, pel, pwhere) in raw.items():
         # unmapped: a hierarchical name 'unit.variable' binds as is; others address system connectors
         if (mapping is None or name not in mapping) and "." in name and name.split(".", 1)[0] in system.units:
-            entries.append((name, name, (1.0, 0.0), pel))
-    for name, target, (factor, offset), mel in entries:
+            entries.append((name, name, (1.0, 0.0), pel, pwhere))
+    for name, target, (factor, offset), mel, mwhere in entries:
         if (factor, offset) != (1.0, 0.0):
-            raise err(mel, f"mapping of '{name}': a LinearTransformation in a system-level mapping is not "
-                           f"supported")
+            raise _at(mwhere, mel, f"mapping of '{name}': a LinearTransformation in a system-level mapping is not "
+                                   f"supported")
         if not target or "." not in target:
-            raise err(mel, f"mapping of '{name}': target {target!r} must be 'component.variable'")
+            raise _at(mwhere, mel, f"mapping of '{name}': target {target!r} must be 'component.variable'")
         unit, var = target.split(".", 1)
         if unit not in system.units:
-            raise err(mel, f"mapping of '{name}': no component '{unit}'{suggest(unit, system.units)}")
+            raise _at(mwhere, mel, f"mapping of '{name}': no component '{unit}'{suggest(unit, system.units)}")
         if comp_vars is not None and var not in comp_vars[unit]:
-            raise err(mel, f"mapping of '{name}': component '{unit}' has no variable '{var}'"
-                           f"{suggest(var, comp_vars[unit])}")
+            raise _at(mwhere, mel, f"mapping of '{name}': component '{unit}' has no variable '{var}'"
+                                   f"{suggest(var, comp_vars[unit])}")
         # a later binding of the same variable takes priority
         system.bindings = [b for b in system.bindings if not (b.unit == unit and b.variable == var)]
         system.bindings.append(Binding(name, unit, var))
+    return origin
 
 
 def _check_connector(err, el, comp: str, name: str, kind: str, typ: str, unit: str, variables) -> None:
