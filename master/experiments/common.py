@@ -77,17 +77,12 @@ def get_regime(name: str) -> Regime:
 def slug_cv(rho: float, nozzle_diameter: float, stroke_ratio: float) -> float:
     """C_v = rho pi^3/16 L^2 D^2 (eq. 1) [N/Hz2], L = stroke_ratio * D.
 
-    The thruster unit's own model computes it when it is importable, so the
-    experiments and the FMU can never disagree on eq. 1.
+    Evaluated by the units' own formula (vrtcosim_fmus.common.formulas), so the
+    experiments and the FMUs can never disagree on eq. 1.
     """
-    try:
-        from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams  # type: ignore
+    from vrtcosim_fmus.common.formulas import slug_cv as _slug_cv
 
-        return float(ThrusterModel(ThrusterParams(rho=rho, nozzle_diameter=nozzle_diameter,
-                                                  stroke_ratio=stroke_ratio)).C_v)
-    except (ImportError, AttributeError, TypeError):  # pragma: no cover - unit not importable
-        L = stroke_ratio * nozzle_diameter
-        return rho * math.pi ** 3 / 16.0 * L * L * nozzle_diameter * nozzle_diameter
+    return float(_slug_cv(rho, nozzle_diameter, stroke_ratio * nozzle_diameter))
 
 
 def nozzle_diameter_for(C_v: float, rho: float, stroke_ratio: float) -> float:
@@ -140,8 +135,10 @@ class PhysicalDesign:
 
     @property
     def C_d(self) -> float:
-        """Quadratic drag constant 1/2 rho sigma d^2 C_D [kg/m]."""
-        return 0.5 * self.rho * self.aspect_ratio * self.diameter ** 2 * self.drag_coefficient
+        """Quadratic drag constant 1/2 rho sigma d^2 C_D [kg/m] (the units' formula)."""
+        from vrtcosim_fmus.common.formulas import drag_constant
+
+        return float(drag_constant(self.rho, self.diameter, self.aspect_ratio, self.drag_coefficient))
 
     @property
     def C_v(self) -> float:

@@ -1,0 +1,192 @@
+"""``vrtcosim`` subcommands that reproduce the paper (issue 4).
+
+Each experiment is a function in :mod:`vrtcosim.experiments` returning a
+summary dict (numbers beside their settings) and writing PNG/CSV/JSON into an
+output folder; each subcommand here is a thin wrapper around one of them.
+
+Structure (for adding ``reproduce`` and the Dask sweeps): every subcommand is
+registered with :func:`vrtcosim.cli.command` and, if it is one of the
+experiments ``reproduce`` runs, also listed in :data:`EXPERIMENTS` as
+``name -> runner(out_dir, args) -> summary dict``.  ``reproduce`` can iterate
+over :data:`EXPERIMENTS`, merge the summaries (each has its own top-level key,
+e.g. ``transient``, ``pm``/``filter_design``, plus ``settings``) and write
+``summary.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any, Callable, Dict
+
+from .cli import UserError, command
+
+#: experiments that ``vrtcosim reproduce`` runs: name -> runner(out_dir: Path, args) -> summary dict
+EXPERIMENTS: Dict[str, Callable[[Path, Any], Dict[str, Any]]] = {}
+
+
+def experiment(name: str):
+    def deco(fn):
+        EXPERIMENTS[name] = fn
+        return fn
+
+    return deco
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return v
+
+
+def _nonneg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return v
+
+
+def _float_list(text: str):
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
+    if not vals or any(not (math.isfinite(v) and v > 0) for v in vals):
+        raise argparse.ArgumentTypeError(f"{text!r}: every value must be > 0")
+    return vals
+
+
+# --------------------------------------------------------------------------- fit-thruster
+
+
+@command("fit-thruster", "fit C_v, tau* and eta (eqs. 1, 3, 5) to a load-cell record; write a Thruster .ssv")
+def _setup_fit(p: argparse.ArgumentParser):
+    p.add_argument("csv", type=Path, metavar="LOADCELL.csv",
+                   help="CSV with columns time [s], thrust [N] and voltage [V] and/or frequency [Hz] "
+                        "(optional '# K_MC = ...' lines; see docs/reproduction.md)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="parameter file to write (.ssv; default <LOADCELL>_params.ssv in the current folder)")
+    p.add_argument("--report", type=Path, default=None, help="JSON report (default: --out with .json)")
+    p.add_argument("--plot", type=Path, default=None, help="PNG of the fits (default: --out with .png)")
+    p.add_argument("--no-plot", action="store_true", help="do not draw the PNG")
+    p.add_argument("--K-MC", dest="K_MC", type=_positive, default=None,
+                   help="motor-controller gain [Hz/V] (needed when the command is a voltage)")
+    p.add_argument("--V-max", dest="V_max", type=_positive, default=None, help="voltage saturation [V]")
+    p.add_argument("--rho", type=_positive, default=None, help="water density [kg/m3] (default 1000)")
+    p.add_argument("--stroke-ratio", dest="stroke_ratio", type=_positive, default=None,
+                   help="stroke ratio L/D used to express C_v as a nozzle diameter (default 5)")
+    p.add_argument("--waveform", choices=["slug", "paper", "none"], default="slug",
+                   help="pulsation model fitted: the FMU's slug waveform (default), eq. 5 as printed, or none")
+    p.add_argument("--drift", choices=["linear", "offset", "none"], default="linear",
+                   help="load-cell drift model per segment (default linear)")
+    p.add_argument("--min-periods", type=_positive, default=4.0,
+                   help="shortest step segment fitted, in pulsation periods (default 4)")
+
+    def run(args) -> int:
+        from .experiments.fit import fit_thruster_file
+
+        out = args.out or Path(f"{args.csv.stem}_params.ssv")
+        report = args.report or out.with_suffix(".json")
+        plot = None if args.no_plot else (args.plot or out.with_suffix(".png"))
+        rep = fit_thruster_file(args.csv, out, report, waveform=args.waveform, drift=args.drift, K_MC=args.K_MC,
+                                V_max=args.V_max, rho=args.rho, stroke_ratio=args.stroke_ratio, plot=plot,
+                                min_periods=args.min_periods)
+        print(f"C_v  = {rep['C_v_N_Hz2']:.6g} N/Hz2 (+- {rep['C_v_std_N_Hz2']:.2g})")
+        print(f"tau* = {rep['tau_star']:.4f} (std over {rep['n_segments']} segments {rep['tau_star_std']:.2g})")
+        if args.waveform != "none":
+            print(f"eta  = {rep['eta']:.4f} ({args.waveform} waveform; fundamental/mean "
+                  f"{rep['fundamental_ratio']:.4f})")
+        if rep.get("K_MC_Hz_V"):
+            print(f"K_MC = {rep['K_MC_Hz_V']:.6g} Hz/V")
+        print(f"wrote {out}, {report}" + (f", {plot}" if plot else ""))
+        return 0
+
+    return run
+
+
+# --------------------------------------------------------------------------- transient
+
+
+def _add_fmu_args(p):
+    p.add_argument("--fmu-dir", type=Path, default=Path("build/fmus"),
+                   help="folder with the built FMUs (default build/fmus; built into a temporary folder if absent)")
+
+
+def _fmu_or_none(fmu_dir: Path, name: str):
+    f = Path(fmu_dir) / name
+    return f if f.is_file() else None
+
+
+@experiment("transient")
+def run_transient(out: Path, args) -> Dict[str, Any]:
+    from .experiments.transient import DEFAULT_LEVELS_N, transient
+
+    fmu = _fmu_or_none(getattr(args, "fmu_dir", Path("build/fmus")), "Thruster.fmu")
+    return transient(out, fmu=fmu, levels_N=getattr(args, "levels", None) or DEFAULT_LEVELS_N,
+                     sample_rate=getattr(args, "rate", 10_000.0), seed=getattr(args, "seed", 1),
+                     noise_std=getattr(args, "noise", 0.01))
+
+
+@command("transient", "thrust transient through the Thruster FMU, tau* fitted to noisy load-cell data (Figs. 6-9)")
+def _setup_transient(p: argparse.ArgumentParser):
+    p.add_argument("--out", type=Path, default=Path("results/transient"), help="output folder")
+    _add_fmu_args(p)
+    p.add_argument("--levels", type=_float_list, default=None,
+                   help="steady thrust levels [N], comma-separated (default 0.1,0.2,0.4,0.6,0.9,1.2)")
+    p.add_argument("--rate", type=_positive, default=10_000.0, help="load-cell sample rate [Hz] (default 10000)")
+    p.add_argument("--noise", type=_nonneg, default=0.01, help="white load-cell noise std [N] (default 0.01)")
+    p.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
+
+    def run(args) -> int:
+        s = run_transient(args.out, args)["transient"]
+        print(f"tau* fitted {s['tau_star_fit']:.4f} (std {s['tau_star_fit_std']:.2g}) vs the FMU's "
+              f"{s['tau_star_model']:g}: {100 * s['tau_star_rel_error']:+.2f} %")
+        print(f"settling time / actuation period: {s['settling_over_period_fit']:.3f} (model 3 tau* = "
+              f"{s['settling_over_period_model']:.3f})")
+        print(f"wrote {args.out}/transient.csv, transient.json, transient_fig6..9.png")
+        return 0
+
+    return run
+
+
+# --------------------------------------------------------------------------- filter design
+
+
+@experiment("filter_design")
+def run_filter_design(out: Path, args) -> Dict[str, Any]:
+    from .experiments.filter_design import filter_design
+
+    return filter_design(out, wind_speed=getattr(args, "wind_speed", None), depth=getattr(args, "depth", None),
+                         fraction=getattr(args, "fraction", 0.95))
+
+
+@command("filter-design", "wave energy captured vs observer low-pass cutoff, elevation and velocity spectra (Fig. 16)")
+def _setup_filter(p: argparse.ArgumentParser):
+    p.add_argument("--out", type=Path, default=Path("results/filter_design"), help="output folder")
+    p.add_argument("--wind-speed", type=_positive, default=None,
+                   help="wind speed [m/s] (default: the Ocean unit's default)")
+    p.add_argument("--depth", type=_nonneg, default=None, help="depth [m] (default: the Ocean unit's default)")
+    p.add_argument("--fraction", type=float, default=0.95, help="energy fraction for the cutoff (default 0.95)")
+
+    def run(args) -> int:
+        if not 0 < args.fraction < 1:
+            raise UserError(f"--fraction {args.fraction} must be between 0 and 1")
+        s = run_filter_design(args.out, args)
+        pm, fd = s["pm"], s["filter_design"]
+        print(f"PM sea, wind {pm['wind_speed_m_s']:g} m/s: elevation peak {pm['peak_rad_s']:.3f} rad/s, "
+              f"{100 * fd['fraction']:g} % of the elevation energy below {fd['cutoff_rad_s']['elevation_sharp']:.3f} "
+              "rad/s (sharp, eq. 21)")
+        c = fd["cutoff_rad_s"]
+        print(f"velocity at {s['settings']['depth_m']:g} m: sharp {c['velocity_sharp']:.3f} rad/s, first-order "
+              f"{c['velocity_first_order']:.3f} rad/s; elevation first-order {c['elevation_first_order']:.3f} rad/s")
+        print(f"wrote {args.out}/filter_design.png, .csv, .json")
+        return 0
+
+    return run

@@ -1,0 +1,148 @@
+"""Linear models (eqs. 7, 8, 10, 16) against their analytic properties and the thruster physics."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vrtcosim.experiments.common import PhysicalDesign, REGIMES
+from vrtcosim.experiments.linear import (
+    cutoff, cutoff_from_samples, describing_gain_square_law, freqresp, g_sub, g_vrt, gain_db, linear_drag,
+    open_loop_voltage, quasi_steady_velocity, regime_model,
+)
+
+C_V, F0, TAU, ETA = 2.4526e-3, 9.0, 0.38, 4.0
+
+
+def test_eq8_is_eq7_divided_by_the_step_transform():
+    """G_VRT(s) F(s) = T(s) of eq. 7 with F(s) = f0/s, at arbitrary complex s."""
+    G = g_vrt(C_V, F0, TAU, ETA)
+    for s in (0.3 + 0.1j, 2.0 - 5.0j, 40.0 + 1.0j):
+        eq7 = C_V * (F0 ** 2 / s - F0 ** 2 / (s + F0 / TAU) + ETA * 2 * math.pi * F0 ** 3 / (s ** 2 + 4 * math.pi ** 2 * F0 ** 2))
+        val = np.polyval(G.num[0][0], s) / np.polyval(G.den[0][0], s)
+        assert val * F0 / s == pytest.approx(eq7, rel=1e-12)
+
+
+def test_secant_and_tangent_gains_and_poles():
+    sec = g_vrt(C_V, F0, TAU, ETA)
+    tan = g_vrt(C_V, F0, TAU, ETA, gain="tangent")
+    assert freqresp(sec, 0.0)[0].real == pytest.approx(C_V * F0, rel=1e-12)  # T_ss(f0)/f0, the chord
+    assert freqresp(tan, 0.0)[0].real == pytest.approx(2 * C_V * F0, rel=1e-12)  # dT_ss/df at f0
+    poles = np.sort_complex(np.asarray(sec.poles()))
+    assert min(abs(poles + F0 / TAU)) < 1e-9 * F0 / TAU  # the lag pole -f0/tau*
+    assert min(abs(poles - 2j * math.pi * F0)) < 1e-6  # the undamped pulsation pair
+    # the describing function of the square law sits at 0.85 of the secant, far from the tangent
+    assert describing_gain_square_law(F0) / F0 == pytest.approx(8 / (3 * math.pi))
+
+
+def test_lag_step_response_matches_the_thruster_physics():
+    """Without the pulsation term, G_VRT's response to f: 0 -> f0 is the physics' mean thrust (eq. 2)."""
+    import control
+
+    from vrtcosim_fmus.thruster.physics import advance
+
+    G = g_vrt(C_V, F0, TAU, ETA, pulsation=False)
+    t = np.linspace(0, 0.5, 501)
+    _, y = control.step_response(F0 * G, t)
+    Tb, _ = advance(0.0, F0, t, C_V, TAU)
+    np.testing.assert_allclose(y, Tb, rtol=1e-6, atol=1e-9 * C_V * F0 ** 2)
+
+
+def test_cutoff_finder_on_a_first_order_system():
+    import control
+
+    a = 2.0
+    sys = control.tf([a], [1, a])
+    expected = a * math.sqrt(10 ** 0.3 - 1)  # |a/(i w + a)| = 10^(-3/20)
+    assert cutoff(sys) == pytest.approx(expected, rel=1e-9)
+    w = np.logspace(-2, 2, 400)
+    assert cutoff_from_samples(w, gain_db(sys, w)) == pytest.approx(expected, rel=1e-3)
+    assert math.isnan(cutoff(sys, omega_hi=0.5))  # no crossing in range
+    assert math.isnan(cutoff_from_samples([0.1, 1.0], [0.0, -1.0]))
+
+
+def test_linear_drag_secant_tangent():
+    assert linear_drag(54.0, 0.1) == pytest.approx(5.4)
+    assert linear_drag(54.0, -0.1, "tangent") == pytest.approx(10.8)
+    with pytest.raises(ValueError, match="'kind'"):
+        linear_drag(54.0, 0.1, "chord")
+
+
+@pytest.mark.parametrize("regime", list(REGIMES))
+def test_open_loop_reaches_the_amplitude_and_cuts_off_near_C_over_m(regime):
+    m = regime_model(regime, pulsation=False)
+    ol = m.open_loop()
+    assert abs(gain_db(ol, 1e-4)) < 1e-3  # 0 dB: the maneuver amplitude is reached at low frequency
+    wc = cutoff(ol)
+    # X/X_d = lag(s) C/(m s + C): the lag pole f0/tau* >> C/m only shifts the cutoff slightly
+    C_over_m = m.C / m.m
+    lag = m.f0 / m.tau_star
+    assert C_over_m < 0.02 * lag
+    assert wc == pytest.approx(C_over_m, rel=0.01)
+    # exact: |C/(i w m + C)| |lag/(i w + lag)| = 10^(-3/20) at the cutoff
+    x = 1 / math.sqrt(1 + (wc / C_over_m) ** 2) / math.sqrt(1 + (wc / lag) ** 2)
+    assert 20 * math.log10(x) == pytest.approx(-3.0, abs=1e-8)
+
+
+@pytest.mark.parametrize("regime", list(REGIMES))
+def test_scaled_and_physical_spaces_give_the_same_normalized_responses(regime):
+    sc = regime_model(regime, space="scaled")
+    ph = regime_model(regime, space="physical")
+    w = np.logspace(-2, 1, 25)
+    np.testing.assert_allclose(gain_db(sc.open_loop(), w), gain_db(ph.open_loop(), w), atol=1e-9)
+    np.testing.assert_allclose(gain_db(sc.closed_loop(), w), gain_db(ph.closed_loop(), w), atol=1e-9)
+    # the scaled space's K acts on the normalized error: K/A volts per metre on the physical vehicle
+    assert ph.physical_pd_gain == pytest.approx(sc.K / sc.system.amplitude)
+
+
+def test_feedforward_is_the_exact_inverse_of_the_nonlinear_drag():
+    """With the terminal-velocity trim, V = k_ff x'_d makes C_v (K V)^2 = C_d x'_d^2: same k_ff for every f0."""
+    p = PhysicalDesign()
+    ks = [regime_model(r, space="physical").feedforward_gain for r in REGIMES]
+    assert ks == pytest.approx([math.sqrt(p.C_d / p.C_v) / p.K_MC] * 3, rel=1e-12)
+    xd = np.linspace(-0.1, 0.1, 11)
+    v = quasi_steady_velocity(xd, p.C_d, p.C_v, p.K_MC, ks[0])
+    np.testing.assert_allclose(v, xd, rtol=1e-12, atol=1e-15)
+
+
+def test_open_loop_voltage_laws_and_saturation():
+    t = np.linspace(0, 10, 101)
+    V = open_loop_voltage(t, 0.15, 1.0, 37.1, 6.0)
+    np.testing.assert_allclose(V, np.clip(37.1 * 0.15 * np.cos(t), -6, 6))
+    big = open_loop_voltage(t, 1.0, 1.0, 37.1, 6.0)
+    assert np.max(np.abs(big)) == 6.0
+    Vt = open_loop_voltage(t, 0.15, 1.0, 0, 6.0, law="thrust", C=3.0, C_v=C_V, K_MC=4.0)
+    T = C_V * (4.0 * Vt) ** 2 * np.sign(Vt)
+    np.testing.assert_allclose(T, 3.0 * 0.15 * np.cos(t), rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="law='thrust' needs"):
+        open_loop_voltage(t, 0.1, 1.0, 1.0, 6.0, law="thrust")
+
+
+@pytest.mark.parametrize("regime", list(REGIMES))
+def test_closed_loop(regime):
+    m = regime_model(regime, pulsation=False)
+    cl = m.closed_loop()
+    assert abs(gain_db(cl, 1e-4)) < 1e-3  # type-1 loop: no steady-state error
+    assert np.all(np.real(m.closed_loop_poles()) < 0)  # PD on the pulsation-free model is stable
+    assert cutoff(cl) > 0.05
+    # eq. 8's undamped pulsation term adds a closed-loop pair at ~ +-i 2 pi f0 (reported in
+    # docs/reproduction.md: its real part is tiny and positive); it changes the gain below 3 rad/s
+    # by well under 1 dB
+    mp = regime_model(regime)
+    poles = mp.closed_loop_poles()
+    w_p = 2 * math.pi * mp.f0
+    near = poles[np.argmin(abs(np.imag(poles) - w_p))]
+    assert abs(np.imag(near) - w_p) < 0.02 * w_p
+    assert abs(np.real(near)) < 1e-3 * w_p
+    w = np.logspace(-2, math.log10(3.0), 20)
+    assert np.max(np.abs(gain_db(mp.closed_loop(), w) - gain_db(cl, w))) < 1.0
+
+
+def test_bad_parameters_name_themselves():
+    with pytest.raises(ValueError, match="'f0'"):
+        g_vrt(C_V, 0.0)
+    with pytest.raises(ValueError, match="'m'"):
+        g_sub(-1.0, 1.0)
+    with pytest.raises(ValueError, match="'space'"):
+        regime_model("docking", space="both")
