@@ -466,6 +466,8 @@ def fit_record(record: LoadCellRecord, waveform: str = "slug", drift: str = "lin
         why = None
         if s.f <= 0:
             why = "thruster off"
+        elif s.i0 == 0:
+            why = "the record starts with the thruster on (the step is not in the record)"
         elif s.direction_prev not in (0, s.direction) and s.f_prev > 0:
             why = "direction reversal"
         elif s.f <= s.f_prev * (1 + rel_tol):
