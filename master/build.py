@@ -6,6 +6,10 @@ start) on outputs and calculated parameters, ModelStructure with the outputs'
 direct-feedthrough ``dependencies`` and the InitialUnknowns FMI 2.0 requires,
 and the DefaultExperiment.  Each FMU is then checked with ``fmpy validate``.
 
+The Linux binary pythonfmu ships is patched (``vrtcosim.pythonfmu_patch``): it
+destroys its global Python state twice at process exit, which corrupted the
+heap and aborted some ``fmpy simulate`` runs after the results were written.
+
 Each FMU carries its own copy of the unit's code under a unique top-level
 package (``vrtcosim_<unit>_fmu``): pythonfmu FMUs in one process share one
 interpreter and module cache, so module names must not collide.
@@ -160,13 +164,16 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
 
 
 def _rewrite_zip(fmu: Path, name: str, data: bytes):
+    """Replace one member, and apply the pythonfmu exit-crash patch to the Linux binary."""
+    from .pythonfmu_patch import patch_members
+
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
             if item.filename == name:
                 zout.writestr(name, data)
             else:
-                zout.writestr(item, zin.read(item.filename))
+                zout.writestr(item, patch_members(item.filename, zin.read(item.filename)))
     tmp.replace(fmu)
 
 

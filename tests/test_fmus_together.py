@@ -16,7 +16,7 @@ def test_all_validate_with_units_and_structure(built_fmus):
     for unit, path in built_fmus.items():
         assert fmpy.validation.validate_fmu(str(path)) == [], unit
         md = fmpy.read_model_description(str(path))
-        assert md.defaultExperiment is not None and md.defaultExperiment.stopTime > 0, unit
+        assert md.defaultExperiment is not None and float(md.defaultExperiment.stopTime) > 0, unit
         assert md.coSimulation.canGetAndSetFMUstate, unit
         for v in md.modelVariables:
             assert v.description, f"{unit}.{v.name} has no description"
@@ -101,3 +101,15 @@ def test_fmpy_cli_runs_do_not_crash(built_fmus):
                         "--fmu-dir", str(fmu_dir)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "0 of" in p.stdout
+
+
+def test_pythonfmu_exit_patch_applied(built_fmus):
+    """The Linux binary's finalizePythonInterpreter is a bare `ret` (see vrtcosim.pythonfmu_patch)."""
+    from vrtcosim.pythonfmu_patch import RET, SYMBOL, _symbol_file_offset
+
+    for unit, path in built_fmus.items():
+        with zipfile.ZipFile(path) as z:
+            so = [n for n in z.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
+            assert so, unit
+            elf = z.read(so[0])
+        assert elf[_symbol_file_offset(elf, SYMBOL)] == RET[0], unit
