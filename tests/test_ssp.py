@@ -309,8 +309,9 @@ FOREIGN_SSD = """<?xml version="1.0" encoding="UTF-8"?>
     xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
     xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
     xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+    xmlns:ssm="http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
     xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations">
-  <!-- as another tool might write it: inline values, hierarchical names, only the OSP step -->
+  <!-- as another tool might write it: inline values and mapping, hierarchical names, only the OSP step -->
   <ssd:System name="pair">
     <ssd:ParameterBindings>
       <ssd:ParameterBinding>
@@ -334,10 +335,17 @@ FOREIGN_SSD = """<?xml version="1.0" encoding="UTF-8"?>
               <ssv:ParameterSet version="1.0" name="default">
                 <ssv:Parameters>
                   <ssv:Parameter name="mode"><ssv:Integer value="1"/></ssv:Parameter>
-                  <ssv:Parameter name="mean_current"><ssv:Real value="0.05"/></ssv:Parameter>
+                  <ssv:Parameter name="current_cm_per_s"><ssv:Real value="5.0"/></ssv:Parameter>
                 </ssv:Parameters>
               </ssv:ParameterSet>
             </ssd:ParameterValues>
+            <ssd:ParameterMapping>
+              <ssm:ParameterMapping version="1.0">
+                <ssm:MappingEntry source="current_cm_per_s" target="mean_current">
+                  <ssc:LinearTransformation factor="0.01"/>
+                </ssm:MappingEntry>
+              </ssm:ParameterMapping>
+            </ssd:ParameterMapping>
           </ssd:ParameterBinding>
         </ssd:ParameterBindings>
       </ssd:Component>
@@ -383,7 +391,7 @@ def test_foreign_ssd_inline_values_and_hierarchical_names(tmp_path, vehicle_fmu,
     ssd.write_text(FOREIGN_SSD)
     s = load_ssp(ssd)
     assert list(s.units) == ["ocean", "vehicle"]
-    assert s.units["ocean"].parameters == {"mode": 1, "mean_current": 0.05}
+    assert s.units["ocean"].parameters == {"mode": 1, "mean_current": pytest.approx(0.05, rel=1e-15)}
     # the system-level value wins over the component's (SSP 1.0), and becomes a bound system parameter
     assert s.units["vehicle"].parameters["mass"] == 20.0
     assert s.parameters == {"vehicle.mass": (20.0, "kg")} and [(b.unit, b.variable) for b in s.bindings] == [
