@@ -102,3 +102,18 @@ def test_state_roundtrip():
     m.set_state(s)
     b = run(m, 0.5, 0.02, 0.01, 10)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_current_inertia_option():
+    """C_m rho V a_c acts like an extra constant force: terminal relative velocity sqrt(F/C_d)."""
+    p = VehicleParams(inertia_coefficient=2.0)
+    m = VehicleModel(p)
+    V = math.pi * 0.15 ** 2 / 4 * 4 * 0.15
+    a_c = 0.01
+    for k in range(100):
+        m.step(k * 0.5, 0.5, {"thrust": 0.0, "current_velocity": 0.0, "current_acceleration": a_c})
+    assert m.v == pytest.approx(math.sqrt(2.0 * 1000 * V * a_c / CD), rel=1e-12)
+    # default (eq. 9): the acceleration input has no effect
+    m0 = VehicleModel(VehicleParams())
+    m0.step(0.0, 1.0, {"thrust": 0.0, "current_velocity": 0.0, "current_acceleration": 5.0})
+    assert m0.v == 0.0

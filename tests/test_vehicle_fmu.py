@@ -18,7 +18,7 @@ def test_validates(vehicle_fmu):
     assert units["position"] == "m" and units["thrust"] == "N" and units["drag_constant"] == "kg/m"
     deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
     assert deps["position"] == [] and deps["velocity"] == []  # no direct feedthrough: breaks every loop
-    assert deps["acceleration"] == ["thrust", "current_velocity"]
+    assert deps["acceleration"] == ["thrust", "current_velocity", "current_acceleration"]
 
 
 def test_terminal_velocity_through_fmu(vehicle_fmu):

@@ -12,6 +12,14 @@ flowing towards +x, as a current meter would report it.
 S is the projected (frontal) area of a cylinder in cross flow, length sigma*d
 times diameter d, which is what eq. 15 implies (C ~ sqrt(rho C_D sigma ...)).
 
+Inertia of an accelerating current (option, not in the paper).  Eq. 9 lets
+the current act only through drag.  A body in an accelerating flow also feels
+the Froude-Krylov and added-mass forces, F_I = C_m rho V a_c (Morison; C_m = 1
++ C_a = 2 for a cylinder in cross flow, V = pi d^2/4 * sigma d).  In a wave
+field this force can exceed the drag by an order of magnitude, so the
+parameter ``inertia_coefficient`` (default 0 = eq. 9 as printed) and the input
+``current_acceleration`` let a user include it.
+
 Integration: over one communication step the inputs are held (thrust and
 current constant), and the velocity relative to the water then obeys the
 autonomous Riccati equation M v_r' = F - C_d v_r|v_r| with F = T.  It has a
@@ -88,6 +96,7 @@ class VehicleParams:
     drag_coefficient: float = 1.2  # 1, C_D of a cylinder in sub-critical cross flow
     x0: float = 0.0  # m
     v0: float = 0.0  # m/s
+    inertia_coefficient: float = 0.0  # 1, C_m of the current's inertia force (0 = eq. 9 as printed)
 
 
 from ..common.formulas import drag_constant  # noqa: E402  (shared with the controller)
@@ -116,8 +125,10 @@ class VehicleModel:
             val = getattr(p, name)
             if not (math.isfinite(val) and val > 0.0):
                 raise ValueError(f"'{name}' = {val!r} must be > 0")
-        if not (math.isfinite(p.drag_coefficient) and p.drag_coefficient >= 0.0):
-            raise ValueError(f"'drag_coefficient' = {p.drag_coefficient!r} must be >= 0")
+        for name in ("drag_coefficient", "inertia_coefficient"):
+            val = getattr(p, name)
+            if not (math.isfinite(val) and val >= 0.0):
+                raise ValueError(f"'{name}' = {val!r} must be >= 0")
         for name in ("x0", "v0"):
             if not math.isfinite(getattr(p, name)):
                 raise ValueError(f"'{name}' must be finite")
@@ -126,15 +137,26 @@ class VehicleModel:
         self.x = self.p.x0
         self.v = self.p.v0
 
+    @property
+    def displaced_volume(self) -> float:
+        p = self.p
+        return math.pi * p.diameter ** 2 / 4.0 * p.aspect_ratio * p.diameter
+
+    def _force(self, inputs: Dict[str, float]) -> float:
+        """Thrust plus the current's inertia force (zero unless inertia_coefficient > 0)."""
+        F = float(inputs["thrust"])
+        if self.p.inertia_coefficient:
+            F += self.p.inertia_coefficient * self.p.rho * self.displaced_volume * float(inputs.get("current_acceleration", 0.0))
+        return F
+
     def step(self, t: float, h: float, inputs: Dict[str, float]):
-        T = float(inputs["thrust"])
         uc = float(inputs["current_velocity"])
-        vr, dist_r = drag_step(self.v - uc, T / self.p.mass, self.C_d / self.p.mass, h)
+        vr, dist_r = drag_step(self.v - uc, self._force(inputs) / self.p.mass, self.C_d / self.p.mass, h)
         self.x += dist_r + uc * h
         self.v = vr + uc
 
     def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
-        T = float(inputs["thrust"])
+        T = self._force(inputs)
         vr = self.v - float(inputs["current_velocity"])
         drag = -self.C_d * vr * abs(vr)
         return {
@@ -146,7 +168,7 @@ class VehicleModel:
         }
 
     def derived(self) -> Dict[str, float]:
-        return {"drag_constant": self.C_d}
+        return {"drag_constant": self.C_d, "displaced_volume": self.displaced_volume}
 
     def get_state(self) -> Dict[str, float]:
         return {"x": self.x, "v": self.v}
