@@ -26,10 +26,13 @@ from __future__ import annotations
 import atexit
 import ctypes
 import hashlib
+import itertools
 import os
+import sys
 import shutil
 import tempfile
 import threading
+import weakref
 from collections import deque
 from ctypes import byref, c_double, c_int, c_uint, c_void_p
 from pathlib import Path
@@ -47,6 +50,57 @@ _hash_cache: Dict[Tuple[str, int, int], str] = {}  # (path, size, mtime_ns) -> s
 _extract_cache: Dict[str, str] = {}  # sha256 -> unzip dir
 _md_cache: Dict[str, Any] = {}  # sha256 -> fmpy ModelDescription
 _extract_root: Optional[str] = None
+
+
+# ------------------------------------------------------- one logger for all FMUs
+# fmpy's logger proxy (which formats printf-style messages in C) keeps ONE global
+# Python callback: whatever was registered last receives every FMU's messages.  So
+# there is one process-wide logger, and each instance's callbacks carry a unique
+# componentEnvironment (passed through unchanged) that says which unit a message
+# belongs to.
+_units_by_env: "weakref.WeakValueDictionary[int, FmuUnit]" = weakref.WeakValueDictionary()
+_env_counter = itertools.count(1)
+_logger_c = None
+
+
+def _dispatch(env, instance, status, category, message):
+    try:
+        unit = _units_by_env.get(int(env or 0))
+        text = message.decode("utf-8", "replace") if message else ""
+        if unit is None:  # an instance we do not know (should not happen): keep it visible
+            sys.stderr.write(f"[{STATUS[status] if 0 <= status < 6 else status}] "
+                             f"{(instance or b'').decode('utf-8', 'replace')}: {text}\n")
+            return
+        unit.messages.append((int(status), text))
+        if unit._echo is not None:
+            unit._echo(unit.name, int(status), text)
+    except Exception:  # noqa: BLE001 - never raise into C
+        pass
+
+
+def _callbacks_for(unit):
+    global _logger_c
+    from fmpy.fmi1 import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackLoggerTYPE)
+
+    with _lock:
+        if _logger_c is None:
+            _logger_c = fmi2CallbackLoggerTYPE(_dispatch)
+        env = next(_env_counter)
+        _units_by_env[env] = unit
+    cb = fmi2CallbackFunctions()
+    cb.logger = _logger_c
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    cb.componentEnvironment = env
+    try:  # formats printf-style messages in C (fmpy's variadic proxy)
+        from fmpy.logging import addLoggerProxy
+
+        addLoggerProxy(byref(cb))
+    except Exception:  # noqa: BLE001
+        pass
+    return cb, env
 
 
 def file_hash(path) -> str:
@@ -215,30 +269,8 @@ class FmuUnit(Unit):
 
     # ---------------------------------------------------------------- logging
     def _make_callbacks(self):
-        from fmpy.fmi1 import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
-
-        def logger(env, instance, status, category, message):
-            try:
-                text = message.decode("utf-8", "replace") if message else ""
-                self.messages.append((int(status), text))
-                if self._echo is not None:
-                    self._echo(self.name, int(status), text)
-            except Exception:  # noqa: BLE001 - never raise into C
-                pass
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:  # formats printf-style messages in C (fmpy's variadic proxy)
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(byref(cb))
-        except Exception:  # noqa: BLE001
-            pass
-        self._logger_ref = logger
+        cb, env = _callbacks_for(self)
+        self._env = env
         return cb
 
     def logged_text(self, since: int = 0, min_status: int = WARNING) -> str:
