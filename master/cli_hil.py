@@ -31,6 +31,8 @@ def _setup_rig(p: argparse.ArgumentParser):
     p.add_argument("--once", action="store_true", help="exit after the first session's STOP")
     p.add_argument("--idle-exit", type=float, default=0.0, help="exit after this long without a frame [s] (0: never)")
     p.add_argument("--quiet", action="store_true", help="log only the ready line, watchdog trips and errors")
+    p.add_argument("--priority", type=int, default=None,
+                   help="run under SCHED_FIFO at this priority (1-99; needs root/CAP_SYS_NICE)")
 
     def run(args) -> int:
         from .hil_rig import RigServer
@@ -40,13 +42,13 @@ def _setup_rig(p: argparse.ArgumentParser):
             server = RigServer(args.unit, args.listen, noise=args.noise, drift=args.drift, walk=args.walk,
                                latency=args.latency, jitter=args.jitter, drop=args.drop, corrupt=args.corrupt,
                                watchdog=args.watchdog, seed=args.seed, sample_rate=args.sample_rate,
-                               timebase=args.timebase, once=args.once, idle_exit=args.idle_exit, quiet=args.quiet)
+                               timebase=args.timebase, once=args.once, idle_exit=args.idle_exit, quiet=args.quiet,
+                               priority=args.priority)
         except (ValueError, LinkError) as e:
             raise UserError(str(e)) from None
 
-        def _term(signum, frame):
+        def _term(signum, frame):  # finish the frame in hand, answer what has arrived, then exit
             server.stop()
-            raise KeyboardInterrupt
 
         signal.signal(signal.SIGTERM, _term)
         print(f"vrtcosim rig: serving {args.unit} on {server.url} (watchdog {args.watchdog:g} s, "

@@ -127,16 +127,41 @@ def decode(data: bytes) -> Frame:
 class FrameDecoder:
     """Finds frames in a byte stream (serial/TCP), resynchronising after corruption.
 
-    ``feed(data)`` returns the complete, valid frames found so far.  A candidate
-    whose length or CRC is wrong is dropped by advancing one byte past its
-    magic and scanning again; ``corrupted`` counts those, ``skipped_bytes``
-    the bytes thrown away.
+    ``feed(data)`` returns the complete, valid frames found so far.  A
+    candidate is dropped (advance one byte past its magic, scan again) when its
+    header is implausible (version, type, format, ``length > max_payload``) or
+    its CRC fails; and while a candidate is still incomplete, a complete valid
+    frame found further on proves it junk (a corrupted length field must not
+    stall the stream).  ``corrupted`` counts dropped candidates,
+    ``skipped_bytes`` the bytes thrown away.
     """
 
-    def __init__(self):
+    def __init__(self, max_payload: int = 8192):
         self._buf = bytearray()
+        self.max_payload = int(max_payload)
         self.corrupted = 0
         self.skipped_bytes = 0
+
+    def _plausible(self, buf, i: int) -> Optional[int]:
+        """Total length of the candidate at i if its header is plausible (header must be complete)."""
+        if buf[i + 2] != VERSION or buf[i + 3] not in TYPE_NAMES or buf[i + 4] not in (FMT_JSON, FMT_F32, FMT_F64):
+            return None
+        n = buf[i + 6] | (buf[i + 7] << 8)
+        if n > self.max_payload:
+            return None
+        return HEADER_SIZE + n + CRC_SIZE
+
+    def _valid_at(self, buf, j: int) -> bool:
+        if len(buf) - j < HEADER_SIZE:
+            return False
+        total = self._plausible(buf, j)
+        if total is None or len(buf) - j < total:
+            return False
+        try:
+            decode(bytes(buf[j:j + total]))
+            return True
+        except ProtocolError:
+            return False
 
     def feed(self, data: bytes) -> List[Frame]:
         buf = self._buf
@@ -154,17 +179,30 @@ class FrameDecoder:
                 del buf[:i]
             if len(buf) < HEADER_SIZE:
                 return out
-            n = struct.unpack_from("<H", buf, 6)[0]
-            total = HEADER_SIZE + n + CRC_SIZE
+            total = self._plausible(buf, 0)
+            if total is None:
+                self._drop()
+                continue
             if len(buf) < total:
-                return out
+                j = buf.find(MAGIC, 1)
+                while j >= 0 and not self._valid_at(buf, j):
+                    j = buf.find(MAGIC, j + 1)
+                if j < 0:
+                    return out
+                self.corrupted += 1
+                self.skipped_bytes += j
+                del buf[:j]
+                continue
             try:
                 out.append(decode(bytes(buf[:total])))
                 del buf[:total]
             except ProtocolError:
-                self.corrupted += 1
-                self.skipped_bytes += 1
-                del buf[:1]
+                self._drop()
+
+    def _drop(self):
+        self.corrupted += 1
+        self.skipped_bytes += 1
+        del self._buf[:1]
 
     def pending(self) -> int:
         return len(self._buf)

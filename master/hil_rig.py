@@ -341,7 +341,7 @@ class RigServer:
                  drift: float = 0.0, walk: float = 0.0, latency: float = 0.0, jitter: float = 0.0,
                  drop: float = 0.0, corrupt: float = 0.0, watchdog: float = 0.1, seed: int = 0,
                  sample_rate: float = 10_000.0, timebase: str = "sim", once: bool = False,
-                 idle_exit: float = 0.0, quiet: bool = False, log=None):
+                 idle_exit: float = 0.0, quiet: bool = False, log=None, priority: Optional[int] = None):
         from .hil_unit import KNOWN_MODELS
 
         if model not in KNOWN_MODELS:
@@ -358,6 +358,13 @@ class RigServer:
             raise ValueError(f"--sample-rate {sample_rate!r} must be > 0 (Hz)")
         if timebase not in TIMEBASES:
             raise ValueError(f"--timebase {timebase!r} must be one of {', '.join(TIMEBASES)}")
+        if priority is not None:
+            from .realtime import set_fifo_priority
+
+            try:
+                set_fifo_priority(int(priority))
+            except (PermissionError, OSError, ValueError) as e:
+                raise ValueError(f"--priority {priority}: {e}") from None
         self.sensor = Sensor(noise, drift, walk)
         self.sensor.validate()
         self.model = model
@@ -558,6 +565,7 @@ class RigServer:
 
     # ------------------------------------------------------------- loop
     def stop(self):
+        """Ask the loop to end (from a signal handler or another thread): within 0.2 s."""
         self._running = False
 
     def serve(self, max_s: Optional[float] = None) -> Dict[str, int]:
@@ -603,9 +611,24 @@ class RigServer:
                 if self.idle_exit_ns and _clock() - last_rx > self.idle_exit_ns:
                     self.log(f"no frame for {self.idle_exit_ns * 1e-9:g} s: exiting")
                     break
+            self._drain()
         finally:
             self.close()
         return self.stats
+
+    def _drain(self):
+        """On stop: answer the frames that have already arrived (a SAFE/STOP in flight is not lost)."""
+        if self._link is None:
+            return
+        try:
+            for _ in range(1000):
+                fr = self._link.recv(0.0)
+                if fr is None:
+                    break
+                self._handle(fr, _clock())
+            self._flush(1 << 62)
+        except LinkError:
+            pass
 
     def close(self):
         for obj in (self._link, self._server):
@@ -617,4 +640,81 @@ class RigServer:
         self._link = self._server = None
 
 
-__all__ = ["RigServer", "Sensor", "ModelRig", "ThrusterRig", "make_rig_model", "check_map", "TIMEBASES"]
+class RigProcess:
+    """``vrtcosim rig ...`` in a child process (tests, benchmarks, examples).
+
+    ``RigProcess("--unit", "thruster", "--noise", "0.01")`` starts it listening
+    on a free loopback UDP port (unless ``--listen`` is given), waits up to
+    ``timeout`` s for its ready line and exposes :attr:`url`.  :meth:`stop`
+    terminates it (then kills it) and returns its log (stderr).  A context manager.
+    """
+
+    def __init__(self, *args: str, timeout: float = 20.0):
+        import re
+        import select as _select
+        import subprocess
+        import tempfile
+
+        argv = [str(a) for a in args]
+        if "--listen" not in argv:
+            argv += ["--listen", "udp://127.0.0.1:0"]
+        self._err = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", "import sys; from vrtcosim.cli import main; sys.exit(main())", "rig", *argv],
+            stdout=subprocess.PIPE, stderr=self._err, text=True, bufsize=1)
+        self.url = None
+        deadline = time.monotonic() + timeout
+        line = ""
+        while time.monotonic() < deadline:
+            r, _, _ = _select.select([self.proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+            if not r:
+                break
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            m = re.search(r" on (\S+) \(", line)
+            if m:
+                self.url = m.group(1)
+                break
+        if self.url is None:
+            log = self.stop()
+            raise RuntimeError(f"the rig emulator did not start within {timeout:g} s: {line.strip()} {log.strip()}")
+        self.pid = self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def kill(self) -> None:
+        """SIGKILL: the rig vanishes without a word (a crashed rig / pulled cable)."""
+        if self.alive():
+            self.proc.kill()
+            self.proc.wait(5)
+
+    def stop(self, timeout: float = 5.0) -> str:
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        if self.proc.stdout:
+            self.proc.stdout.close()
+        self._err.seek(0)
+        log = self._err.read()
+        self._err.close()
+        self.log = log
+        return log
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if not getattr(self._err, "closed", True):
+            self.stop()
+        return False
+
+
+__all__ = ["RigServer", "RigProcess", "Sensor", "ModelRig", "ThrusterRig", "make_rig_model", "check_map", "TIMEBASES"]

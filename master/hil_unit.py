@@ -42,7 +42,7 @@ import random
 import time
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
-from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+from urllib.parse import parse_qsl, urlencode, urlsplit
 
 from . import __version__
 from .hil_protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT, SAFE, STOP,
@@ -54,8 +54,13 @@ from .unit_api import NS, Unit, UnitError, VarInfo
 _clock = time.perf_counter_ns
 
 #: options a rig URL may carry in its query (removed before the URL reaches the transport)
+def _names(text: str) -> List[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
 URL_OPTIONS = {"deadline": ("deadline_s", float), "hold": ("hold_steps", int),
-               "hello_timeout": ("hello_timeout_s", float), "dtype": ("dtype", str)}
+               "hello_timeout": ("hello_timeout_s", float), "dtype": ("dtype", str),
+               "outputs": ("outputs", _names), "inputs": ("inputs", _names)}
 
 
 def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
@@ -68,10 +73,12 @@ def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
             try:
                 opts[key] = conv(v)
             except ValueError:
-                raise ValueError(f"rig URL {url!r}: {k}={v!r} must be a {conv.__name__}") from None
+                what = "comma-separated names" if conv is _names else f"a {conv.__name__}"
+                raise ValueError(f"rig URL {url!r}: {k}={v!r} must be {what}") from None
         else:
             keep.append((k, v))
-    return urlunsplit(parts._replace(query=urlencode(keep))), opts
+    base = url.split("?", 1)[0]  # (not urlunsplit: it turns serial:///dev/x into serial:/dev/x)
+    return (base + "?" + urlencode(keep) if keep else base), opts
 
 
 def _jsonable(v):
@@ -99,7 +106,7 @@ class HardwareUnit(Unit):
     real_time = True
 
     def __init__(self, name: str, url: str, channels, *, variables: Optional[Dict[str, VarInfo]] = None,
-                 deadline_s: Optional[float] = None, hold_steps: int = 5, hello_timeout_s: float = 2.0,
+                 deadline_s: Optional[float] = None, hold_steps: int = 10, hello_timeout_s: float = 2.0,
                  safe_ack_s: float = 0.05, dtype: Optional[str] = None, rtf: float = 1.0):
         self.name = name
         url, url_opts = split_url_options(url)
@@ -566,6 +573,8 @@ def swap(system, unit_name: str, url: str, *, model: Optional[str] = None, input
     base_url, url_opts = split_url_options(url)
     if "dtype" in url_opts:
         dtype = url_opts.pop("dtype")
+    inputs = list(inputs) + url_opts.pop("inputs", [])
+    outputs = list(outputs) + url_opts.pop("outputs", [])
     decl = system.unit(unit_name)
     m, variables = unit_variables(decl)
     cmap = infer_channels(system, unit_name, model=model or m, inputs=inputs, outputs=outputs, safe=safe,
@@ -577,6 +586,83 @@ def swap(system, unit_name: str, url: str, *, model: Optional[str] = None, input
     factory = HardwareFactory(unit_name, base_url, cmap.to_dict(), variables, opts)
     return system.replace_unit(unit_name, kind="hardware", source=base_url, factory=factory,
                                channels=cmap.to_dict(), model=cmap.model, **opts)
+
+
+# ------------------------------------------------- the all-simulation reference
+class _DelayModel:
+    """y(after step k) = u(step k-1): a one-step transport delay (glue model protocol)."""
+
+    def __init__(self, names):
+        self.names = list(names)
+        self.prev = {n: 0.0 for n in self.names}
+        self.out = dict(self.prev)
+
+    def validate(self):
+        pass
+
+    def initialize(self, t0, inputs):
+        self.prev = {n: float(inputs[f"in_{n}"]) for n in self.names}
+        self.out = dict(self.prev)
+
+    def step(self, t, h, inputs):
+        self.out = self.prev
+        self.prev = {n: float(inputs[f"in_{n}"]) for n in self.names}
+
+    def outputs(self, inputs):
+        return {n: self.out[n] for n in self.names}
+
+    def derived(self):
+        return {}
+
+    def get_state(self):
+        return {"prev": dict(self.prev), "out": dict(self.out)}
+
+    def set_state(self, st):
+        self.prev, self.out = dict(st["prev"]), dict(st["out"])
+
+
+class TransportDelayFactory:
+    """Factory of the one-step delay unit used by :func:`with_transport_delay` (picklable)."""
+
+    def __init__(self, channels: Sequence[Tuple[str, str]]):
+        self.channels = list(channels)  # (name, unit)
+
+    def __call__(self, name: str = "transport_delay"):
+        from .python_unit import PythonUnit
+
+        names = [n for n, _ in self.channels]
+        vs = [VarInfo(f"in_{n}", "Real", "input", u, f"{n} before the delay", 0.0) for n, u in self.channels]
+        vs += [VarInfo(n, "Real", "output", u, f"{n} one step late", 0.0, ()) for n, u in self.channels]
+        return PythonUnit(name, vs, lambda params: _DelayModel(names), description="one-step transport delay")
+
+
+def with_transport_delay(system, unit_name: str, name: str = "transport_delay"):
+    """A copy of ``system`` in which every connection leaving ``unit_name`` goes through a one-step delay.
+
+    This is the all-simulation twin of swapping ``unit_name`` for hardware:
+    the consumers see after step k what the unit output after step k-1
+    (exactly the HardwareUnit's timing), so a hybrid run can be compared
+    with it sample by sample.
+    """
+    s = system.copy()
+    s.unit(unit_name)
+    out_conns = [c for c in s.connections if c.src_unit == unit_name]
+    if not out_conns:
+        raise ValueError(f"unit '{unit_name}' has no outgoing connection to delay")
+    _, variables = unit_variables(s.unit(unit_name))
+    chans, seen = [], set()
+    for c in out_conns:
+        if c.src_var not in seen:
+            seen.add(c.src_var)
+            v = variables.get(c.src_var)
+            chans.append((c.src_var, v.unit if v else ""))
+    s.add_unit(name, factory=TransportDelayFactory(chans))
+    s.connections = [c for c in s.connections if c.src_unit != unit_name]
+    for n, _ in chans:
+        s.connect(f"{unit_name}.{n}", f"{name}.in_{n}")
+    for c in out_conns:
+        s.connect(f"{name}.{c.src_var}", c.dst)
+    return s
 
 
 def unit_from_decl(decl) -> HardwareUnit:
@@ -594,5 +680,5 @@ def unit_from_decl(decl) -> HardwareUnit:
     return HardwareUnit(decl.name, decl.source, channels, **{k: v for k, v in opts.items() if k in _UNIT_OPTIONS})
 
 
-__all__ = ["HardwareUnit", "HardwareFactory", "swap", "infer_channels", "unit_from_decl", "unit_variables",
+__all__ = ["HardwareUnit", "HardwareFactory", "swap", "with_transport_delay", "infer_channels", "unit_from_decl", "unit_variables",
            "spec_variables", "slave_class", "split_url_options", "SAFE_INPUTS"]

@@ -49,6 +49,10 @@ Timing rules
   loop; ``stop`` unfreezes and re-enables it.
 * ``cpu``: pin the process to that CPU (or set of CPUs) with
   ``os.sched_setaffinity`` for the run, restored by ``stop``.
+* ``priority``: run the loop under ``SCHED_FIFO`` at that priority (1-99;
+  needs root or CAP_SYS_NICE), restored by ``stop``.  On a shared machine
+  this is what removes the scheduler's ~1-10 ms preemptions by other
+  processes; Linux's RT throttling still leaves 5 % of each second to them.
 """
 from __future__ import annotations
 
@@ -110,12 +114,28 @@ def _set_timer_slack(ns: int) -> Optional[int]:
         return None
 
 
+def set_fifo_priority(priority: int):
+    """Switch this process to SCHED_FIFO at ``priority``; returns (old policy, old priority).
+
+    Needs CAP_SYS_NICE (root, or ``ulimit -r``); raises PermissionError with a clear message otherwise.
+    Linux's RT throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by default) keeps a runaway
+    real-time process from locking up the machine.
+    """
+    old = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except PermissionError:
+        raise PermissionError(f"real-time priority {priority} (SCHED_FIFO) not permitted: run as root, grant "
+                              "CAP_SYS_NICE, or raise 'ulimit -r'; or run without a priority") from None
+    return old
+
+
 class Pacer:
     """Paces a fixed-step loop to the wall clock (see the module docstring)."""
 
     def __init__(self, rtf: float = 1.0, spin_s: float = 2e-4, overrun_policy: str = "warn",
                  overrun_s: float = 2e-3, gc_off: bool = True, cpu: Union[None, int, Iterable[int]] = None,
-                 capacity: int = 65536, timer_slack_ns: Optional[int] = 1000):
+                 capacity: int = 65536, timer_slack_ns: Optional[int] = 1000, priority: Optional[int] = None):
         try:
             rtf = float(rtf)
         except (TypeError, ValueError):
@@ -139,6 +159,14 @@ class Pacer:
             self.cpus = cpus
         else:
             self.cpus = None
+        if priority is not None:
+            if not hasattr(os, "sched_setscheduler"):
+                raise ValueError("priority=... (SCHED_FIFO) needs os.sched_setscheduler (Linux)")
+            lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+            if not (lo <= int(priority) <= hi):
+                raise ValueError(f"priority = {priority!r} must be a SCHED_FIFO priority in [{lo}, {hi}]")
+        self.priority = None if priority is None else int(priority)
+        self._old_sched = None
         self.rtf = rtf
         self.spin_ns = int(round(spin_s * 1e9))
         self.policy = overrun_policy
@@ -171,6 +199,8 @@ class Pacer:
             os.sched_setaffinity(0, self.cpus)
         if self.timer_slack_ns is not None:
             self._old_slack = _set_timer_slack(self.timer_slack_ns)
+        if self.priority is not None:
+            self._old_sched = set_fifo_priority(self.priority)
         if self.gc_off:
             self._gc_was_enabled = gc.isenabled()
             gc.collect()
@@ -196,6 +226,11 @@ class Pacer:
                 pass
         if self._old_slack is not None:
             _set_timer_slack(self._old_slack)
+        if self._old_sched is not None:
+            try:
+                os.sched_setscheduler(0, self._old_sched[0], os.sched_param(self._old_sched[1]))
+            except OSError:
+                pass
         try:
             self._loadavg = os.getloadavg()
         except OSError:
@@ -286,6 +321,7 @@ class Pacer:
             "spin_s": self.spin_ns * 1e-9,
             "gc_off": self.gc_off,
             "cpu": sorted(self.cpus) if self.cpus is not None else None,
+            "priority": self.priority,
             "wall_s": (end - self._wall_start) * 1e-9 if self._wall_start is not None else 0.0,
             "loadavg": list(load) if load is not None else None,
         }

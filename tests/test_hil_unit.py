@@ -1,0 +1,358 @@
+"""HardwareUnit against the rig emulator in a separate process, over real loopback links.
+
+Each test drives the unit with a small loop of its own (the engine-level
+hybrid run is in test_hil_hybrid.py).  Every wait in the code under test has
+a timeout; pytest-timeout guards the tests themselves.
+"""
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from vrtcosim.hil_protocol import (COMMAND, FLAG_SAFE, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT, Channel,
+                                   ChannelMap, ValuesCodec, encode, json_frame)
+from vrtcosim.hil_rig import RigProcess
+from vrtcosim.hil_transport import open_link
+from vrtcosim.hil_unit import HardwareUnit, spec_variables
+from vrtcosim.realtime import Pacer
+from vrtcosim.unit_api import UnitError
+from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, thrust_series
+
+pytestmark = pytest.mark.timeout(60)
+
+MS = 1_000_000
+OUTS = ("thrust_step_average", "thrust", "mean_thrust")
+TMAP = ChannelMap("thruster", [Channel("voltage", "V")], [Channel(n, "N") for n in OUTS])
+
+
+def thruster_unit(url, **kw) -> HardwareUnit:
+    kw.setdefault("hello_timeout_s", 5.0)
+    u = HardwareUnit("thruster", url, TMAP, variables=spec_variables("thruster"), **kw)
+    return u
+
+
+def start(u: HardwareUnit, params=None):
+    u.setup(params or {}, 0, None)
+    u.bind(["voltage"], list(OUTS))
+    u.set_inputs([0.0])
+    u.exit_initialization()
+
+
+def drive(u: HardwareUnit, steps: int, voltage=5.0, pace: bool = False, k0: int = 0, h_ns: int = MS, hook=None):
+    """Step the unit; returns the outputs after each step (rows)."""
+    rows = []
+    pacer = None
+    if pace:
+        pacer = Pacer(gc_off=False)
+        pacer.start(k0 * h_ns)
+    try:
+        for k in range(k0, k0 + steps):
+            if pacer:
+                pacer.wait(k * h_ns)
+            if hook:
+                hook(k)
+            u.set_inputs([voltage(k) if callable(voltage) else voltage])
+            u.step(k * h_ns, h_ns)
+            rows.append(list(u.get_outputs()))
+    finally:
+        if pacer:
+            pacer.stop()
+    return np.array(rows)
+
+
+def samples_10khz(V: float, steps: int) -> np.ndarray:
+    """The load cell's samples of the thruster from rest at a constant voltage: [steps, 10]."""
+    t = np.arange(steps * 10) * 1e-4
+    return thrust_series(ThrusterParams(), t, np.full(t.size, V))["thrust"].reshape(steps, 10)
+
+
+# ---------------------------------------------------------------- the happy path
+def test_measurements_are_the_10khz_load_cell_one_step_late():
+    with RigProcess("--unit", "thruster") as rig:
+        u = thruster_unit(rig.url, deadline_s=0.5)  # not paced: a generous deadline keeps it deterministic
+        start(u)
+        rows = drive(u, 120, voltage=5.0)
+        prov = u.provenance()
+        u.free()
+        log = rig.stop()
+    # after step 0: the reading at rest; after step k >= 1: the mean of the 10 samples in [t_{k-1}, t_k)
+    s = samples_10khz(5.0, 119)
+    assert rows[0, 0] == 0.0
+    np.testing.assert_allclose(rows[1:, 0], s.mean(axis=1), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rows[1:, 1], s[:, -1], rtol=0, atol=1e-12)  # 'thrust': the last reading
+    # and the 10 kHz average is the exact step impulse of the FMU's physics within the rectangle rule's
+    # error: |mean of 10 left samples - exact mean| <= dt/2 * max|dT/dt| with dt = 0.1 ms
+    m = ThrusterModel()
+    m.initialize(0.0, {"voltage": 5.0})
+    exact = []
+    for k in range(119):
+        m.step(k * 1e-3, 1e-3, {"voltage": 5.0})
+        exact.append(m.step_average)
+    fine = thrust_series(ThrusterParams(), np.arange(119_000) * 1e-6, np.full(119_000, 5.0))["thrust"]
+    dTdt = np.max(np.abs(np.diff(fine))) / 1e-6
+    assert np.max(np.abs(rows[1:, 0] - exact)) <= 0.5e-4 * dTdt
+    assert prov["frames"]["sent"] == 120 and prov["frames"]["received"] == 120
+    assert prov["frames"]["lost"] == 0 and prov["rtt_s"]["p50"] > 0
+    assert prov["rig"]["sample_rate_hz"] == 10000 and prov["rig"]["watchdog_s"] == 0.1
+    assert "SAFE received" in log and "STOP received after 120 commands" in log
+
+
+def test_parameters_reach_the_rig():
+    with RigProcess("--unit", "thruster") as rig:
+        u = thruster_unit(rig.url, deadline_s=0.5)
+        start(u, {"K_MC": 2.0, "pulsation": False})
+        rows = drive(u, 30, voltage=5.0)
+        ignored = u.provenance()["rig"]["ignored_parameters"]
+        u.free()
+    # f = K_MC V = 10 Hz: the dc model from rest, Tbar = Tss (1 - exp(-f t / tau*)), sampled at 10 kHz
+    p = ThrusterParams(K_MC=2.0, pulsation=False)
+    t = np.arange(29 * 10) * 1e-4
+    s = thrust_series(p, t, np.full(t.size, 5.0))["thrust"].reshape(29, 10).mean(axis=1)
+    np.testing.assert_allclose(rows[1:, 0], s, atol=1e-12)
+    assert ignored == []
+
+
+def test_other_units_can_be_served_vehicle():
+    from vrtcosim_fmus.vehicle.physics import VehicleModel, VehicleParams
+
+    cmap = ChannelMap("vehicle", [Channel("thrust", "N"), Channel("current_velocity", "m/s")],
+                      [Channel("position", "m"), Channel("velocity", "m/s")])
+    with RigProcess("--unit", "vehicle") as rig:
+        u = HardwareUnit("vehicle", rig.url, cmap, variables=spec_variables("vehicle"), deadline_s=0.5)
+        u.setup({"mass": 5.0}, 0, None)
+        u.bind(["thrust", "current_velocity"], ["position", "velocity"])
+        rows = []
+        for k in range(50):
+            u.set_inputs([0.5, 0.1])
+            u.step(k * MS, MS)
+            rows.append(list(u.get_outputs()))
+        u.free()
+    m = VehicleModel(VehicleParams(mass=5.0))
+    m.initialize(0.0, {})
+    ref = [[0.0, 0.0]]
+    for k in range(49):
+        m.step(k * 1e-3, 1e-3, {"thrust": 0.5, "current_velocity": 0.1})
+        ref.append([m.x, m.v])
+    np.testing.assert_allclose(np.array(rows), np.array(ref), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("listen", ["pty://", "tcp://127.0.0.1:0"])
+def test_serial_and_tcp_links(listen):
+    with RigProcess("--unit", "thruster", "--listen", listen) as rig:
+        assert rig.url.startswith("serial://" if listen == "pty://" else "socket://")
+        u = thruster_unit(rig.url, deadline_s=0.5)
+        start(u)
+        rows = drive(u, 40, voltage=5.0)
+        u.free()
+        log = rig.stop()
+    np.testing.assert_allclose(rows[1:, 0], samples_10khz(5.0, 39).mean(axis=1), atol=1e-12)
+    assert "SAFE received" in log
+
+
+# ------------------------------------------------------------------- handshake
+def test_rig_absent_is_a_clear_error_not_a_hang():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # nothing listens: the kernel answers "port unreachable"
+    u = thruster_unit(f"udp://127.0.0.1:{port}", hello_timeout_s=1.0)
+    t = time.monotonic()
+    with pytest.raises(UnitError, match="unit 'thruster': setup \\(HELLO\\) failed at t=0 s: .*refused"):
+        start(u)
+    assert time.monotonic() - t < 1.5
+    u.free()
+
+
+def test_silent_rig_times_out_at_hello():
+    black_hole = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # receives, never answers
+    black_hole.bind(("127.0.0.1", 0))
+    try:
+        u = thruster_unit(f"udp://127.0.0.1:{black_hole.getsockname()[1]}", hello_timeout_s=0.4)
+        t = time.monotonic()
+        with pytest.raises(UnitError, match=r"no answer from the rig at udp://127\.0\.0\.1:\d+ within 0\.4 s"):
+            start(u)
+        assert 0.35 < time.monotonic() - t < 1.5
+        assert u.fatal
+        u.free()
+    finally:
+        black_hole.close()
+
+
+@pytest.mark.parametrize("cmap, params, msg", [
+    (ChannelMap("thruster", ["voltage"], ["thrust_avg"]), {},
+     r"'thruster' has no output 'thrust_avg' \(did you mean: .*thrust_step_average"),
+    (ChannelMap("thruster", [Channel("voltage", "mV")], ["thrust"]), {},
+     "input channel 'voltage': the master says unit 'mV', the rig measures 'V'"),
+    (ChannelMap("vehicle", ["thrust"], ["position"]), {}, "this rig serves 'thruster', the master asked for 'vehicle'"),
+    (TMAP, {"K_MC": -1.0}, "'K_MC' = -1.0 must be > 0"),
+])
+def test_hello_rejections_are_explained(cmap, params, msg):
+    with RigProcess("--unit", "thruster") as rig:
+        u = HardwareUnit("thruster", rig.url, cmap, hello_timeout_s=5.0)
+        with pytest.raises(UnitError, match="the rig refused the session: HELLO rejected: " + msg):
+            u.setup(params, 0, None)
+        u.free()
+
+
+# ---------------------------------------------------------------------- faults
+def test_lost_frames_hold_then_safe_state_and_error():
+    with RigProcess("--unit", "thruster", "--drop", "1") as rig:
+        u = thruster_unit(rig.url, deadline_s=0.01, hold_steps=3)
+        start(u)
+        with pytest.raises(UnitError, match=r"at t=0\.003 s: no valid measurement from the rig for 4 consecutive "
+                                            r"steps \(deadline 10 ms, hold_steps=3; no valid measurement since "
+                                            r"the start; 0 corrupted frames so far\); safe-state command sent"):
+            drive(u, 10)
+        assert u.fatal
+        st = u.provenance()["frames"]
+        assert st["missed"] == 4 and st["safe_acked"] == 1
+        assert list(u.get_outputs()) == [0.0, 0.0, 0.0]  # the held initial reading
+        u.free()
+        log = rig.stop()
+    assert "SAFE received" in log and "dropped 4" in log
+
+
+def test_held_value_bridges_short_gaps():
+    # drop 30 % of the answers: with a large hold_steps the run goes on and every received value is exact
+    with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3") as rig:
+        u = thruster_unit(rig.url, deadline_s=0.05, hold_steps=100)
+        start(u)
+        rows = drive(u, 100)
+        st = u.provenance()["frames"]
+        u.free()
+        log = rig.stop()
+    assert 10 < st["missed"] < 60 and st["received"] == 100 - st["missed"]
+    assert f"dropped {st['missed']}" in log
+    exact = np.concatenate([[0.0], samples_10khz(5.0, 99).mean(axis=1)])
+    fresh = np.isclose(rows[:, 0], exact, rtol=0, atol=1e-12)
+    held = ~fresh
+    # a held step repeats the previous step's output
+    assert np.all(rows[1:, 0][held[1:]] == rows[:-1, 0][held[1:]])
+    assert fresh.sum() >= st["received"] - 1
+
+
+def test_corrupted_frames_are_rejected_and_counted():
+    with RigProcess("--unit", "thruster", "--corrupt", "0.25", "--seed", "1") as rig:
+        u = thruster_unit(rig.url, deadline_s=0.05, hold_steps=100)
+        start(u)
+        rows = drive(u, 200)
+        st = u.provenance()["frames"]
+        u.free()
+        log = rig.stop()
+    n_bad = int(log.split("corrupted_out ")[1].split(",")[0])
+    assert 20 < n_bad < 100
+    assert st["corrupted"] == n_bad  # every corrupted frame detected
+    assert st["received"] == 200 - n_bad
+    exact = np.concatenate([[0.0], samples_10khz(5.0, 199).mean(axis=1)])
+    ok = np.isclose(rows[:, 0], exact, rtol=0, atol=1e-12)
+    assert np.all(ok | np.r_[False, rows[1:, 0] == rows[:-1, 0]])  # never a garbled value
+
+
+def test_late_frames_count_and_end_in_safe_state():
+    with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
+        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=6)
+        start(u)
+        with pytest.raises(UnitError, match=r"7 consecutive steps \(deadline 0\.5 ms, hold_steps=6"):
+            drive(u, 50, pace=True)
+        st = u.provenance()["frames"]
+        u.free()
+    assert st["late"] >= 2 and st["received"] == 0
+
+
+def test_rig_killed_mid_run_is_a_clear_error():
+    with RigProcess("--unit", "thruster") as rig:
+        u = thruster_unit(rig.url, hold_steps=5)
+        start(u)
+        t = time.monotonic()
+        with pytest.raises(UnitError, match="lost the link to the rig|no valid measurement from the rig"):
+            drive(u, 2000, pace=True, hook=lambda k: rig.kill() if k == 100 else None)
+        assert time.monotonic() - t < 1.0  # killed at 0.1 s; detected within a few steps
+        assert u.fatal
+        t = time.monotonic()
+        u.safe_state()  # on a dead link: returns, does not raise, does not hang
+        u.free()
+        assert time.monotonic() - t < 1.0
+
+
+def test_watchdog_fires_when_the_master_stops_sending():
+    with RigProcess("--unit", "thruster", "--watchdog", "0.05") as rig:
+        u = thruster_unit(rig.url, hold_steps=20)
+        start(u)
+        drive(u, 100, pace=True)  # 0.1 s at 5 V
+        time.sleep(0.2)  # the master goes silent
+        with pytest.raises(UnitError, match=r"the rig's watchdog tripped \(no valid COMMAND reached it within "
+                                            r"0\.05 s\); the rig is in its safe state"):
+            u.step(100 * MS, MS)
+        assert u.watchdog_tripped
+        u.free()
+        log = rig.stop()
+    assert "watchdog: no valid COMMAND for 0.05 s -> safe state (voltage = 0)" in log
+
+
+def test_watchdog_latches_and_the_thrust_decays():
+    with RigProcess("--unit", "thruster", "--watchdog", "0.05", "--timebase", "wall") as rig:
+        link = open_link(rig.url)
+        try:
+            hello = {"protocol": 1, "channels": ChannelMap("thruster", ["voltage"], ["mean_thrust"]).to_dict(),
+                     "start_ns": 0}
+            link.send(encode(json_frame(HELLO, hello, seq=42)))
+            ack = link.recv(5.0)
+            assert ack.type == HELLO_ACK and ack.seq == 42
+            codec = ValuesCodec(1)
+            pacer = Pacer(gc_off=False)
+            pacer.start(0)
+            before = None
+            for k in range(150):  # 0.15 s at 5 V: the mean thrust settles near Tss = 0.98 N
+                pacer.wait(k * MS)
+                link.send(codec.encode(COMMAND, [5.0], k, k * MS, MS, 0))
+                f = link.recv(0.5)
+                assert f.type == MEASUREMENT and not f.flags & FLAG_WATCHDOG
+                before = f.values()[0]
+            pacer.stop()
+            assert 0.9 < before < 1.0
+            report = link.recv(0.5)  # unsolicited: the rig says it went safe
+            assert report is not None and report.flags & FLAG_WATCHDOG and report.flags & FLAG_SAFE
+            time.sleep(0.1)
+            after = []
+            for k in range(150, 153):  # commands again at 5 V: ignored, the flags stay, the thrust decays
+                link.send(codec.encode(COMMAND, [5.0], k, k * MS, MS, 0))
+                f = link.recv(0.5)
+                assert f.flags & FLAG_WATCHDOG and f.flags & FLAG_SAFE
+                after.append(f.values()[0])
+                time.sleep(0.05)
+        finally:
+            link.close()
+    # with the voltage at zero, Tbar decays as T0/(1 + y0 t/(2 tau*))^2 (y0 = 20 Hz): ~0.3 T0 after 0.15 s
+    assert after[0] < 0.6 * before and after[2] < after[1] < after[0]
+
+
+def test_safe_state_on_free_and_terminate():
+    with RigProcess("--unit", "thruster") as rig:
+        u = thruster_unit(rig.url, deadline_s=0.5)
+        start(u)
+        drive(u, 5)
+        u.terminate()
+        u.free()
+        u.free()  # twice is fine
+        log = rig.stop()
+    assert log.count("SAFE received") == 1 and "STOP received" in log
+
+
+def test_rig_ping_and_rig_cli_errors():
+    cli = [sys.executable, "-c", "import sys; from vrtcosim.cli import main; sys.exit(main())"]
+    with RigProcess("--unit", "thruster") as rig:
+        r = subprocess.run(cli + ["rig-ping", rig.url, "--count", "20", "--outputs", "thrust"],
+                           capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    assert "round trip: p50" in r.stdout and "received 20" in r.stdout
+    for args, msg in ((["--drop", "2"], "--drop 2.0 must be a probability"),
+                      (["--watchdog", "0"], "--watchdog 0.0 must be > 0"),
+                      (["--listen", "http://x:1"], "not supported")):
+        r = subprocess.run(cli + ["rig", *args], capture_output=True, text=True, timeout=30)
+        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1

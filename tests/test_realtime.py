@@ -1,0 +1,151 @@
+"""The wall-clock pacer (vrtcosim.realtime.Pacer).
+
+Timing tests on a shared 2-core machine: every bound below is loose enough for
+a loaded machine (a preemption of a few ms is normal there) yet fails for the
+mistakes that matter: sleeping "the rest of the step" (drift grows with the
+work per step), ignoring rtf, not resynchronising under "skip".
+"""
+from __future__ import annotations
+
+import gc
+import os
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+from vrtcosim.realtime import Pacer, RealTimeOverrun
+
+MS = 1_000_000
+
+
+def _run(p: Pacer, steps: int, h_ns: int = MS, work_s: float = 0.0, t0: int = 0, hook=None):
+    p.start(t0)
+    w0 = time.perf_counter()
+    for k in range(steps):
+        p.wait(t0 + k * h_ns)
+        if hook:
+            hook(k)
+        if work_s:
+            end = time.perf_counter() + work_s
+            while time.perf_counter() < end:  # simulated step work (short)
+                pass
+    p.wait(t0 + steps * h_ns)
+    wall = time.perf_counter() - w0
+    p.stop()
+    return wall
+
+
+def test_targets_are_computed_from_the_start_no_drift():
+    # 300 steps of 1 ms with 0.4 ms of work each: "sleep h after the work" would take
+    # 300 * 1.4 ms = 0.42 s; pacing from the start takes 0.300 s (+ the final step's lateness)
+    p = Pacer(gc_off=False)
+    wall = _run(p, 300, work_s=4e-4, t0=5 * MS)
+    assert 0.300 <= wall < 0.360, wall
+    s = p.summary()
+    assert s["steps"] == 301
+    assert s["lateness_p50_s"] < 2e-4  # the final spin lands within a fraction of a ms
+    assert s["loadavg"] is not None and len(s["loadavg"]) == 3
+
+
+def test_lateness_record_matches_the_steps():
+    p = Pacer(gc_off=False)
+    _run(p, 50)
+    assert p.lateness.shape == (51,)
+    assert np.all(p.lateness >= 0.0)
+
+
+def test_rtf_scales_wall_time():
+    p = Pacer(rtf=4.0, gc_off=False)
+    wall = _run(p, 200, h_ns=MS)  # 0.2 s of simulation at 4x -> 0.05 s
+    assert 0.050 <= wall < 0.090, wall
+    p = Pacer(rtf=0.5, gc_off=False)
+    wall = _run(p, 50, h_ns=MS)  # 0.05 s at 0.5x -> 0.1 s
+    assert 0.100 <= wall < 0.140, wall
+
+
+def test_warn_policy_keeps_the_schedule_and_warns_once():
+    p = Pacer(overrun_s=2e-3, overrun_policy="warn", gc_off=False)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        wall = _run(p, 100, hook=lambda k: time.sleep(0.015) if k in (20, 60) else None)
+    msgs = [x for x in w if issubclass(x.category, RuntimeWarning) and "overrun" in str(x.message)]
+    assert len(msgs) == 1
+    assert p.overruns >= 2
+    # the schedule is kept: 100 ms in total, the stalls are caught up afterwards
+    assert 0.100 <= wall < 0.130, wall
+    assert p.summary()["slip_s"] == 0.0
+
+
+def test_skip_policy_resynchronises():
+    p = Pacer(overrun_s=2e-3, overrun_policy="skip", gc_off=False)
+    wall = _run(p, 100, hook=lambda k: time.sleep(0.015) if k == 30 else None)
+    s = p.summary()
+    assert s["overruns"] >= 1
+    assert 0.013 <= s["slip_s"] < 0.060
+    # after the resync the next steps are on time again (no catch-up burst)
+    lat = p.lateness
+    assert np.median(lat[35:]) < 5e-4
+    assert wall >= 0.100 + 0.013  # the slip is not made up
+
+
+def test_abort_policy_raises_a_clear_error():
+    p = Pacer(overrun_s=2e-3, overrun_policy="abort", gc_off=False)
+    with pytest.raises(RealTimeOverrun, match=r"started .* ms late \(limit 2\.000 ms, policy 'abort'\)"):
+        try:
+            _run(p, 50, hook=lambda k: time.sleep(0.01) if k == 10 else None)
+        finally:
+            p.stop()
+
+
+def test_gc_is_off_in_the_loop_and_restored():
+    assert gc.isenabled()
+    p = Pacer(gc_off=True)
+    seen = []
+    _run(p, 5, hook=lambda k: seen.append(gc.isenabled()))
+    assert seen and not any(seen)
+    assert gc.isenabled()
+    p.stop()  # idempotent
+    assert gc.isenabled()
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="Linux only")
+def test_cpu_pinning_and_restore():
+    before = os.sched_getaffinity(0)
+    cpu = min(before)
+    p = Pacer(cpu=cpu, gc_off=False)
+    seen = []
+    _run(p, 3, hook=lambda k: seen.append(os.sched_getaffinity(0)))
+    assert seen[0] == {cpu}
+    assert os.sched_getaffinity(0) == before
+    with pytest.raises(ValueError, match="cpu = 4096"):
+        Pacer(cpu=4096)
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(rtf=0), "rtf"), (dict(rtf="x"), "rtf"), (dict(overrun_policy="later"), "overrun_policy"),
+    (dict(spin_s=-1), "spin_s"), (dict(overrun_s=0), "overrun_s"), (dict(priority=1000), "priority"),
+])
+def test_bad_arguments(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        Pacer(**kw)
+
+
+def test_misuse_is_reported():
+    p = Pacer(gc_off=False)
+    with pytest.raises(RuntimeError, match="before Pacer.start"):
+        p.wait(0)
+    p.start(0)
+    with pytest.raises(RuntimeError, match="twice"):
+        p.start(0)
+    p.stop()
+    assert "no steps" in Pacer().format_summary()
+
+
+def test_format_summary_names_the_figures():
+    p = Pacer(gc_off=False)
+    _run(p, 10)
+    line = p.format_summary()
+    for word in ("lateness p50", "p99", "max", "overruns", "load average"):
+        assert word in line
