@@ -85,6 +85,8 @@ class Design:
                                "(Sec. V-B) plus added_mass_coefficient times the displaced mass", "vehicle")
     added_mass_coefficient: float = _q(0.0, "1", "added mass / displaced mass used for the default mass "
                                        "(paper: 0; potential-flow cross-flow cylinder: 1)", "vehicle")
+    inertia_coefficient: float = _q(0.0, "1", "C_m of the accelerating current's inertia force C_m rho V a_c "
+                                    "(Morison; 0 = eq. 9 as printed, 2 = cylinder in potential flow)", "vehicle")
     x0: float = _q(0.0, "m", "initial position", "vehicle")
     v0: float = _q(0.0, "m/s", "initial velocity (inertial)", "vehicle")
     # ------------------------------------------------------------------ controller (Sec. VI-B, VII)
@@ -232,7 +234,7 @@ class Design:
             "diameter", "aspect_ratio", "mass", "maneuver_scale", "K_paper", "K", "derivative_filter",
             "filter_cutoff", "velocity_filter_bandwidth", "trim_voltage", "trim_velocity", "n_components",
             "omega_max", "ref_amplitude")
-        nonneg("eta", "drag_coefficient", "added_mass_coefficient", "T_D", "K_force", "depth", "seed",
+        nonneg("eta", "drag_coefficient", "added_mass_coefficient", "inertia_coefficient", "T_D", "K_force", "depth", "seed",
                "omega_min", "ref_omega", "sine_amplitude", "sine_omega")
         finite("x0", "v0", "position_setpoint", "mean_current")
         choice("waveform", (0, 1))
@@ -543,7 +545,7 @@ def _binding_table() -> Dict[str, Tuple[Tuple[str, str], ...]]:
     for q in ("rho", "nozzle_diameter", "stroke_ratio", "tau_star", "eta", "K_MC", "V_max", "pulsation",
               "waveform"):
         add(q, "thruster")
-    for q in ("rho", "diameter", "aspect_ratio", "drag_coefficient", "mass", "x0", "v0"):
+    for q in ("rho", "diameter", "aspect_ratio", "drag_coefficient", "mass", "inertia_coefficient", "x0", "v0"):
         add(q, "vehicle")
     for q in _CTRL_THRUSTER + _CTRL_VEHICLE + _CTRL_OWN:
         add(q, "controller")
@@ -665,6 +667,9 @@ def default_system(fmu_dir="build/fmus", design: Optional[Design] = None, *, sto
     sysm.connect("thruster.thrust_step_average", "vehicle.thrust")
     sysm.connect("thruster.thrust_step_average", "controller.thrust")
     sysm.connect("vehicle.position", "controller.position")
+    if design.inertia_coefficient:
+        # the current's inertia force needs the water's acceleration (off by default: eq. 9 as printed)
+        sysm.connect("ocean.current_acceleration", "vehicle.current_acceleration")
     sysm.parameters = design.parameters()
     sysm.bindings = [Binding(q, u, v) for q, targets in BINDINGS.items() for (u, v) in targets]
     sysm.experiment = Experiment(start=0.0, stop=float(stop), step=float(step), algorithm="gauss-seidel")
@@ -814,6 +819,9 @@ def _apply_design_to_system(system: System, values: Mapping[str, Any]) -> None:
                 system.parameters[n] = (v, u)
         if "seed" in params:
             system.seeds["ocean.seed"] = int(params["seed"][0])
+        if new.inertia_coefficient and {"ocean", "vehicle"} <= set(system.units) and not any(
+                c.dst == "vehicle.current_acceleration" for c in system.connections):
+            system.connect("ocean.current_acceleration", "vehicle.current_acceleration")
     for k, v in other.items():
         old_v, unit = system.parameters[k]
         system.parameters[k] = (_like(v, old_v, k), unit)
@@ -867,7 +875,13 @@ def check_system(system: System) -> List[DesignWarning]:
     """:meth:`Design.check` for a system's design and experiment (empty if it holds no design)."""
     if not any(n in system.parameters for n in Design.names()):
         return []
-    return Design.from_system(system).check(step=system.experiment.step, stop=system.experiment.stop)
+    design = Design.from_system(system)
+    w = design.check(step=system.experiment.step, stop=system.experiment.stop)
+    if design.inertia_coefficient and "vehicle" in system.units and not any(
+            c.dst == "vehicle.current_acceleration" for c in system.connections):
+        w.append(DesignWarning("warning", "vehicle", "inertia_coefficient > 0 but vehicle.current_acceleration is "
+                                                     "not connected: the current's inertia force stays 0"))
+    return w
 
 
 # ---------------------------------------------------------------------- text

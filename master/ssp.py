@@ -353,7 +353,10 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
             var(b.unit, b.variable, f"binding of '{b.parameter}'")
         types = {}
         for n, (v, _u) in system.parameters.items():
-            types[n] = _type_of_value(v)
+            try:
+                types[n] = _type_of_value(v)
+            except SspError as e:
+                raise SspError(f"system parameter '{n}': {e}") from None
         pvals = {n: (v, u if types[n] == "Real" else "") for n, (v, u) in system.parameters.items()}
         ssv = _ssv_element(pvals, name=PARAMETER_SET, description=f"system-level parameters of {system.name}: "
                            "each physical quantity once (vrtcosim.design)", types=types, units_table=md_units,

@@ -248,3 +248,26 @@ def test_cli_design(capsys, tmp_path):
     assert main(["design", "--set", "wind_speed=8", "--check", "--out", str(tmp_path / "d.ssv")]) == 0
     assert "warning: capacity" in capsys.readouterr().out
     assert Design.from_ssv(tmp_path / "d.ssv").wind_speed == 8.0
+
+
+def test_default_system_checks_the_fmus_variables(tmp_path, vehicle_fmu, fmu_dir, built_fmus):
+    import shutil
+
+    for name in ("Ocean", "Vehicle", "Controller"):
+        shutil.copy(fmu_dir / f"{name}.fmu", tmp_path)
+    shutil.copy(vehicle_fmu, tmp_path / "Thruster.fmu")  # the wrong FMU under the thruster's name
+    with pytest.raises(SystemError_, match=r"unit 'thruster' \(Thruster\.fmu\) has no variable 'nozzle_diameter' "
+                                           r"\(bound to design quantity 'nozzle_diameter'\)"):
+        default_system(tmp_path)
+
+
+def test_inertia_force_needs_the_current_acceleration(tmp_path):
+    assert not any(c.dst == "vehicle.current_acceleration" for c in default_system(tmp_path).connections)
+    s = default_system(tmp_path, Design(inertia_coefficient=2.0))
+    assert s.connections[-1].src == "ocean.current_acceleration" and s.units["vehicle"].parameters[
+        "inertia_coefficient"] == 2.0
+    s = default_system(tmp_path)
+    apply_values(s, {"inertia_coefficient": 1.0})
+    assert any(c.dst == "vehicle.current_acceleration" for c in s.connections) and check_system(s) == []
+    s.connections = [c for c in s.connections if c.dst != "vehicle.current_acceleration"]
+    assert [w.topic for w in check_system(s)] == ["vehicle"]
