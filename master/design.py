@@ -871,12 +871,17 @@ def resolve_bindings(system: System) -> System:
     return system
 
 
-def check_system(system: System) -> List[DesignWarning]:
-    """:meth:`Design.check` for a system's design and experiment (empty if it holds no design)."""
+def check_system(system: System, step: Optional[float] = None, stop: Optional[float] = None
+                 ) -> List[DesignWarning]:
+    """:meth:`Design.check` for a system's design and experiment (empty if it holds no design).
+
+    ``step``/``stop`` override the system's experiment (e.g. ``run --step``).
+    """
     if not any(n in system.parameters for n in Design.names()):
         return []
     design = Design.from_system(system)
-    w = design.check(step=system.experiment.step, stop=system.experiment.stop)
+    w = design.check(step=step if step is not None else system.experiment.step,
+                     stop=stop if stop is not None else system.experiment.stop)
     if design.inertia_coefficient and "vehicle" in system.units and not any(
             c.dst == "vehicle.current_acceleration" for c in system.connections):
         w.append(DesignWarning("warning", "vehicle", "inertia_coefficient > 0 but vehicle.current_acceleration is "

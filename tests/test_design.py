@@ -271,3 +271,9 @@ def test_inertia_force_needs_the_current_acceleration(tmp_path):
     assert any(c.dst == "vehicle.current_acceleration" for c in s.connections) and check_system(s) == []
     s.connections = [c for c in s.connections if c.dst != "vehicle.current_acceleration"]
     assert [w.topic for w in check_system(s)] == ["vehicle"]
+
+
+def test_check_system_step_override(tmp_path):
+    s = default_system(tmp_path)
+    assert check_system(s) == []
+    assert [w.topic for w in check_system(s, step=0.01)] == ["step"]
