@@ -52,7 +52,7 @@ def _register_optional():
     """Import the modules that add further subcommands (run, reproduce, rig, ...)."""
     import importlib
 
-    for mod in ("cli_run", "cli_ssp", "cli_reproduce", "cli_hil", "cli_interop"):
+    for mod in ("cli_run", "cli_ssp", "cli_reproduce", "cli_sweeps", "cli_hil", "cli_interop"):
         try:
             importlib.import_module(f"{__package__}.{mod}")
         except ModuleNotFoundError as e:
