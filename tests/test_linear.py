@@ -108,9 +108,9 @@ def test_feedforward_is_the_exact_inverse_of_the_nonlinear_drag():
 
 def test_open_loop_voltage_laws_and_saturation():
     t = np.linspace(0, 10, 101)
-    V = open_loop_voltage(t, 0.15, 1.0, 37.1, 6.0)
+    V = open_loop_voltage(t, 0.15, 1.0, 37.1, 6.0, law="velocity")
     np.testing.assert_allclose(V, np.clip(37.1 * 0.15 * np.cos(t), -6, 6))
-    big = open_loop_voltage(t, 1.0, 1.0, 37.1, 6.0)
+    big = open_loop_voltage(t, 1.0, 1.0, 37.1, 6.0, law="velocity")
     assert np.max(np.abs(big)) == 6.0
     Vt = open_loop_voltage(t, 0.15, 1.0, 0, 6.0, law="thrust", C=3.0, C_v=C_V, K_MC=4.0)
     T = C_V * (4.0 * Vt) ** 2 * np.sign(Vt)
@@ -146,3 +146,15 @@ def test_bad_parameters_name_themselves():
         g_sub(-1.0, 1.0)
     with pytest.raises(ValueError, match="'space'"):
         regime_model("docking", space="both")
+
+
+@pytest.mark.parametrize("space", ["scaled", "physical"])
+def test_regime_open_loop_command_is_the_same_voltage_in_both_spaces(space):
+    """The default (thrust) law asks the thruster for the linear model's steady thrust C x'_d."""
+    t = np.linspace(0, 20, 201)
+    m = regime_model("docking", space=space)
+    V = m.open_loop_voltage(t, 0.3)
+    ref = regime_model("docking", space="physical").open_loop_voltage(t, 0.3)
+    np.testing.assert_allclose(V, ref, rtol=1e-12, atol=1e-12)
+    T = m.C_v * (m.K_MC * V) ** 2 * np.sign(V)
+    np.testing.assert_allclose(T, m.C * m.amplitude * 0.3 * np.cos(0.3 * t), rtol=1e-9, atol=1e-15)

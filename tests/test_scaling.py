@@ -133,3 +133,23 @@ def test_accepts_the_project_design():
     s = scaled_system(Design(diameter=0.2), regime="transition")
     assert s.physical.diameter == 0.2
     assert s.amplitude == pytest.approx(0.2)
+
+
+def test_the_exactly_similar_thruster_is_the_scaled_nozzle_and_eq13_is_not():
+    """Same voltages: nozzle lam D gives lam^4 x the thrust at every instant (pulsation included);
+    eq. 13's K_MC(A*) gives the same steady thrust but a lam^2 times faster thruster."""
+    from vrtcosim_fmus.thruster.physics import ThrusterParams, thrust_series
+
+    s = scaled_system(regime="transition")
+    t = np.arange(0.0, 1.0, 2e-4)
+    V = np.where(t > 0.1, 2.0, 0.0)
+    p0 = ThrusterParams()
+    phys = thrust_series(p0, t, V)
+    exact = thrust_series(ThrusterParams(nozzle_diameter=s.nozzle_diameter_s), t, V)
+    np.testing.assert_allclose(exact["thrust"], s.thrust_ratio * phys["thrust"], rtol=1e-9, atol=1e-12)
+    eq13 = thrust_series(ThrusterParams(nozzle_diameter=p0.nozzle_diameter, K_MC=s.K_MC_s, V_max=1e9), t, V)
+    # steady levels agree (the same V -> T_ss map) ...
+    assert eq13["steady_thrust"][-1] == pytest.approx(s.thrust_ratio * phys["steady_thrust"][-1], rel=1e-12)
+    # ... but the pulsation runs at lam^2 f: the instantaneous thrust is not similar
+    assert eq13["frequency"][-1] == pytest.approx(s.lam ** 2 * phys["frequency"][-1], rel=1e-12)
+    assert np.max(np.abs(eq13["thrust"] - exact["thrust"])) > 0.5 * np.max(exact["thrust"])

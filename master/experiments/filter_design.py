@@ -118,7 +118,7 @@ def cutoff_for_fraction(fraction: float, method: str = "sharp", kind: str = "ele
 
 
 def filter_design(out: Optional[Any] = None, wind_speed: Optional[float] = None, depth: Optional[float] = None,
-                  fraction: float = 0.95, n_grid: int = 200, omega_c_range=(0.05, 200.0),
+                  fraction: float = 0.95, n_grid: int = 200, omega_c_range=(0.1, 100.0),
                   filter_cutoff: float = PAPER["filter_cutoff"]) -> Dict[str, Any]:
     """Fig. 16: captured wave-energy fraction vs low-pass cutoff.
 
@@ -224,7 +224,7 @@ def _plot(path, cols, cut, wp, wpu, U, z, fraction):
                 label=f"orbital velocity at {z:g} m, first-order")
     ax.axhline(100 * fraction, color="0.5", lw=0.8)
     ax.axvline(wp, color="k", lw=0.8, ls=":")
-    ax.annotate(f"peak {wp:.2f} rad/s", (wp, 5), rotation=90, fontsize=7, ha="right")
+    ax.annotate(f"elevation peak {wp:.2f} rad/s", (wp, 60), rotation=90, fontsize=7, ha="right", va="center")
     c = cut["elevation_sharp"]
     ax.plot([c], [100 * fraction], "ko")
     ax.annotate(f"{100 * fraction:g} % at {c:.2f} rad/s", (c, 100 * fraction), textcoords="offset points",

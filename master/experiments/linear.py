@@ -22,21 +22,33 @@ secant of C_d v|v|; the tangent is 2 C_d |x'_trim| (:func:`linear_drag`).
 Vehicle, eq. 10: G_sub(s) = 1/(m s^2 + C s) (thrust -> position).
 
 Open loop: how the command is formed from x_d (our choice; the paper does
-not say).  The thruster is commanded in proportion to the desired
-*velocity*, V(t) = k_ff x'_d(t), with k_ff = C / (K_MC G_VRT(0)) [V s/m]: the
-linear model's steady-state inverse of the drag (thrust C x'_d holds the
-vehicle at x'_d).  Then
+not say).  The linear model's open loop is the drag feed-forward: the thrust
+demand T_cmd = C x'_d (the thrust that holds the linear vehicle at x'_d), i.e.
+the frequency input f = T_cmd / G_VRT(0) = k_ff K_MC x'_d, so
 
     X/X_d = k_ff s K_MC G_VRT(s) G_sub(s) = [G_VRT(s)/G_VRT(0)] C/(m s + C),
 
-0 dB at low frequency (the maneuver amplitude is reached) with a -3 dB
-cutoff near C/m.  With the paper's terminal-velocity trim (eq. 15: C =
-sqrt(C_d C_v) f0) k_ff = sqrt(C_d/C_v)/K_MC does not depend on f0, and the
-nonlinear thruster then produces C_v (K_MC k_ff x'_d)^2 = C_d x'_d^2: this
-command is also the exact steady-state inverse of the *nonlinear* drag, so
-the linear model and the co-simulation share their input.  An alternative
-(``law='thrust'``) realises the linear thrust demand C x'_d through the
-inverse square law (:func:`open_loop_voltage`).
+0 dB at low frequency (the maneuver amplitude is reached) and a -3 dB cutoff
+near C/m (k_ff = C / (K_MC G_VRT(0)) [V s/m]).  On the nonlinear thruster the
+same demand can be formed in two ways (:func:`open_loop_voltage`):
+
+* ``law='thrust'`` (default): the demand C x'_d through the inverse of the
+  thruster's steady map, V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC (saturated
+  at V_max).  The co-simulated vehicle then receives the thrust the linear
+  model assumes (up to the thruster's lag and pulsation), so the comparison
+  isolates the drag linearisation -- the effect the paper discusses (Sec.
+  VI-B: the single trim "predicts a drag which is too large in the low
+  frequency maneuvers and too low for high frequency maneuvers").
+* ``law='velocity'``: the linear model's frequency input fed literally,
+  V = k_ff x'_d.  The thrust is then C_v (K_MC k_ff x'_d)^2 and, with the
+  paper's terminal-velocity trim (eq. 15: C = sqrt(C_d C_v) f0, so k_ff =
+  sqrt(C_d/C_v)/K_MC for every f0) exactly C_d x'_d|x'_d|: the steady inverse
+  of the quadratic drag.  Square-law thrust against quadratic drag makes the
+  nonlinear response independent of w (substitute t' = w t: w drops out of
+  M x'' + C_d x'|x'| = C_d x'_d|x'_d|); the gain is a plateau set by
+  M/(C_d A) alone (-0.9, -4.5, -9.8 dB for A* = 3, 1, 0.5 with the default
+  design) until the thruster saturates, so no -3 dB cutoff exists for the
+  transition and docking regimes.  Kept as an option; see docs/reproduction.md.
 
 Closed loop (Fig. 13): D(s) = K (T_D s + 1) (eq. 16) acting on the error,
 L = D K_MC G_VRT G_sub, X/X_d = L/(1 + L).  In the scaled space (unit
@@ -248,6 +260,11 @@ class RegimeModel:
         ct = _tf()
         return self.feedforward_gain * self.K_MC * self.G_VRT() * ct.tf([1.0], [self.m, self.C])
 
+    def open_loop_voltage(self, t, omega: float, law: str = "thrust", phase: float = 0.0) -> np.ndarray:
+        """The open-loop command for x_d = A sin(w t + phase) in this space's units (physical: A = A* d0) [V]."""
+        return open_loop_voltage(t, self.amplitude, omega, self.feedforward_gain, self.system.physical.V_max, law,
+                                 C=self.C, C_v=self.C_v, K_MC=self.K_MC, phase=phase)
+
     def D(self):
         """PD law acting on the error in this space's metres (scaled: units of the amplitude)."""
         K = self.K if self.space == "scaled" else self.physical_pd_gain
@@ -302,14 +319,15 @@ def regime_model(regime: str, design: Any = None, space: str = "scaled", **kw) -
 # --------------------------------------------------------------------------- the command for co-simulation
 
 
-def open_loop_voltage(t, amplitude: float, omega: float, k_ff: float, V_max: float, law: str = "velocity",
+def open_loop_voltage(t, amplitude: float, omega: float, k_ff: float, V_max: float, law: str = "thrust",
                       C: Optional[float] = None, C_v: Optional[float] = None, K_MC: Optional[float] = None,
                       phase: float = 0.0) -> np.ndarray:
     """Open-loop voltage for x_d = A sin(w t + phase), saturated at +-V_max [V].
 
-    ``law='velocity'``: V = k_ff x'_d (the default, see module doc).
-    ``law='thrust'``: the linear thrust demand C x'_d through the inverse steady
-    map, V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC (needs C, C_v, K_MC).
+    ``law='thrust'`` (default): the linear thrust demand C x'_d through the inverse
+    steady map, V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC (needs C, C_v, K_MC).
+    ``law='velocity'``: V = k_ff x'_d (see the module doc).
+    Use :meth:`RegimeModel.open_loop_voltage` for a regime's physical vehicle.
     """
     t = np.asarray(t, dtype=float)
     xd_dot = amplitude * omega * np.cos(omega * t + phase)

@@ -26,7 +26,8 @@ figures -- is the same in both spaces.  The thruster's steady map
 T_ss = C_v (K_MC V)^2 scales by lam^4 either by the paper's eq. 13,
 K_MC(A*) = lam^2 K_MC0, or by C_v,s = lam^4 C_v with K_MC kept.  Only the
 second keeps the thruster's own time scales (lag tau = tau*/f and pulsation
-2 pi f) unchanged, so only it is exactly similar; eq. 13 gives the same
+2 pi f) unchanged, so only it is exactly similar (it is the geometrically
+scaled nozzle, D_s = lam D, since C_v ~ D^4 at fixed L/D); eq. 13 gives the same
 voltage-to-thrust map but runs the scaled thruster lam^2 times faster.  We
 therefore simulate physically (A = A* d0 on the physical vehicle, as the
 paper's rig did) and build the linear model in the scaled space with
@@ -170,6 +171,12 @@ class ScaledSystem:
     def C_v_s(self) -> float:
         """Exactly similar scaled thruster: lam^4 C_v with K_MC unchanged [N/Hz2]."""
         return self.thrust_ratio * self.physical.C_v
+
+    @property
+    def nozzle_diameter_s(self) -> float:
+        """The exactly similar thruster is the geometrically scaled one: C_v ~ D^4 at fixed L/D, so
+        lam^4 C_v is the nozzle lam D (same rho, K_MC, stroke ratio) [m]."""
+        return self.lam * self.physical.nozzle_diameter
 
     @property
     def K_MC_s(self) -> float:
