@@ -73,7 +73,8 @@ def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
             try:
                 opts[key] = conv(v)
             except ValueError:
-                what = "comma-separated names" if conv is _names else f"a {conv.__name__}"
+                what = "comma-separated names" if conv is _names else {int: "an integer", float: "a number"}.get(
+                    conv, "text")
                 raise ValueError(f"rig URL {url!r}: {k}={v!r} must be {what}") from None
         else:
             keep.append((k, v))
@@ -526,7 +527,8 @@ def infer_channels(system, unit_name: str, *, model: Optional[str] = None, input
 
             raise ValueError(f"unit '{unit_name}' has no variable '{n}'{suggest(n, variables)}")
         if v.causality != causality:
-            raise ValueError(f"unit '{unit_name}': '{n}' is a {v.causality}, not an {causality}")
+            art = lambda w: ("an " if w[:1] in "aeiou" else "a ") + w  # noqa: E731
+            raise ValueError(f"unit '{unit_name}': '{n}' is {art(v.causality)}, not {art(causality)}")
         if v.type != "Real":
             raise ValueError(f"unit '{unit_name}': '{n}' is {v.type}; hardware channels carry Real values only")
     safe_vals = dict(SAFE_INPUTS.get(model, {}))

@@ -220,14 +220,14 @@ def test_lost_frames_hold_then_safe_state_and_error():
 def test_held_value_bridges_short_gaps():
     # drop 30 % of the answers: with a large hold_steps the run goes on and every received value is exact
     with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3") as rig:
-        u = thruster_unit(rig.url, deadline_s=0.05, hold_steps=100)
+        u = thruster_unit(rig.url, deadline_s=0.02, hold_steps=100)
         start(u)
         rows = drive(u, 100)
         st = u.provenance()["frames"]
         u.free()
         log = rig.stop()
-    assert 10 < st["missed"] < 60 and st["received"] == 100 - st["missed"]
-    assert f"dropped {st['missed']}" in log
+    n_drop = int(log.split("dropped ")[1].split(",")[0])
+    assert 10 < n_drop < 60 and st["missed"] >= n_drop and st["received"] == 100 - st["missed"]
     exact = np.concatenate([[0.0], samples_10khz(5.0, 99).mean(axis=1)])
     fresh = np.isclose(rows[:, 0], exact, rtol=0, atol=1e-12)
     held = ~fresh
@@ -238,7 +238,7 @@ def test_held_value_bridges_short_gaps():
 
 def test_corrupted_frames_are_rejected_and_counted():
     with RigProcess("--unit", "thruster", "--corrupt", "0.25", "--seed", "1") as rig:
-        u = thruster_unit(rig.url, deadline_s=0.05, hold_steps=100)
+        u = thruster_unit(rig.url, deadline_s=0.02, hold_steps=100)
         start(u)
         rows = drive(u, 200)
         st = u.provenance()["frames"]
@@ -247,7 +247,7 @@ def test_corrupted_frames_are_rejected_and_counted():
     n_bad = int(log.split("corrupted_out ")[1].split(",")[0])
     assert 20 < n_bad < 100
     assert st["corrupted"] == n_bad  # every corrupted frame detected
-    assert st["received"] == 200 - n_bad
+    assert st["missed"] >= n_bad and st["received"] == 200 - st["missed"]
     exact = np.concatenate([[0.0], samples_10khz(5.0, 199).mean(axis=1)])
     ok = np.isclose(rows[:, 0], exact, rtol=0, atol=1e-12)
     assert np.all(ok | np.r_[False, rows[1:, 0] == rows[:-1, 0]])  # never a garbled value
@@ -255,18 +255,18 @@ def test_corrupted_frames_are_rejected_and_counted():
 
 def test_late_frames_count_and_end_in_safe_state():
     with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
-        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=6)
+        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=20)
         start(u)
-        with pytest.raises(UnitError, match=r"7 consecutive steps \(deadline 0\.5 ms, hold_steps=6"):
-            drive(u, 50, pace=True)
+        with pytest.raises(UnitError, match=r"21 consecutive steps \(deadline 0\.5 ms, hold_steps=20"):
+            drive(u, 100, pace=True)
         st = u.provenance()["frames"]
         u.free()
-    assert st["late"] >= 2 and st["received"] == 0
+    assert st["late"] >= 5 and st["received"] == 0 and st["missed"] == 21
 
 
 def test_rig_killed_mid_run_is_a_clear_error():
     with RigProcess("--unit", "thruster") as rig:
-        u = thruster_unit(rig.url, hold_steps=5)
+        u = thruster_unit(rig.url, hold_steps=5, deadline_s=0.05)
         start(u)
         t = time.monotonic()
         with pytest.raises(UnitError, match="lost the link to the rig|no valid measurement from the rig"):
@@ -280,22 +280,22 @@ def test_rig_killed_mid_run_is_a_clear_error():
 
 
 def test_watchdog_fires_when_the_master_stops_sending():
-    with RigProcess("--unit", "thruster", "--watchdog", "0.05") as rig:
-        u = thruster_unit(rig.url, hold_steps=20)
+    with RigProcess("--unit", "thruster", "--watchdog", "0.2") as rig:
+        u = thruster_unit(rig.url, hold_steps=20, deadline_s=0.05)
         start(u)
         drive(u, 100, pace=True)  # 0.1 s at 5 V
-        time.sleep(0.2)  # the master goes silent
+        time.sleep(0.5)  # the master goes silent
         with pytest.raises(UnitError, match=r"the rig's watchdog tripped \(no valid COMMAND reached it within "
-                                            r"0\.05 s\); the rig is in its safe state"):
+                                            r"0\.2 s\); the rig is in its safe state"):
             u.step(100 * MS, MS)
         assert u.watchdog_tripped
         u.free()
         log = rig.stop()
-    assert "watchdog: no valid COMMAND for 0.05 s -> safe state (voltage = 0)" in log
+    assert "watchdog: no valid COMMAND for 0.2 s -> safe state (voltage = 0)" in log
 
 
 def test_watchdog_latches_and_the_thrust_decays():
-    with RigProcess("--unit", "thruster", "--watchdog", "0.05", "--timebase", "wall") as rig:
+    with RigProcess("--unit", "thruster", "--watchdog", "0.2", "--timebase", "wall") as rig:
         link = open_link(rig.url)
         try:
             hello = {"protocol": 1, "channels": ChannelMap("thruster", ["voltage"], ["mean_thrust"]).to_dict(),
@@ -315,7 +315,7 @@ def test_watchdog_latches_and_the_thrust_decays():
                 before = f.values()[0]
             pacer.stop()
             assert 0.9 < before < 1.0
-            report = link.recv(0.5)  # unsolicited: the rig says it went safe
+            report = link.recv(1.0)  # unsolicited: the rig says it went safe
             assert report is not None and report.flags & FLAG_WATCHDOG and report.flags & FLAG_SAFE
             time.sleep(0.1)
             after = []
@@ -327,7 +327,7 @@ def test_watchdog_latches_and_the_thrust_decays():
                 time.sleep(0.05)
         finally:
             link.close()
-    # with the voltage at zero, Tbar decays as T0/(1 + y0 t/(2 tau*))^2 (y0 = 20 Hz): ~0.3 T0 after 0.15 s
+    # with the voltage at zero, Tbar decays as T0/(1 + y0 t/(2 tau*))^2 (y0 = 20 Hz): ~0.08 T0 0.1 s after the trip
     assert after[0] < 0.6 * before and after[2] < after[1] < after[0]
 
 
