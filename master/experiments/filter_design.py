@@ -223,12 +223,11 @@ def _plot(path, cols, cut, wp, wpu, U, z, fraction):
     ax.semilogx(w, 100 * cols["velocity_first_order"], "--", color="tab:blue",
                 label=f"orbital velocity at {z:g} m, first-order")
     ax.axhline(100 * fraction, color="0.5", lw=0.8)
-    ax.axvline(wp, color="k", lw=0.8, ls=":")
-    ax.annotate(f"elevation peak {wp:.2f} rad/s", (wp, 60), rotation=90, fontsize=7, ha="right", va="center")
+    ax.axvline(wp, color="k", lw=0.8, ls=":", label=f"elevation spectrum peak {wp:.2f} rad/s")
     c = cut["elevation_sharp"]
     ax.plot([c], [100 * fraction], "ko")
     ax.annotate(f"{100 * fraction:g} % at {c:.2f} rad/s", (c, 100 * fraction), textcoords="offset points",
-                xytext=(6, -14), fontsize=7)
+                xytext=(10, -16), fontsize=7)
     ax.set_xlabel(r"low-pass filter cutoff $\omega_c$ [rad/s]")
     ax.set_ylabel("wave energy captured [%]")
     ax.set_title(f"Pierson–Moskowitz sea, wind {U:g} m/s (Fig. 16)")
