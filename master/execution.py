@@ -908,6 +908,7 @@ class Execution:
                 self._pacer.start(self.start_ns + k * self.h_ns)
             else:
                 gc.disable()
+            c0, w0 = time.process_time(), time.perf_counter()
             try:
                 while k < K:
                     next_rec = (k // n_rec + 1) * n_rec
@@ -931,6 +932,8 @@ class Execution:
                 if self._pacer is not None and not self._flag[0]:
                     self._pacer.wait(self.start_ns + k * self.h_ns)
             finally:
+                #: wall and CPU time of the stepping loop alone (recording included, setup/teardown not)
+                self.loop_wall, self.loop_cpu = time.perf_counter() - w0, time.process_time() - c0
                 if self._pacer is not None:
                     self._pacer.stop()
                     self.realtime_summary = self._pacer.summary()
