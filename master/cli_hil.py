@@ -75,6 +75,7 @@ def _setup_ping(p: argparse.ArgumentParser):
     p.add_argument("--count", type=int, default=100, help="round trips (default 100)")
     p.add_argument("--step", type=float, default=1e-3, help="step between round trips [s] (default 0.001)")
     p.add_argument("--timeout", type=float, default=2.0, help="HELLO timeout [s]")
+    p.add_argument("--deadline", type=float, default=None, help="answer deadline [s] (default: half the step)")
 
     def run(args) -> int:
         from .hil_protocol import ChannelMap, Channel
@@ -91,7 +92,8 @@ def _setup_ping(p: argparse.ArgumentParser):
         safe = SAFE_INPUTS.get(args.unit, {})
         cmap = ChannelMap(args.unit, [Channel(n, vs[n].unit, safe.get(n, 0.0)) for n in ins],
                           [Channel(n, vs[n].unit) for n in outs])
-        u = HardwareUnit(args.unit, args.url, cmap, variables=vs, hello_timeout_s=args.timeout, hold_steps=args.count)
+        u = HardwareUnit(args.unit, args.url, cmap, variables=vs, hello_timeout_s=args.timeout, hold_steps=args.count,
+                         deadline_s=args.deadline)
         h = to_ns(args.step)
         try:
             u.setup({}, 0, None)

@@ -346,7 +346,8 @@ def test_safe_state_on_free_and_terminate():
 def test_rig_ping_and_rig_cli_errors():
     cli = [sys.executable, "-c", "import sys; from vrtcosim.cli import main; sys.exit(main())"]
     with RigProcess("--unit", "thruster") as rig:
-        r = subprocess.run(cli + ["rig-ping", rig.url, "--count", "20", "--outputs", "thrust"],
+        r = subprocess.run(cli + ["rig-ping", rig.url, "--count", "20", "--outputs", "thrust",
+                                  "--deadline", "0.5"],
                            capture_output=True, text=True, timeout=30)
     assert r.returncode == 0, r.stderr
     assert "round trip: p50" in r.stdout and "received 20" in r.stdout
