@@ -70,7 +70,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .common import jsonable, nozzle_diameter_for, versions, write_json
+from .common import nozzle_diameter_for, versions, write_json
 
 TWO_PI = 2.0 * math.pi
 WAVEFORMS = {"slug": 0, "paper": 1, "none": None}
@@ -672,5 +672,5 @@ def synthetic_record(voltage_steps: Sequence[Tuple[float, float]], rate: float =
 __all__ = [
     "RecordError", "LoadCellRecord", "read_loadcell_csv", "write_loadcell_csv", "command_frequency",
     "find_segments", "fit_segment", "fit_record", "segment_model_thrust", "slug_fundamental_ratio",
-    "thruster_parameters", "write_ssv", "fit_thruster_file", "plot_fit", "synthetic_record", "jsonable",
+    "thruster_parameters", "write_ssv", "fit_thruster_file", "plot_fit", "synthetic_record",
 ]

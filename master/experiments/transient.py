@@ -26,7 +26,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .common import PAPER, out_dir, pyplot, save_figure, versions, write_json, write_rows
+from .common import out_dir, pyplot, save_figure, versions, write_json, write_rows
 from .fit import LoadCellRecord, fit_record, segment_model_thrust
 
 DEFAULT_LEVELS_N = (0.1, 0.2, 0.4, 0.6, 0.9, 1.2)  # steady thrust levels [N] (the default design: up to 1.41 N)
