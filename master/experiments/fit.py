@@ -552,36 +552,10 @@ def thruster_parameters(report: Dict[str, Any], rho: float = 1000.0, stroke_rati
 
 
 def write_ssv(path, values: Dict[str, Tuple], name: str = "thruster_fit", description: str = "") -> Path:
-    """Write an SSP 1.0 parameter set (.ssv); uses vrtcosim.ssp.write_ssv when that module exists."""
-    try:
-        from vrtcosim.ssp import write_ssv as _project_write_ssv  # type: ignore
-    except ImportError:
-        _project_write_ssv = None
-    if _project_write_ssv is not None:
-        return Path(_project_write_ssv(path, values, name=name, description=description) or path)
-    return _write_ssv_minimal(path, values, name, description)
+    """Write an SSP 1.0 parameter set (.ssv) of {name: (value, unit)} with the project's SSP writer."""
+    from vrtcosim.ssp import write_ssv as _write_ssv
 
-
-def _write_ssv_minimal(path, values: Dict[str, Tuple], name: str, description: str) -> Path:
-    from xml.sax.saxutils import quoteattr
-
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             '<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
-             f'version="1.0" name={quoteattr(name)}'
-             + (f" description={quoteattr(description)}" if description else "") + ">",
-             "  <ssv:Parameters>"]
-    for n, (v, _unit) in values.items():
-        if isinstance(v, bool):
-            el = f'<ssv:Boolean value="{"true" if v else "false"}"/>'
-        elif isinstance(v, int):
-            el = f'<ssv:Integer value="{v}"/>'
-        else:
-            el = f'<ssv:Real value="{float(v)!r}"/>'
-        lines.append(f"    <ssv:Parameter name={quoteattr(n)}>{el}</ssv:Parameter>")
-    lines += ["  </ssv:Parameters>", "</ssv:ParameterSet>", ""]
-    path = Path(path)
-    path.write_text("\n".join(lines))
-    return path
+    return Path(_write_ssv(path, values, name=name, description=description) or path)
 
 
 def fit_thruster_file(csv_path, out_ssv=None, report_path=None, waveform: str = "slug", drift: str = "linear",
