@@ -16,7 +16,9 @@ interpreter and module cache, so module names must not collide.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
+import json
 import shutil
 import sys
 import tempfile
@@ -60,6 +62,52 @@ def _fmus_source() -> Path:
     import vrtcosim_fmus
 
     return Path(vrtcosim_fmus.__file__).resolve().parent
+
+
+BUILD_INFO = "resources/vrtcosim_build.json"
+
+
+def source_hash(unit: str) -> str:
+    """SHA-256 of everything that determines a unit's FMU: its code, the common glue, the build step."""
+    src = _fmus_source()
+    here = Path(__file__).resolve().parent
+    files = sorted((src / "common").glob("*.py")) + sorted((src / unit).glob("*.py"))
+    files += [here / "build.py", here / "pythonfmu_patch.py"]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def build_info(fmu: Path) -> Optional[dict]:
+    """The build record inside an FMU (None for FMUs not built by vrtcosim)."""
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            return json.loads(z.read(BUILD_INFO))
+    except (KeyError, OSError, ValueError, zipfile.BadZipFile):
+        return None
+
+
+def is_current(fmu: Path, unit: str) -> bool:
+    info = build_info(Path(fmu))
+    return bool(info) and info.get("source_sha256") == source_hash(unit)
+
+
+def ensure_fmus(fmu_dir: Path, units: Optional[Iterable[str]] = None, log=print) -> Dict[str, Path]:
+    """Build the FMUs that are missing from ``fmu_dir`` or older than the source; return their paths."""
+    fmu_dir = Path(fmu_dir)
+    out = {}
+    for unit in units or FMU_NAMES:
+        path = fmu_dir / f"{FMU_NAMES[unit]}.fmu"
+        if not path.exists():
+            log(f"building {path} (missing)")
+            build_unit(unit, fmu_dir)
+        elif not is_current(path, unit):
+            log(f"rebuilding {path} (its source changed since it was built)")
+            build_unit(unit, fmu_dir)
+        out[unit] = path
+    return out
 
 
 def slave_class(unit: str):
@@ -217,6 +265,9 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
     with zipfile.ZipFile(dest) as z:
         md = z.read("modelDescription.xml")
     _rewrite_zip(dest, "modelDescription.xml", complete_model_description(md, cls, __version__))
+    info = {"unit": unit, "vrtcosim_version": __version__, "source_sha256": source_hash(unit)}
+    with zipfile.ZipFile(dest, "a", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(BUILD_INFO, json.dumps(info, indent=1))
     if validate:
         problems = validate_fmu(dest)
         if problems:

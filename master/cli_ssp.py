@@ -31,14 +31,10 @@ def _values(args) -> dict:
 
 
 def _ensure_fmus(fmu_dir: Path, log=print) -> None:
-    """Build the FMUs that are missing from ``fmu_dir``."""
-    from .build import FMU_NAMES, build_unit
+    """Build the FMUs that are missing from ``fmu_dir`` or older than the source."""
+    from .build import ensure_fmus
 
-    for unit, model in FMU_NAMES.items():
-        path = fmu_dir / f"{model}.fmu"
-        if not path.is_file():
-            log(f"building {path} ...")
-            build_unit(unit, fmu_dir)
+    ensure_fmus(fmu_dir, log=log)
 
 
 def _note(msg: str) -> None:

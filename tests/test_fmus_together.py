@@ -31,9 +31,10 @@ def test_module_names_are_unique_across_fmus(built_fmus):
     seen = {}
     for unit, path in built_fmus.items():
         with zipfile.ZipFile(path) as z:
+            # importable names: top-level modules (*.py) and packages (folders) under resources/
             tops = {n.split("/")[1].removesuffix(".py") for n in z.namelist()
-                    if n.startswith("resources/") and n.count("/") >= 1 and n.split("/")[1]}
-        tops -= {"pythonfmu", "slavemodule.txt"}  # the identical embedded pythonfmu copy is shared on purpose
+                    if n.startswith("resources/") and (n.count("/") >= 2 or n.endswith(".py"))}
+        tops -= {"pythonfmu"}  # the identical embedded pythonfmu copy is shared on purpose
         for t in tops:
             assert t not in seen, f"{t} is shipped by both {seen[t]} and {unit}"
             seen[t] = unit
@@ -113,3 +114,21 @@ def test_pythonfmu_exit_patch_applied(built_fmus):
             assert so, unit
             elf = z.read(so[0])
         assert elf[_symbol_file_offset(elf, SYMBOL)] == RET[0], unit
+
+
+def test_stale_fmus_are_rebuilt(tmp_path, built_fmus):
+    """An FMU records the hash of its source; ensure_fmus rebuilds one whose source changed."""
+    import shutil
+
+    from vrtcosim.build import build_info, ensure_fmus, is_current, source_hash
+
+    assert build_info(built_fmus["vehicle"])["source_sha256"] == source_hash("vehicle")
+    assert is_current(built_fmus["vehicle"], "vehicle")
+    d = tmp_path / "fmus"
+    d.mkdir()
+    stale = d / "Vehicle.fmu"
+    shutil.copy(built_fmus["ocean"], stale)  # the wrong source: its hash does not match the vehicle's
+    assert not is_current(stale, "vehicle")
+    said = []
+    ensure_fmus(d, units=["vehicle"], log=said.append)
+    assert is_current(stale, "vehicle") and "rebuilding" in said[0]

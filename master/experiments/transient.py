@@ -137,14 +137,13 @@ def transient(out=None, fmu=None, levels_N: Sequence[float] = DEFAULT_LEVELS_N, 
         raise ValueError(f"'sample_rate' = {sample_rate!r} must be > 0 Hz")
     tmp = None
     if fmu is None:
-        from vrtcosim.build import build_unit
+        from vrtcosim.build import ensure_fmus
         import tempfile
 
         if fmu_dir is None:
             tmp = tempfile.mkdtemp(prefix="vrt_transient_")
             fmu_dir = tmp
-        cand = Path(fmu_dir) / "Thruster.fmu"
-        fmu = cand if cand.is_file() else build_unit("thruster", Path(fmu_dir))
+        fmu = ensure_fmus(Path(fmu_dir), units=["thruster"], log=lambda *_: None)["thruster"]
     try:
         with ThrusterFMU(fmu, params) as th:
             return _transient(th, out, levels_N, sample_rate, pre_time, min_duration, n_periods, noise_std,
