@@ -31,7 +31,9 @@ Timing rules
   step's target.  ~0 (the spin's resolution, a few us) when the master keeps
   up; positive when the previous step's work ran past this step's target.
   Every step's lateness is recorded (``pacer.lateness``, a numpy array).
-* An **overrun** is a step whose lateness exceeds ``overrun_s``.  Policies:
+* An **overrun** is a step whose lateness exceeds ``overrun_s``; a run of
+  consecutive overrun steps (one stall, then catching up) is one **overrun
+  event** (``summary()["overrun_events"]``).  Policies:
 
   - ``"warn"`` (default): count it, warn once (``RuntimeWarning``, with a
     count in the summary) and keep the schedule: the following steps run back
@@ -176,6 +178,8 @@ class Pacer:
         self.timer_slack_ns = timer_slack_ns
         self._lateness = Series(capacity)
         self.overruns = 0
+        self.overrun_events = 0  # distinct stalls: runs of consecutive overrun steps
+        self._prev_overrun = False
         self.slip_ns = 0
         self._origin = None  # wall ns of t0
         self._t0 = 0
@@ -268,7 +272,12 @@ class Pacer:
         late = now - target
         self._lateness.append(late * 1e-9)
         if late > self._overrun_ns:
+            if not self._prev_overrun:
+                self.overrun_events += 1
+            self._prev_overrun = True
             self._overrun(t_sim_ns, late)
+        else:
+            self._prev_overrun = False
         return late * 1e-9
 
     def _overrun(self, t_sim_ns: int, late_ns: int) -> None:
@@ -315,6 +324,7 @@ class Pacer:
             "lateness_max_s": st["max"],
             "lateness_mean_s": st["mean"],
             "overruns": self.overruns,
+            "overrun_events": self.overrun_events,
             "overrun_threshold_s": self.overrun_s,
             "overrun_policy": self.policy,
             "slip_s": self.slip_ns * 1e-9,
@@ -336,7 +346,8 @@ class Pacer:
         slip = f", slip {s['slip_s'] * 1e3:.1f} ms" if s["slip_s"] else ""
         return (f"real time (rtf {s['rtf']:g}): {s['steps']} steps, lateness p50 {s['lateness_p50_s'] * 1e3:.3f} ms, "
                 f"p99 {s['lateness_p99_s'] * 1e3:.3f} ms, max {s['lateness_max_s'] * 1e3:.3f} ms, "
-                f"{s['overruns']} overruns > {s['overrun_threshold_s'] * 1e3:g} ms ({s['overrun_policy']}){slip}{load}")
+                f"{s['overruns']} overruns > {s['overrun_threshold_s'] * 1e3:g} ms in {s['overrun_events']} stalls "
+                f"({s['overrun_policy']}){slip}{load}")
 
 
 __all__ = ["Pacer", "RealTimeOverrun", "Series", "POLICIES"]

@@ -149,3 +149,13 @@ def test_format_summary_names_the_figures():
     line = p.format_summary()
     for word in ("lateness p50", "p99", "max", "overruns", "load average"):
         assert word in line
+
+
+def test_one_stall_is_one_overrun_event():
+    p = Pacer(overrun_s=2e-3, gc_off=False)
+    _run(p, 60, hook=lambda k: time.sleep(0.008) if k in (10, 40) else None)
+    s = p.summary()
+    # each 8 ms stall makes ~6 consecutive late steps (catching up 1 ms per step) but one event
+    assert 2 <= s["overrun_events"] and s["overruns"] >= 3 * s["overrun_events"] - 6
+    assert s["overruns"] >= 10
+    assert f"in {s['overrun_events']} stalls" in p.format_summary()

@@ -1,0 +1,139 @@
+"""Real-time benchmark: the hybrid system (emulated thruster + virtual ocean/vehicle/controller FMUs).
+
+The thruster is the rig emulator in its own process (``vrtcosim rig``, 10 kHz
+load cell, loopback UDP); the master paces the default system to the wall
+clock at 1 kHz and at 500 Hz.  Printed per rate: lateness p50/p99/max of the
+step starts, the overruns (steps starting > 2 ms late) and how many steps
+started > 0.5 ms late, the round trip to the rig (p50/p99/max), frames
+missed (deadline = half the step) and the load average before and after.
+
+Target (issue 5): p99 lateness < 0.5 ms and no overrun > 2 ms at 1 kHz.
+
+    python benchmarks/realtime.py [--duration 60] [--rates 1000,500] [--priority 50] [--cpu 1]
+                                  [--fmu-dir build/fmus] [--json out.json]
+
+``--priority N`` runs both the master's loop and the rig under SCHED_FIFO
+(needs root or CAP_SYS_NICE); ``--cpu C`` pins the master to CPU C (the rig
+to the other one, when there are two or more).  Without them the figures
+show what an ordinary user process gets on a shared machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _fmus(fmu_dir):
+    from vrtcosim.build import FMU_NAMES, build_unit
+
+    d = Path(fmu_dir) if fmu_dir else ROOT / "build" / "fmus"
+    missing = [u for u in FMU_NAMES if not (d / f"{FMU_NAMES[u]}.fmu").exists()]
+    if missing:
+        if fmu_dir is None:
+            d = Path(tempfile.mkdtemp(prefix="vrtcosim_fmus_"))
+            missing = list(FMU_NAMES)
+        print(f"building {', '.join(missing)} into {d}", file=sys.stderr)
+        for u in missing:
+            build_unit(u, d)
+    return d
+
+
+def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args):
+    from vrtcosim.design import default_system
+    from vrtcosim.execution import Execution
+    from vrtcosim.hil_rig import RigProcess
+    from vrtcosim.hil_unit import swap
+    from vrtcosim.realtime import Pacer
+
+    h = 1.0 / rate
+    extra = list(rig_args)
+    if priority is not None:
+        extra += ["--priority", str(priority)]
+    with RigProcess("--unit", "thruster", "--quiet", *extra) as rig:
+        if cpu is not None and hasattr(os, "sched_setaffinity"):
+            others = sorted(os.sched_getaffinity(0) - {cpu})
+            if others:
+                os.sched_setaffinity(rig.pid, {others[0]})
+        system = default_system(str(fmu_dir), stop=duration, step=h)
+        swap(system, "thruster", rig.url, hold_steps=1_000_000)  # count the misses, never stop on them
+        pacer = Pacer(priority=priority, cpu=cpu)
+        load0 = os.getloadavg()
+        ex = Execution(system, record=["vehicle.position", "thruster.thrust_step_average"], interval=0.01,
+                       pacer=pacer, handle_sigint=True)
+        t0 = time.perf_counter()
+        ex.run()
+        wall = time.perf_counter() - t0
+        prov = ex.provenance()
+        ex.close()
+    s = pacer.summary()
+    lat = pacer.lateness
+    hw = prov["units"]["thruster"]
+    return {
+        "rate_hz": rate, "step_s": h, "duration_s": duration, "wall_s": wall, "steps": s["steps"],
+        "lateness_p50_ms": s["lateness_p50_s"] * 1e3, "lateness_p99_ms": s["lateness_p99_s"] * 1e3,
+        "lateness_max_ms": s["lateness_max_s"] * 1e3, "overruns_gt_2ms": s["overruns"],
+        "overrun_events": s["overrun_events"],
+        "late_gt_0.5ms": int(np.sum(lat > 5e-4)),
+        "rtt_p50_ms": hw["rtt_s"]["p50"] * 1e3 if hw["rtt_s"]["p50"] is not None else None,
+        "rtt_p99_ms": hw["rtt_s"]["p99"] * 1e3 if hw["rtt_s"]["p99"] is not None else None,
+        "rtt_max_ms": hw["rtt_s"]["max"] * 1e3 if hw["rtt_s"]["max"] is not None else None,
+        "frames": hw["frames"], "deadline_ms": 0.5 * h * 1e3,
+        "loadavg_before": list(load0), "loadavg_after": s["loadavg"],
+        "priority": priority, "cpu": cpu,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="simulated (= wall) seconds per rate (default 60)")
+    ap.add_argument("--rates", default="1000,500", help="comma-separated step rates [Hz] (default 1000,500)")
+    ap.add_argument("--priority", type=int, default=None, help="SCHED_FIFO priority for the master and the rig")
+    ap.add_argument("--cpu", type=int, default=None, help="pin the master's loop to this CPU")
+    ap.add_argument("--fmu-dir", default=None, help="folder of the FMUs (built there if missing)")
+    ap.add_argument("--noise", type=float, default=0.0, help="rig load-cell noise [N rms per sample]")
+    ap.add_argument("--json", default=None, help="write the figures to this JSON file")
+    args = ap.parse_args(argv)
+    try:
+        rates = [float(r) for r in args.rates.split(",") if r.strip()]
+    except ValueError:
+        ap.error(f"--rates {args.rates!r} must be numbers")
+    if args.duration <= 0 or any(r <= 0 for r in rates):
+        ap.error("--duration and --rates must be > 0")
+    fmu_dir = _fmus(args.fmu_dir)
+    rig_args = ["--noise", str(args.noise)] if args.noise else []
+    results = []
+    print(f"hybrid system (emulated thruster over loopback UDP + ocean/vehicle/controller FMUs), "
+          f"{args.duration:g} s per rate, {os.cpu_count()} CPUs, priority {args.priority}, cpu {args.cpu}")
+    for rate in rates:
+        r = run_rate(fmu_dir, rate, args.duration, args.priority, args.cpu, rig_args)
+        results.append(r)
+        f = r["frames"]
+        print(f"{rate:6g} Hz: {r['steps']} steps in {r['wall_s']:.2f} s wall | lateness p50 {r['lateness_p50_ms']:.3f} "
+              f"p99 {r['lateness_p99_ms']:.3f} max {r['lateness_max_ms']:.3f} ms | overruns >2 ms: "
+              f"{r['overruns_gt_2ms']} (in {r['overrun_events']} stalls), steps >0.5 ms late: {r['late_gt_0.5ms']} | rig round trip p50 "
+              f"{r['rtt_p50_ms']:.3f} p99 {r['rtt_p99_ms']:.3f} max {r['rtt_max_ms']:.3f} ms, "
+              f"missed {f['missed']}/{f['sent']} (deadline {r['deadline_ms']:g} ms) | load average "
+              f"{' '.join(f'{x:.2f}' for x in r['loadavg_before'])} -> "
+              f"{' '.join(f'{x:.2f}' for x in r['loadavg_after'])}", flush=True)
+    k = [r for r in results if r["rate_hz"] == 1000.0]
+    if k:
+        r = k[0]
+        ok = r["lateness_p99_ms"] < 0.5 and r["lateness_max_ms"] <= 2.0
+        print(f"target at 1 kHz (p99 < 0.5 ms, no overrun > 2 ms): {'met' if ok else 'NOT met'} "
+              f"(p99 {r['lateness_p99_ms']:.3f} ms, max {r['lateness_max_ms']:.3f} ms)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
