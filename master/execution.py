@@ -336,7 +336,7 @@ class Execution:
                  real_time: bool = False, rtf: float = 1.0, pacer=None, isolate: bool = False,
                  progress: bool = False, units: Optional[Dict[str, Unit]] = None,
                  handle_sigint: bool = True, timeout: Optional[float] = None, log: Optional[Callable] = None,
-                 extra_provenance: Optional[Dict[str, Any]] = None):
+                 extra_provenance: Optional[Dict[str, Any]] = None, keep_units: bool = False):
         self.system = system
         ex = system.experiment or Experiment()
         self.start = float(ex.start if start is None else start)
@@ -356,6 +356,9 @@ class Execution:
         self.handle_sigint = handle_sigint
         self.log = log
         self.extra_provenance = dict(extra_provenance or {})
+        self.keep_units = bool(keep_units)
+        self._reset_pending = False
+        self._overrides: Dict[Tuple[str, str], Any] = {}
         self.outcome = "created"
         self.message: Optional[str] = None
         self.result: Optional[np.ndarray] = None
@@ -629,15 +632,17 @@ class Execution:
         self._wall0 = time.perf_counter()
         self.outcome = "initializing"
         try:
+            if not self._reset_pending:
+                for n, p in self._plans.items():
+                    p.unit.setup(dict(p.params), self.start_ns, self.stop_ns)
             for n, p in self._plans.items():
-                p.unit.setup(dict(p.params), self.start_ns, self.stop_ns)
-            for n, p in self._plans.items():
-                p.unit.bind(list(p.inputs), list(p.outputs))
-                p.capi = p.unit.c_api()
-                if p.capi is not None:
-                    p.ibuf, p.obuf = p.capi.in_buf, p.capi.out_buf
-                else:
-                    p.ibuf, p.obuf = [0.0] * len(p.inputs), [0.0] * len(p.outputs)
+                if not self._reset_pending:
+                    p.unit.bind(list(p.inputs), list(p.outputs))
+                    p.capi = p.unit.c_api()
+                    if p.capi is not None:
+                        p.ibuf, p.obuf = p.capi.in_buf, p.capi.out_buf
+                    else:
+                        p.ibuf, p.obuf = [0.0] * len(p.inputs), [0.0] * len(p.outputs)
                 for j, v in enumerate(p.inputs):
                     var = p.vars[v]
                     x = p.params.get(v, var.start)
@@ -645,6 +650,8 @@ class Execution:
                         p.ibuf[j] = float(x if x is not None else 0.0)
                     except (TypeError, ValueError):
                         p.ibuf[j] = 0.0
+            if hasattr(self, "_base_inputs"):
+                del self._base_inputs
             self._propagate()
             for n, p in self._plans.items():
                 p.unit.exit_initialization()
@@ -652,6 +659,7 @@ class Execution:
         except BaseException as e:
             self._fail_cleanup(e)
             raise
+        self._reset_pending = False
         self._initialized = True
         self.outcome = "initialized"
 
@@ -855,6 +863,55 @@ class Execution:
         exec(compile(code, f"<vrtcosim step loop {self.system.name}>", "exec"), glb)
         return glb["run_steps"], glb["record"]
 
+    # ---------------------------------------------------------------- reuse
+    def reset(self, parameters: Optional[Dict[str, Any]] = None, *, stop: Optional[float] = None,
+              output=None) -> None:
+        """Run again with the same unit instances (``keep_units=True``): reset every unit, apply changes.
+
+        ``parameters``: ``{"unit.variable": value}`` (parameters or input start values), kept for later
+        resets too.  ``stop``: a new stop time.  ``output``: a new CSV (None: no CSV).  Resetting an
+        instance (fmi2Reset) is ~10x cheaper than creating it again (measured 0.3-4 ms vs 4-14 ms for
+        the project's FMUs).
+        """
+        if not self.keep_units:
+            raise RuntimeError("Execution.reset needs Execution(..., keep_units=True)")
+        if self._closed:
+            raise RuntimeError("this Execution is closed (its units were freed); make a new one")
+        changes = {}
+        for path, value in (parameters or {}).items():
+            u, v, var = self._var(path, "parameter")
+            try:
+                changes[(u, v)] = convert(u, check_settable(u, self._plans[u].vars, v), value)
+            except ValueError as e:
+                raise SystemError_(str(e)) from None
+            q = self._bound.get((u, v))
+            if q is not None:  # a deliberate change of one bound variable: it no longer follows the design
+                self._bound.pop((u, v))
+        if stop is not None:
+            old = self.stop
+            self.stop = float(stop)
+            try:
+                self._check_experiment()
+            except SystemError_:
+                self.stop = old
+                self._check_experiment()
+                raise
+        self._overrides.update(changes)
+        for p in self._plans.values():
+            p.unit.reset()
+        for (u, v), val in self._overrides.items():
+            self._plans[u].params[v] = val
+            self._plans[u].unit.set_value(v, val)
+        self.output = None if output is None else Path(output)
+        self._rows = []
+        self.k = 0
+        self._flag[0] = 0
+        self._cleaned = False
+        self._initialized = False
+        self._reset_pending = True
+        self.result = None
+        self.outcome, self.message = "reset", None
+
     # ------------------------------------------------------------------ run
     def _make_pacer(self):
         if not self.real_time:
@@ -977,7 +1034,8 @@ class Execution:
             except Exception as e:  # noqa: BLE001
                 errors.append(e)
         self._params_read = self._read_parameters()
-        self._free_units()
+        if not self.keep_units:
+            self._free_units()
         self.result = to_structured(["time"] + self.record, self._rows)
         self.wall_time = time.perf_counter() - self._t_start_wall
         if writer is not None:

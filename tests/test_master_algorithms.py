@@ -282,3 +282,28 @@ def test_manipulator_callback_and_reader():
     assert [c[2] for c in ex.units["slow"]._model.calls] == [0.1, 0.2, 0.3, 0.4]  # overridden before use
     assert res["src.y"][1] == pytest.approx(0.1)  # the recorder sees the override too
     assert seen[-1] == (4_000_000, pytest.approx(0.4))
+
+
+def test_reuse_instances_with_reset(built_fmus, fmu_dir, tmp_path):
+    """keep_units + reset(): the same instances run again (changed parameters, new stop) = fresh runs."""
+    s = _default(fmu_dir, stop=0.3)
+    ex = Execution(s, keep_units=True, record=["vehicle.position", "controller.voltage"])
+    first = ex.run()
+    units = dict(ex.units)
+    ex.reset()
+    again = ex.run()
+    assert np.array_equal(first["vehicle.position"], again["vehicle.position"])
+    ex.reset({"controller.K": 30.0}, stop=0.4, output=tmp_path / "r.csv")
+    changed = ex.run()
+    assert ex.units == units  # the same objects, not new instances
+    ex.close()
+    s2 = _default(fmu_dir, stop=0.4)
+    s2.units["controller"].parameters["K"] = 30.0
+    s2.bindings = [b for b in s2.bindings if (b.unit, b.variable) != ("controller", "K")]
+    fresh = simulate(s2, record=["vehicle.position", "controller.voltage"])
+    for n in fresh.dtype.names:
+        assert np.array_equal(changed[n], fresh[n]), n
+    assert not np.array_equal(changed["vehicle.position"][:31], first["vehicle.position"])
+    assert read_sidecar(tmp_path / "r.csv")["parameters"]["controller"]["K"] == 30.0
+    with pytest.raises(RuntimeError, match="closed"):
+        ex.reset()

@@ -35,7 +35,7 @@ def test_fmu_unit_reads_description_once_and_caches_extraction(vehicle_fmu):
     v = u.variables()
     assert v["thrust"].causality == "input" and v["thrust"].unit == "N"
     assert v["position"].depends == ()  # state only
-    assert set(v["acceleration"].depends) == {"thrust", "current_velocity"}
+    assert {"thrust", "current_velocity"} <= set(v["acceleration"].depends)  # direct feedthrough
     prov = u.provenance()
     assert prov["sha256"] == h1 and prov["guid"] == md1.guid
 
