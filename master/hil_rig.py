@@ -39,6 +39,7 @@ delay of each MEASUREMENT, ``drop`` probability of not sending it,
 """
 from __future__ import annotations
 
+import copy
 import heapq
 import json
 import math
@@ -128,7 +129,7 @@ class ModelRig:
     def _make(self, cls, pv):
         self.model = cls.make_model(dict(pv))
         self.model.validate()
-        self.model.initialize(self.t0_ns * 1e-9, dict(self.fixed_inputs))
+        self.model.initialize(self.t0_ns / 1e9, dict(self.fixed_inputs))
 
     def _inputs(self, values) -> Dict[str, float]:
         d = dict(self.fixed_inputs)
@@ -171,11 +172,11 @@ class ModelRig:
     _spec = None
 
     def _snapshot(self):
-        return (self.model.get_state(), self.t_ns, self._walk, self.rng.bit_generator.state)
+        return (copy.deepcopy(self.model.get_state()), self.t_ns, self._walk, self.rng.bit_generator.state)
 
     def _restore(self, snap):
         state, self.t_ns, self._walk, rs = snap
-        self.model.set_state(state)
+        self.model.set_state(copy.deepcopy(state))
         self.rng.bit_generator.state = rs
 
     def speculate(self, t_end_ns: int, inputs) -> None:
@@ -199,7 +200,7 @@ class ModelRig:
         h = max(0, int(t_end_ns) - a)
         d = self._inputs(inputs)
         if h:
-            self.model.step(a * 1e-9, h * 1e-9, d)
+            self.model.step(a / 1e9, h / 1e9, d)  # as the engine: t_ns / NS
             self.t_ns = a + h
         return self._read(self.model.outputs(d), np.array([self.t_ns])), a, h, 0
 
@@ -216,7 +217,7 @@ class ThrusterRig(ModelRig):
         self.p = ThrusterParams.from_dict(pv)
         m = ThrusterModel(self.p)
         m.validate()
-        m.initialize(self.t0_ns * 1e-9, {"voltage": float(self.fixed_inputs.get("voltage", 0.0))})
+        m.initialize(self.t0_ns / 1e9, {"voltage": float(self.fixed_inputs.get("voltage", 0.0))})
         self.state = m.get_state()
         self._C_v = m.C_v
         self.dt_ns = int(round(1e9 / self.sample_rate))
