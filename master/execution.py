@@ -797,9 +797,14 @@ class Execution:
                 set_ = [f"U{i}.set_inputs(I{i})"] if ni else []
                 step_ = [f"U{i}.step(t_ns, {hn})"]
                 get_ = [f"O{i}[:] = U{i}.get_outputs()"] if no else []
+                if self.algorithm == "jacobi" and hasattr(p.unit, "step_begin"):
+                    # isolated units: start all their steps first, collect after the in-process ones
+                    step_ = [f"U{i}.step_begin(t_ns, {hn})"]
+                    lines_unit.setdefault("_end", []).append((i, f"U{i}.step_end()"))
             due = None if m == 1 else f"k % {m} == 0"
             gdue = None if m == 1 else f"(k + 1) % {m} == 0" + (f" or k + 1 == {K}" if trunc else "")
             lines_unit[i] = {"due": due, "gdue": gdue, "set": copies + set_, "step": step_, "get": get_ + post}
+        ends = lines_unit.pop("_end", [])
 
         body: List[str] = []
 
@@ -815,8 +820,14 @@ class Execution:
         if self.algorithm == "jacobi":
             for i in range(len(seq)):
                 block(lines_unit[i]["due"], lines_unit[i]["set"])
-            for i in range(len(seq)):
+            begun = [i for i, _ in ends]
+            for i in begun:  # isolated units compute in their processes while the others step here
                 block(lines_unit[i]["due"], lines_unit[i]["step"])
+            for i in range(len(seq)):
+                if i not in begun:
+                    block(lines_unit[i]["due"], lines_unit[i]["step"])
+            for i, end in ends:
+                block(lines_unit[i]["due"], [end])
             for i in range(len(seq)):
                 block(lines_unit[i]["gdue"], lines_unit[i]["get"])
         else:

@@ -245,6 +245,23 @@ class IsolatedUnit(Unit):
         self._pending = None
         self._stale = False
 
+    # split step: the master starts every isolated unit's step, then collects the answers, so the
+    # children compute in parallel (Jacobi: all units step from the same time point)
+    def step_begin(self, t_ns: int, h_ns: int) -> None:
+        self._t_ns = t_ns
+        if self._fatal:
+            raise UnitError(self.name, "step", t_ns / NS, "the unit failed fatally earlier; no further call",
+                            fatal=True)
+        try:
+            self._conn.send(("step", self._pending, t_ns, h_ns))
+        except (BrokenPipeError, EOFError, OSError):
+            raise self._dead("step", "the child process died") from None
+        self._pending = None
+
+    def step_end(self) -> None:
+        self._outputs = self._wait("step", self.timeout)
+        self._stale = False
+
     def terminate(self) -> None:
         if not self._fatal and not self._freed:
             self._call("terminate")

@@ -256,10 +256,11 @@ def test_jacobi_does_not_depend_on_the_order_units_were_added(built_fmus, fmu_di
     assert not np.array_equal(g1["vehicle.position"], g2["vehicle.position"])
 
 
-def test_isolated_and_in_process_runs_agree(built_fmus, fmu_dir):
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])  # Jacobi: the children step in parallel
+def test_isolated_and_in_process_runs_agree(built_fmus, fmu_dir, algorithm):
     s = _default(fmu_dir, stop=0.5)
-    a = simulate(s, interval=0.005)
-    b = simulate(s, interval=0.005, isolate=True)
+    a = simulate(s, interval=0.005, algorithm=algorithm)
+    b = simulate(s, interval=0.005, isolate=True, algorithm=algorithm)
     for n in a.dtype.names:
         assert np.array_equal(a[n], b[n]), n
 
