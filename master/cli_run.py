@@ -25,16 +25,10 @@ def _records(items: Optional[List[str]]) -> Optional[List[str]]:
 
 
 def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> None:
-    """Build the four FMUs into ``fmu_dir`` if any is missing (saying so)."""
-    from .build import FMU_NAMES, build_unit
+    """Build the four FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
+    from .build import ensure_fmus as _ensure
 
-    missing = [u for u, n in FMU_NAMES.items() if not (Path(fmu_dir) / f"{n}.fmu").exists()]
-    if not missing:
-        return
-    names = ", ".join(f"{FMU_NAMES[u]}.fmu" for u in missing)
-    print(f"vrtcosim run: building the missing FMUs into {fmu_dir} ({names})", file=sys.stderr, flush=True)
-    for u in missing:
-        build_unit(u, Path(fmu_dir))
+    _ensure(Path(fmu_dir), log=lambda msg: print(f"vrtcosim run: {msg}", file=sys.stderr, flush=True))
 
 
 def load_system(args) -> "System":  # noqa: F821

@@ -52,7 +52,7 @@ def test_run_builds_missing_fmus_saying_so(built_fmus, tmp_path, capsys):
             shutil.copy(p, d / p.name)
     rc, out, err = _run(capsys, "--fmu-dir", d, "--stop", "0.01", "--out", tmp_path / "r.csv", "--quiet")
     assert rc == 0, err
-    assert f"building the missing FMUs into {d} (Ocean.fmu)" in err
+    assert f"vrtcosim run: building {d / 'Ocean.fmu'} (missing)" in err
     assert (d / "Ocean.fmu").exists()
 
 
