@@ -8,7 +8,10 @@ The default system (``vrtcosim.design.default_system``) is exported once with
 ``vrtcosim.ssp.export_ssp``; every tool then runs that SSP (fmpy-loop: the same
 FMUs) for ``--duration`` simulated seconds at ``--step``, each run in a FRESH
 PROCESS, ``--runs`` times; the table shows the median steps/s and our ratio
-(vrtcosim / peer: > 1 means we are faster).
+(vrtcosim / peer: > 1 means we are faster), per wall-clock second and per
+CPU-second of the process (all its threads): on a shared machine the CPU
+figure is the steadier one, while the wall figure also shows what a threaded
+master gains (unpinned) or loses (pinned) from its threads.
 
 What is timed: the stepping only, after loading, instantiation and
 initialization (libcosim initializes in its first step, so that step is not
@@ -62,32 +65,29 @@ def work_vrtcosim(ssp: str, duration: float, step: float, algorithm: str) -> dic
                    interval=n * step, handle_sigint=False)
     try:
         ex.initialize()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = ex.run()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         ex.close()
-    return {"steps": n, "wall": wall, "final_position": float(res["vehicle.position"][-1])}
+    return {"steps": n, "wall": wall, "cpu": cpu, "final_position": float(res["vehicle.position"][-1])}
 
 
 def work_libcosim(ssp: str, duration: float, step: float) -> dict:
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
 
     log_output_level(CosimLogLevel.ERROR)
-    ex = CosimExecution.from_ssp_file(ssp)  # step from the OSP annotation
-    last = CosimObserver.create_last_value()
-    ex.add_observer(last)
-    n = _steps(duration, step)
+    ex = CosimExecution.from_ssp_file(ssp)  # step from the OSP annotation; no observer (it would read every
+    n = _steps(duration, step)                # variable of every FMU each step)
     h_ns = int(round(step * 1e9))
     ex.step(1)  # libcosim initializes the slaves in its first step: keep it out of the timing
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     ok = ex.simulate_until(n * h_ns)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if not ok or ex.status().current_time != n * h_ns:
         raise RuntimeError(f"libcosim stopped early: {ex.status()}")
-    return {"steps": n - 1, "wall": wall}
+    return {"steps": n - 1, "wall": wall, "cpu": cpu}
 
 
 def work_ecos(ssp: str, duration: float, step: float) -> dict:
@@ -100,13 +100,13 @@ def work_ecos(ssp: str, duration: float, step: float) -> dict:
     sim = EcosSimulation(ssp_path=ssp, step_size=step)
     n = _steps(duration, step)
     sim.init(parameter_set=pset)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sim.step(n)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     pos = sim.get_real("vehicle::position")
     sim.terminate()
     sim.free()
-    return {"steps": n, "wall": wall, "final_position": pos}
+    return {"steps": n, "wall": wall, "cpu": cpu, "final_position": pos}
 
 
 def work_fmpy_ssp(ssp: str, duration: float, step: float) -> dict:
@@ -121,13 +121,13 @@ def work_fmpy_ssp(ssp: str, duration: float, step: float) -> dict:
             pset.parameters.append(Parameter(name=f"{comp}.{var}", value=val))
     n = _steps(duration, step)
     short = 10
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     simulate_ssp(ssp, stop_time=short * step, step_size=step, parameter_set=pset)
-    t_short = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t_short, c_short = time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), time.process_time()
     res = simulate_ssp(ssp, stop_time=n * step, step_size=step, parameter_set=pset)
-    t_full = time.perf_counter() - t0
-    return {"steps": len(res) - short, "wall": max(t_full - t_short, 1e-9),
+    t_full, c_full = time.perf_counter() - t0, time.process_time() - c0
+    return {"steps": len(res) - short, "wall": max(t_full - t_short, 1e-9), "cpu": max(c_full - c_short, 1e-9),
             "final_position": float(res["vehicle.position"][-1])}
 
 
@@ -172,7 +172,7 @@ def work_fmpy_loop(ssp: str, duration: float, step: float) -> dict:
     in_vr = {c: [fmus[c][1][i[0]] for i in ins[c]] for c in comps}
     vals = {c: dict(zip(outs[c], fmus[c][0].getReal(out_vr[c]))) if out_vr[c] else {} for c in comps}
     n = _steps(duration, step)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(n):
         t = k * step
         for c in comps:
@@ -183,13 +183,13 @@ def work_fmpy_loop(ssp: str, duration: float, step: float) -> dict:
         for c in comps:
             if out_vr[c]:
                 vals[c] = dict(zip(outs[c], fmus[c][0].getReal(out_vr[c])))
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     pos = vals["vehicle"]["position"]
     for fmu, _, _ in fmus.values():
         fmu.terminate()
         fmu.freeInstance()
     shutil.rmtree(tmp, ignore_errors=True)
-    return {"steps": n, "wall": wall, "final_position": pos}
+    return {"steps": n, "wall": wall, "cpu": cpu, "final_position": pos}
 
 
 def worker(args) -> int:
@@ -318,29 +318,35 @@ def main(argv=None) -> int:
         for mode in modes:
             pin = cpu if mode == "pinned" else None
             for tool in tools:
-                rates, errors, finals = [], [], []
+                rates, cpu_rates, errors, finals = [], [], [], []
                 for _ in range(args.runs):
                     r = run_child(tool, ssp, args.duration, args.step, pin, args.timeout)
                     if "error" in r:
                         errors.append(r["error"])
                         continue
                     rates.append(r["steps"] / r["wall"])
+                    cpu_rates.append(r["steps"] / r["cpu"])
                     if "final_position" in r:
                         finals.append(r["final_position"])
-                results[(mode, tool)] = {"rates": rates, "errors": errors, "finals": finals,
-                                         "median": statistics.median(rates) if rates else None}
+                results[(mode, tool)] = {"rates": rates, "cpu_rates": cpu_rates, "errors": errors, "finals": finals,
+                                         "median": statistics.median(rates) if rates else None,
+                                         "cpu_median": statistics.median(cpu_rates) if cpu_rates else None}
                 med = results[(mode, tool)]["median"]
-                print(f"  {mode:8s} {tool:12s} " + (f"{med:10.0f} steps/s  (runs: "
-                      + ", ".join(f"{x:.0f}" for x in rates) + ")" if med else "failed")
-                      + (f"  errors: {errors[0]}" if errors else ""), flush=True)
+                print(f"  {mode:8s} {tool:12s} " + (f"{med:10.0f} steps/s wall (runs: "
+                      + ", ".join(f"{x:.0f}" for x in rates) + f"), {statistics.median(cpu_rates):.0f} per CPU-s"
+                      if med else "failed") + (f"  errors: {errors[0]}" if errors else ""), flush=True)
         print()
-        print(f"{'mode':8s} {'tool':12s} {'steps/s':>10s} {'vrtcosim/tool':>14s}")
+        print(f"{'mode':8s} {'tool':12s} {'steps/s':>10s} {'vrtcosim/tool':>14s} {'steps/CPU-s':>12s} "
+              f"{'vrtcosim/tool':>14s}")
         for mode in modes:
             ours = results.get((mode, "vrtcosim"), {}).get("median")
+            ours_c = results.get((mode, "vrtcosim"), {}).get("cpu_median")
             for tool in tools:
-                med = results[(mode, tool)]["median"]
+                med, medc = results[(mode, tool)]["median"], results[(mode, tool)]["cpu_median"]
                 ratio = f"{ours / med:14.2f}" if (ours and med) else f"{'-':>14s}"
-                print(f"{mode:8s} {tool:12s} " + (f"{med:10.0f}" if med else f"{'failed':>10s}") + " " + ratio)
+                ratio_c = f"{ours_c / medc:14.2f}" if (ours_c and medc) else f"{'-':>14s}"
+                print(f"{mode:8s} {tool:12s} " + (f"{med:10.0f}" if med else f"{'failed':>10s}") + " " + ratio
+                      + " " + (f"{medc:12.0f}" if medc else f"{'-':>12s}") + " " + ratio_c)
         if args.json:
             args.json.write_text(json.dumps({
                 "date": time.strftime("%Y-%m-%d"), "machine": machine(), "duration": args.duration,
