@@ -148,6 +148,7 @@ class HardwareUnit(Unit):
         self._rig: Dict[str, Any] = {}
         self._dead = False
         self._freed = False
+        self._stopped = False
         self._safe_pending = False  # a COMMAND went out since the last SAFE
         self.fatal = False
         self.stats = {"sent": 0, "received": 0, "missed": 0, "late": 0, "corrupted": 0, "malformed": 0,
@@ -407,8 +408,9 @@ class HardwareUnit(Unit):
             self._safe_pending = False
 
     def _stop(self) -> None:
-        if self._link is None or self._freed:
+        if self._link is None or self._freed or self._stopped:
             return
+        self._stopped = True
         try:
             if self._safe_pending or not self.stats["safe_sent"]:
                 self.safe_state()
