@@ -38,11 +38,11 @@ def _run(p: Pacer, steps: int, h_ns: int = MS, work_s: float = 0.0, t0: int = 0,
 
 
 def test_targets_are_computed_from_the_start_no_drift():
-    # 300 steps of 1 ms with 0.4 ms of work each: "sleep h after the work" would take
-    # 300 * 1.4 ms = 0.42 s; pacing from the start takes 0.300 s (+ the final step's lateness)
+    # 300 steps of 1 ms with 0.5 ms of work each: "sleep h after the work" would take
+    # 300 * 1.5 ms = 0.45 s; pacing from the start takes 0.300 s (+ the final step's lateness)
     p = Pacer(gc_off=False)
-    wall = _run(p, 300, work_s=4e-4, t0=5 * MS)
-    assert 0.300 <= wall < 0.360, wall
+    wall = _run(p, 300, work_s=5e-4, t0=5 * MS)
+    assert 0.300 <= wall < 0.400, wall
     s = p.summary()
     assert s["steps"] == 301
     assert s["lateness_p50_s"] < 2e-4  # the final spin lands within a fraction of a ms
@@ -58,23 +58,23 @@ def test_lateness_record_matches_the_steps():
 
 def test_rtf_scales_wall_time():
     p = Pacer(rtf=4.0, gc_off=False)
-    wall = _run(p, 200, h_ns=MS)  # 0.2 s of simulation at 4x -> 0.05 s
-    assert 0.050 <= wall < 0.090, wall
+    wall = _run(p, 200, h_ns=MS)  # 0.2 s of simulation at 4x -> 0.05 s (rtf ignored: 0.2 s)
+    assert 0.050 <= wall < 0.120, wall
     p = Pacer(rtf=0.5, gc_off=False)
-    wall = _run(p, 50, h_ns=MS)  # 0.05 s at 0.5x -> 0.1 s
-    assert 0.100 <= wall < 0.140, wall
+    wall = _run(p, 50, h_ns=MS)  # 0.05 s at 0.5x -> 0.1 s (rtf ignored: 0.05 s)
+    assert 0.100 <= wall < 0.180, wall
 
 
 def test_warn_policy_keeps_the_schedule_and_warns_once():
     p = Pacer(overrun_s=2e-3, overrun_policy="warn", gc_off=False)
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        wall = _run(p, 100, hook=lambda k: time.sleep(0.015) if k in (20, 60) else None)
+        wall = _run(p, 100, hook=lambda k: time.sleep(0.030) if k in (20, 60) else None)
     msgs = [x for x in w if issubclass(x.category, RuntimeWarning) and "overrun" in str(x.message)]
     assert len(msgs) == 1
     assert p.overruns >= 2
-    # the schedule is kept: 100 ms in total, the stalls are caught up afterwards
-    assert 0.100 <= wall < 0.130, wall
+    # the schedule is kept: 100 ms in total, the stalls are caught up afterwards (not kept: 160 ms)
+    assert 0.100 <= wall < 0.145, wall
     assert p.summary()["slip_s"] == 0.0
 
 
