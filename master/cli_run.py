@@ -123,6 +123,7 @@ def _setup_run(p: argparse.ArgumentParser):
                        algorithm=args.algorithm, record=_records(args.record), interval=args.interval,
                        output=args.out, real_time=args.real_time, rtf=args.rtf, isolate=args.isolate,
                        progress=not args.quiet and sys.stderr.isatty(), timeout=args.timeout,
+                       log=None if args.quiet else _err,
                        extra_provenance={"command_line": ["vrtcosim", "run"] + sys.argv[2:]})
         try:
             ex.run()

@@ -370,6 +370,7 @@ class Execution:
         self._closed = False
         self._plans: Dict[str, _UnitPlan] = {}
         self._flag = [0]
+        self._echoed: Dict[str, int] = {}
         self._check_experiment()
         try:
             self._build_units(units or {}, isolate, timeout)
@@ -418,8 +419,27 @@ class Execution:
             if d.step_multiple < 1 or int(d.step_multiple) != d.step_multiple:
                 raise SystemError_(f"unit '{d.name}': step_multiple must be a positive integer")
             u = given.get(d.name) or make_unit(d, self.fmu_dir, isolate, timeout)
+            if self.log is not None and hasattr(u, "_echo") and getattr(u, "_echo", None) is None:
+                u._echo = self._echo  # the FMU's warnings and errors reach the user as they happen
             self._plans[d.name] = _UnitPlan(d.name, u, d, dict(u.variables()), {}, m=int(d.step_multiple))
         self._plans = {d.name: self._plans[d.name] for d in decls}  # declaration order
+
+    MAX_ECHO = 10  # per unit
+
+    def _echo(self, unit: str, status: int, text: str):
+        """Show an FMU's warnings through ``log`` as they come (the first MAX_ECHO per unit; all are counted).
+
+        Errors are not echoed: they end the run, and the UnitError carries their text.
+        """
+        if status != 1:
+            return
+        n = self._echoed.get(unit, 0) + 1
+        self._echoed[unit] = n
+        label = ("OK", "warning", "discard", "error", "fatal", "pending")[status] if 0 <= status < 6 else status
+        if n <= self.MAX_ECHO:
+            self.log(f"{unit}: FMU {label}: {' '.join(text.split())}")
+        elif n == self.MAX_ECHO + 1:
+            self.log(f"{unit}: further FMU messages not shown (counted in the sidecar JSON)")
 
     def _var(self, path: str, what: str) -> Tuple[str, str, VarInfo]:
         if not isinstance(path, str) or "." not in path:
@@ -449,7 +469,9 @@ class Execution:
             self._plans[u].params[v] = value
             self._bound[(u, v)] = b.parameter
         for name, p in self._plans.items():
-            for k, val in list(p.params.items()) + list(p.decl.parameters.items()):
+            bound = list(p.params.items())
+            p.params.clear()
+            for k, val in bound + list(p.decl.parameters.items()):
                 try:
                     var = check_settable(name, p.vars, k)
                     val = convert(name, var, val)

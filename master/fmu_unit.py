@@ -72,6 +72,9 @@ def _dispatch(env, instance, status, category, message):
                              f"{(instance or b'').decode('utf-8', 'replace')}: {text}\n")
             return
         unit.messages.append((int(status), text))
+        unit.n_messages += 1
+        if 0 <= status < len(unit.message_counts):
+            unit.message_counts[status] += 1
         if unit._echo is not None:
             unit._echo(unit.name, int(status), text)
     except Exception:  # noqa: BLE001 - never raise into C
@@ -239,7 +242,9 @@ class FmuUnit(Unit):
         self.unzip_dir, self.md, self.sha256 = extracted(self.path)
         self._vars = variables_of(self.md)
         self._vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.messages: deque = deque(maxlen=keep_messages)
+        self.messages: deque = deque(maxlen=keep_messages)  # the last (status, text) logged
+        self.n_messages = 0  # messages logged so far (the deque keeps only the last ones)
+        self.message_counts = [0] * len(STATUS)  # per status
         self._echo = echo  # optional callable(unit, status, message) for live display
         self._fmu = None
         self._c = None
@@ -265,7 +270,10 @@ class FmuUnit(Unit):
         md = self.md
         return {"kind": "fmu", "path": self.path, "sha256": self.sha256, "model_name": md.modelName,
                 "guid": md.guid, "version": md.version, "generation_tool": md.generationTool,
-                "fmi_version": md.fmiVersion}
+                "fmi_version": md.fmiVersion,
+                "messages_logged": {STATUS[i]: n for i, n in enumerate(self.message_counts) if n},
+                "last_warnings": [f"[{STATUS[st]}] {' '.join(m.split())}" for st, m in self.messages
+                                  if st >= WARNING][-5:]}
 
     # ---------------------------------------------------------------- logging
     def _make_callbacks(self):
@@ -273,8 +281,15 @@ class FmuUnit(Unit):
         self._env = env
         return cb
 
+    def _since(self, mark: int):
+        """Messages logged after ``mark`` (a value of ``n_messages``), as far as the deque still holds them."""
+        new = self.n_messages - mark
+        if new <= 0:
+            return []
+        return list(self.messages)[-new:]
+
     def logged_text(self, since: int = 0, min_status: int = WARNING) -> str:
-        msgs = list(self.messages)[since:]
+        msgs = self._since(since)
         sel = [m for s, m in msgs if s >= min_status] or [m for s, m in msgs]
         return " | ".join(" ".join(m.split()) for m in sel[-3:] if m.strip())
 
@@ -296,7 +311,7 @@ class FmuUnit(Unit):
         if status > WARNING:
             raise self._error(call, status, t_ns, 0 if mark is None else mark)
         if strict and mark is not None:
-            worst = max((s for s, _ in list(self.messages)[mark:]), default=OK)
+            worst = max((s for s, _ in self._since(mark)), default=OK)
             if worst >= ERROR:
                 raise self._error(call, worst, t_ns, mark)
 
@@ -310,7 +325,7 @@ class FmuUnit(Unit):
         if self._fatal:
             raise UnitError(self.name, name, None if t_ns is None else t_ns / NS,
                             "the FMU returned fmi2Fatal earlier; FMI 2.0 allows no further call", fatal=True)
-        mark = len(self.messages)
+        mark = self.n_messages
         status = self._fn(name)(self._c, *args)
         self._check(name, status, t_ns, mark, strict)
         return status

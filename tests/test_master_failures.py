@@ -118,6 +118,7 @@ def test_bad_parameter_fails_before_the_first_step(vehicle_fmu, tmp_path):
 
 FATAL_FMU = '''
 from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
 
 _GUARD = [globals(), globals()]  # pythonfmu 0.7.0 loader refcount (see vrtcosim.build.ENTRY_TEMPLATE)
 
@@ -138,6 +139,8 @@ class Fataler(Fmi2Slave):
     def do_step(self, t, h):
         if t >= self.fail_at - 1e-12:
             raise RuntimeError("deliberate failure inside the FMU")
+        if abs(t - 0.1) < 1e-9:
+            self.log(f"deliberate warning at t={t:.3f} s", Fmi2Status.warning)
         self.y = t + h
         return True
 '''
@@ -186,6 +189,19 @@ def test_fmi2fatal_stops_and_never_calls_the_fmu_again(fatal_fmu, vehicle_fmu, t
     assert out["after"] == []  # nothing after the fatal fmi2DoStep (the hot path's calls go straight to C)
     assert out["vehicle_freed"] is True
     _check_rows_on_disk(csv, 0.25, 26)
+
+
+def test_fmu_warnings_reach_the_user_and_the_sidecar(fatal_fmu, vehicle_fmu, tmp_path):
+    s = System("warns")
+    s.add_unit("fataler", fmu=str(fatal_fmu), parameters={"fail_at": 99.0})
+    s.add_unit("vehicle", fmu=str(vehicle_fmu))
+    s.connect("fataler.y", "vehicle.thrust")
+    lines = []
+    simulate(s, stop=0.3, step=0.01, output=tmp_path / "w.csv", log=lines.append)
+    assert lines == ["fataler: FMU warning: deliberate warning at t=0.100 s"]
+    prov = read_sidecar(tmp_path / "w.csv")["units"]["fataler"]
+    assert prov["messages_logged"] == {"Warning": 1}
+    assert prov["last_warnings"] == ["[Warning] deliberate warning at t=0.100 s"]
 
 
 @pytest.mark.parametrize("how,why", [("segfault", "killed by signal 11 (SIGSEGV)"), ("exit", "exited with status 3")])
