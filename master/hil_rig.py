@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import copy
 import heapq
-import json
 import math
 import sys
 import time

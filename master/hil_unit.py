@@ -37,7 +37,6 @@ replaced unit's connected variables and their units.
 """
 from __future__ import annotations
 
-import os
 import random
 import time
 from pathlib import Path
@@ -153,7 +152,7 @@ class HardwareUnit(Unit):
         self.fatal = False
         self.stats = {"sent": 0, "received": 0, "missed": 0, "late": 0, "corrupted": 0, "malformed": 0,
                       "unexpected": 0, "safe_sent": 0, "safe_acked": 0}
-        self._rtt = Series(4096)
+        self._rtt = Series(65536)
         self.watchdog_tripped = False
         self._start_ns = 0
 

@@ -5,7 +5,6 @@ import os
 import struct
 import zlib
 
-import numpy as np
 import pytest
 
 from vrtcosim import hil_protocol as P
