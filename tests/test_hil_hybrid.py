@@ -17,7 +17,7 @@ from vrtcosim.hil_rig import RigProcess
 from vrtcosim.hil_unit import HardwareUnit, infer_channels, split_url_options, swap, with_transport_delay
 from vrtcosim.unit_api import UnitError
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.filterwarnings("ignore:real-time overrun:RuntimeWarning")]
 
 REC = ["vehicle.position", "vehicle.velocity", "vehicle.thrust", "controller.voltage", "ocean.current_velocity"]
 
@@ -127,6 +127,29 @@ def test_rig_killed_mid_run_stops_the_engine_cleanly(system, tmp_path):
         ex.close()
     assert 0.3 <= ex.time() < 0.35
     assert sum(1 for _ in open(tmp_path / "killed.csv")) - 1 == ex.k + 1
+
+
+def test_ctrl_c_sends_the_safe_state_first(system, tmp_path):
+    import os
+    import signal
+
+    from vrtcosim.execution import Interrupted
+
+    with RigProcess("--unit", "thruster", "--watchdog", "5") as rig:
+        hy = system.copy()
+        swap(hy, "thruster", rig.url, deadline_s=0.05)
+        ctrl_c = lambda ex, t_end_ns: os.kill(os.getpid(), signal.SIGINT) if t_end_ns == 200_000_000 else None  # noqa
+        out = tmp_path / "interrupted.csv"
+        ex = Execution(hy, record=REC, interval=1e-3, output=out, callbacks=[ctrl_c])
+        with pytest.raises(Interrupted):
+            ex.run()
+        ex.close()
+        log = rig.stop()
+    assert "SAFE received" in log and "STOP received" in log
+    assert log.index("SAFE received") < log.index("STOP received")
+    side = json.loads(out.with_name("interrupted.csv.json").read_text())
+    assert side["outcome"] == "interrupted"
+    assert sum(1 for _ in open(out)) - 1 == ex.k + 1 and 0.2 <= ex.time() < 0.21
 
 
 def test_cli_run_with_swap(system, tmp_path, built_fmus):

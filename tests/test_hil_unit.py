@@ -23,7 +23,7 @@ from vrtcosim.realtime import Pacer
 from vrtcosim.unit_api import UnitError
 from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, thrust_series
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.filterwarnings("ignore:real-time overrun:RuntimeWarning")]
 
 MS = 1_000_000
 OUTS = ("thrust_step_average", "thrust", "mean_thrust")
