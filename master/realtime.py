@@ -4,13 +4,15 @@ The API the execution engine uses (duck-typed; anything with these methods
 can pace a run)::
 
     pacer = Pacer(rtf=1.0, spin_s=2e-4, overrun_policy="warn", overrun_s=2e-3,
-                  gc_off=True, cpu=None)
+                  gc_off=True, cpu=None, priority=None)
     pacer.start(t0_ns)             # once, just before the first step; t0_ns = simulation start time [ns]
     for each step k (t_k = t0 + k h):
         late_s = pacer.wait(t_k)   # returns at wall time origin + (t_k - t0)/rtf; lateness [s]
         ... step every unit from t_k to t_k + h ...
-    pacer.stop()                   # re-enables the garbage collector, restores CPU affinity (idempotent)
-    pacer.summary()                # dict: steps, p50/p99/max lateness [s], overruns, load average, ...
+    pacer.stop()                   # re-enables the GC, restores CPU affinity and scheduling (idempotent)
+    pacer.summary()                # dict: steps, p50/p99/max lateness [s], overruns, overrun events,
+                                   #       slip, load average, ...
+    pacer.lateness                 # numpy array: every step's lateness [s]
 
 ``Pacer`` is also a context manager (``with pacer: ...`` calls ``stop`` on
 exit, also on an exception).  ``wait(t_stop)`` once more after the last step
