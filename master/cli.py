@@ -62,7 +62,7 @@ def _register_optional():
 
 def make_parser() -> argparse.ArgumentParser:
     _register_optional()
-    parser = argparse.ArgumentParser(prog="vrtcosim", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="vrtcosim", description="FMI 2.0 co-simulation of an underwater vehicle with vortex-ring thrusters (Krieg & Mohseni 2010): build the FMUs, run systems, reproduce the paper, hardware in the loop.")
     parser.add_argument("--version", action="version", version=f"vrtcosim {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -98,5 +98,7 @@ def main(argv=None) -> int:
         return 2 if isinstance(e, UserError) else 1
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # `python -m vrtcosim.cli`: run the package's module, which holds the registry
+    from vrtcosim.cli import main as _main
+
+    sys.exit(_main())
