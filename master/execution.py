@@ -988,10 +988,10 @@ class Execution:
                                desc=self.system.name, file=sys.stderr)
                 except ImportError:  # pragma: no cover
                     bar = None
-            K, n_rec = self.K, self.n_rec
-            chunk = max(1, K // 200) if bar is not None else K
+            K = self.K
             k = self.k
-            emitted = len(self._rows)
+            self._loop = (run_steps, record, writer, bar, max(1, K // 200) if bar is not None else K)
+            self._emitted = len(self._rows)
             record(self.start_ns + k * self.h_ns)
             gc_was = gc.isenabled()
             if self._pacer is not None:
@@ -1000,25 +1000,7 @@ class Execution:
                 gc.disable()
             c0, w0 = time.process_time(), time.perf_counter()
             try:
-                while k < K:
-                    next_rec = (k // n_rec + 1) * n_rec
-                    k1 = min(next_rec, K, k + chunk)
-                    k = run_steps(k, k1)
-                    self.k = k
-                    if k == next_rec or k == K or self._flag[0]:
-                        record(self.start_ns + k * self.h_ns)
-                        new = self._rows[emitted:]
-                        emitted = len(self._rows)
-                        if writer is not None:
-                            writer.add(new)
-                        for ob in self.observers:
-                            if hasattr(ob, "on_rows"):
-                                ob.on_rows(self, new)
-                    if bar is not None:
-                        bar.n = k
-                        bar.refresh() if (k == K) else bar.update(0)
-                    if self._flag[0]:
-                        break
+                k = self._advance(K)
                 if self._pacer is not None and not self._flag[0]:
                     self._pacer.wait(self.start_ns + k * self.h_ns)
             finally:
@@ -1047,6 +1029,31 @@ class Execution:
         if self.outcome == "interrupted":
             raise Interrupted(self.message, self.result)
         return self.result
+
+    def _advance(self, k_end: int) -> int:
+        """Step from ``self.k`` to ``k_end`` (or until stopped), recording at the record points."""
+        run_steps, record, writer, bar, chunk = self._loop
+        K, n_rec, k = self.K, self.n_rec, self.k
+        while k < k_end:
+            next_rec = (k // n_rec + 1) * n_rec
+            k1 = min(next_rec, k_end, k + chunk)
+            k = run_steps(k, k1)
+            self.k = k
+            if k == next_rec or k == K or self._flag[0]:
+                record(self.start_ns + k * self.h_ns)
+                new = self._rows[self._emitted:]
+                self._emitted = len(self._rows)
+                if writer is not None:
+                    writer.add(new)
+                for ob in self.observers:
+                    if hasattr(ob, "on_rows"):
+                        ob.on_rows(self, new)
+            if bar is not None:
+                bar.n = k
+                bar.refresh() if (k == K) else bar.update(0)
+            if self._flag[0]:
+                break
+        return k
 
     def _on_sigint(self, signum, frame):
         if self._flag[0]:
