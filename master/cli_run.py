@@ -138,9 +138,10 @@ def _setup_run(p: argparse.ArgumentParser):
             ex.close()
         if not args.quiet:
             wall = ex.wall_time or float("nan")
+            loop = getattr(ex, "loop_wall", None) or wall
             print(f"vrtcosim run: {ex.K} steps ({ex.stop - ex.start:g} s, step {ex.step_size:g} s, {ex.algorithm}) "
-                  f"in {wall:.2f} s ({ex.K / wall:,.0f} steps/s); {len(ex._rows)} rows -> {args.out} "
-                  f"(+ {args.out}.json)")
+                  f"in {wall:.2f} s ({ex.K / loop:,.0f} steps/s while stepping); {len(ex._rows)} rows -> "
+                  f"{args.out} (+ {args.out}.json)")
             if ex.realtime_summary:
                 s = ex.realtime_summary
                 print(f"vrtcosim run: real time: lateness p50 {_ms(s.get('lateness_p50_s'))}, "
