@@ -117,3 +117,37 @@ def test_current_inertia_option():
     m0 = VehicleModel(VehicleParams())
     m0.step(0.0, 1.0, {"thrust": 0.0, "current_velocity": 0.0, "current_acceleration": 5.0})
     assert m0.v == 0.0
+
+
+@pytest.mark.parametrize("g", [5e-324, 1e-300, 1e-30, 1e-12, -1e-30, -5e-324])
+def test_tiny_forces_are_continuous_with_coasting(g):
+    """A force so small that v_t underflows must give the coasting solution, not a domain error."""
+    k = CD / P.mass
+    for v0 in (0.0107, -0.0107, 0.0):
+        v, x = drag_step(v0, g, k, 1e-3)
+        vc, xc = drag_step(v0, 0.0, k, 1e-3)
+        assert v == pytest.approx(vc, rel=1e-9, abs=1e-15) and x == pytest.approx(xc, rel=1e-9, abs=1e-18)
+
+
+def test_random_cases_against_ode_solver():
+    """200 seeded random (v0, F, h) cases over many decades, against solve_ivp."""
+    rng = np.random.default_rng(7)
+    k = CD / P.mass
+    for _ in range(200):
+        v0 = rng.choice([-1, 1]) * 10 ** rng.uniform(-6, 0)
+        g = rng.choice([-1, 1]) * 10 ** rng.uniform(-12, 0)
+        h = 10 ** rng.uniform(-4, 1)
+        v, x = drag_step(v0, g, k, h)
+        sol = solve_ivp(lambda t, y: [y[1], g - k * y[1] * abs(y[1])], (0, h), [0.0, v0],
+                        method="DOP853", rtol=1e-12, atol=1e-16)
+        assert v == pytest.approx(sol.y[1, -1], rel=1e-8, abs=1e-13), (v0, g, h)
+        assert x == pytest.approx(sol.y[0, -1], rel=1e-8, abs=1e-13), (v0, g, h)
+
+
+def test_huge_steps_do_not_overflow():
+    k = CD / P.mass
+    for h in (1e3, 1e6):  # w h far beyond cosh's range
+        v, x = drag_step(0.0, 1.0 / P.mass, k, h)
+        vt = math.sqrt(1.0 / CD)
+        # from rest x = (M/C) log cosh(w h) -> v_t h - log(2)/k for large w h
+        assert v == pytest.approx(vt, rel=1e-12) and x == pytest.approx(vt * h - math.log(2) / k, rel=1e-12)

@@ -34,23 +34,22 @@ import math
 from dataclasses import dataclass, asdict
 from typing import Dict, Tuple
 
-_LOG2 = math.log(2.0)
-
-
-def _logcosh_diff(b: float, a: float) -> float:
-    """log cosh(b) - log cosh(a) for 0 <= a <= b, without overflow."""
-    return (b - a) + math.log1p(math.exp(-2.0 * b)) - math.log1p(math.exp(-2.0 * a))
-
-
-def _logsinh_diff(b: float, a: float) -> float:
-    """log sinh(b) - log sinh(a) for 0 < a <= b, without overflow."""
-    return (b - a) + math.log1p(-math.exp(-2.0 * b)) - math.log1p(-math.exp(-2.0 * a))
-
-
 def drag_step(v0: float, g: float, k: float, h: float) -> Tuple[float, float]:
     """Exact solution of v' = g - k v|v| over a time h.
 
     Returns (v(h), integral of v over [0, h]).  g = F/M [m/s2], k = C_d/M [1/m].
+
+    With v_t = sqrt(g/k), w = sqrt(g k), d = w h and c = v0/v_t, the addition
+    theorems turn the textbook solutions (v_t tanh(w t + atanh c),
+    v_t coth(w t + acoth c), v_t tan(w t + atan c)) into forms that stay
+    accurate for any force, down to a force so small that v_t underflows,
+    and for any step (no overflow of cosh/sinh for large w h):
+
+    * with the force (v0 >= 0):   v = (v0 + v_t tanh d) / (1 + c tanh d),
+      x = log(cosh d + c sinh d) / k         (covers both v0 < v_t and v0 > v_t)
+    * against it (v0 < 0), until the vehicle stops at d0 = atan(-c):
+      v = (v0 + v_t tan d) / (1 - c tan d),  x = -log(cos d - c sin d) / k
+    * coasting (g = 0):           v = v0/(1 + k v0 h),  x = log(1 + k v0 h)/k
     """
     if h <= 0.0:
         return v0, 0.0
@@ -59,32 +58,36 @@ def drag_step(v0: float, g: float, k: float, h: float) -> Tuple[float, float]:
     if g < 0.0 or (g == 0.0 and v0 < 0.0):  # mirror: solve for -v
         v, d = drag_step(-v0, -g, k, h)
         return -v, -d
-    # from here g >= 0, and v0 >= 0 when g == 0
-    if g == 0.0:
+    vt = math.sqrt(g / k) if g > 0.0 else 0.0  # terminal velocity
+    w = math.sqrt(g * k) if g > 0.0 else 0.0  # rate [1/s]
+    if vt == 0.0 or w == 0.0:  # no force, or one so small that it underflows: coast
+        if v0 < 0.0:
+            v, d = drag_step(-v0, 0.0, k, h)
+            return -v, -d
         kv = k * v0
         return v0 / (1.0 + kv * h), math.log1p(kv * h) / k
-    vt = math.sqrt(g / k)  # terminal velocity
-    w = math.sqrt(g * k)  # rate [1/s]
     dist = 0.0
     if v0 < 0.0:
-        # moving against the force: v' = g + k v^2, v = vt tan(w t + a0), reaches 0 at t0
-        a0 = math.atan(v0 / vt)  # in (-pi/2, 0)
-        t0 = -a0 / w
-        if h <= t0:
-            a1 = w * h + a0
-            return vt * math.tan(a1), math.log(math.cos(a0) / math.cos(a1)) / k
-        dist = math.log(math.cos(a0)) / k  # integral from 0 to t0 (negative)
+        # moving against the force: v' = g + k v^2; stops after t0 = atan(|v0|/vt)/w
+        c = v0 / vt
+        t0 = math.atan(-c) / w
+        if h < t0:
+            d = w * h
+            sd, td = math.sin(d), math.tan(d)
+            v = (v0 + vt * td) / (1.0 - c * td)
+            return v, -math.log1p(-2.0 * math.sin(0.5 * d) ** 2 - c * sd) / k
+        dist = -math.log(math.hypot(1.0, c)) / k  # integral from 0 to t0 (negative)
         h -= t0
         v0 = 0.0
-    if v0 == vt:
-        return vt, dist + vt * h
-    if v0 < vt:
-        a0 = math.atanh(v0 / vt)
-        a1 = a0 + w * h
-        return vt * math.tanh(a1), dist + _logcosh_diff(a1, a0) / k
-    a0 = math.atanh(vt / v0)  # acoth(v0/vt) > 0
-    a1 = a0 + w * h
-    return vt / math.tanh(a1), dist + _logsinh_diff(a1, a0) / k
+    c = v0 / vt
+    d = w * h
+    td = math.tanh(d)
+    v = (v0 + vt * td) / (1.0 + c * td)
+    if d < 20.0:
+        x = math.log1p(2.0 * math.sinh(0.5 * d) ** 2 + c * math.sinh(d)) / k
+    else:  # cosh d + c sinh d = e^d ((1 + c) + (1 - c) e^(-2d)) / 2
+        x = (d + math.log(0.5 * (1.0 + c) + 0.5 * (1.0 - c) * math.exp(-2.0 * d))) / k
+    return v, dist + x
 
 
 @dataclass
