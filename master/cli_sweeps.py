@@ -1,0 +1,182 @@
+"""``vrtcosim`` subcommands for the sweeps (issue 4): ``reproduce``, ``freqresp``, ``disturbance``.
+
+Every sweep runs on Dask: ``--workers N`` local single-threaded worker
+processes (default 2), ``--workers 0`` serially without Dask, or
+``--scheduler tcp://HOST:PORT`` on an existing cluster.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+from .cli import UserError, command
+
+
+def _workers(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0 (0 = serial, no Dask)")
+    return n
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return v
+
+
+def _scheduler(text: str) -> str:
+    if "://" not in text:
+        raise argparse.ArgumentTypeError(f"{text!r}: give the scheduler's address as tcp://HOST:PORT")
+    return text
+
+
+def _add_dask(p):
+    p.add_argument("--workers", type=_workers, default=2,
+                   help="local Dask worker processes, one thread each (default 2; 0 = serial, no Dask)")
+    p.add_argument("--scheduler", type=_scheduler, default=None, metavar="tcp://HOST:PORT",
+                   help="run on an existing Dask cluster instead of a local one")
+    p.add_argument("--fmu-dir", type=Path, default=Path("build/fmus"),
+                   help="folder with the built FMUs (default build/fmus; missing or stale ones are built)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _say(msg: str):
+    print(msg, file=sys.stderr)
+
+
+# --------------------------------------------------------------------------- reproduce
+
+
+@command("reproduce", "reproduce the paper: transient, filter design, open/closed-loop frequency responses, "
+                      "disturbance rejection -> figures, tables, summary.json (the main job)")
+def _setup_reproduce(p: argparse.ArgumentParser):
+    p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default results)")
+    p.add_argument("--quick", action="store_true",
+                   help="reduced grid (5 frequencies), shorter runs: a smoke test of the whole pipeline")
+    _add_dask(p)
+
+    def run(args) -> int:
+        from .experiments.reproduce import headline, reproduce
+
+        s = reproduce(args.out, workers=args.workers, scheduler=args.scheduler, quick=args.quick,
+                      fmu_dir=args.fmu_dir, progress=not args.no_progress, log=_say)
+        for line in headline(s):
+            print(line)
+        print(f"wrote {args.out}/summary.json and the figures and tables beside it")
+        if s["failures"]:
+            print(f"{len(s['failures'])} task(s) failed (listed above and in summary.json 'failures')",
+                  file=sys.stderr)
+            return 1
+        return 0
+
+    return run
+
+
+# --------------------------------------------------------------------------- freqresp
+
+
+@command("freqresp", "open- or closed-loop frequency response of the three regimes through the FMUs, beside "
+                     "the linear model (Figs. 11-12, 14)")
+def _setup_freqresp(p: argparse.ArgumentParser):
+    p.add_argument("--loop", choices=["open", "closed"], default="open", help="open (default) or closed loop")
+    p.add_argument("--out", type=Path, default=Path("results/freqresp"), help="output folder")
+    p.add_argument("--regime", action="append", choices=["cruising", "transition", "docking"],
+                   help="regime (repeatable; default all three)")
+    p.add_argument("--omega-min", type=_positive, default=None, help="lowest frequency [rad/s] (default 0.05)")
+    p.add_argument("--omega-max", type=_positive, default=None, help="highest frequency [rad/s] (default 5)")
+    p.add_argument("--points", type=int, default=None, help="grid points, log-spaced (default 16)")
+    p.add_argument("--law", choices=["thrust", "velocity"], default="thrust",
+                   help="open-loop command law of experiments.linear (default thrust)")
+    p.add_argument("--quick", action="store_true", help="reduced grid (5 points) and shorter runs")
+    _add_dask(p)
+
+    def run(args) -> int:
+        from vrtcosim.build import ensure_fmus
+
+        from .experiments import freqresp as fr
+        from .experiments.common import REGIME_ORDER, out_dir, write_json
+        from .experiments.sweep import run_sweep
+
+        lo, hi, n = fr.QUICK_GRID if args.quick else fr.DEFAULT_GRID
+        lo = args.omega_min or lo
+        hi = args.omega_max or hi
+        n = args.points or n
+        if not hi > lo:
+            raise UserError(f"--omega-max {hi} must exceed --omega-min {lo}")
+        if n < 2:
+            raise UserError(f"--points {n} must be >= 2")
+        grid = fr.frequency_grid(lo, hi, n)
+        regimes = args.regime or list(REGIME_ORDER)
+        s = fr.FreqSettings(law=args.law, **({"settle_s": 8.0, "fit_s": 10.0} if args.quick else {}))
+        ensure_fmus(args.fmu_dir, log=_say)
+        tasks = fr.sweep_tasks(args.loop, grid, s, regimes)
+        res = run_sweep(tasks, args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
+                        progress=not args.no_progress, desc=f"{args.loop} loop", log=_say)
+        d = out_dir(args.out)
+        summ = fr.summarize(args.loop, res.rows, grid, s, out=d, regimes=regimes)
+        summ["failures"] = [{"task": f["key"], "params": f["params"], "error": f["error"]} for f in res.failures]
+        summ["timing"] = {"wall_s": res.wall_s, "mode": res.mode, "workers": res.workers}
+        write_json(d / f"{args.loop}_loop.json", summ)
+        for r in regimes:
+            print(f"{r}: cutoff {summ['cutoff_rad_s'][r]:.3g} rad/s (linear {summ['linear_cutoff_rad_s'][r]:.3g}), "
+                  f"gain {summ['gain_db_low_omega'][r]:.2f} dB at {grid[0]:.3g} rad/s, "
+                  f"{summ['gain_db_high_omega'][r]:.2f} dB at {grid[-1]:.3g} rad/s")
+        print(f"wrote {d}/{args.loop}_loop.csv, .png, .json ({res.wall_s:.1f} s, {res.mode})")
+        return 1 if res.failures else 0
+
+    return run
+
+
+# --------------------------------------------------------------------------- disturbance
+
+
+@command("disturbance", "holding station in a Pierson-Moskowitz current: PD alone vs the observer law (Sec. VII)")
+def _setup_disturbance(p: argparse.ArgumentParser):
+    p.add_argument("--out", type=Path, default=Path("results/disturbance"), help="output folder")
+    p.add_argument("--duration", type=_positive, default=120.0, help="simulated time [s] (default 120)")
+    p.add_argument("--discard", type=float, default=20.0, help="settling time left out of the RMS [s] (default 20)")
+    p.add_argument("--step", type=_positive, default=0.005, help="communication step [s] (default 0.005)")
+    p.add_argument("--wind-speed", type=_positive, default=None, help="wind speed [m/s] (default: the design's, 5)")
+    p.add_argument("--depth", type=float, default=None, help="depth [m] (default: the design's, 5)")
+    p.add_argument("--seed", type=int, default=None, help="wave seed (default: the design's, 1)")
+    _add_dask(p)
+
+    def run(args) -> int:
+        from vrtcosim.build import ensure_fmus
+
+        from .experiments import disturbance as dist
+        from .experiments.common import out_dir, write_json
+        from .experiments.sweep import Task, run_sweep
+
+        if args.depth is not None and not args.depth >= 0:
+            raise UserError(f"--depth {args.depth} must be >= 0")
+        s = dist.DisturbanceSettings(duration_s=args.duration, discard_s=args.discard, step_s=args.step,
+                                     wind_speed=args.wind_speed, depth=args.depth, seed=args.seed).validate()
+        ensure_fmus(args.fmu_dir, log=_say)
+        tasks = [Task("vrtcosim.experiments.disturbance:run_law", {"law": law, "settings": asdict(s)},
+                      cost=dist.expected_steps(s), key=f"law{law}") for law in (0, 1)]
+        res = run_sweep(tasks, args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
+                        progress=not args.no_progress, desc="disturbance", log=_say)
+        if res.failures:
+            return 1
+        d = out_dir(args.out)
+        summ = dist.summarize(res.rows, s, out=d)
+        write_json(d / "disturbance.json", summ)
+        print(f"RMS position error: PD {1e3 * summ['rms_error_pd_m']:.3f} mm, observer law "
+              f"{1e3 * summ['rms_error_observer_m']:.3f} mm (ratio {summ['rms_ratio_pd_over_observer']:.2f})")
+        print(f"wrote {d}/disturbance.png, disturbance_timeseries.csv, disturbance.json")
+        return 0
+
+    return run

@@ -1,0 +1,225 @@
+"""Disturbance rejection (Krieg & Mohseni 2010, Sec. VII): holding station in a Pierson-Moskowitz current.
+
+The project's default system (``vrtcosim.design.default_system``: Ocean,
+Thruster, Vehicle and Controller FMUs through the master) with the vehicle
+told to stay at x_d = 0 while the Ocean unit's PM orbital current acts on it
+through the drag, once under the PD law alone (controller ``law`` = 0,
+eq. 16) and once under the observer law (``law`` = 1, eq. 18: the current
+estimated by the fluid-velocity observer, eqs. 17 and 20, is compensated).
+Same sea (wind speed, depth, seed, band, components), same vehicle, same
+gains (the PD's K = 4/A in the docking regime's A = 0.5 d, the observer
+law's force gain the PD's small-signal equivalent at the trim: see the
+controller unit), so the comparison isolates the current compensation.
+
+Reported: the RMS position error of each law after a settling time, their
+ratio, the peak error, the fraction of time at the voltage limit, the RMS of
+the current and how well the observer's estimate follows it (RMS error and
+correlation), with every setting beside them.  Figure: the current and its
+estimate, the position error of both laws, the voltages.
+
+Step: the master runs at ``step_s`` = 5 ms (the thruster's pulsation at
+up to 24 Hz is not resolved, but the vehicle gets each step's exact
+impulse).  tests/test_disturbance.py checks 5 ms against 1 ms.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Dict, List, Mapping, Optional
+
+import numpy as np
+
+from .common import out_dir, pyplot, save_figure, write_table
+
+LAWS = {0: "PD (eq. 16)", 1: "observer law (eq. 18)"}
+
+
+@dataclass(frozen=True)
+class DisturbanceSettings:
+    duration_s: float = 120.0
+    discard_s: float = 20.0  # settling of the filters/observer before the RMS window
+    step_s: float = 0.005
+    record_every_s: float = 0.05  # decimation of the stored time series (the RMS uses every step)
+    regime: str = "docking"  # A* of the PD gain K = 4/(A* d)
+    wind_speed: Optional[float] = None  # m/s (None: the design's)
+    depth: Optional[float] = None  # m
+    seed: Optional[int] = None
+    n_components: Optional[int] = None
+    omega_min: Optional[float] = None
+    omega_max: Optional[float] = None
+    filter_cutoff: Optional[float] = None  # rad/s, observer low-pass
+    engine: str = "fmu"  # or "physics" (same code without FMI; tests)
+
+    def validate(self) -> "DisturbanceSettings":
+        for n in ("duration_s", "step_s", "record_every_s"):
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"disturbance '{n}' = {v!r} must be > 0")
+        if not (0 <= self.discard_s < self.duration_s):
+            raise ValueError(f"disturbance 'discard_s' = {self.discard_s!r} must be in [0, duration_s)")
+        if self.engine not in ("fmu", "physics"):
+            raise ValueError(f"'engine' = {self.engine!r} must be 'fmu' or 'physics'")
+        return self
+
+    def design_values(self) -> Dict[str, Any]:
+        from .common import get_regime
+
+        out: Dict[str, Any] = {"maneuver_scale": get_regime(self.regime).A_star, "mode": 0,
+                               "position_setpoint": 0.0, "use_reference": False}
+        for n in ("wind_speed", "depth", "seed", "n_components", "omega_min", "omega_max", "filter_cutoff"):
+            v = getattr(self, n)
+            if v is not None:
+                out[n] = v
+        return out
+
+
+def expected_steps(settings: DisturbanceSettings) -> int:
+    return int(round(settings.duration_s / settings.step_s))
+
+
+def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
+    """One station-keeping run (a sweep task): ``params`` = {"law": 0|1, "settings": {...}}."""
+    from vrtcosim.design import Design, default_system
+    from vrtcosim.execution import Execution
+
+    from .freqresp import _tiny_thrust_guard
+
+    law = int(params["law"])
+    if law not in LAWS:
+        raise ValueError(f"controller law {law!r} must be 0 (PD) or 1 (observer law)")
+    s = DisturbanceSettings(**dict(params.get("settings") or {})).validate()
+    n = int(round(s.duration_s / s.step_s))
+    if abs(n * s.step_s - s.duration_s) > 1e-9 * s.duration_s:
+        raise ValueError(f"disturbance duration {s.duration_s} s is not a whole number of {s.step_s} s steps")
+    design = Design().replace(law=law, **s.design_values())
+    if fmu_dir is None and s.engine == "fmu":
+        raise ValueError("disturbance: give fmu_dir (the folder with the built FMUs)")
+    sysm = default_system(fmu_dir or ".", design, stop=n * s.step_s, step=s.step_s, verify=False)
+    sysm.name = f"station_keeping_law{law}"
+    if s.engine == "physics":
+        from vrtcosim.python_unit import physics_system
+
+        sysm = physics_system(sysm)
+    record = ["vehicle.position", "vehicle.velocity", "ocean.current_velocity", "controller.current_estimate",
+              "controller.voltage", "thruster.saturated", "thruster.thrust_step_average"]
+    wall0 = time.perf_counter()
+    ex = Execution(sysm, record=record, interval=s.step_s, manipulators=[_tiny_thrust_guard()],
+                   handle_sigint=False)
+    try:
+        res = ex.run()
+        prov = ex.provenance()
+    finally:
+        ex.close()
+    wall = time.perf_counter() - wall0
+    t = np.asarray(res["time"])
+    x = np.asarray(res["vehicle.position"])
+    u = np.asarray(res["ocean.current_velocity"])
+    uh = np.asarray(res["controller.current_estimate"])
+    V = np.asarray(res["controller.voltage"])
+    sat = np.asarray(res["thruster.saturated"])
+    r = design.resolved()
+    m = t >= s.discard_s - 1e-12
+    err = x[m] - r.position_setpoint
+    held = np.abs(V[m][:-1]) >= r.V_max * (1 - 1e-12)
+    du = uh[m] - u[m]
+    corr = float(np.corrcoef(u[m], uh[m])[0, 1]) if np.std(uh[m]) > 0 and np.std(u[m]) > 0 else math.nan
+    every = max(1, int(round(s.record_every_s / s.step_s)))
+    ocean = prov.get("parameters", {}).get("ocean", {})
+    row = {
+        "law": law, "law_name": LAWS[law],
+        "rms_error_m": float(np.sqrt(np.mean(err * err))),
+        "max_abs_error_m": float(np.max(np.abs(err))),
+        "saturated_fraction": float(np.mean(held | (sat[m][:-1] > 0.5))),
+        "rms_current_m_s": float(np.sqrt(np.mean(u[m] ** 2))),
+        "std_current_m_s": float(np.std(u[m])),
+        "rms_estimate_error_m_s": float(np.sqrt(np.mean(du * du))),
+        "estimate_correlation": corr,
+        "steps": int(n), "wall_s": wall,
+        "K_V_m": float(r.K), "K_force_N_m": float(r.K_force), "T_D_s": float(r.T_D),
+        "filter_cutoff_rad_s": float(r.filter_cutoff),
+        "ocean_parameters": {k: ocean.get(k) for k in ("wind_speed", "depth", "seed", "n_components",
+                                                      "omega_min", "omega_max", "mean_current", "mode",
+                                                      "current_std", "peak_omega", "velocity_peak_omega")},
+        "series": {"time": t[::every].tolist(), "position": x[::every].tolist(), "current": u[::every].tolist(),
+                   "current_estimate": uh[::every].tolist(), "voltage": V[::every].tolist()},
+        "settings": asdict(s),
+    }
+    return row
+
+
+def summarize(rows: List[Dict[str, Any]], settings: DisturbanceSettings, out=None) -> Dict[str, Any]:
+    """Merge the two runs (law 0 and law 1) into the summary; with ``out`` write CSV and PNG."""
+    by = {int(r["law"]): r for r in rows if r is not None}
+    if set(by) != {0, 1}:
+        missing = sorted({0, 1} - set(by))
+        raise RuntimeError(f"disturbance: the run(s) for law {missing} did not complete")
+    pd, ob = by[0], by[1]
+    oc = pd["ocean_parameters"]
+    summary = {
+        "rms_error_pd_m": pd["rms_error_m"],
+        "rms_error_observer_m": ob["rms_error_m"],
+        "rms_ratio_pd_over_observer": pd["rms_error_m"] / ob["rms_error_m"] if ob["rms_error_m"] > 0 else math.inf,
+        "max_abs_error_pd_m": pd["max_abs_error_m"],
+        "max_abs_error_observer_m": ob["max_abs_error_m"],
+        "saturated_fraction_pd": pd["saturated_fraction"],
+        "saturated_fraction_observer": ob["saturated_fraction"],
+        "rms_current_m_s": pd["rms_current_m_s"],
+        "observer_estimate_rms_error_m_s": ob["rms_estimate_error_m_s"],
+        "observer_estimate_correlation": ob["estimate_correlation"],
+        "settings": {
+            "spectrum": "Pierson-Moskowitz (eq. 19), orbital velocity at depth (Ocean unit mode 0)",
+            "wind_speed_m_s": oc.get("wind_speed"), "depth_m": oc.get("depth"), "seed": oc.get("seed"),
+            "n_components": oc.get("n_components"), "band_rad_s": [oc.get("omega_min"), oc.get("omega_max")],
+            "mean_current_m_s": oc.get("mean_current"), "current_std_m_s": oc.get("current_std"),
+            "regime": settings.regime, "setpoint_m": 0.0,
+            "duration_s": settings.duration_s, "rms_window_s": [settings.discard_s, settings.duration_s],
+            "step_s": settings.step_s, "steps": pd["steps"],
+            "K_V_m": pd["K_V_m"], "K_force_N_m": ob["K_force_N_m"], "T_D_s": pd["T_D_s"],
+            "filter_cutoff_rad_s": ob["filter_cutoff_rad_s"],
+            "engine": settings.engine,
+        },
+    }
+    if out is not None:
+        d = out_dir(out)
+        sp, so = pd["series"], ob["series"]
+        n = min(len(sp["time"]), len(so["time"]))
+        write_table(d / "disturbance_timeseries.csv", {
+            "time_s": sp["time"][:n], "current_m_s": sp["current"][:n],
+            "position_pd_m": sp["position"][:n], "position_observer_m": so["position"][:n],
+            "current_estimate_observer_m_s": so["current_estimate"][:n],
+            "current_estimate_pd_m_s": sp["current_estimate"][:n],
+            "voltage_pd_V": sp["voltage"][:n], "voltage_observer_V": so["voltage"][:n]})
+        _plot(d / "disturbance.png", sp, so, summary)
+        summary["files"] = [str(d / "disturbance.png"), str(d / "disturbance_timeseries.csv")]
+    return summary
+
+
+def _plot(path, sp, so, summary):
+    plt = pyplot()
+    fig, ax = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True)
+    t = np.asarray(sp["time"])
+    st = summary["settings"]
+    ax[0].plot(t, sp["current"], color="0.3", lw=1.0, label="current $u_c$ (Ocean FMU)")
+    ax[0].plot(so["time"], so["current_estimate"], color="tab:orange", lw=1.0,
+               label=r"observer estimate $\hat u$ (law 1)")
+    ax[0].set_ylabel("water velocity [m/s]")
+    ax[0].legend(loc="lower right", ncol=2, fontsize=8)
+    ax[0].set_title(f"Holding station in a Pierson-Moskowitz sea: wind {st['wind_speed_m_s']:g} m/s, depth "
+                    f"{st['depth_m']:g} m, seed {st['seed']}", fontsize=9)
+    ax[1].plot(t, 1e3 * np.asarray(sp["position"]), color="tab:blue", lw=1.0,
+               label=f"PD alone: RMS {1e3 * summary['rms_error_pd_m']:.2f} mm")
+    ax[1].plot(so["time"], 1e3 * np.asarray(so["position"]), color="tab:red", lw=1.0,
+               label=f"observer law: RMS {1e3 * summary['rms_error_observer_m']:.2f} mm")
+    ax[1].axvspan(0, st["rms_window_s"][0], color="0.9", lw=0)
+    ax[1].set_ylabel("position error $x - x_d$ [mm]")
+    ax[1].legend(loc="upper right")
+    ax[2].plot(t, sp["voltage"], color="tab:blue", lw=0.8, label="PD alone")
+    ax[2].plot(so["time"], so["voltage"], color="tab:red", lw=0.8, label="observer law")
+    ax[2].set_ylabel("voltage [V]")
+    ax[2].set_xlabel("time [s]")
+    ax[2].legend(loc="upper right")
+    save_figure(fig, path)
+
+
+__all__ = ["DisturbanceSettings", "LAWS", "run_law", "summarize", "expected_steps"]

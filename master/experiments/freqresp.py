@@ -1,0 +1,706 @@
+"""Frequency responses of the thruster-vehicle system (Krieg & Mohseni 2010, Sec. VI, Figs. 11, 12, 14).
+
+Sinusoidal maneuvers x_d = A sin(w t) (eq. 11) in the paper's three regimes
+(``common.REGIMES``: cruising A* = 3, transition A* = 1, docking A* = 0.5),
+co-simulated on the *physical* vehicle (A = A* d0, as the paper's rig
+"adjusted the amplitude of the maneuver") through the master and the FMUs,
+beside the linear models of :mod:`.linear` (built in the scaled space of unit
+amplitude, :mod:`.scaling`; the normalised response X/X_d is the same in both
+spaces).
+
+Gain = the steady-state amplitude ratio |x|/|x_d| in dB (0 dB: the maneuver
+amplitude is reached); phase = the lag of x behind x_d; cutoff = the first
+frequency of the shared grid where the gain crosses -3 dB downwards
+(interpolated linearly in log w, :func:`.linear.cutoff_from_samples`).
+
+The two loops
+-------------
+* **Open loop** (Figs. 11-12): Thruster and Vehicle FMUs; the voltage is the
+  feed-forward of :mod:`.linear` (its ``law='thrust'``, the default there and
+  here): the linear model's thrust demand C x'_d (the thrust that holds the
+  linear vehicle at x'_d, C the secant drag of eq. 10 at the regime's trim
+  frequency f0) through the inverse of the thruster's steady map,
+  V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC, clipped at +-V_max.  The master
+  sets it on the thruster's ``voltage`` input before each step, sampled at the
+  step's start and held over the step (a digital command, zero-order hold).
+* **Closed loop** (Fig. 14): Thruster, Vehicle and Controller FMUs, the
+  controller's PD law (``law`` = 0) with K = 4 in the scaled space, i.e.
+  K/A volts per metre on the physical vehicle, T_D = 0.75 s, its built-in
+  reference x_d = A sin(w t); the thruster's ``thrust_step_average`` drives
+  the vehicle (the exact impulse).  Saturation: the controller clips its
+  voltage to +-V_max, so the thruster's ``saturated`` flag (|V| > V_max) never
+  rises; the reported fraction is the time the command sits at the limit
+  (|V| >= V_max) or the flag is set, over the measured window.
+
+Speed (what we chose, and the tests that show each choice moves the gain by
+far less than 0.5 dB, tests/test_freqresp.py)
+--------------------------------------------------------------------------
+1. *Step set by the control bandwidth, not the pulsation.*  The thruster FMU
+   is exact over any step for a held voltage and its ``thrust_step_average``
+   is the step's exact impulse; the vehicle FMU integrates eq. 9 exactly for
+   a held thrust.  So the communication step only has to resolve the command
+   and the loop: h = min(T/``steps_per_period``, ``h_max``) with T = 2 pi/w
+   (open loop: h_max 0.25 s; closed loop 0.02 s, ~1/100 of the PD's and the
+   thrust lag's time scales at the loop's crossover of ~1-3 rad/s).  Against
+   1 ms steps: tests ``test_coarse_step_matches_fine_step``.
+2. *Calm water needs no Ocean unit*: the ocean is dropped from the system
+   (the vehicle's ``current_velocity`` input keeps its start value 0).
+3. *Start in the linear model's steady state and stop when periodic.*  The
+   vehicle starts at x(0), x'(0) of the linear model's steady-state response
+   (the open-loop thruster at the steady state of its first voltage,
+   ``start_steady``), and a master callback fits a sinusoid at w (least
+   squares with offset and drift, over one whole period) every T/8; the run
+   stops when three successive windows agree within ``tol_db`` (0.01 dB), or
+   at ``max_periods``.  Against a start from rest run for many periods:
+   ``test_shortcuts_match_brute_force``.
+4. *Instances*: the master frees every instance at the end of a run
+   (``Execution`` cannot be re-run and an ``FmuUnit`` cannot be set up again
+   after ``free``), so each case makes new instances from FMUs extracted once
+   per process (``fmu_unit.extracted`` caches by SHA-256; the Dask sweep
+   pre-extracts them once per worker).  A new instance costs ~10 ms, under 2 %
+   of a case; see docs/reproduction_results.md.
+
+Validation: :func:`reference_response` integrates the same nonlinear
+equations (eq. 9, the thruster's lag with its falling branch and slug
+pulsation, the same command law, the same PD with filtered derivative) with
+``scipy.integrate.solve_ivp`` in continuous time; the co-simulated gains
+agree within 0.5 dB (``test_cosim_matches_solve_ivp``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .common import REGIME_COLORS, REGIME_ORDER, REGIMES, get_regime, log_grid
+
+LOOPS = ("open", "closed")
+#: initial states: the linear model's steady state; harmonic balance (open loop; the closed loop then uses the
+#: linear one); at rest
+STARTS = ("harmonic", "linear", "rest")
+NS = 1_000_000_000
+
+#: the shared frequency grid (lo, hi [rad/s], points): spans every regime's cutoff, open and closed loop
+DEFAULT_GRID = (0.05, 5.0, 16)
+QUICK_GRID = (0.15, 2.5, 5)
+
+#: a thrust below this is passed to the vehicle as 0 (see :func:`_tiny_thrust_guard`)
+TINY_THRUST_N = 1e-9
+
+
+@dataclass(frozen=True)
+class FreqSettings:
+    """How each frequency-response case is run (all of it goes into the results beside the numbers).
+
+    Schedule: settle for max(``settle_s``, ``settle_periods`` T), then fit the
+    fundamental over ``n_fit`` whole periods, n_fit = ceil(``fit_s``/T) in
+    [1, ``max_fit_periods``] (T = 2 pi/w).  The window is long enough to
+    average the beat between the maneuver and the thruster's discrete pulses
+    (one pulse more or less per half period is 1/(f T/2) of the impulse: 4 %
+    at w = 3 rad/s and f = 24 Hz, i.e. +-0.3 dB period to period).
+    """
+
+    steps_per_period: int = 100  # h = T/n with n = max(steps_per_period, ceil(T/h_max)): whole steps per period
+    h_max_open: float = 0.25  # s
+    h_max_closed: float = 0.02  # s
+    settle_s: float = 15.0  # s
+    settle_periods: float = 0.25
+    fit_s: float = 20.0  # s
+    max_fit_periods: int = 16
+    start: str = "harmonic"  # see STARTS
+    law: str = "thrust"  # open-loop command law of .linear.open_loop_voltage
+    h: Optional[float] = None  # fixed step [s] instead of the rule above (brute force)
+    engine: str = "fmu"  # "fmu" (the FMUs through the master) or "physics" (same code, no FMI; tests)
+    ocean: bool = False  # keep an Ocean unit (mode 1, zero current) in the system: shortcut check only
+
+    def validate(self) -> "FreqSettings":
+        if int(self.steps_per_period) != self.steps_per_period or self.steps_per_period < 16:
+            raise ValueError(f"'steps_per_period' = {self.steps_per_period!r} must be an integer >= 16")
+        if int(self.max_fit_periods) != self.max_fit_periods or self.max_fit_periods < 1:
+            raise ValueError(f"'max_fit_periods' = {self.max_fit_periods!r} must be an integer >= 1")
+        for n in ("h_max_open", "h_max_closed", "fit_s"):
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"'{n}' = {v!r} must be > 0")
+        for n in ("settle_s", "settle_periods"):
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"'{n}' = {v!r} must be >= 0")
+        if self.start not in STARTS:
+            raise ValueError(f"'start' = {self.start!r} must be one of {', '.join(STARTS)}")
+        if self.law not in ("thrust", "velocity"):
+            raise ValueError(f"'law' = {self.law!r} must be 'thrust' or 'velocity'")
+        if self.engine not in ("fmu", "physics"):
+            raise ValueError(f"'engine' = {self.engine!r} must be 'fmu' or 'physics'")
+        if self.h is not None and not (math.isfinite(self.h) and self.h > 0):
+            raise ValueError(f"'h' = {self.h!r} must be > 0 s")
+        return self
+
+    def schedule(self, loop: str, omega: float) -> Tuple[int, int, int]:
+        """(h_ns, steps per period N, total steps K); the fit uses the last n_fit N steps."""
+        T = 2.0 * math.pi / omega
+        if self.h is not None:
+            h_ns = int(round(self.h * NS))
+        else:
+            h_max = self.h_max_open if loop == "open" else self.h_max_closed
+            n = max(int(self.steps_per_period), int(math.ceil(T / h_max - 1e-9)))
+            h_ns = max(1, int(round(T * NS / n)))
+        N = max(1, int(round(T * NS / h_ns)))
+        settle = max(self.settle_s, self.settle_periods * T)
+        K = int(math.ceil(settle * NS / h_ns)) + self.fit_periods(omega) * N
+        return h_ns, N, K
+
+    def fit_periods(self, omega: float) -> int:
+        T = 2.0 * math.pi / omega
+        return int(min(self.max_fit_periods, max(1, math.ceil(self.fit_s / T - 1e-9))))
+
+
+def frequency_grid(lo: float = DEFAULT_GRID[0], hi: float = DEFAULT_GRID[1], n: int = DEFAULT_GRID[2]) -> np.ndarray:
+    """The grid shared by all regimes and both loops [rad/s], log-spaced."""
+    if int(n) < 2:
+        raise ValueError(f"frequency grid needs at least 2 points, got {n!r}")
+    return log_grid(float(lo), float(hi), int(n))
+
+
+# --------------------------------------------------------------------------- linear side
+
+
+def _design(regime: str, design=None, **values):
+    """The project's physical Design for a regime (A* = the regime's, every other value the default's)."""
+    from vrtcosim.design import Design
+
+    r = get_regime(regime)
+    base = design if design is not None else Design()
+    return base.replace(maneuver_scale=r.A_star, **values)
+
+
+def linear_model(regime: str, design=None, space: str = "scaled"):
+    """The regime's linear model (:func:`.linear.regime_model`) for the physical design."""
+    from .linear import regime_model
+
+    d = _design(regime, design).resolved()
+    return regime_model(regime, d, space=space, K=d.K_paper, T_D=d.T_D)
+
+
+def linear_response(loop: str, regime: str, omega, design=None) -> np.ndarray:
+    """Complex X/X_d of the linear open or closed loop at ``omega`` [rad/s] (scaled space)."""
+    from .linear import freqresp
+
+    m = linear_model(regime, design)
+    sys = m.open_loop() if loop == "open" else m.closed_loop()
+    return freqresp(sys, omega)
+
+
+def _db(x):
+    with np.errstate(divide="ignore"):
+        return 20.0 * np.log10(np.abs(x))
+
+
+def describing_function_start(regime: str, omega: float, design=None, law: str = "thrust",
+                              n: int = 512) -> Tuple[complex, complex]:
+    """Open-loop steady state by harmonic balance: complex phasors (X, X') of x(t) = Re(X e^(i w t)).
+
+    The first harmonic T1 of the steady thrust C_v (K_MC V)|K_MC V| of the
+    open-loop command (clipped at V_max, lag and pulsation ignored) balances
+    M i w V1 + C_eq(|V1|) V1 with the quadratic drag's describing function
+    C_eq = 8/(3 pi) C_d |V1|.  A far better start than the linear model where
+    that model is poor (cruising: the secant drag at the trim is wrong by
+    10 dB at high w); it only sets the initial state -- the run then settles
+    on the full nonlinear dynamics.
+    """
+    m = linear_model(regime, design, space="physical")
+    d = _design(regime, design).resolved()
+    from vrtcosim_fmus.common.formulas import drag_constant
+
+    C_d = float(drag_constant(d.rho, d.diameter, d.aspect_ratio, d.drag_coefficient))
+    T = 2.0 * math.pi / omega
+    tt = np.arange(n) * (T / n)
+    V = m.open_loop_voltage(tt, omega, law=law)
+    f = m.K_MC * V
+    thrust = m.C_v * f * np.abs(f)
+    T1 = 2.0 * np.mean(thrust * np.exp(-1j * omega * tt))  # thrust(t) ~ Re(T1 e^(i w t))
+    M = float(d.mass)
+    v = abs(T1) / math.hypot(M * omega, m.C)  # start from the linear drag
+    for _ in range(200):
+        c_eq = 8.0 / (3.0 * math.pi) * C_d * v
+        v_new = abs(T1) / math.hypot(M * omega, c_eq)
+        if abs(v_new - v) <= 1e-12 * max(v, 1e-300):
+            v = v_new
+            break
+        v = 0.5 * (v + v_new)
+    c_eq = 8.0 / (3.0 * math.pi) * C_d * v
+    V1 = T1 / (1j * omega * M + c_eq)
+    return V1 / (1j * omega), V1
+
+
+# --------------------------------------------------------------------------- sinusoid fit
+
+
+def fit_sinusoid(t, y, omega: float, drift: bool = True, harmonics: int = 5) -> Dict[str, float]:
+    """Least squares y ~ c0 + c1 (t - tm) + sum_k a_k sin(k w t) + b_k cos(k w t), k = 1..harmonics.
+
+    Returns the fundamental's amplitude R = sqrt(a_1^2 + b_1^2) and phase phi
+    (y's fundamental is R sin(w t + phi)) [rad], the offset c0, the drift c1,
+    the rms of the higher harmonics and the rms residual.  Fit whole periods:
+    the harmonics keep a non-sinusoidal periodic response from leaking into
+    the drift term (and so into the fundamental).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    nh = max(1, int(harmonics))
+    if t.size < 2 * nh + 3 or t.shape != y.shape:
+        raise ValueError(f"fit_sinusoid needs at least {2 * nh + 3} samples of equal-length t and y")
+    tm = 0.5 * (t[0] + t[-1])
+    cols = [np.ones_like(t)]
+    for k in range(1, nh + 1):
+        cols += [np.sin(k * omega * t), np.cos(k * omega * t)]
+    if drift:
+        cols.append(t - tm)
+    X = np.column_stack(cols)
+    # normal equations with einsum (no threaded BLAS: bit-identical in any process; the columns are
+    # near-orthogonal over whole periods, so the conditioning is benign)
+    coef = np.linalg.solve(np.einsum("ki,kj->ij", X, X), np.einsum("ki,k->i", X, y))
+    res = y - np.einsum("ki,i->k", X, coef)
+    a, b = float(coef[1]), float(coef[2])
+    higher = float(np.sqrt(0.5 * np.sum(coef[3:1 + 2 * nh] ** 2)))
+    return {"amplitude": math.hypot(a, b), "phase": math.atan2(b, a), "offset": float(coef[0]),
+            "drift": float(coef[-1]) if drift else 0.0, "harmonics_rms": higher,
+            "rms_residual": float(np.sqrt(np.mean(res * res)))}
+
+
+# --------------------------------------------------------------------------- one co-simulated case
+
+
+def expected_steps(loop: str, omega: float, settings: FreqSettings) -> int:
+    """Communication steps of a case (its cost, for scheduling)."""
+    return settings.schedule(loop, omega)[2]
+
+
+def _drop_unit(sysm, name: str):
+    del sysm.units[name]
+    sysm.connections = [c for c in sysm.connections if name not in (c.src_unit, c.dst_unit)]
+    sysm.bindings = [b for b in sysm.bindings if b.unit != name]
+
+
+def _tiny_thrust_guard():
+    """A manipulator passing |thrust| < 1e-9 N to the vehicle as 0.
+
+    Works around the vehicle's exact drag step losing precision (and failing
+    with a math domain error, or returning a wrong velocity in the tan branch)
+    when the thrust's terminal velocity sqrt(|T|/C_d) is below ~1e-16 of the
+    vehicle's speed -- the slug waveform's step average can be ~1e-41 N at the
+    start of an expulsion.  The impulse dropped is < 1e-9 N x h: nothing.
+    """
+    from vrtcosim.execution import Manipulator
+
+    lim = TINY_THRUST_N
+    return Manipulator("vehicle.thrust", lambda t, T: 0.0 if -lim < T < lim else T)
+
+
+def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu_dir, design=None):
+    """(system, manipulators, h_ns, info) of one case, ready for :class:`vrtcosim.execution.Execution`."""
+    from vrtcosim.design import default_system
+    from vrtcosim.execution import Manipulator
+
+    if loop not in LOOPS:
+        raise ValueError(f"loop {loop!r} must be 'open' or 'closed'")
+    if not (math.isfinite(omega) and omega > 0):
+        raise ValueError(f"maneuver frequency omega = {omega!r} must be > 0 rad/s")
+    reg = get_regime(regime)
+    base = _design(regime, design)
+    A = reg.A_star * base.diameter
+    if settings.start == "linear" or (settings.start == "harmonic" and loop == "closed"):
+        G = complex(linear_response(loop, regime, omega, base)[0])
+        R, phi = abs(G), math.atan2(G.imag, G.real)
+        x0, v0 = A * R * math.sin(phi), A * omega * R * math.cos(phi)
+    elif settings.start == "harmonic":
+        X, Xd = describing_function_start(regime, omega, base, settings.law)
+        x0, v0 = X.real, Xd.real
+    else:
+        x0 = v0 = 0.0
+    d = base.replace(x0=x0, v0=v0, law=0, use_reference=(loop == "closed"), ref_omega=float(omega),
+                     ref_amplitude=A, mode=1, mean_current=0.0)
+    h_ns, N, K = settings.schedule(loop, omega)
+    sysm = default_system(fmu_dir, d, stop=K * h_ns / NS, step=h_ns / NS, verify=False)
+    sysm.name = f"{loop}_loop_{regime}_w{omega:.6g}"
+    if not settings.ocean:
+        _drop_unit(sysm, "ocean")  # calm water (the ocean in mode 1 with zero current gives exactly 0)
+    man = [_tiny_thrust_guard()]
+    info: Dict[str, Any] = {"amplitude_m": A, "x0_m": x0, "v0_m_s": v0, "h_ns": h_ns, "N": N, "K": K}
+    if loop == "open":
+        _drop_unit(sysm, "controller")
+        sysm.set("thruster.start_steady", settings.start == "linear")
+        model = linear_model(regime, base, space="physical")
+        # sampled at each step's midpoint and held over the step: the staircase is centred on the command
+        # (no half-step delay); the step's voltage is looked up by its index
+        tk = (np.arange(K + 1) + 0.5) * (h_ns / NS)
+        Vk = [float(v) for v in model.open_loop_voltage(tk, omega, law=settings.law)]
+
+        def command(t, _v, Vk=Vk, h=h_ns):
+            return Vk[int(round(t * NS / h))]
+
+        man.insert(0, Manipulator("thruster.voltage", command))
+        info.update(command_law=settings.law, feedforward_C_kg_s=model.C, V_max=float(d.V_max))
+    else:
+        r = d.resolved()
+        info.update(K_V_m=float(r.K), T_D_s=float(r.T_D), derivative_filter_s=float(r.derivative_filter),
+                    V_max=float(r.V_max))
+    return sysm, man, h_ns, info
+
+
+def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
+    """Co-simulate one frequency-response case through the master; one result row.
+
+    ``case``: ``loop`` ('open'/'closed'), ``regime``, ``omega`` [rad/s] and
+    optionally ``settings`` (a dict of :class:`FreqSettings` fields).
+    """
+    from vrtcosim.execution import Execution
+
+    loop, regime, omega = str(case["loop"]), str(case["regime"]), float(case["omega"])
+    s = FreqSettings(**dict(case.get("settings") or {})).validate()
+    if fmu_dir is None and s.engine == "fmu":
+        raise ValueError("run_case: give fmu_dir (the folder with the built FMUs)")
+    wall0 = time.perf_counter()
+    sysm, man, h_ns, info = build_case(loop, regime, omega, s, fmu_dir or ".")
+    if s.engine == "physics":
+        from vrtcosim.python_unit import physics_system
+
+        sysm = physics_system(sysm)
+    record = ["vehicle.position", "thruster.voltage", "thruster.saturated"]
+    res = Execution(sysm, record=record, interval=h_ns / NS, manipulators=man, handle_sigint=False).run()
+    return _row(loop, regime, omega, s, info, res, time.perf_counter() - wall0)
+
+
+def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any]:
+    t = np.asarray(res["time"], dtype=float)
+    x = np.asarray(res["vehicle.position"], dtype=float)
+    V = np.asarray(res["thruster.voltage"], dtype=float)
+    sat = np.asarray(res["thruster.saturated"], dtype=float)
+    N, K = info["N"], info["K"]
+    n_fit = s.fit_periods(omega)
+    M = n_fit * N
+    if t.size != K + 1:
+        raise RuntimeError(f"case {loop} {regime} w={omega}: {t.size} samples, expected {K + 1}")
+    fit = fit_sinusoid(t[K - M + 1:], x[K - M + 1:], omega)
+    # diagnostic: the same fit over the window half a period earlier (a periodic response gives the same)
+    sh = N // 2
+    fit_sh = (fit_sinusoid(t[K - M + 1 - sh:K + 1 - sh], x[K - M + 1 - sh:K + 1 - sh], omega)
+              if K - M + 1 - sh >= 0 else {"amplitude": math.nan})
+    A = info["amplitude_m"]
+    gain = fit["amplitude"] / A
+    V_max = info["V_max"]
+    # the voltage recorded at t_k is the one held over [t_k, t_k+1]
+    held = V[K - M:K]
+    saturated = float(np.mean((np.abs(held) >= V_max * (1 - 1e-12)) | (sat[K - M:K] > 0.5)))
+    row = {
+        "loop": loop, "regime": regime, "A_star": REGIMES[regime].A_star, "omega_rad_s": omega,
+        "gain_db": 20.0 * math.log10(gain) if gain > 0 else -math.inf,
+        "phase_deg": math.degrees(fit["phase"]),  # (-180, 180]; negative = x lags x_d
+        "amplitude_m": A, "response_amplitude_m": fit["amplitude"],
+        "half_peak_to_peak_m": 0.5 * float(np.ptp(x[K - M + 1:])),
+        "saturated_fraction": saturated,
+        "h_s": info["h_ns"] / NS, "steps": int(K), "steps_per_period": int(N), "fit_periods": int(n_fit),
+        "simulated_s": K * info["h_ns"] / NS,
+        "shift_check_db": (20.0 * math.log10(fit["amplitude"] / fit_sh["amplitude"])
+                           if fit_sh["amplitude"] > 0 else math.nan),
+        "harmonics_rel": fit["harmonics_rms"] / max(fit["amplitude"], 1e-300),
+        "start": s.start, "engine": s.engine,
+        "wall_s": wall,
+    }
+    for k in ("x0_m", "v0_m_s", "command_law", "feedforward_C_kg_s", "K_V_m", "T_D_s"):
+        if k in info:
+            row[k] = info[k]
+    return row
+
+
+# --------------------------------------------------------------------------- reference: solve_ivp
+
+
+def reference_response(case: Mapping[str, Any], rtol: float = 1e-8, design=None) -> Dict[str, Any]:
+    """The same case integrated directly with ``scipy.integrate.solve_ivp`` (no master, no FMUs).
+
+    The same nonlinear equations written out independently of the units' code:
+    vehicle eq. 9 (M x'' = T - C_d x'|x'|); each thruster of the pair
+    dTbar/dt = (C_v f^2 - Tbar) f_rate/tau* with f_rate = f when rising and
+    max(f, sqrt(Tbar/C_v)) when falling, the phase running at f (or at
+    sqrt(Tbar/C_v) once its command is zero), thrust Tbar w(phase) with the
+    slug waveform w = eta sin^2(pi x/r), x < r = 2/eta; the command in
+    continuous time (open loop: the same law at t; closed loop: the PD with
+    the controller's filtered derivative, T_f w' = e - w, V = K (e + T_D
+    (e - w)/T_f) clipped to +-V_max).  The same initial state, schedule and
+    fit window as :func:`run_case`, so the two differ only by the
+    co-simulation (sampling, zero-order hold, coarse steps).
+    """
+    from scipy.integrate import solve_ivp
+
+    loop, regime, omega = str(case["loop"]), str(case["regime"]), float(case["omega"])
+    s = FreqSettings(**dict(case.get("settings") or {})).validate()
+    sysm, _man, h_ns, info = build_case(loop, regime, omega, s, ".", design)
+    base = _design(regime, design).resolved()
+    from vrtcosim_fmus.common.formulas import drag_constant
+
+    rho, D, LD = base.rho, base.nozzle_diameter, base.stroke_ratio
+    C_v = rho * math.pi ** 3 / 16.0 * (LD * D) ** 2 * D ** 2  # eq. 1, written out
+    C_d = float(drag_constant(rho, base.diameter, base.aspect_ratio, base.drag_coefficient))
+    M, K_MC, V_max, tau, eta = float(base.mass), base.K_MC, base.V_max, base.tau_star, base.eta
+    if not base.pulsation or base.waveform != 0:
+        raise ValueError("reference_response models the slug pulsation only (pulsation on, waveform 0)")
+    r_exp = 2.0 / eta
+    A = info["amplitude_m"]
+    x0, v0 = info["x0_m"], info["v0_m_s"]
+    if loop == "open":
+        model = linear_model(regime, design, space="physical")
+        C_lin = model.C
+
+        def command(t, x, w):
+            xd_dot = A * omega * math.cos(omega * t)
+            if s.law == "velocity":
+                V = model.feedforward_gain * xd_dot
+            else:
+                V = math.copysign(math.sqrt(C_lin * abs(xd_dot) / C_v) / K_MC, xd_dot)
+            return min(V_max, max(-V_max, V))
+    else:
+        Kp, T_D, T_f = info["K_V_m"], info["T_D_s"], float(base.derivative_filter)
+
+        def command(t, x, w):
+            e = A * math.sin(omega * t) - x
+            V = Kp * (e + T_D * (e - w) / T_f)
+            return min(V_max, max(-V_max, V))
+
+    def unit_rates(Tb, ph, f):
+        Tss = C_v * f * f
+        if Tb <= Tss:
+            rate = f / tau
+        else:
+            rate = max(f, math.sqrt(Tb / C_v)) / tau
+        dph = f if f > 0.0 else math.sqrt(max(Tb, 0.0) / C_v)
+        xph = ph % 1.0
+        wv = eta * math.sin(math.pi * xph / r_exp) ** 2 if xph < r_exp else 0.0
+        return (Tss - Tb) * rate, dph, Tb * wv
+
+    def rhs(t, y):
+        x, v, T0, T1, p0, p1 = y[0], y[1], y[2], y[3], y[4], y[5]
+        w = y[6] if loop == "closed" else 0.0
+        V = command(t, x, w)
+        f = K_MC * min(abs(V), V_max)
+        dT0, dp0, th0 = unit_rates(T0, p0, f if V > 0 else 0.0)
+        dT1, dp1, th1 = unit_rates(T1, p1, f if V < 0 else 0.0)
+        dv = (th0 - th1 - C_d * v * abs(v)) / M
+        out = [v, dv, dT0, dT1, dp0, dp1]
+        if loop == "closed":
+            e = A * math.sin(omega * t) - x
+            out.append((e - w) / float(base.derivative_filter))
+        return out
+
+    if loop == "open" and s.start != "rest":  # the thruster's start_steady: at the steady state of V(0)
+        V0 = command(0.0, x0, 0.0)
+        f0 = K_MC * min(abs(V0), V_max)
+        T_init = [C_v * f0 * f0 if V0 > 0 else 0.0, C_v * f0 * f0 if V0 < 0 else 0.0]
+    else:
+        T_init = [0.0, 0.0]
+    y0 = [x0, v0, T_init[0], T_init[1], 0.0, 0.0]
+    if loop == "closed":
+        y0.append(A * math.sin(0.0) - x0)  # the controller starts at rest: no derivative kick
+    K, N = info["K"], info["N"]
+    h = h_ns / NS
+    t_eval = np.arange(K + 1) * h
+    f_max = K_MC * V_max
+    wall0 = time.perf_counter()
+    sol = solve_ivp(rhs, (0.0, t_eval[-1]), y0, method="RK45", t_eval=t_eval, rtol=rtol, atol=1e-10,
+                    max_step=1.0 / (16.0 * f_max))
+    if not sol.success:
+        raise RuntimeError(f"solve_ivp failed for {loop} {regime} w={omega}: {sol.message}")
+    M_fit = s.fit_periods(omega) * N
+    fit = fit_sinusoid(t_eval[K - M_fit + 1:], sol.y[0][K - M_fit + 1:], omega)
+    gain = fit["amplitude"] / A
+    return {"loop": loop, "regime": regime, "omega_rad_s": omega,
+            "gain_db": 20.0 * math.log10(gain) if gain > 0 else -math.inf,
+            "phase_deg": math.degrees(fit["phase"]), "nfev": int(sol.nfev),
+            "wall_s": time.perf_counter() - wall0}
+
+
+# --------------------------------------------------------------------------- the sweep and its summary
+
+#: rough cost per communication step [s] through the FMUs on one core (for the scheduler's priorities only)
+STEP_COST_S = {"open": 2.0e-4, "closed": 2.6e-4}
+
+
+def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSettings] = None,
+                regimes: Sequence[str] = REGIME_ORDER):
+    """The sweep's tasks (one co-simulation each), with their expected cost [s]."""
+    from .sweep import Task
+
+    s = (settings or FreqSettings()).validate()
+    sd = asdict(s)
+    out = []
+    for reg in regimes:
+        get_regime(reg)
+        for w in grid:
+            w = float(w)
+            out.append(Task(fn="vrtcosim.experiments.freqresp:run_case",
+                            params={"loop": loop, "regime": reg, "omega": w, "settings": sd},
+                            cost=expected_steps(loop, w, s) * STEP_COST_S[loop], key=f"{loop}-{reg}-w{w:.4g}"))
+    return out
+
+
+def _linear_columns(loop: str, regime: str, omega) -> Tuple[np.ndarray, np.ndarray]:
+    h = linear_response(loop, regime, omega)
+    return _db(h), np.degrees(np.unwrap(np.angle(h)))
+
+
+def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequence[float],
+              settings: Optional[FreqSettings] = None, out=None, regimes: Sequence[str] = REGIME_ORDER
+              ) -> Dict[str, Any]:
+    """The loop's summary (cutoffs, gains at the grid's ends, error vs the linear model) and its files.
+
+    ``rows``: :func:`run_case` rows (None for a failed case: reported, the rest still used).
+    """
+    from .common import out_dir, write_rows
+    from .linear import cutoff, cutoff_from_samples
+
+    s = (settings or FreqSettings()).validate()
+    grid = np.asarray(grid, dtype=float)
+    table: List[Dict[str, Any]] = []
+    res: Dict[str, Dict[str, Any]] = {k: {} for k in (
+        "cutoff_rad_s", "gain_db_low_omega", "gain_db_high_omega", "max_abs_db_error_below_cutoff",
+        "linear_cutoff_rad_s", "linear_gain_db_low_omega", "linear_gain_db_high_omega",
+        "max_saturated_fraction", "cases_completed")}
+    if loop == "open":
+        res["harmonic_balance_max_abs_db_error"] = {}
+    curves = {}
+    for reg in regimes:
+        rr = sorted((r for r in rows if r is not None and r["regime"] == reg and r["loop"] == loop),
+                    key=lambda r: r["omega_rad_s"])
+        w = np.array([r["omega_rad_s"] for r in rr])
+        g = np.array([r["gain_db"] for r in rr])
+        lin_g, lin_p = _linear_columns(loop, reg, w) if w.size else (np.array([]), np.array([]))
+        hb = None
+        if loop == "open" and w.size:
+            A = REGIMES[reg].amplitude(_design(reg).diameter)
+            hb = np.array([_db(abs(describing_function_start(reg, wi, law=s.law)[0]) / A) for wi in w])
+        for i, r in enumerate(rr):
+            row = {"regime": reg, "A_star": r["A_star"], "omega_rad_s": r["omega_rad_s"],
+                   "gain_db": r["gain_db"], "gain_db_linear": float(lin_g[i]),
+                   "error_db": r["gain_db"] - float(lin_g[i]),
+                   "phase_deg": r["phase_deg"], "phase_deg_linear": float(lin_p[i])}
+            if hb is not None:
+                row["gain_db_harmonic_balance"] = float(hb[i])
+            row.update({"saturated_fraction": r["saturated_fraction"], "h_s": r["h_s"], "steps": r["steps"],
+                        "fit_periods": r["fit_periods"], "shift_check_db": r["shift_check_db"],
+                        "x0_m": r.get("x0_m"), "v0_m_s": r.get("v0_m_s")})
+            table.append(row)
+        cut = cutoff_from_samples(w, g) if w.size >= 2 else math.nan
+        m = linear_model(reg)
+        lsys = m.open_loop() if loop == "open" else m.closed_loop()
+        lin_cut = cutoff(lsys, -3.0, float(grid[0]) / 10.0, 0.5 * 2 * math.pi * m.f0)
+        below = w <= (cut if math.isfinite(cut) else np.inf)
+        res["cutoff_rad_s"][reg] = cut
+        res["linear_cutoff_rad_s"][reg] = lin_cut
+        res["gain_db_low_omega"][reg] = float(g[0]) if w.size and math.isclose(w[0], grid[0]) else math.nan
+        res["gain_db_high_omega"][reg] = float(g[-1]) if w.size and math.isclose(w[-1], grid[-1]) else math.nan
+        res["linear_gain_db_low_omega"][reg] = float(_db(linear_response(loop, reg, grid[0]))[0])
+        res["linear_gain_db_high_omega"][reg] = float(_db(linear_response(loop, reg, grid[-1]))[0])
+        res["max_abs_db_error_below_cutoff"][reg] = (float(np.max(np.abs(g[below] - lin_g[below])))
+                                                     if np.any(below) else math.nan)
+        res["max_saturated_fraction"][reg] = float(max((r["saturated_fraction"] for r in rr), default=math.nan))
+        res["cases_completed"][reg] = len(rr)
+        if hb is not None:
+            res["harmonic_balance_max_abs_db_error"][reg] = float(np.max(np.abs(g - hb))) if w.size else math.nan
+        curves[reg] = (w, g, np.array([r["saturated_fraction"] for r in rr]), hb,
+                       np.array([r["phase_deg"] for r in rr]))
+    res["settings"] = {
+        "loop": loop,
+        "grid_rad_s": [float(x) for x in grid],
+        "grid": {"lo_rad_s": float(grid[0]), "hi_rad_s": float(grid[-1]), "points": int(grid.size),
+                 "spacing": "logarithmic"},
+        "regimes": {r: {"A_star": REGIMES[r].A_star, "f0_Hz": REGIMES[r].f0,
+                        "amplitude_m": REGIMES[r].amplitude(_design(r).diameter)} for r in regimes},
+        "run": asdict(s),
+        "gain": "20 log10 of the fundamental's amplitude |x|/A (least squares over whole periods)",
+        "cutoff": "first downward crossing of -3 dB of the co-simulated gains, linear in log w",
+        "below_cutoff": "grid points with w <= the co-simulated cutoff (all points if it does not cross)",
+        "linear_model": "vrtcosim.experiments.linear (scaled space, secant gains, pulsation term, ideal PD)",
+        "steps_total": int(sum(r["steps"] for r in rows if r is not None and r["loop"] == loop)),
+        "h_range_s": [float(min((r["h_s"] for r in rows if r is not None), default=math.nan)),
+                      float(max((r["h_s"] for r in rows if r is not None), default=math.nan))],
+    }
+    if loop == "open":
+        m0 = linear_model(regimes[0], space="physical")
+        res["settings"]["command"] = (
+            f"law '{s.law}' of linear.open_loop_voltage: V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC, clipped at "
+            f"+-V_max (C = the secant linear drag C_d v_trim(f0) of the regime), sampled at each step's midpoint "
+            f"and held over the step" if s.law == "thrust" else
+            f"law '{s.law}': V = k_ff x'_d (k_ff = {m0.feedforward_gain:.6g} V s/m), clipped at +-V_max")
+    else:
+        d = _design(regimes[0]).resolved()
+        res["settings"]["controller"] = {
+            "law": "PD (controller law 0) with filtered derivative K (1 + T_D s/(1 + T_f s))",
+            "K_paper": d.K_paper, "K_V_m": {r: _design(r).resolved().K for r in regimes},
+            "T_D_s": d.T_D, "derivative_filter_s": d.derivative_filter, "V_max_V": d.V_max,
+            "reference": "controller's built-in x_d = A sin(w t)"}
+        res["settings"]["saturated"] = ("fraction of the fit window with |voltage| >= V_max (the controller "
+                                        "clips, so the thruster's own 'saturated' flag, |V| > V_max, stays 0)")
+    if out is not None:
+        d = out_dir(out)
+        name = f"{loop}_loop"
+        files = []
+        if table:
+            files.append(write_rows(d / f"{name}.csv", table))
+        files += _plot_loop(d, loop, curves, grid, regimes)
+        res["files"] = [str(f) for f in files]
+    return res
+
+
+def _plot_loop(d: Path, loop: str, curves, grid, regimes) -> List[Path]:
+    """Figs. 12/14 (all regimes in one plot) and, for the open loop, Fig. 11 (cruising alone)."""
+    from .common import pyplot, save_figure
+
+    plt = pyplot()
+    dense = np.logspace(math.log10(grid[0]), math.log10(grid[-1]), 300)
+    title = {"open": "Open-loop frequency response (cf. Figs. 11-12)",
+             "closed": "Closed-loop frequency response, PD K = 4, $T_D$ = 0.75 s (cf. Fig. 14)"}[loop]
+    files = []
+    sets = [(f"{loop}_loop.png", list(regimes), title)]
+    if loop == "open" and "cruising" in regimes:
+        sets.append(("open_loop_cruising.png", ["cruising"],
+                     "Open-loop frequency response, cruising regime $A^*$ = 3 (cf. Fig. 11)"))
+    for fname, regs, ttl in sets:
+        nrow = 3 if loop == "closed" else 2
+        fig, axs = plt.subplots(nrow, 1, figsize=(7.0, 2.6 + 1.9 * nrow), sharex=True,
+                                gridspec_kw={"height_ratios": [3, 2, 1.3][:nrow]})
+        for reg in regs:
+            c = REGIME_COLORS[reg]
+            lab = REGIMES[reg].label
+            w, g, sat, hb, ph = curves[reg]
+            lg, lp = _linear_columns(loop, reg, dense)
+            lp = lp - 360.0 * np.round(lp[0] / 360.0)
+            axs[0].semilogx(dense, lg, "-", color=c, lw=1.2, label=f"{lab}: linear model, $f_0$ = {REGIMES[reg].f0:g} Hz")
+            axs[1].semilogx(dense, lp, "-", color=c, lw=1.0)
+            if w.size:
+                axs[0].semilogx(w, g, "o", color=c, ms=4.5, mfc="white", mew=1.3,
+                                label=f"{lab}: co-simulation (FMUs)")
+                if hb is not None:
+                    axs[0].semilogx(w, hb, ":", color=c, lw=1.0)
+                pu = np.degrees(np.unwrap(np.radians(ph)))
+                pu = pu - 360.0 * np.round(pu[0] / 360.0)
+                axs[1].semilogx(w, pu, "o", color=c, ms=4.0, mfc="white", mew=1.2)
+                if loop == "closed":
+                    axs[2].semilogx(w, 100 * sat, "s-", color=c, ms=3.5, lw=1.0)
+        axs[0].axhline(-3.0, color="0.4", lw=0.8, ls="--")
+        axs[0].text(grid[0], -3.0, " -3 dB", va="bottom", ha="left", fontsize=8, color="0.3")
+        axs[0].set_ylabel("gain $|x|/|x_d|$ [dB]")
+        axs[0].set_title(ttl, fontsize=10)
+        if loop == "open":
+            axs[0].plot([], [], ":", color="0.3", label="harmonic balance (describing function of the drag)")
+        axs[0].legend(fontsize=7, loc="lower left")
+        axs[1].set_ylabel("phase of $x$ vs $x_d$ [deg]")
+        if loop == "closed":
+            axs[2].set_ylabel("at $V_{max}$ [% of time]")
+            axs[2].set_ylim(-5, 105)
+        axs[-1].set_xlabel("maneuver frequency $\\omega$ [rad/s]")
+        files.append(save_figure(fig, d / fname))
+    return files

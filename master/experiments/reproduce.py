@@ -1,0 +1,250 @@
+"""``vrtcosim reproduce``: all five experiments of the paper, one Dask sweep, one summary.json.
+
+    from vrtcosim.experiments.reproduce import reproduce
+    summary = reproduce("results", workers=2)          # or workers=0: serial, no Dask
+
+What runs (every piece is an independent task of ONE sweep, scheduled
+longest first over the workers, :mod:`.sweep`):
+
+1. the thrust transient (Figs. 6-9, :mod:`.transient`, through the Thruster FMU);
+2. the observer filter design (Fig. 16, :mod:`.filter_design`);
+3. the open-loop frequency responses (Figs. 11-12): 3 regimes x the shared grid;
+4. the closed-loop frequency responses (Fig. 14): the same;
+5. disturbance rejection (Sec. VII, :mod:`.disturbance`): PD alone and the observer law.
+
+Tasks return data (the transient and filter-design tasks also the bytes of the
+files they wrote in a scratch folder), so a remote cluster works like a local
+one; the figures, tables and summary are written here.  A task that fails is
+listed (with its parameters) in ``summary.json["failures"]`` and on stderr; the
+rest is still written.
+
+Output folder: ``summary.json``; ``open_loop.{csv,png}``, ``open_loop_cruising.png``,
+``closed_loop.{csv,png}``, ``disturbance.png``, ``disturbance_timeseries.csv``;
+``transient/`` and ``filter_design/`` (the F1 experiments' own files).
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import asdict
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any, Callable, Dict, List, Optional
+
+from .common import REGIME_ORDER, jsonable, out_dir, versions, write_json
+
+#: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
+EXPERIMENT_COST_S = {"transient": 14.0, "filter_design": 3.0}
+QUICK_TRANSIENT = {"levels": [0.2, 0.9], "rate": 5000.0}
+
+
+def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
+    """A sweep task running one of the registered experiments (transient, filter_design) in a scratch folder.
+
+    Returns ``{"summary": ..., "files": {name: bytes}}``; the caller writes the files.
+    """
+    from vrtcosim.cli_reproduce import EXPERIMENTS
+
+    name = str(params["name"])
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r} (known: {', '.join(sorted(EXPERIMENTS))})")
+    args = SimpleNamespace(fmu_dir=Path(fmu_dir) if fmu_dir else Path("build/fmus"), **dict(params.get("args") or {}))
+    tmp = Path(tempfile.mkdtemp(prefix=f"vrt_{name}_"))
+    try:
+        summary = EXPERIMENTS[name](tmp, args)
+        files = {}
+        for p in sorted(tmp.rglob("*")):
+            if p.is_file():
+                files[str(p.relative_to(tmp))] = p.read_bytes()
+        summary = dict(summary)
+        summary.pop("files", None)  # scratch paths; the files are re-listed where the caller writes them
+        return {"summary": jsonable(summary), "files": files}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def plan(quick: bool = False, grid=None):
+    """(tasks, parts): every task of the reproduction and, per part, the task indices."""
+    from . import disturbance as dist
+    from . import freqresp as fr
+    from .sweep import Task
+
+    g = fr.frequency_grid(*(fr.QUICK_GRID if quick else fr.DEFAULT_GRID)) if grid is None else grid
+    fs = fr.FreqSettings(settle_s=8.0, fit_s=10.0) if quick else fr.FreqSettings()
+    ds = dist.DisturbanceSettings(duration_s=20.0, discard_s=5.0) if quick else dist.DisturbanceSettings()
+    tasks: List[Task] = []
+    parts: Dict[str, List[int]] = {}
+
+    def add(part, items):
+        parts[part] = list(range(len(tasks), len(tasks) + len(items)))
+        tasks.extend(items)
+
+    targs = dict(QUICK_TRANSIENT) if quick else {}
+    add("transient", [Task("vrtcosim.experiments.reproduce:experiment_task", {"name": "transient", "args": targs},
+                           cost=EXPERIMENT_COST_S["transient"] * (0.2 if quick else 1.0), key="transient")])
+    add("filter_design", [Task("vrtcosim.experiments.reproduce:experiment_task", {"name": "filter_design"},
+                               cost=EXPERIMENT_COST_S["filter_design"], key="filter_design")])
+    add("open_loop", fr.sweep_tasks("open", g, fs))
+    add("closed_loop", fr.sweep_tasks("closed", g, fs))
+    add("disturbance", [Task("vrtcosim.experiments.disturbance:run_law", {"law": law, "settings": asdict(ds)},
+                             cost=dist.expected_steps(ds) * 3.8e-4, key=f"disturbance-law{law}")
+                        for law in (0, 1)])
+    return tasks, parts, {"grid": g, "freq": fs, "disturbance": ds}
+
+
+def _write_files(d: Path, files: Dict[str, bytes]) -> List[str]:
+    out = []
+    for rel, data in files.items():
+        p = d / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data)
+        out.append(str(p))
+    return out
+
+
+def machine() -> Dict[str, Any]:
+    return {"node": platform.node(), "system": platform.system(), "release": platform.release(),
+            "machine": platform.machine(), "processor": platform.processor() or None,
+            "cpu_count": os.cpu_count(), "python": platform.python_version()}
+
+
+def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: bool = False, fmu_dir=None,
+              progress: bool = True, client=None, log: Optional[Callable[[str], None]] = None,
+              grid=None) -> Dict[str, Any]:
+    """Run the five experiments and write figures, tables and ``summary.json`` into ``out``."""
+    from vrtcosim.build import ensure_fmus
+
+    from . import disturbance as dist
+    from . import freqresp as fr
+    from .sweep import run_sweep
+
+    say = log or (lambda m: print(m, file=sys.stderr))
+    t0 = time.perf_counter()
+    d = out_dir(out)
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else Path("build/fmus")
+    ensure_fmus(fmu_dir, log=lambda *a: say(" ".join(str(x) for x in a)))
+    tasks, parts, cfg = plan(quick, grid)
+    say(f"reproduce: {len(tasks)} co-simulations and experiments, "
+        + ("serial" if (workers == 0 and not scheduler and client is None) else
+           f"on {scheduler or (str(workers) + ' local worker processes')}"))
+    res = run_sweep(tasks, fmu_dir, workers=workers, scheduler=scheduler, client=client, progress=progress,
+                    desc="reproduce", log=say)
+    t_sweep = res.wall_s
+    summary: Dict[str, Any] = {}
+    failed_parts = set()
+    for f in res.failures:
+        for part, idx in parts.items():
+            if f["index"] in idx:
+                failed_parts.add(part)
+    # ---- transient, filter design: their own summaries and files
+    for part in ("transient", "filter_design"):
+        r = res.rows[parts[part][0]]
+        if r is None:
+            continue
+        sub = d / part
+        sub.mkdir(exist_ok=True)
+        files = _write_files(sub, r["files"])
+        s = r["summary"]
+        if part == "transient":
+            summary["transient"] = dict(s["transient"])
+            summary["transient"]["settings"] = s.get("settings")
+            summary["transient"]["files"] = files
+        else:
+            summary["pm"] = dict(s["pm"])
+            summary["pm"]["settings"] = s.get("settings")
+            summary["filter_design"] = dict(s["filter_design"])
+            summary["filter_design"]["files"] = files
+    # ---- frequency responses
+    for part, loop in (("open_loop", "open"), ("closed_loop", "closed")):
+        rows = [res.rows[i] for i in parts[part]]
+        summary[part] = fr.summarize(loop, rows, cfg["grid"], cfg["freq"], out=d)
+        summary[part]["failed_cases"] = [f for f in res.failures if f["index"] in parts[part]]
+    # ---- disturbance
+    drows = [res.rows[i] for i in parts["disturbance"]]
+    if all(r is not None for r in drows):
+        summary["disturbance"] = dist.summarize(drows, cfg["disturbance"], out=d)
+    wall = time.perf_counter() - t0
+    summary["failures"] = [{"task": f["key"], "params": f["params"], "error": f["error"]} for f in res.failures]
+    summary["settings"] = {
+        "quick": bool(quick),
+        "mode": res.mode, "workers": res.workers, "scheduler": scheduler,
+        "tasks": len(tasks),
+        "fmu_dir": str(fmu_dir),
+        "regimes": list(REGIME_ORDER),
+        "frequency_grid_rad_s": [float(x) for x in cfg["grid"]],
+    }
+    summary["timing"] = {"wall_s": wall, "sweep_wall_s": t_sweep,
+                         "task_seconds": {part: float(sum(res.task_wall_s[i] or 0.0 for i in idx))
+                                          for part, idx in parts.items()},
+                         "processes": len({p for p in res.task_pid if p is not None})}
+    summary["versions"] = versions()
+    summary["date"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    summary["machine"] = machine()
+    write_json(d / "summary.json", summary)
+    for line in res.failure_lines():
+        say(line)
+    return summary
+
+
+#: the summary.json keys the issue asks for (tests check them)
+REQUIRED_KEYS = (
+    [f"{loop}.{k}.{r}" for loop in ("open_loop", "closed_loop")
+     for k in ("cutoff_rad_s", "gain_db_low_omega", "gain_db_high_omega", "max_abs_db_error_below_cutoff")
+     for r in REGIME_ORDER]
+    + ["transient.tau_star_fit", "transient.tau_star_model", "disturbance.rms_error_pd_m",
+       "disturbance.rms_error_observer_m", "pm.wind_speed_m_s", "pm.peak_rad_s", "pm.cutoff_95_rad_s",
+       "versions", "date", "machine"])
+
+
+def missing_keys(summary: Dict[str, Any]) -> List[str]:
+    """The REQUIRED_KEYS absent from a summary (dotted paths)."""
+    out = []
+    for k in REQUIRED_KEYS:
+        node: Any = summary
+        for part in k.split("."):
+            if not isinstance(node, dict) or part not in node:
+                out.append(k)
+                break
+            node = node[part]
+    return out
+
+
+def headline(summary: Dict[str, Any]) -> List[str]:
+    """A few lines for the terminal."""
+    lines = []
+
+    def f(x, fmt="{:.3g}"):
+        return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else fmt.format(x)
+
+    for part, name in (("open_loop", "open loop"), ("closed_loop", "closed loop")):
+        s = summary.get(part)
+        if not s:
+            continue
+        cut = ", ".join(f"{r} {f(s['cutoff_rad_s'].get(r))} (linear {f(s['linear_cutoff_rad_s'].get(r))})"
+                        for r in REGIME_ORDER)
+        lines.append(f"{name} -3 dB cutoff [rad/s]: {cut}")
+    t = summary.get("transient")
+    if t:
+        lines.append(f"transient: tau* fitted {f(t.get('tau_star_fit'), '{:.4f}')} vs FMU {f(t.get('tau_star_model'))}")
+    pm = summary.get("pm")
+    if pm:
+        lines.append(f"PM sea, wind {f(pm.get('wind_speed_m_s'))} m/s: peak {f(pm.get('peak_rad_s'))} rad/s, 95 % of "
+                     f"the elevation energy below {f(pm.get('cutoff_95_rad_s'))} rad/s")
+    ds = summary.get("disturbance")
+    if ds:
+        lines.append(f"station keeping: RMS error PD {1e3 * ds['rms_error_pd_m']:.2f} mm, observer law "
+                     f"{1e3 * ds['rms_error_observer_m']:.2f} mm (ratio {ds['rms_ratio_pd_over_observer']:.2f})")
+    tm = summary.get("timing", {})
+    st = summary.get("settings", {})
+    lines.append(f"{st.get('tasks')} tasks, {st.get('mode')} with {st.get('workers')} worker(s): "
+                 f"{f(tm.get('wall_s'), '{:.1f}')} s wall")
+    return lines
+
+
+__all__ = ["reproduce", "plan", "experiment_task", "REQUIRED_KEYS", "missing_keys", "headline", "machine"]

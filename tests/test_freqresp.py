@@ -1,0 +1,154 @@
+"""Frequency responses (issue 4, Figs. 11-14): the co-simulation is right, and every speed-up is harmless.
+
+Tolerance: the issue's 0.5 dB, for the co-simulation against a direct solve_ivp
+integration of the same nonlinear equations and for each shortcut against the
+brute-force way.  What we measured is far below it (<= 0.07 dB, see
+docs/reproduction_results.md); the linear model's error is printed, not asserted.
+Reduced grids and shortened settle/fit windows keep this module at ~20 s.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vrtcosim.experiments import freqresp as fr
+
+SHORT = {"settle_s": 6.0, "fit_s": 6.0}
+
+
+@pytest.fixture(scope="module")
+def fmu_folder(built_fmus):
+    return str(built_fmus["thruster"].parent)
+
+
+def _gain(loop, regime, w, fmu_folder=None, **settings):
+    s = dict(SHORT)
+    s.update(settings)
+    return fr.run_case({"loop": loop, "regime": regime, "omega": w, "settings": s}, fmu_folder)
+
+
+# --------------------------------------------------------------------------- the measurement itself
+
+
+def test_fit_sinusoid_recovers_fundamental_beside_harmonics_and_drift():
+    w = 0.7
+    t = np.arange(400) * (2 * math.pi / w / 200)  # two whole periods
+    y = 0.3 + 0.01 * t + 1.7 * np.sin(w * t - 0.4) + 0.2 * np.sin(3 * w * t + 1.0) + 0.05 * np.cos(2 * w * t)
+    f = fr.fit_sinusoid(t, y, w)
+    assert f["amplitude"] == pytest.approx(1.7, rel=1e-10)
+    assert f["phase"] == pytest.approx(-0.4, abs=1e-10)
+    assert f["drift"] == pytest.approx(0.01, rel=1e-8)
+    with pytest.raises(ValueError, match="samples"):
+        fr.fit_sinusoid(t[:5], y[:5], w)
+
+
+def test_schedule_whole_steps_per_period_and_bounded_step():
+    s = fr.FreqSettings()
+    for loop in fr.LOOPS:
+        for w in fr.frequency_grid():
+            h_ns, N, K = s.schedule(loop, float(w))
+            T_ns = 2 * math.pi / w * 1e9
+            assert abs(N * h_ns - T_ns) <= N  # N whole steps make one period (to the ns)
+            assert h_ns <= (s.h_max_open if loop == "open" else s.h_max_closed) * 1e9 + 1
+            assert N >= s.steps_per_period
+
+
+def test_grid_is_shared_and_spans_every_cutoff():
+    g = fr.frequency_grid()
+    assert g.size >= 12 and g[0] <= 0.05 + 1e-12
+    for loop in fr.LOOPS:
+        for reg in ("cruising", "transition", "docking"):
+            m = fr.linear_model(reg)
+            from vrtcosim.experiments.linear import cutoff
+
+            c = cutoff(m.open_loop() if loop == "open" else m.closed_loop(), -3.0, 1e-3, 20.0)
+            assert g[0] < c < g[-1], (loop, reg, c)
+
+
+# --------------------------------------------------------------------------- co-simulation vs solve_ivp
+
+CASES = [("open", "cruising", 1.5), ("open", "docking", 0.8), ("closed", "transition", 1.0),
+         ("closed", "docking", 0.5)]
+
+
+@pytest.mark.parametrize("loop,regime,w", CASES)
+def test_cosim_matches_solve_ivp(fmu_folder, loop, regime, w):
+    """The FMUs through the master (coarse steps, ZOH) against scipy on the same equations in continuous time."""
+    r = _gain(loop, regime, w, fmu_folder)
+    q = fr.reference_response({"loop": loop, "regime": regime, "omega": w, "settings": SHORT})
+    lin = float(fr._db(fr.linear_response(loop, regime, w))[0])
+    print(f"{loop} {regime} w={w}: co-sim {r['gain_db']:.3f} dB, solve_ivp {q['gain_db']:.3f} dB, "
+          f"linear model {lin:.3f} dB (its error {lin - r['gain_db']:+.2f} dB, reported only)")
+    assert abs(r["gain_db"] - q["gain_db"]) < 0.5
+    assert abs(r["phase_deg"] - q["phase_deg"]) < 5.0  # the co-sim's ZOH delay is h/2: < 1 deg here
+
+
+# --------------------------------------------------------------------------- each shortcut
+
+
+@pytest.mark.parametrize("loop,regime,w", [("open", "cruising", 3.0), ("closed", "transition", 1.0)])
+def test_coarse_step_matches_fine_step(loop, regime, w):
+    """Shortcut 1: the step set by the control bandwidth (21/20 ms here) against 1 ms steps."""
+    coarse = _gain(loop, regime, w, engine="physics")
+    fine = _gain(loop, regime, w, engine="physics", h=0.001)
+    assert coarse["h_s"] > 0.015 and fine["steps"] > 10 * coarse["steps"]
+    print(f"{loop} {regime} w={w}: h={coarse['h_s']:.4f} s {coarse['gain_db']:.3f} dB, 1 ms {fine['gain_db']:.3f} dB")
+    assert abs(coarse["gain_db"] - fine["gain_db"]) < 0.5
+
+
+def test_calm_water_without_ocean_unit_is_exact(fmu_folder):
+    """Shortcut 2: dropping the Ocean unit (calm water) changes nothing at all."""
+    a = _gain("closed", "docking", 2.0, fmu_folder)
+    b = _gain("closed", "docking", 2.0, fmu_folder, ocean=True)
+    assert a["gain_db"] == b["gain_db"] and a["phase_deg"] == b["phase_deg"]
+
+
+@pytest.mark.parametrize("loop,regime,w", [("open", "docking", 0.5), ("open", "cruising", 3.0),
+                                           ("closed", "docking", 3.0)])
+def test_steady_state_start_matches_long_run_from_rest(loop, regime, w):
+    """Shortcut 3: start in the harmonic-balance/linear steady state and settle 15 s, vs from rest for 90 s
+    and a fit over 4x as many periods."""
+    fast = fr.run_case({"loop": loop, "regime": regime, "omega": w, "settings": {"engine": "physics"}})
+    slow = fr.run_case({"loop": loop, "regime": regime, "omega": w,
+                        "settings": {"engine": "physics", "start": "rest", "settle_s": 90.0, "fit_s": 80.0,
+                                     "max_fit_periods": 64}})
+    print(f"{loop} {regime} w={w}: {fast['gain_db']:.3f} dB ({fast['steps']} steps) vs {slow['gain_db']:.3f} dB "
+          f"({slow['steps']} steps)")
+    assert slow["steps"] > 3 * fast["steps"]
+    assert abs(fast["gain_db"] - slow["gain_db"]) < 0.5
+
+
+def test_all_shortcuts_together_match_brute_force():
+    """Everything at once against brute force: 1 ms, from rest, Ocean unit in, long settle, long fit."""
+    fast = fr.run_case({"loop": "open", "regime": "cruising", "omega": 2.0, "settings": {"engine": "physics"}})
+    brute = fr.run_case({"loop": "open", "regime": "cruising", "omega": 2.0,
+                         "settings": {"engine": "physics", "h": 0.001, "start": "rest", "ocean": True,
+                                      "settle_s": 20.0, "fit_s": 20.0}})
+    print(f"open cruising w=2: fast {fast['gain_db']:.3f} dB in {fast['steps']} steps, brute force "
+          f"{brute['gain_db']:.3f} dB in {brute['steps']} steps")
+    assert brute["steps"] > 30 * fast["steps"]
+    assert abs(fast["gain_db"] - brute["gain_db"]) < 0.5
+
+
+def test_fmu_and_physics_engines_agree(fmu_folder):
+    a = _gain("open", "transition", 2.0, fmu_folder)
+    b = _gain("open", "transition", 2.0, engine="physics")
+    assert a["gain_db"] == pytest.approx(b["gain_db"], abs=1e-9)
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def test_bad_inputs_are_named():
+    with pytest.raises(ValueError, match="regime"):
+        fr.run_case({"loop": "open", "regime": "hovering", "omega": 1.0, "settings": {"engine": "physics"}})
+    with pytest.raises(ValueError, match="omega"):
+        fr.run_case({"loop": "open", "regime": "docking", "omega": -1.0, "settings": {"engine": "physics"}})
+    with pytest.raises(ValueError, match="loop"):
+        fr.run_case({"loop": "sideways", "regime": "docking", "omega": 1.0, "settings": {"engine": "physics"}})
+    with pytest.raises(ValueError, match="start"):
+        fr.FreqSettings(start="later").validate()
+    with pytest.raises(ValueError, match="fmu_dir"):
+        fr.run_case({"loop": "open", "regime": "docking", "omega": 1.0})
