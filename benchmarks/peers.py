@@ -15,8 +15,8 @@ master gains (unpinned) or loses (pinned) from its threads.
 
 What is timed: the stepping only, after loading, instantiation and
 initialization (libcosim initializes in its first step, so that step is not
-timed; fmpy's ``simulate_ssp`` cannot be split, so its rate is taken from the
-difference of a full and a 10-step run in the same process).  Recording: our
+timed; fmpy's ``simulate_ssp`` is timed from the end of its last FMU
+instantiation to its first ``free_fmu``, by wrapping those two functions).  Recording: our
 master records one variable at the first and last step, libcosim and ecos
 record nothing, fmpy's SSP runner always records every connector.
 
@@ -110,7 +110,7 @@ def work_ecos(ssp: str, duration: float, step: float) -> dict:
 
 
 def work_fmpy_ssp(ssp: str, duration: float, step: float) -> dict:
-    from fmpy.ssp.simulation import simulate_ssp
+    import fmpy.ssp.simulation as fs
     from fmpy.ssp.ssd import Parameter, ParameterSet
     from vrtcosim.peers import read_ssp
 
@@ -120,14 +120,26 @@ def work_fmpy_ssp(ssp: str, duration: float, step: float) -> dict:
         for var, val in vals.items():
             pset.parameters.append(Parameter(name=f"{comp}.{var}", value=val))
     n = _steps(duration, step)
-    short = 10
-    t0, c0 = time.perf_counter(), time.process_time()
-    simulate_ssp(ssp, stop_time=short * step, step_size=step, parameter_set=pset)
-    t_short, c_short = time.perf_counter() - t0, time.process_time() - c0
-    t0, c0 = time.perf_counter(), time.process_time()
-    res = simulate_ssp(ssp, stop_time=n * step, step_size=step, parameter_set=pset)
-    t_full, c_full = time.perf_counter() - t0, time.process_time() - c0
-    return {"steps": len(res) - short, "wall": max(t_full - t_short, 1e-9), "cpu": max(c_full - c_short, 1e-9),
+    # simulate_ssp cannot be split: time from the end of the last instantiation to the first free
+    marks = {}
+    inst, free = fs.instantiate_fmu, fs.free_fmu
+
+    def instantiate(*a, **kw):
+        r = inst(*a, **kw)
+        marks["t0"], marks["c0"] = time.perf_counter(), time.process_time()
+        return r
+
+    def free_first(*a, **kw):
+        marks.setdefault("t1", time.perf_counter())
+        marks.setdefault("c1", time.process_time())
+        return free(*a, **kw)
+
+    fs.instantiate_fmu, fs.free_fmu = instantiate, free_first
+    try:
+        res = fs.simulate_ssp(ssp, stop_time=n * step, step_size=step, parameter_set=pset)
+    finally:
+        fs.instantiate_fmu, fs.free_fmu = inst, free
+    return {"steps": len(res), "wall": marks["t1"] - marks["t0"], "cpu": marks["c1"] - marks["c0"],
             "final_position": float(res["vehicle.position"][-1])}
 
 
