@@ -83,8 +83,6 @@ def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     from vrtcosim.design import Design, default_system
     from vrtcosim.execution import Execution
 
-    from .freqresp import _tiny_thrust_guard
-
     law = int(params["law"])
     if law not in LAWS:
         raise ValueError(f"controller law {law!r} must be 0 (PD) or 1 (observer law)")
@@ -104,8 +102,7 @@ def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     record = ["vehicle.position", "vehicle.velocity", "ocean.current_velocity", "controller.current_estimate",
               "controller.voltage", "thruster.saturated", "thruster.thrust_step_average"]
     wall0 = time.perf_counter()
-    ex = Execution(sysm, record=record, interval=s.step_s, manipulators=[_tiny_thrust_guard()],
-                   handle_sigint=False)
+    ex = Execution(sysm, record=record, interval=s.step_s, handle_sigint=False)
     try:
         res = ex.run()
         prov = ex.provenance()

@@ -88,9 +88,6 @@ NS = 1_000_000_000
 DEFAULT_GRID = (0.05, 5.0, 16)
 QUICK_GRID = (0.15, 2.5, 5)
 
-#: a thrust below this is passed to the vehicle as 0 (see :func:`_tiny_thrust_guard`)
-TINY_THRUST_N = 1e-9
-
 
 @dataclass(frozen=True)
 class FreqSettings:
@@ -286,21 +283,6 @@ def _drop_unit(sysm, name: str):
     sysm.bindings = [b for b in sysm.bindings if b.unit != name]
 
 
-def _tiny_thrust_guard():
-    """A manipulator passing |thrust| < 1e-9 N to the vehicle as 0.
-
-    Works around the vehicle's exact drag step losing precision (and failing
-    with a math domain error, or returning a wrong velocity in the tan branch)
-    when the thrust's terminal velocity sqrt(|T|/C_d) is below ~1e-16 of the
-    vehicle's speed -- the slug waveform's step average can be ~1e-41 N at the
-    start of an expulsion.  The impulse dropped is < 1e-9 N x h: nothing.
-    """
-    from vrtcosim.execution import Manipulator
-
-    lim = TINY_THRUST_N
-    return Manipulator("vehicle.thrust", lambda t, T: 0.0 if -lim < T < lim else T)
-
-
 def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu_dir, design=None):
     """(system, manipulators, h_ns, info) of one case, ready for :class:`vrtcosim.execution.Execution`."""
     from vrtcosim.design import default_system
@@ -329,7 +311,7 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
     sysm.name = f"{loop}_loop_{regime}_w{omega:.6g}"
     if not settings.ocean:
         _drop_unit(sysm, "ocean")  # calm water (the ocean in mode 1 with zero current gives exactly 0)
-    man = [_tiny_thrust_guard()]
+    man = []
     info: Dict[str, Any] = {"amplitude_m": A, "x0_m": x0, "v0_m_s": v0, "h_ns": h_ns, "N": N, "K": K}
     if loop == "open":
         _drop_unit(sysm, "controller")

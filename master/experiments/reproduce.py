@@ -182,7 +182,12 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
     summary["timing"] = {"wall_s": wall, "sweep_wall_s": t_sweep,
                          "task_seconds": {part: float(sum(res.task_wall_s[i] or 0.0 for i in idx))
                                           for part, idx in parts.items()},
-                         "processes": len({p for p in res.task_pid if p is not None})}
+                         "task_cpu_seconds": {part: float(sum(res.task_cpu_s[i] or 0.0 for i in idx))
+                                              for part, idx in parts.items()},
+                         "processes": len({p for p in res.task_pid if p is not None}),
+                         "schedule": [{"task": res.tasks[i].label(i), "cost": res.tasks[i].cost,
+                                       "wall_s": res.task_wall_s[i], "cpu_s": res.task_cpu_s[i],
+                                       "pid": res.task_pid[i]} for i in range(len(res.tasks))]}
     summary["versions"] = versions()
     summary["date"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     summary["machine"] = machine()

@@ -78,6 +78,7 @@ class SweepResult:
     tasks: List[Task] = field(default_factory=list)
     task_wall_s: List[Optional[float]] = field(default_factory=list)  # per task, as measured where it ran
     task_pid: List[Optional[int]] = field(default_factory=list)  # the process that ran it
+    task_cpu_s: List[Optional[float]] = field(default_factory=list)  # CPU time of the process in the task
 
     @property
     def ok(self) -> List[Dict[str, Any]]:
@@ -119,16 +120,17 @@ def execute(fn: str, params: Dict[str, Any], fmu_dir: Optional[str] = None, toke
     """
     STATS["tasks"] += 1
     d = _WORKER_FMUS.get(token) if token else None
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         row = resolve(fn)(params, d or fmu_dir)
-        return {"ok": True, "row": row, "wall_s": time.perf_counter() - t0, "pid": os.getpid()}
+        return {"ok": True, "row": row, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+                "pid": os.getpid()}
     except BaseException as e:  # noqa: BLE001 - reported with the task's parameters
         if isinstance(e, KeyboardInterrupt):
             raise
         msg = " ".join((str(e).strip() or type(e).__name__).split())
         return {"ok": False, "error": f"{type(e).__name__}: {msg}", "traceback": traceback.format_exc(),
-                "wall_s": time.perf_counter() - t0, "pid": os.getpid()}
+                "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "pid": os.getpid()}
 
 
 # --------------------------------------------------------------------------- FMUs on the workers
@@ -237,11 +239,12 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
     rows: List[Optional[Dict[str, Any]]] = [None] * len(tasks)
     walls: List[Optional[float]] = [None] * len(tasks)
     pids: List[Optional[int]] = [None] * len(tasks)
+    cpus: List[Optional[float]] = [None] * len(tasks)
     failures: List[Dict[str, Any]] = []
     order = sorted(range(len(tasks)), key=lambda i: (-float(tasks[i].cost), i))  # longest first
 
     def record(i, out):
-        walls[i], pids[i] = out.get("wall_s"), out.get("pid")
+        walls[i], pids[i], cpus[i] = out.get("wall_s"), out.get("pid"), out.get("cpu_s")
         if out.get("ok"):
             rows[i] = out["row"]
         else:
@@ -260,7 +263,7 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
         if bar is not None:
             bar.close()
         failures.sort(key=lambda f: f["index"])
-        return SweepResult(rows, failures, "serial", 0, time.perf_counter() - t0, tasks, walls, pids)
+        return SweepResult(rows, failures, "serial", 0, time.perf_counter() - t0, tasks, walls, pids, cpus)
 
     from distributed import Client, as_completed
 
@@ -312,7 +315,7 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
             if cluster is not None:
                 cluster.close()
     failures.sort(key=lambda f: f["index"])
-    return SweepResult(rows, failures, mode, n_workers, time.perf_counter() - t0, tasks, walls, pids)
+    return SweepResult(rows, failures, mode, n_workers, time.perf_counter() - t0, tasks, walls, pids, cpus)
 
 
 __all__ = ["Task", "SweepResult", "run_sweep", "execute", "resolve", "FmuCachePlugin", "local_cluster", "STATS",
