@@ -115,8 +115,10 @@ def _setup_run(p: argparse.ArgumentParser):
             try:
                 from .design import check_system
 
-                for w in check_system(system):
-                    print(f"vrtcosim run: warning: {w}", file=sys.stderr)
+                for w in check_system(system, step=args.step, stop=args.stop):
+                    w = str(w)
+                    w = w if w.startswith("warning") else f"warning: {w}"
+                    print(f"vrtcosim run: {w}", file=sys.stderr)
             except ImportError:
                 pass
         ex = Execution(system, fmu_dir=fmu_dir, stop=args.stop, step=args.step, start=args.start,

@@ -505,6 +505,12 @@ class Execution:
                 raise SystemError_(f"input '{c.dst}' is connected twice (from '{seen[(du, dv)].src}' and '{c.src}')")
             seen[(du, dv)] = c
             self.connections.append(c)
+        for (du, dv), c in seen.items():  # a value set on a connected input would be overwritten silently
+            p = self._plans[du]
+            if dv in p.decl.parameters or ((du, dv) in self._bound and dv in p.params):
+                via = f" (through the system parameter '{self._bound[(du, dv)]}')" if (du, dv) in self._bound else ""
+                raise SystemError_(f"cannot set '{du}.{dv}'{via}: it is an input driven by the connection from "
+                                   f"'{c.src}' (remove the connection, or set a parameter instead)")
         # ---- manipulators
         for m in self.manipulators:
             u, v, var = self._var(m.target, "manipulator target")

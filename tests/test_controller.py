@@ -113,7 +113,7 @@ def test_voltage_is_clipped_and_force_demand_is_not():
 
 
 def test_no_derivative_kick_at_t0_when_inputs_change_before_the_first_step():
-    m = make()
+    m = make(K=4.0)
     m.initialize(0.0, inp())
     o = m.outputs(inp(x=0.2, sp=0.5))  # master sets the inputs after initialisation
     assert o["voltage"] == pytest.approx(4.0 * 0.3, rel=1e-14)
@@ -292,11 +292,16 @@ def test_steady_map_round_trip():
 
 
 def test_default_force_gain_matches_pd_slope_at_trim():
-    vtrim = 0.08
+    p = ControllerParams()
+    # the unit's defaults are the design's: K = 4/A (A = 0.075 m), trim at V_max/2 with C_d v^2 = C_v (K_MC V)^2
+    assert p.K == pytest.approx(4.0 / 0.075) and p.ref_amplitude == pytest.approx(0.075)
+    vtrim = p.trim_velocity
+    assert C_D * vtrim ** 2 == pytest.approx(C_V * (4.0 * 3.0) ** 2, rel=1e-12)
     V_trim = voltage_for_force(C_D * vtrim ** 2, C_V, 4.0, 6.0)
+    assert V_trim == pytest.approx(3.0, rel=1e-12)
     dV = 1e-6
     slope = (thrust_of_voltage(V_trim + dV, C_V, 4.0) - thrust_of_voltage(V_trim - dV, C_V, 4.0)) / (2 * dV)
-    assert DEFAULT_K_FORCE == pytest.approx(4.0 * slope, rel=1e-8)
+    assert DEFAULT_K_FORCE == pytest.approx(p.K * slope, rel=1e-8)
     d = make().derived()
     assert d["C_v"] == pytest.approx(C_V) and d["drag_constant"] == pytest.approx(C_D)
     assert d["C2"] == pytest.approx(C_D * vtrim) and d["K_force_equivalent"] == pytest.approx(DEFAULT_K_FORCE)
@@ -320,7 +325,7 @@ def test_declared_dependencies_match_the_model():
     spec = {v.name: v for v in Controller.SPEC if v.causality == "output"}
     inputs = ("position_setpoint", "position", "thrust")
     for kw in (dict(law=0), dict(law=1), dict(law=1, observer_form=1)):
-        m = make(**kw)
+        m = make(K=4.0, K_force=1.0, **kw)  # moderate gains: nothing saturates, so every dependency shows
         base = inp(0.02, 0.05, 0.01)  # small error and thrust: nothing saturates, so every dependency shows
         m.initialize(0.0, inp(0.02, 0.05, 0.0))
         for k in range(20):

@@ -8,7 +8,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from fmu_util import errors, simulate_logged
 
-K, TD, TF = 4.0, 0.75, 0.05  # defaults
+K, TD, TF = 4.0 / 0.075, 0.75, 0.05  # defaults: the paper's K = 4 over the docking amplitude A = 0.075 m
 
 
 def test_validates_with_units_and_dependencies(controller_fmu):
@@ -29,6 +29,7 @@ def test_pd_ramp_through_fmu(controller_fmu):
     # controller sees the ramp e = r t delayed by one step h.  FOH is exact for that piecewise-linear signal:
     # V(t) = K (r (t-h) + T_D r (1 - e^{-(t-h)/T_f})) for t >= h.
     r, h = 0.1, 0.01
+    r = 0.01  # small enough that K (r t + T_D r) stays below V_max over the 2 s
     inp = np.array([(0.0, 0.0), (2.0, -r * 2.0)], dtype=[("time", float), ("position", float)])
     res = fmpy.simulate_fmu(str(controller_fmu), stop_time=2.0, step_size=h, output_interval=h, input=inp)
     t = res["time"]

@@ -31,6 +31,14 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Sequence, Tuple
 
+import numpy as _np
+
+# Floating-point trouble inside a model (overflow, invalid) must not print numpy
+# RuntimeWarnings on the host's stderr: the glue checks every output for NaN/inf
+# and reports it through the FMU logger instead.
+def _quiet():
+    return _np.errstate(all="ignore")
+
 try:  # pythonfmu is needed only inside an FMU or at build time
     from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
     from pythonfmu.enums import Fmi2Status, Fmi2Initial
@@ -197,7 +205,8 @@ class VrtSlave(Fmi2Slave):
     def _publish(self):
         """Write the model's outputs (and calculated parameters) to the attributes."""
         inputs = self._input_values()
-        values = self._model.outputs(inputs)
+        with _quiet():
+            values = self._model.outputs(inputs)
         for v in self._outputs:
             val = values[v.name]
             if v.type == "Real" and not _finite(val):
@@ -255,7 +264,8 @@ class VrtSlave(Fmi2Slave):
             if bad:
                 self._fail(f"{bad} at t={current_time:.9g} s")
                 return False
-            self._model.step(float(current_time), float(step_size), self._input_values())
+            with _quiet():
+                self._model.step(float(current_time), float(step_size), self._input_values())
             self._time = current_time + step_size
             self._publish()
             return True

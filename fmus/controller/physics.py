@@ -206,8 +206,15 @@ _DEF_KMC = 4.0
 _DEF_D = 0.15
 _DEF_SIGMA = 4.0
 _DEF_CD = 1.2
-_DEF_K = 4.0
-_DEF_VTRIM = 0.08
+_DEF_VMAX = 6.0
+# The unit's stand-alone defaults are the system design's (vrtcosim.design): the docking regime,
+# A* = 0.5, so the maneuver amplitude is A = A* d = 0.075 m and the paper's K = 4 (per unit of
+# normalised error) is K/A = 53.3 V/m; the trim point is V_trim = V_max/2 with the velocity-drag
+# relation C_d v_trim^2 = C_v (K_MC V_trim)^2.
+_DEF_AMPLITUDE = 0.5 * _DEF_D
+_DEF_K = 4.0 / _DEF_AMPLITUDE
+_DEF_VTRIM = _DEF_KMC * 0.5 * _DEF_VMAX * math.sqrt(
+    steady_thrust_coefficient(_DEF_RHO, _DEF_NOZZLE, _DEF_LD) / drag_constant(_DEF_RHO, _DEF_D, _DEF_SIGMA, _DEF_CD))
 DEFAULT_K_FORCE = equivalent_force_gain(
     _DEF_K, steady_thrust_coefficient(_DEF_RHO, _DEF_NOZZLE, _DEF_LD), _DEF_KMC,
     drag_constant(_DEF_RHO, _DEF_D, _DEF_SIGMA, _DEF_CD), _DEF_VTRIM)
@@ -224,7 +231,7 @@ class ControllerParams:
     nozzle_diameter: float = _DEF_NOZZLE  # m, thruster nozzle D
     stroke_ratio: float = _DEF_LD  # 1, L/D
     K_MC: float = _DEF_KMC  # Hz/V
-    V_max: float = 6.0  # V
+    V_max: float = _DEF_VMAX  # V
     mass: float = _DEF_RHO * math.pi * _DEF_D ** 3  # kg, incl. added mass (rho pi d^3, Sec. V-B)
     diameter: float = _DEF_D  # m
     aspect_ratio: float = _DEF_SIGMA  # 1
@@ -237,7 +244,7 @@ class ControllerParams:
     linearization: int = 0  # 0 = secant C2 = C_d v_trim (eq. 10/15), 1 = tangent 2 C_d v_trim
     initial_current_estimate: float = 0.0  # m/s
     use_reference: bool = False  # x_d = ref_amplitude sin(ref_omega t) + ref_offset (eq. 11)
-    ref_amplitude: float = 0.15  # m (A* = 1 for d = 0.15 m)
+    ref_amplitude: float = _DEF_AMPLITUDE  # m (A* = 0.5 for d = 0.15 m, the docking regime)
     ref_omega: float = 0.5  # rad/s
     ref_offset: float = 0.0  # m
 
@@ -455,7 +462,10 @@ class ControllerModel:
         if p.law == 0:
             V_pd = p.K * pd
             V = min(p.V_max, max(-p.V_max, V_pd))
-            force = thrust_of_voltage(V_pd, self.C_v, p.K_MC)
+            # the demand before saturation, bounded so that a reporting output cannot overflow
+            # (and end the run) when the unclipped PD value is astronomically large
+            V_dem = min(1e6 * p.V_max, max(-1e6 * p.V_max, V_pd))
+            force = thrust_of_voltage(V_dem, self.C_v, p.K_MC)
         else:
             force = F_c + p.K_force * pd
             V = voltage_for_force(force, self.C_v, p.K_MC, p.V_max)
