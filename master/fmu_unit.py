@@ -316,10 +316,15 @@ class FmuUnit(Unit):
                 raise self._error(call, worst, t_ns, mark)
 
     def _fn(self, name):
+        """The FMU's C function with fmpy's argtypes/restype (fmpy keeps them in ``_functions``)."""
         try:
             return self._fmu._functions[name]
         except (AttributeError, KeyError):
-            return getattr(self._fmu.dll, name)
+            import fmpy
+
+            raise UnitError(self.name, "load", None,
+                            f"fmpy {getattr(fmpy, '__version__', '?')} does not expose the FMU's C function "
+                            f"'{name}' as fmpy 0.3 does (FMU2Slave._functions); install fmpy>=0.3.20,<0.4") from None
 
     def _call(self, name: str, *args, t_ns=None, strict=True):
         if self._fatal:
@@ -349,7 +354,7 @@ class FmuUnit(Unit):
             raise UnitError(self.name, "load", None, f"cannot load the FMU's shared library: {e}") from None
         self._callbacks = self._make_callbacks()
         self._fmu.callbacks = self._callbacks
-        inst = self._fmu._functions["fmi2Instantiate"]
+        inst = self._fn("fmi2Instantiate")
         resources = Path(self.unzip_dir, "resources").as_uri()
         self._c = inst(self.name.encode(), 1, md.guid.encode(), resources.encode(), byref(self._callbacks),
                        0, 1)
