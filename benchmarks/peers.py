@@ -7,7 +7,8 @@
 The default system (``vrtcosim.design.default_system``) is exported once with
 ``vrtcosim.ssp.export_ssp``; every tool then runs that SSP (fmpy-loop: the same
 FMUs) for ``--duration`` simulated seconds at ``--step``, each run in a FRESH
-PROCESS, ``--runs`` times; the table shows the median steps/s and our ratio
+PROCESS, ``--runs`` rounds (each round runs every tool once, in an order
+rotated from round to round, so all tools meet the same load); the table shows the median steps/s and our ratio
 (vrtcosim / peer: > 1 means we are faster), per wall-clock second and per
 CPU-second of the process (all its threads): on a shared machine the CPU
 figure is the steadier one, while the wall figure also shows what a threaded
@@ -329,19 +330,23 @@ def main(argv=None) -> int:
         results = {}
         for mode in modes:
             pin = cpu if mode == "pinned" else None
-            for tool in tools:
-                rates, cpu_rates, errors, finals = [], [], [], []
-                for _ in range(args.runs):
+            raw = {t: {"rates": [], "cpu_rates": [], "errors": [], "finals": []} for t in tools}
+            # runs interleaved, the tools' order rotated each round: every tool meets the same load phases
+            for r_i in range(args.runs):
+                for tool in tools[r_i % len(tools):] + tools[:r_i % len(tools)]:
                     r = run_child(tool, ssp, args.duration, args.step, pin, args.timeout)
+                    d = raw[tool]
                     if "error" in r:
-                        errors.append(r["error"])
+                        d["errors"].append(r["error"])
                         continue
-                    rates.append(r["steps"] / r["wall"])
-                    cpu_rates.append(r["steps"] / r["cpu"])
+                    d["rates"].append(r["steps"] / r["wall"])
+                    d["cpu_rates"].append(r["steps"] / r["cpu"])
                     if "final_position" in r:
-                        finals.append(r["final_position"])
-                results[(mode, tool)] = {"rates": rates, "cpu_rates": cpu_rates, "errors": errors, "finals": finals,
-                                         "median": statistics.median(rates) if rates else None,
+                        d["finals"].append(r["final_position"])
+            for tool in tools:
+                d = raw[tool]
+                rates, cpu_rates, errors = d["rates"], d["cpu_rates"], d["errors"]
+                results[(mode, tool)] = {**d, "median": statistics.median(rates) if rates else None,
                                          "cpu_median": statistics.median(cpu_rates) if cpu_rates else None}
                 med = results[(mode, tool)]["median"]
                 print(f"  {mode:8s} {tool:12s} " + (f"{med:10.0f} steps/s wall (runs: "

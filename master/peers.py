@@ -15,7 +15,6 @@ import os
 import shutil
 import stat
 import subprocess
-import sys
 import sysconfig
 import tempfile
 import time
@@ -452,8 +451,6 @@ def _libcosim_run(ex, start: float, stop: float, step_ns: int, record) -> Trajec
     ok = ex.simulate_until(start_ns + n * step_ns)
     wall = time.perf_counter() - t0
     if not ok:
-        from libcosimpy.CosimLogging import CosimLogLevel  # noqa: F401
-
         raise PeerError(f"libcosim: simulation failed: {ex.status()}")
     if refs:
         k, values = _libcosim_read(obs, refs, n, start_ns, step_ns)
@@ -470,7 +467,7 @@ def _ecos_quiet():
 
 
 def run_ecos_ssp(ssp, stop: float, h: float, record: Sequence[str] = (), parameter_set: Optional[str] = "auto",
-                 every: int = 1, parallel: bool = False) -> Trajectory:
+                 every: int = 1) -> Trajectory:
     """ecos on an SSP.  ``parameter_set="auto"``: the name shared by the components' first bindings
     (ecos applies a set only when it is named at init); ``None``: apply none."""
     from ecospy.EcosSimulation import EcosSimulation

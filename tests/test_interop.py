@@ -22,10 +22,8 @@ a missing peer skips its tests with the reason.
 from __future__ import annotations
 
 import math
-import os
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -177,26 +175,10 @@ def test_fmpy_ssp_runner_matches_our_jacobi_with_its_first_step(exact_ssp, maste
         assert_same(v, fm.at(v, k), ref, ulp_tol(ref), "fmpy.ssp vs vrtcosim (Jacobi, fmpy's first step)")
 
 
-def _drag_step_ill_conditioned() -> bool:
-    """The vehicle's exact drag step, at a force 1e30 times below the drag (what a thruster at rest gives)."""
-    from vrtcosim_fmus.vehicle.physics import drag_step
-
-    k, h, v0 = 54.0 / 10.6, 1e-3, -0.06
-    exact = -math.log1p(k * 0.06 * h) / k  # the g = 0 distance, which a force of 1e-30 N cannot change
-    return any(abs(drag_step(v0, g, k, h)[1] - exact) > 1e-9 * abs(exact) for g in (1e-31, -1e-31, 1e-20))
-
-
-VEHICLE_XFAIL = ("Vehicle FMU: drag_step loses all precision when |thrust| << C_d v_r^2 (the thruster's lag gives "
-                 "1e-30 N at rest), so the position jumps by up to v_r h in one step and 1-ulp differences in the "
-                 "time or inputs between tools change it by up to 1e-4 m (docs/interop.md)")
-
-
 def test_fmpy_first_step_effect_is_bounded(exact_ssp, master_exact):
     """fmpy vs the true Jacobi run: its first step lacks the current's drag impulse C_d u_c(0)^2 h, so the
     vehicle lags by dv = C_d u_c(0)^2 h / M; drag and the PD loop only damp that, so |dx(t)| <= dv t."""
     need("fmpy-ssp")
-    if _drag_step_ill_conditioned():
-        pytest.xfail(VEHICLE_XFAIL)
     fm = peers.run_fmpy_ssp(exact_ssp, T_STOP, H_EXACT, SIGNALS, apply_bindings=True)
     k = peers.common_steps(fm, master_exact)
     view = peers.read_ssp(exact_ssp)
@@ -211,10 +193,12 @@ def test_fmpy_first_step_effect_is_bounded(exact_ssp, master_exact):
 
 @pytest.mark.parametrize("peer", ["libcosim", "ecos", "fmpy-ssp"])
 def test_peers_at_the_default_1ms_step(peer, default_ssp, built_fmus):
-    """The exported default SSP (1 ms step) in each peer vs our Jacobi: float-time differences only."""
+    """The exported default SSP (1 ms step) in each peer vs our Jacobi: float-time differences only.
+
+    This needs well-conditioned FMUs: before vrtcosim e320db3 the vehicle's drag step lost every digit at
+    the 1e-30 N a thruster at rest gives, and 1-ulp time differences moved the position by up to 1e-4 m.
+    """
     need(peer)
-    if _drag_step_ill_conditioned():
-        pytest.xfail(VEHICLE_XFAIL)
     from vrtcosim.execution import Manipulator
     from vrtcosim.ssp import load_ssp
 
@@ -260,7 +244,7 @@ def test_ecos_applies_the_parameter_set_only_when_named(offset_ssp):
 
 def test_fmpy_ssp_runner_ignores_the_bindings(offset_ssp):
     need("fmpy-ssp")
-    # 3 steps: with the FMUs' own defaults the vehicle FMU later fails (see VEHICLE_XFAIL)
+    # the first steps suffice: the vehicle starts where its x0 says
     ignored = peers.run_fmpy_ssp(offset_ssp, 3 * H_EXACT, H_EXACT, ["vehicle.position"], apply_bindings=False)
     passed = peers.run_fmpy_ssp(offset_ssp, 3 * H_EXACT, H_EXACT, ["vehicle.position"], apply_bindings=True)
     # after one step the vehicle is within v h of where it started
