@@ -7,7 +7,6 @@ processes (default 2), ``--workers 0`` serially without Dask, or
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from dataclasses import asdict

@@ -1,7 +1,6 @@
 """Disturbance rejection (issue 4, Sec. VII): station keeping in a PM current, PD alone vs the observer law."""
 from __future__ import annotations
 
-import math
 
 import pytest
 

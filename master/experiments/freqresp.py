@@ -21,8 +21,9 @@ The two loops
   linear vehicle at x'_d, C the secant drag of eq. 10 at the regime's trim
   frequency f0) through the inverse of the thruster's steady map,
   V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC, clipped at +-V_max.  The master
-  sets it on the thruster's ``voltage`` input before each step, sampled at the
-  step's start and held over the step (a digital command, zero-order hold).
+  sets it on the thruster's ``voltage`` input before each step (an input
+  manipulator), sampled at the step's midpoint and held over the step, so the
+  staircase is centred on the command (no half-step delay).
 * **Closed loop** (Fig. 14): Thruster, Vehicle and Controller FMUs, the
   controller's PD law (``law`` = 0) with K = 4 in the scaled space, i.e.
   K/A volts per metre on the physical vehicle, T_D = 0.75 s, its built-in
@@ -30,35 +31,42 @@ The two loops
   the vehicle (the exact impulse).  Saturation: the controller clips its
   voltage to +-V_max, so the thruster's ``saturated`` flag (|V| > V_max) never
   rises; the reported fraction is the time the command sits at the limit
-  (|V| >= V_max) or the flag is set, over the measured window.
+  (|V| >= V_max) or the flag is set, over the fit window.
 
-Speed (what we chose, and the tests that show each choice moves the gain by
-far less than 0.5 dB, tests/test_freqresp.py)
---------------------------------------------------------------------------
+Speed (what we chose; tests/test_freqresp.py shows each choice moves the gain
+by far less than the 0.5 dB tolerance, docs/reproduction_results.md the numbers)
+------------------------------------------------------------------------------
 1. *Step set by the control bandwidth, not the pulsation.*  The thruster FMU
    is exact over any step for a held voltage and its ``thrust_step_average``
    is the step's exact impulse; the vehicle FMU integrates eq. 9 exactly for
-   a held thrust.  So the communication step only has to resolve the command
-   and the loop: h = min(T/``steps_per_period``, ``h_max``) with T = 2 pi/w
-   (open loop: h_max 0.25 s; closed loop 0.02 s, ~1/100 of the PD's and the
-   thrust lag's time scales at the loop's crossover of ~1-3 rad/s).  Against
-   1 ms steps: tests ``test_coarse_step_matches_fine_step``.
+   a held thrust.  So the step only has to resolve the command and the loop:
+   h = T/n with n = max(``steps_per_period``, ceil(T/h_max)) whole steps per
+   period (open loop h_max = 0.25 s; closed loop 0.02 s, a few % of the time
+   scales of the PD loop, whose crossover is ~1-3 rad/s).  Against 1 ms:
+   ``test_coarse_step_matches_fine_step``.
 2. *Calm water needs no Ocean unit*: the ocean is dropped from the system
-   (the vehicle's ``current_velocity`` input keeps its start value 0).
-3. *Start in the linear model's steady state and stop when periodic.*  The
-   vehicle starts at x(0), x'(0) of the linear model's steady-state response
-   (the open-loop thruster at the steady state of its first voltage,
-   ``start_steady``), and a master callback fits a sinusoid at w (least
-   squares with offset and drift, over one whole period) every T/8; the run
-   stops when three successive windows agree within ``tol_db`` (0.01 dB), or
-   at ``max_periods``.  Against a start from rest run for many periods:
-   ``test_shortcuts_match_brute_force``.
+   (the vehicle's ``current_velocity`` input keeps its start value 0):
+   ``test_calm_water_without_ocean_unit_is_exact``.
+3. *Start in the steady state, settle briefly, fit whole periods.*  The
+   vehicle starts at x(0), x'(0) of a steady-state estimate: harmonic balance
+   (:func:`describing_function_start`) for the open loop -- the linear model's
+   own steady state is a worse start than rest where that model is poor
+   (cruising) -- and the linear closed loop for the closed loop; the
+   open-loop thruster at the steady state of its first voltage
+   (``start_steady``).  The run settles for max(``settle_s``,
+   ``settle_periods`` T) and the fundamental is fitted over the following
+   n_fit whole periods, n_fit = ceil(``fit_s``/T) in [1, ``max_fit_periods``]
+   (:meth:`FreqSettings.schedule`; the window averages the beat between the
+   maneuver and the discrete thrust pulses).  Against a start from rest with
+   long settling and windows: ``test_steady_state_start_matches_long_run_from_rest``
+   and, all shortcuts at once against brute force,
+   ``test_all_shortcuts_together_match_brute_force``.
 4. *Instances*: the master frees every instance at the end of a run
    (``Execution`` cannot be re-run and an ``FmuUnit`` cannot be set up again
    after ``free``), so each case makes new instances from FMUs extracted once
    per process (``fmu_unit.extracted`` caches by SHA-256; the Dask sweep
-   pre-extracts them once per worker).  A new instance costs ~10 ms, under 2 %
-   of a case; see docs/reproduction_results.md.
+   pre-extracts them once per worker).  A new set of instances costs ~13 ms,
+   ~2 % of a case.
 
 Validation: :func:`reference_response` integrates the same nonlinear
 equations (eq. 9, the thruster's lag with its falling branch and slug
@@ -70,7 +78,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
