@@ -31,7 +31,8 @@ def test_pd_ramp_through_fmu(controller_fmu):
     r, h = 0.1, 0.01
     r = 0.01  # small enough that K (r t + T_D r) stays below V_max over the 2 s
     inp = np.array([(0.0, 0.0), (2.0, -r * 2.0)], dtype=[("time", float), ("position", float)])
-    res = fmpy.simulate_fmu(str(controller_fmu), stop_time=2.0, step_size=h, output_interval=h, input=inp)
+    res = fmpy.simulate_fmu(str(controller_fmu), stop_time=2.0, step_size=h, output_interval=h, input=inp,
+                            start_values={"position_setpoint": 0.0})
     t = res["time"]
     td = np.maximum(t - h, 0.0)
     expect = K * (r * td + TD * r * (1 - np.exp(-td / TF)))
@@ -52,7 +53,7 @@ def test_observer_law_compensates_an_estimated_current_through_fmu(controller_fm
     # F_c = C_d [(0 - u^)|0 - u^| - 0] = +C_d u^2 = T (after the transients of F and L: 20 s >> 1 s)
     T = 54.0 * 0.05 ** 2
     res = fmpy.simulate_fmu(str(controller_fmu), stop_time=20.0, output_interval=0.1,
-                            start_values={"law": 1, "thrust": T})
+                            start_values={"law": 1, "thrust": T, "position_setpoint": 0.0})
     assert res["current_estimate"][-1] == pytest.approx(-0.05, rel=1e-9)
     assert res["current_compensation"][-1] == pytest.approx(T, rel=1e-9)
     assert res["force_demand"][-1] == pytest.approx(T, rel=1e-9)  # zero error: F = F_c

@@ -19,7 +19,8 @@ class Vehicle(VrtSlave):
         real_param("v0", _P.v0, "m/s", "initial velocity (inertial)"),
         real_param("inertia_coefficient", _P.inertia_coefficient, "1",
                    "C_m of the current's inertia force C_m rho V a_c (Morison; 0 = eq. 9 as printed, 2 = cylinder)"),
-        real_input("thrust", 0.0, "N", "thrust on the vehicle along +x, held over the step "
+        real_input("thrust", 0.98, "N", "thrust on the vehicle along +x, held over the step; default: the default "
+                   "thruster's mean thrust at 20 Hz, so a bare `fmpy simulate` shows the approach to terminal velocity "
                    "(connect the thruster's step-averaged thrust for the exact impulse)"),
         real_input("current_velocity", 0.0, "m/s", "water velocity along +x (inertial), held over the step"),
         real_input("current_acceleration", 0.0, "m/s2",
