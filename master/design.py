@@ -275,8 +275,10 @@ class Design:
         if v_trim is None:
             v_trim = self.K_MC * V_trim * math.sqrt(C_v / C_d) if C_d > 0 else math.inf
         K_force = self.K_force
-        if K_force is None:
-            K_force = K * 2.0 * self.K_MC * math.sqrt(C_v * C_d) * v_trim
+        if K_force is None:  # the PD law's small-signal gain at the trim (the controller unit's own rule)
+            from vrtcosim_fmus.controller.physics import equivalent_force_gain
+
+            K_force = equivalent_force_gain(K, C_v, self.K_MC, C_d, v_trim)
         ref_amplitude = self.ref_amplitude if self.ref_amplitude is not None else A
         return dataclasses.replace(self, mass=mass, K=K, trim_voltage=V_trim, trim_velocity=v_trim,
                                    K_force=K_force, ref_amplitude=ref_amplitude)

@@ -902,8 +902,8 @@ def _load_ref(src: _Source, uri: str, label: str, el, err, kind: str):
     return root, lab
 
 
-def _binding_values(src: _Source, pb, label: str, err) -> Dict[str, Tuple[Any, str, str, Any]]:
-    """name -> (value, unit, type, element) of one ParameterBinding (mapping and prefix applied)."""
+def _binding_raw(src: _Source, pb, label: str, err):
+    """The parameter set of one ParameterBinding (inline or by source, prefix applied) and its mapping."""
     ptype = pb.get("type", SSV_TYPE)
     if ptype != SSV_TYPE:
         raise err(pb, f"ParameterBinding of type {ptype!r} is not supported (only {SSV_TYPE})")
@@ -924,7 +924,12 @@ def _binding_values(src: _Source, pb, label: str, err) -> Dict[str, Tuple[Any, s
     prefix = pb.get("prefix", "")
     if prefix:
         raw = {k[len(prefix):]: v for k, v in raw.items() if k.startswith(prefix)}
-    mapping = _mapping(src, pb, label, err)
+    return raw, _mapping(src, pb, label, err)
+
+
+def _binding_values(src: _Source, pb, label: str, err) -> Dict[str, Tuple[Any, str, str, Any]]:
+    """name -> (value, unit, type, element) of one ParameterBinding (mapping and prefix applied)."""
+    raw, mapping = _binding_raw(src, pb, label, err)
     if mapping is None:
         return raw
     out = {}
@@ -999,23 +1004,7 @@ def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars
 
     Returns name -> (element, file label) of each parameter, for later messages.
     """
-    ptype = pb.get("type", SSV_TYPE)
-    if ptype != SSV_TYPE:
-        raise err(pb, f"ParameterBinding of type {ptype!r} is not supported (only {SSV_TYPE})")
-    inline = pb.find(_q("ssd", "ParameterValues"))
-    if pb.get("source"):
-        ps, where = _load_ref(src, pb.get("source"), label, pb, err, "ssv")
-    elif inline is not None and inline.find(_q("ssv", "ParameterSet")) is not None:
-        ps = inline.find(_q("ssv", "ParameterSet"))
-        _validate_fragment(ps, "ssv", label, err)
-        where = label
-    else:
-        raise err(pb, "ParameterBinding has neither a source nor inline ssd:ParameterValues")
-    raw = _read_parameter_set_el(ps, where)
-    prefix = pb.get("prefix", "")
-    if prefix:
-        raw = {k[len(prefix):]: v for k, v in raw.items() if k.startswith(prefix)}
-    mapping = _mapping(src, pb, label, err)
+    raw, mapping = _binding_raw(src, pb, label, err)
     origin = {}
     for name, (value, unit, typ, pel, pwhere) in raw.items():
         system.parameters[name] = (value, unit)

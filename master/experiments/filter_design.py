@@ -59,15 +59,8 @@ def _support(U: float, depth: float):
 
 
 def _integral(f: Callable[[np.ndarray], np.ndarray], a: float, b: float, n: int = 20000) -> float:
-    """Composite Simpson of f(w) dw over [a, b] on a log grid."""
-    if not b > a > 0:
-        return 0.0
-    n += n % 2
-    s = np.linspace(math.log(a), math.log(b), n + 1)
-    w = np.exp(s)
-    y = f(w) * w
-    h = (s[-1] - s[0]) / n
-    return float(h / 3.0 * (y[0] + y[-1] + 4.0 * y[1:-1:2].sum() + 2.0 * y[2:-1:2].sum()))
+    """Composite Simpson of f(w) dw over [a, b] on a log grid (the ocean unit's integrator)."""
+    return _ocean()._simpson_log(f, a, b, n)
 
 
 def sharp_fraction(omega_c, kind: str = "elevation", U: float = 5.0, depth: float = 0.0) -> np.ndarray:
