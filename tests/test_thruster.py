@@ -361,3 +361,215 @@ def test_thrust_series_matches_stepping():
     assert out["step_average"].size == t.size - 1
     assert np.sum(out["step_average"]) / fs == pytest.approx(m.impulse, rel=1e-12)
     assert out["frequency"][1500] == 20.0 and out["steady_thrust"][4000] < 0
+
+
+# --------------------------------------------- scalar short-step path (speed)
+from vrtcosim_fmus.thruster import physics as P  # noqa: E402
+
+
+def _random_short_cases(rng, n):
+    """(T0, x0, f, h, tau, eta) covering every branch and the panel edges: rising (from rest,
+    partly risen, T0 = Tss exactly and 1 ulp-ish below), falling (far above, just above Tss),
+    stopped (f = 0); steps from 10 us to one cycle, starting/ending on or next to the
+    expulsion kinks and quarter points, straddling them, crossing tau*/2 lag-grid points."""
+    out = []
+    for i in range(n):
+        eta = [4.0, 4.0, 4.0, 2.0, 3.0, 6.5][i % 6]
+        tau = [TAU, TAU, 0.1, 2.0][i % 4]
+        r = 2.0 / eta
+        m = max(2, math.ceil(4.0 * r))
+        f = float(rng.uniform(0.2, 24.0))
+        Tss = CV * f * f
+        branch = i % 8
+        if branch == 0:
+            T0 = 0.0
+        elif branch == 1:
+            T0 = Tss * float(rng.uniform(0.0, 1.0))
+        elif branch == 2:
+            T0 = Tss
+        elif branch == 3:
+            T0 = Tss * (1.0 - 1e-12)
+        elif branch == 4:
+            T0 = Tss * (1.0 + 1e-12)
+        elif branch == 5:
+            T0 = Tss * float(rng.uniform(1.0, 30.0))
+        else:  # stopped, residual thrust from up to 24 Hz
+            T0, f = CV * float(rng.uniform(0.05, 24.0)) ** 2, 0.0
+        kinks = [j * r / m for j in range(m + 1)] + [1.0]
+        x0 = float(rng.uniform(0.0, 1.0))
+        if i % 3 == 0:  # start on (or a hair beside) a kink
+            x0 = (kinks[int(rng.integers(0, m + 1))] + float(rng.choice([0.0, 1e-13, -1e-13]))) % 1.0
+        # phase-clock rate at t = 0 (f, or the residual pulsation sqrt(T0/C_v) when stopped)
+        rate = f if f > 0 else math.sqrt(T0 / CV)
+        if i % 5 == 0:  # end on (or a hair beside) a kink ahead, as a phase advance dx
+            k_end = float(rng.choice(kinks[1:])) + math.floor(x0)
+            dx = k_end - x0 if k_end > x0 else k_end + 1.0 - x0
+            dx *= 1.0 + float(rng.choice([0.0, 1e-12, -1e-12]))
+        else:
+            dx = 10.0 ** float(rng.uniform(-5.0, math.log10(0.999)))
+        dx = min(dx, 0.999)
+        if f > 0:
+            h = dx / f
+        else:  # invert the stopped clock 2 tau log(1 + y0 t/2tau) = dx
+            h = 2.0 * tau / rate * math.expm1(dx / (2.0 * tau))
+        out.append((T0, x0, f, h, tau, eta))
+    return out
+
+
+def test_short_step_path_matches_array_path():
+    """The scalar short-step impulse (the path co-simulation steps take) equals the array
+    path on the same panels to round-off.  Both sum the same 10-node rule on the same panels
+    with the same formulas; they differ only in math vs numpy exp/sin/log1p (1 ulp) and the
+    summation order, a few 1e-16 relative per node, and the slug integrand is >= 0 so panels
+    do not cancel: rtol 1e-12.  Two ill-conditioned corners, where EITHER implementation is
+    only good to round-off of the thrust level, are bounded by 1e-15 eta max(T0, Tss) h
+    (the step-average thrust to 1e-15 eta T) instead:
+    * a sliver of expulsion: a step overlapping an expulsion by delta cycles has an impulse
+      ~ (pi delta/r)^2 delta/dx of that scale, and a 1-ulp change of the phase moves it by
+      ~1e-16/delta of itself, > 1e-12 for delta < 1e-4, i.e. impulse < ~1e-12 of the scale;
+    * a step from rest shorter than 1e-3 tau/f: Tss + (T0 - Tss) e^(-f t/tau) cancels to
+      ~1e-16 tau/(f t) relative.
+    Everything else is held to rtol 1e-12 alone (it is at ~1e-14 and below)."""
+    rng = np.random.default_rng(20240611)
+    worst = 0.0
+    n_lag = n_multi = n_rel = 0
+    for T0, x0, f, h, tau, eta in _random_short_cases(rng, 4000):
+        a = P._slug_impulse_short(T0, x0, f, h, CV, tau, eta)
+        assert a is not None, (T0, x0, f, h, tau, eta)
+        b = P._slug_impulse_arrays(T0, x0, f, h, CV, tau, eta)
+        assert a >= 0.0 and b >= 0.0
+        scale = eta * max(T0, CV * f * f) * h  # impulse at the peak thrust over the whole step
+        if b >= 1e-12 * scale and not (T0 == 0.0 and f * h < 1e-3 * tau):
+            worst = max(worst, abs(a - b) / b)
+            n_rel += 1
+        else:
+            assert abs(a - b) <= 1e-15 * scale, (T0, x0, f, h, tau, eta, a, b)
+        n_lag += (f > 0 and T0 != CV * f * f and f * h > tau / 2)
+        n_multi += (x0 + f * h > 0.5) if f > 0 else 0
+    assert worst <= 1e-12, worst
+    # the cases did straddle lag-grid points and kinks; most are held to the relative bound
+    # (the rest are mostly steps inside the ingestion, impulse 0 in both)
+    assert n_lag > 100 and n_multi > 500 and n_rel > 2500
+
+
+def test_short_step_path_against_quad():
+    """Independent check of the short path: scipy quad of an independently written
+    integrand (rising eq. 2, falling coth form, stopped 1/(1 + y0 t/2tau)^2), split at
+    the expulsion kinks.  rtol 1e-11 (quad's own accuracy at epsrel 1e-13 on <= a few
+    smooth pieces; the model's rule is ~1e-13)."""
+    rng = np.random.default_rng(7)
+    for T0, x0, f, h, tau, eta in _random_short_cases(rng, 120):
+        y0 = math.sqrt(T0 / CV)
+        Tss = CV * f * f
+        if T0 <= Tss:
+            def Tb(t):
+                return Tss + (T0 - Tss) * math.exp(-f * t / tau)
+
+            def xx(t):
+                return x0 + f * t
+        elif f > 0:
+            def Tb(t):
+                return CV * (f / math.tanh(f * t / (2 * tau) + math.atanh(f / y0))) ** 2
+
+            def xx(t):
+                return x0 + f * t
+        else:
+            def Tb(t):
+                return CV * (y0 / (1 + y0 * t / (2 * tau))) ** 2
+
+            def xx(t):
+                return x0 + 2 * tau * math.log1p(y0 * t / (2 * tau))
+        r = 2.0 / eta
+        # kink times: phase k and k + r, found by bisection on the monotonic clock xx(t)
+        kinks = []
+        for k in (0.0, r, 1.0, 1.0 + r):
+            target = math.floor(x0) + k
+            if xx(0.0) < target < xx(h):
+                lo, hi = 0.0, h
+                for _ in range(200):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if xx(mid) < target else (lo, mid)
+                kinks.append(0.5 * (lo + hi))
+        # absolute floor: round-off of the thrust level (see test_short_step_path_matches_array_path)
+        floor = 1e-15 * eta * max(T0, Tss) * h
+        edges = [0.0] + sorted(kinks) + [h]
+        ref = sum(quad(lambda t: Tb(t) * ref_w(xx(t), eta), a, b, epsabs=0.1 * floor, epsrel=1e-13, limit=200)[0]
+                  for a, b in zip(edges[:-1], edges[1:]))
+        got = P._slug_impulse_short(T0, x0, f, h, CV, tau, eta)
+        assert got == pytest.approx(ref, rel=1e-11, abs=floor), (T0, x0, f, h, tau, eta)
+
+
+def _array_reference_step(m, h, V):
+    """One step of the pair with the array functions only (advance, _slug_impulse_arrays)."""
+    fp, fm, _, _ = m.unit_frequencies(V)
+    p, C_v = m.p, m.C_v
+    net = 0.0
+    for k, f in ((0, fp), (1, fm)):
+        T0, x0 = m.Tbar[k], m.phase[k]
+        if p.pulsation and p.waveform == SLUG:
+            I = P._slug_impulse_arrays(T0, x0, f, h, C_v, p.tau_star, p.eta)
+        else:
+            I = impulse(T0, x0, f, h, C_v, p.tau_star, p.eta, p.waveform, p.pulsation)
+        Tb, c = advance(T0, f, h, C_v, p.tau_star)
+        m.Tbar[k] = max(0.0, float(Tb))
+        m.phase[k] = float((x0 + float(c)) % 1.0)
+        net += I if k == 0 else -I
+    m.impulse += net
+    m.step_average = net / h
+
+
+def _array_reference_outputs(m, V):
+    fp, fm, d, sat = m.unit_frequencies(V)
+    p, C_v = m.p, m.C_v
+    thr = sum((1 if k == 0 else -1) * float(P.instantaneous_thrust(
+        m.Tbar[k], C_v * f * f, 2 * math.pi * m.phase[k], p.eta, p.waveform, p.pulsation))
+        for k, f in ((0, fp), (1, fm)))
+    return thr
+
+
+@pytest.mark.parametrize("kw", [{}, {"eta": 3.0, "tau_star": 0.2}, {"waveform": PAPER}, {"pulsation": False}])
+def test_model_step_matches_array_reference(kw):
+    """ThrusterModel.step/outputs (scalar fast path) against the same step written with the
+    array functions, from the same state each step: random voltages (sign reversals, zero,
+    saturation) held over random steps of 0.1-20 ms and a few long ones (array path in both).
+    rtol 1e-12 (see test_short_step_path_matches_array_path); the abs floor 1e-15 N is for
+    nets that cancel between the two units."""
+    rng = np.random.default_rng(11)
+    fast = model(**kw)
+    ref = model(**kw)
+    V = 0.0
+    for i in range(1500):
+        if rng.uniform() < 0.3:
+            V = float(rng.choice([0.0, rng.uniform(-7.0, 7.0), rng.uniform(1.0, 6.0)]))
+        h = 10.0 ** float(rng.uniform(-4.0, math.log10(0.02))) if i % 97 else float(rng.uniform(0.05, 0.6))
+        ref.set_state(fast.get_state())
+        fast.step(i, h, {"voltage": V})
+        _array_reference_step(ref, h, V)
+        for k in (0, 1):
+            assert fast.Tbar[k] == pytest.approx(ref.Tbar[k], rel=1e-12, abs=1e-300)
+            assert abs((fast.phase[k] - ref.phase[k] + 0.5) % 1.0 - 0.5) <= 1e-14
+        scale = 1e-15 + 1e-12 * (fast.Tbar[0] + fast.Tbar[1] + CV * 24.0 ** 2 * (fast.p.waveform == PAPER))
+        assert abs(fast.step_average - ref.step_average) <= 1e-12 * abs(ref.step_average) + 1e-15, (i, h, V)
+        out = fast.outputs({"voltage": V})
+        assert abs(out["thrust"] - _array_reference_outputs(fast, V)) <= 1e-12 * abs(out["thrust"]) + scale
+
+
+@pytest.mark.parametrize("h", [5e-3, 0.02, 0.5])
+def test_falling_lag_settled_an_ulp_above_steady(h):
+    """A falling lag settles a few ulp above Tss (Tss + (T0 - Tss) e fac^2 rounds back up),
+    where sqrt(Tbar/C_v) can round to f itself: the lag-clock inverse then divided by zero
+    (ZeroDivisionError after ~80 steps of 5 ms from 6 V to 5 V).  Now the step there is the
+    steady one: its impulse equals that from T0 = Tss to round-off."""
+    f = 20.0
+    Tss = CV * f * f
+    T0 = Tss
+    while not (T0 > Tss and math.sqrt(T0 / CV) == f):
+        T0 = math.nextafter(T0, 1.0)
+    for x0 in (0.0, 0.3, 0.7):
+        I = impulse(T0, x0, f, h, CV, TAU, ETA, SLUG, True)
+        assert I == pytest.approx(impulse(Tss, x0, f, h, CV, TAU, ETA, SLUG, True), rel=1e-13)
+    m = ThrusterModel(ThrusterParams(start_steady=True))
+    m.initialize(0.0, {"voltage": 6.0})
+    for i in range(int(0.9 / h) + 2):
+        m.step(i * h, h, {"voltage": 5.0})
+    assert m.Tbar[0] == pytest.approx(Tss, rel=1e-14)

@@ -69,6 +69,11 @@ grid of the lag's normalized time (every tau*/2), so every panel holds an
 entire, smooth (C-infinity) integrand; once the transient has decayed below
 e^-40 the integrand is periodic and whole cycles contribute Tss/f each
 exactly.  Relative error <= ~1e-13 (tests check it against scipy quad).
+A communication step that advances the phase by less than one cycle (1 ms at
+20 Hz: 1/50 of a cycle, one or two panels) runs the same panels and rule as
+scalar `math` code (numpy's per-call set-up would cost ~10x the arithmetic);
+longer steps run the array code.  The two agree to round-off (tests: 1e-12
+relative over random steps), so the choice is invisible in the results.
 """
 from __future__ import annotations
 
@@ -133,6 +138,20 @@ def instantaneous_thrust(mean, steady, phase, eta: float, kind: int = SLUG, puls
     return mean + np.asarray(steady, dtype=float) * waveform(phase, eta, PAPER)
 
 
+def _thrust1(mean: float, steady: float, x: float, eta: float, kind: int, pulsation: bool) -> float:
+    """:func:`instantaneous_thrust` for scalars, the phase ``x`` in cycles, with `math`."""
+    if not pulsation:
+        return mean
+    if kind == SLUG:
+        x = (_TWO_PI * x) / _TWO_PI % 1.0  # as slug_waveform(2 pi x): the same rounding
+        r = 2.0 / eta
+        if x < r:
+            s = math.sin(math.pi * x / r)
+            return mean * (eta * (s * s))
+        return mean * 0.0
+    return mean + steady * (eta * math.sin(_TWO_PI * x))
+
+
 # --------------------------------------------- one thruster, constant command
 def advance(T0: float, f: float, t, C_v: float, tau: float):
     """Exact state of ONE thruster after a time t (scalar or array) at constant f.
@@ -179,6 +198,8 @@ def _lag_time(u, T0: float, f: float, C_v: float, tau: float):
     y0 = math.sqrt(T0 / C_v)
     if f <= 0.0:
         return (2.0 * tau / y0) * np.expm1(u / (2.0 * tau))
+    if y0 <= f:  # T0 an ulp or two above Tss (a falling lag settles there): f_rate = f
+        return u / f
     # t(u) = (2 tau/f) [asinh(b v) - asinh(b)], v = e^(u/2tau), b = f/sqrt(y0^2 - f^2),
     # written without cancellation for v -> 1
     b = f / math.sqrt((y0 - f) * (y0 + f))
@@ -200,8 +221,21 @@ def slug_impulse(T0: float, x0: float, f: float, h: float, C_v: float, tau: floa
     """Integral over [0, h] of Tbar(t) w(x0 + clock(t)) for ONE thruster, slug waveform.
 
     x0: phase at t = 0 in cycles.  Composite Gauss-Legendre on kink-aligned panels
-    (see module docstring), whole periodic cycles exactly.
+    (see module docstring), whole periodic cycles exactly.  A step that advances the
+    phase by less than one cycle (the usual communication step) takes the scalar
+    :func:`_slug_impulse_short`, a longer one the array code :func:`_slug_impulse_arrays`
+    (the same panels and rule, so the two agree to round-off).
     """
+    if h <= 0.0 or (T0 <= 0.0 and f <= 0.0):
+        return 0.0
+    out = _slug_impulse_short(T0, x0, f, h, C_v, tau, eta)
+    if out is None:
+        out = _slug_impulse_arrays(T0, x0, f, h, C_v, tau, eta)
+    return out
+
+
+def _slug_impulse_arrays(T0: float, x0: float, f: float, h: float, C_v: float, tau: float, eta: float) -> float:
+    """:func:`slug_impulse` with numpy arrays, for a step of any length."""
     Tss = C_v * f * f
     if h <= 0.0 or (T0 <= 0.0 and f <= 0.0):
         return 0.0
@@ -283,6 +317,152 @@ def _lag_u(T0, f, t, C_v, tau) -> float:
     q0 = (y0 - f) / (y0 + f)
     q = q0 * math.exp(-f * t / tau)
     return f * t + 2.0 * tau * (math.log1p(-q) - math.log1p(-q0))
+
+
+# ------------------------------------------- scalar fast path (short steps)
+# A communication step usually covers a small part of one pulsation cycle (1 ms at
+# 20 Hz: 1/50), so the panels of _slug_quad are one or two.  The functions below
+# are the same algorithm -- the same panel edges (kinks, lag grid), the same
+# 10-node Gauss-Legendre rule, the same closed forms -- written for scalars with
+# `math` instead of numpy arrays (whose set-up costs dominate such a step).  They
+# agree with the array path to round-off; slug_impulse uses them whenever the
+# step advances the phase by less than one cycle (so the periodic-tail shortcut
+# of slug_impulse cannot apply) and falls back to the array path otherwise.
+_GL10 = tuple(zip(_GL_X.tolist(), _GL_W.tolist()))
+_SHORT_CYCLES = 1.0  # the fast path takes steps whose phase advance is below this many cycles
+
+
+def _advance1(T0: float, f: float, t: float, C_v: float, tau: float) -> Tuple[float, float]:
+    """:func:`advance` for a scalar t, with `math` (same formulas)."""
+    Tss = C_v * f * f
+    if T0 <= Tss:
+        if f <= 0.0:
+            return 0.0, 0.0
+        return Tss + (T0 - Tss) * math.exp(-f * t / tau), f * t
+    y0 = math.sqrt(T0 / C_v)
+    if f > 0.0:
+        q0 = (y0 - f) / (y0 + f)
+        e = math.exp(-f * t / tau)
+        fac = (1.0 - q0) / (1.0 - q0 * e)
+        return Tss + (T0 - Tss) * e * fac * fac, f * t
+    a = y0 * t / (2.0 * tau)
+    return T0 / ((1.0 + a) * (1.0 + a)), 2.0 * tau * math.log1p(a)
+
+
+def _lag_time1(u: float, T0: float, f: float, C_v: float, tau: float) -> float:
+    """:func:`_lag_time` for a scalar u."""
+    Tss = C_v * f * f
+    if T0 <= Tss:
+        return u / f
+    y0 = math.sqrt(T0 / C_v)
+    if f <= 0.0:
+        return (2.0 * tau / y0) * math.expm1(u / (2.0 * tau))
+    if y0 <= f:
+        return u / f
+    b = f / math.sqrt((y0 - f) * (y0 + f))
+    v = math.exp(u / (2.0 * tau))
+    z = b * math.expm1(u / tau) / (v * math.sqrt(1.0 + b * b) + math.sqrt(1.0 + b * b * v * v))
+    return (2.0 * tau / f) * math.asinh(z)
+
+
+def _slug_impulse_short(T0, x0, f, h, C_v, tau, eta):
+    """:func:`slug_impulse` over [0, h] for a step shorter than one cycle of the phase
+    clock, scalar code; None when the step is longer (the caller takes the array path).
+    Precondition: not (T0 <= 0 and f <= 0)."""
+    Tss = C_v * f * f
+    rising = T0 <= Tss
+    y0 = 0.0 if rising else math.sqrt(T0 / C_v)
+    if rising or f > 0.0:
+        c_h = f * h
+    else:
+        c_h = 2.0 * tau * math.log1p(y0 * h / (2.0 * tau))
+    if not c_h < _SHORT_CYCLES:
+        return None
+    r = 2.0 / eta
+    m = max(2, math.ceil(4.0 * r))
+    # ---- panel edges: as _slug_quad over [0, h] (phase clock 0 at t = 0)
+    xb = x0 + c_h
+    dr = r / m
+    tp = []
+    for k in range(math.floor(x0), math.floor(xb) + 1):
+        for j in range(m + 1):
+            pt = k + dr * j
+            if x0 < pt < xb:
+                tp.append(pt - x0)
+        if r < 1.0:
+            pt = k + 1.0
+            if x0 < pt < xb:
+                tp.append(pt - x0)
+    if tp:
+        if f > 0.0:
+            tp = [c / f for c in tp]
+        else:
+            s = 2.0 * tau / y0
+            tp = [s * math.expm1(c / (2.0 * tau)) for c in tp]
+    if T0 != Tss:  # lag grid every tau/2 of the lag's normalized clock (0 at t = 0)
+        ub = _lag_u(T0, f, h, C_v, tau)
+        if f > 0.0:
+            ub = min(ub, tau * (60.0 + math.log(max(1.0, math.sqrt(max(T0, 0.0) / C_v) / f))))
+        for j in range(1, math.floor(ub / (0.5 * tau)) + 1):
+            tp.append(_lag_time1(j * (0.5 * tau), T0, f, C_v, tau))
+    tp = [t for t in tp if 0.0 < t < h]
+    if tp:
+        edges = sorted(set(tp))
+        edges.insert(0, 0.0)
+        edges.append(h)
+    else:
+        edges = (0.0, h)
+    # ---- 10-node Gauss-Legendre on each panel; nodes in the ingestion (w = 0) skipped
+    pi, sin, exp = math.pi, math.sin, math.exp
+    total = 0.0
+    ta = edges[0]
+    if rising:  # Tbar = Tss + D exp(-f t/tau), phase x0 + f t
+        D = T0 - Tss
+        for tb in edges[1:]:
+            half = 0.5 * (tb - ta)
+            mid = 0.5 * (ta + tb)
+            acc = 0.0
+            for X, W in _GL10:
+                t = mid + half * X
+                x = (x0 + f * t) % 1.0
+                if x < r:
+                    sn = sin(pi * x / r)
+                    acc += (Tss + D * exp(-f * t / tau)) * (eta * (sn * sn)) * W
+            total += half * acc
+            ta = tb
+    elif f > 0.0:  # falling towards Tss (Riccati closed form), phase x0 + f t
+        D = T0 - Tss
+        q0 = (y0 - f) / (y0 + f)
+        for tb in edges[1:]:
+            half = 0.5 * (tb - ta)
+            mid = 0.5 * (ta + tb)
+            acc = 0.0
+            for X, W in _GL10:
+                t = mid + half * X
+                x = (x0 + f * t) % 1.0
+                if x < r:
+                    e = exp(-f * t / tau)
+                    fac = (1.0 - q0) / (1.0 - q0 * e)
+                    sn = sin(pi * x / r)
+                    acc += (Tss + D * e * fac * fac) * (eta * (sn * sn)) * W
+            total += half * acc
+            ta = tb
+    else:  # stopped: Tbar = T0/(1 + a)^2, phase x0 + 2 tau log(1 + a), a = y0 t/(2 tau)
+        tau2 = 2.0 * tau
+        log1p = math.log1p
+        for tb in edges[1:]:
+            half = 0.5 * (tb - ta)
+            mid = 0.5 * (ta + tb)
+            acc = 0.0
+            for X, W in _GL10:
+                a = y0 * (mid + half * X) / tau2
+                x = (x0 + tau2 * log1p(a)) % 1.0
+                if x < r:
+                    sn = sin(pi * x / r)
+                    acc += (T0 / ((1.0 + a) * (1.0 + a))) * (eta * (sn * sn)) * W
+            total += half * acc
+            ta = tb
+    return total
 
 
 def impulse(T0, x0, f, h, C_v, tau, eta, kind=SLUG, pulsation=True) -> float:
@@ -399,10 +579,14 @@ class ThrusterModel:
         net = 0.0
         for k in (0, 1):
             T0, x0, f = self.Tbar[k], self.phase[k], fs[k]
+            if T0 <= 0.0 and f <= 0.0:  # at rest and off: nothing moves
+                self.Tbar[k] = 0.0
+                self.phase[k] = x0 % 1.0
+                continue
             I = impulse(T0, x0, f, h, C_v, p.tau_star, p.eta, p.waveform, p.pulsation)
-            Tb, c = advance(T0, f, h, C_v, p.tau_star)
-            self.Tbar[k] = max(0.0, float(Tb))
-            self.phase[k] = float((x0 + float(c)) % 1.0)
+            Tb, c = _advance1(T0, f, h, C_v, p.tau_star)
+            self.Tbar[k] = max(0.0, Tb)
+            self.phase[k] = (x0 + c) % 1.0
             net += I if k == 0 else -I
         self.impulse += net
         self.step_average = net / h
@@ -412,8 +596,7 @@ class ThrusterModel:
         p, C_v = self.p, self.C_v
         thrust = 0.0
         for k, f in ((0, fp), (1, fm)):
-            Tk = float(instantaneous_thrust(self.Tbar[k], C_v * f * f, _TWO_PI * self.phase[k],
-                                            p.eta, p.waveform, p.pulsation))
+            Tk = _thrust1(self.Tbar[k], C_v * f * f, self.phase[k], p.eta, p.waveform, p.pulsation)
             thrust += Tk if k == 0 else -Tk
         f = max(fp, fm)
         return {
