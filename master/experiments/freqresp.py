@@ -291,11 +291,10 @@ def _drop_unit(sysm, name: str):
     sysm.bindings = [b for b in sysm.bindings if b.unit != name]
 
 
-def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu_dir, design=None):
-    """(system, manipulators, h_ns, info) of one case, ready for :class:`vrtcosim.execution.Execution`."""
-    from vrtcosim.design import default_system
-    from vrtcosim.execution import Manipulator
-
+def prepare_case(loop: str, regime: str, omega: float, settings: FreqSettings, design=None) -> Dict[str, Any]:
+    """The model numbers a case needs before it runs: its initial state and, open loop, the command's
+    constants.  Computed where the sweep is planned and passed with the task, so the workers never
+    import python-control (whose import costs ~2 s per process)."""
     if loop not in LOOPS:
         raise ValueError(f"loop {loop!r} must be 'open' or 'closed'")
     if not (math.isfinite(omega) and omega > 0):
@@ -312,6 +311,34 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
         x0, v0 = X.real, Xd.real
     else:
         x0 = v0 = 0.0
+    out: Dict[str, Any] = {"x0_m": float(x0), "v0_m_s": float(v0), "amplitude_m": float(A)}
+    if loop == "open":
+        m = linear_model(regime, base, space="physical")
+        out["command"] = {"amplitude": float(m.amplitude), "k_ff": float(m.feedforward_gain),
+                          "V_max": float(m.system.physical.V_max), "C": float(m.C), "C_v": float(m.C_v),
+                          "K_MC": float(m.K_MC)}
+    return out
+
+
+def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu_dir, design=None,
+               prepared: Optional[Mapping[str, Any]] = None):
+    """(system, manipulators, h_ns, info) of one case, ready for :class:`vrtcosim.execution.Execution`.
+
+    ``prepared``: :func:`prepare_case`'s numbers (computed here when not given).
+    """
+    from vrtcosim.design import default_system
+    from vrtcosim.execution import Manipulator
+
+    from .linear import open_loop_voltage
+
+    if loop not in LOOPS:
+        raise ValueError(f"loop {loop!r} must be 'open' or 'closed'")
+    if not (math.isfinite(omega) and omega > 0):
+        raise ValueError(f"maneuver frequency omega = {omega!r} must be > 0 rad/s")
+    get_regime(regime)
+    prep = dict(prepared) if prepared else prepare_case(loop, regime, omega, settings, design)
+    base = _design(regime, design)
+    A, x0, v0 = float(prep["amplitude_m"]), float(prep["x0_m"]), float(prep["v0_m_s"])
     d = base.replace(x0=x0, v0=v0, law=0, use_reference=(loop == "closed"), ref_omega=float(omega),
                      ref_amplitude=A, mode=1, mean_current=0.0)
     h_ns, N, K = settings.schedule(loop, omega)
@@ -323,18 +350,19 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
     info: Dict[str, Any] = {"amplitude_m": A, "x0_m": x0, "v0_m_s": v0, "h_ns": h_ns, "N": N, "K": K}
     if loop == "open":
         _drop_unit(sysm, "controller")
-        sysm.set("thruster.start_steady", settings.start == "linear")
-        model = linear_model(regime, base, space="physical")
-        # sampled at each step's midpoint and held over the step: the staircase is centred on the command
-        # (no half-step delay); the step's voltage is looked up by its index
+        sysm.set("thruster.start_steady", settings.start != "rest")
+        c = prep["command"]
+        # .linear's command law, sampled at each step's midpoint and held over the step: the staircase is
+        # centred on the command (no half-step delay); the step's voltage is looked up by its index
         tk = (np.arange(K + 1) + 0.5) * (h_ns / NS)
-        Vk = [float(v) for v in model.open_loop_voltage(tk, omega, law=settings.law)]
+        Vk = [float(v) for v in open_loop_voltage(tk, c["amplitude"], omega, c["k_ff"], c["V_max"], settings.law,
+                                                  C=c["C"], C_v=c["C_v"], K_MC=c["K_MC"])]
 
         def command(t, _v, Vk=Vk, h=h_ns):
             return Vk[int(round(t * NS / h))]
 
         man.insert(0, Manipulator("thruster.voltage", command))
-        info.update(command_law=settings.law, feedforward_C_kg_s=model.C, V_max=float(d.V_max))
+        info.update(command_law=settings.law, feedforward_C_kg_s=c["C"], V_max=float(d.V_max))
     else:
         r = d.resolved()
         info.update(K_V_m=float(r.K), T_D_s=float(r.T_D), derivative_filter_s=float(r.derivative_filter),
@@ -346,7 +374,8 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     """Co-simulate one frequency-response case through the master; one result row.
 
     ``case``: ``loop`` ('open'/'closed'), ``regime``, ``omega`` [rad/s] and
-    optionally ``settings`` (a dict of :class:`FreqSettings` fields).
+    optionally ``settings`` (a dict of :class:`FreqSettings` fields) and
+    ``prepared`` (:func:`prepare_case`'s numbers; computed here if absent).
     """
     from vrtcosim.execution import Execution
 
@@ -355,7 +384,7 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     if fmu_dir is None and s.engine == "fmu":
         raise ValueError("run_case: give fmu_dir (the folder with the built FMUs)")
     wall0 = time.perf_counter()
-    sysm, man, h_ns, info = build_case(loop, regime, omega, s, fmu_dir or ".")
+    sysm, man, h_ns, info = build_case(loop, regime, omega, s, fmu_dir or ".", prepared=case.get("prepared"))
     if s.engine == "physics":
         from vrtcosim.python_unit import physics_system
 
@@ -532,7 +561,8 @@ def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSetting
         for w in grid:
             w = float(w)
             out.append(Task(fn="vrtcosim.experiments.freqresp:run_case",
-                            params={"loop": loop, "regime": reg, "omega": w, "settings": sd},
+                            params={"loop": loop, "regime": reg, "omega": w, "settings": sd,
+                                    "prepared": prepare_case(loop, reg, w, s)},
                             cost=expected_steps(loop, w, s) * STEP_COST_S[loop], key=f"{loop}-{reg}-w{w:.4g}"))
     return out
 

@@ -32,6 +32,7 @@ import shutil
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 from types import SimpleNamespace
@@ -129,12 +130,33 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
     d = out_dir(out)
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else Path("build/fmus")
     ensure_fmus(fmu_dir, log=lambda *a: say(" ".join(str(x) for x in a)))
-    tasks, parts, cfg = plan(quick, grid)
+    local = client is None and scheduler is None and int(workers) > 0
+    cluster = own = None
+    with ThreadPoolExecutor(1) as pool:
+        # plan (the linear models, python-control's import) while the local workers start
+        planned = pool.submit(plan, quick, grid)
+        if local:
+            from distributed import Client
+
+            from .sweep import local_cluster
+
+            t_c = time.perf_counter()
+            cluster = local_cluster(int(workers))
+            client = own = Client(cluster)
+            t_cluster = time.perf_counter() - t_c
+        tasks, parts, cfg = planned.result()
     say(f"reproduce: {len(tasks)} co-simulations and experiments, "
         + ("serial" if (workers == 0 and not scheduler and client is None) else
            f"on {scheduler or (str(workers) + ' local worker processes')}"))
-    res = run_sweep(tasks, fmu_dir, workers=workers, scheduler=scheduler, client=client, progress=progress,
-                    desc="reproduce", log=say)
+    try:
+        res = run_sweep(tasks, fmu_dir, workers=workers, scheduler=scheduler, client=client, progress=progress,
+                        desc="reproduce", log=say)
+    finally:
+        if own is not None:
+            own.close()
+            cluster.close()
+    if local:
+        res.mode = "dask-local"
     t_sweep = res.wall_s
     summary: Dict[str, Any] = {}
     failed_parts = set()
@@ -180,6 +202,7 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
         "frequency_grid_rad_s": [float(x) for x in cfg["grid"]],
     }
     summary["timing"] = {"wall_s": wall, "sweep_wall_s": t_sweep,
+                         "cluster_start_s": t_cluster if local else None,
                          "task_seconds": {part: float(sum(res.task_wall_s[i] or 0.0 for i in idx))
                                           for part, idx in parts.items()},
                          "task_cpu_seconds": {part: float(sum(res.task_cpu_s[i] or 0.0 for i in idx))
