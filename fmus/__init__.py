@@ -2,6 +2,6 @@
 
 Importable as ``vrtcosim_fmus`` (see pyproject.toml).  Each FMU ships its own
 copy of its unit package and of ``common`` under a unique top-level name
-(``vrtcosim_<unit>_fmu``) so that the four FMUs can share one interpreter.
+(``vrtcosim_<unit>_fmu_<source hash>``) so that the four FMUs can share one interpreter.
 """
 UNITS = ("thruster", "vehicle", "controller", "ocean")

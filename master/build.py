@@ -11,7 +11,7 @@ destroys its global Python state twice at process exit, which corrupted the
 heap and aborted some ``fmpy simulate`` runs after the results were written.
 
 Each FMU carries its own copy of the unit's code under a unique top-level
-package (``vrtcosim_<unit>_fmu``): pythonfmu FMUs in one process share one
+package (``vrtcosim_<unit>_fmu_<source hash>``): pythonfmu FMUs in one process share one
 interpreter and module cache, so module names must not collide.
 """
 from __future__ import annotations
@@ -235,7 +235,9 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
     src = _fmus_source()
     cls = slave_class(unit)
     model_id = FMU_NAMES[unit]
-    pkg = f"vrtcosim_{unit}_fmu"
+    # unique per unit *and* per source version: two builds of one unit loaded in one process
+    # (comparing versions) must not share a module
+    pkg = f"vrtcosim_{unit}_fmu_{source_hash(unit)[:10]}"
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     dest = out_dir / f"{model_id}.fmu"
