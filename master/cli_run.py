@@ -98,6 +98,15 @@ def _setup_run(p: argparse.ArgumentParser):
     p.add_argument("--isolate", action="store_true", help="run every unit in its own child process")
     p.add_argument("--real-time", action="store_true", help="pace the run to the wall clock")
     p.add_argument("--rtf", type=float, default=1.0, help="real-time factor for --real-time (default 1.0)")
+    p.add_argument("--overrun-policy", choices=["warn", "skip", "abort"], default="warn",
+                   help="--real-time: on a step later than --overrun-limit: warn and catch up (default), "
+                        "skip (resynchronise), abort")
+    p.add_argument("--overrun-limit", type=float, default=2e-3, metavar="S",
+                   help="--real-time: lateness counted as an overrun [s] (default 0.002)")
+    p.add_argument("--cpu", type=int, action="append", metavar="N",
+                   help="--real-time: pin the master to this CPU (repeatable)")
+    p.add_argument("--priority", type=int, metavar="P",
+                   help="--real-time: run the loop at SCHED_FIFO priority P (needs the privilege; see docs/hil.md)")
     p.add_argument("--swap", action="append", metavar="UNIT=URL",
                    help="replace a unit by hardware, e.g. thruster=udp://127.0.0.1:5555 (repeatable)")
     p.add_argument("--fmu-dir", help="folder of the FMUs (default build/fmus; built there if missing)")
@@ -121,7 +130,17 @@ def _setup_run(p: argparse.ArgumentParser):
                     print(f"vrtcosim run: {w}", file=sys.stderr)
             except ImportError:
                 pass
-        ex = Execution(system, fmu_dir=fmu_dir, stop=args.stop, step=args.step, start=args.start,
+        pacer = None
+        if args.real_time and (args.overrun_policy != "warn" or args.cpu or args.priority is not None
+                               or args.overrun_limit != 2e-3):
+            from .realtime import Pacer
+
+            try:
+                pacer = Pacer(rtf=args.rtf, overrun_policy=args.overrun_policy, overrun_s=args.overrun_limit,
+                              cpu=args.cpu, priority=args.priority)
+            except ValueError as e:
+                raise UserError(str(e)) from None
+        ex = Execution(system, fmu_dir=fmu_dir, stop=args.stop, step=args.step, start=args.start, pacer=pacer,
                        algorithm=args.algorithm, record=_records(args.record), interval=args.interval,
                        output=args.out, real_time=args.real_time, rtf=args.rtf, isolate=args.isolate,
                        progress=not args.quiet and sys.stderr.isatty(), timeout=args.timeout,
