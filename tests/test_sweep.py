@@ -78,12 +78,18 @@ def test_failing_case_is_reported_with_its_parameters_and_the_rest_completes(cli
         assert len((tmp_path / "open_loop.csv").read_text().splitlines()) == 3  # header + the two good cases
 
 
-def test_a_dying_worker_is_reported_not_fatal(client):
-    tasks = [Task("vrtcosim.experiments.sweep:failing_task", {"value": v, "fail": v == 2}) for v in range(4)]
+def test_a_raising_task_and_a_dying_worker_are_reported_not_fatal(client):
+    # the crashing task is scheduled last (lowest cost), so no other task shares its dying worker
+    tasks = [Task("vrtcosim.experiments.sweep:failing_task", {"value": v, "fail": v == 2, "crash": v == 4},
+                  cost=0.0 if v == 4 else 1.0) for v in range(6)]
     res = run_sweep(tasks, None, client=client, progress=False)
-    assert [r["square"] if r else None for r in res.rows] == [0.0, 1.0, None, 9.0]
-    assert res.failures[0]["params"] == {"value": 2, "fail": True}
-    assert "deliberate failure" in res.failures[0]["error"]
+    assert [r["square"] if r else None for r in res.rows] == [0.0, 1.0, None, 9.0, None, 25.0]
+    f_raise, f_crash = res.failures
+    assert f_raise["params"]["value"] == 2 and "deliberate failure" in f_raise["error"]
+    # Dask retries a task whose worker died (allowed-failures, default 3) -- tasks that merely shared the
+    # dying worker complete on the restarted one -- then gives up with KilledWorker: reported, not fatal
+    assert f_crash["params"]["value"] == 4 and "KilledWorker" in f_crash["error"]
+    client.wait_for_workers(2, timeout=60)  # the nannies restarted the dead workers
 
 
 def test_fmus_are_extracted_once_per_worker_not_per_task(client, fmu_folder):

@@ -192,7 +192,10 @@ def worker_info(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
 
 
 def failing_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
-    """A task that fails when ``params['fail']`` is true (tests, and a demonstration of the reporting)."""
+    """A task that fails when ``params['fail']`` is true, or kills its process when ``params['crash']`` is
+    (tests, and a demonstration of the reporting)."""
+    if params.get("crash"):
+        os._exit(3)  # like an FMU crashing the worker process
     if params.get("fail"):
         raise ValueError(f"deliberate failure for case {params.get('value')!r}")
     return {"value": params.get("value"), "square": float(params.get("value", 0)) ** 2}
