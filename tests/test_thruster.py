@@ -247,7 +247,7 @@ def test_decay_matches_riccati_and_ode(V1):
 # ------------------------------------------------- saturation, sign, phase
 def test_saturation_and_sign():
     m = model()
-    for V, sat in ((10.0, 1.0), (-10.0, 1.0), (6.0, 0.0), (-3.0, 0.0)):
+    for V, sat in ((10.0, 1.0), (-10.0, 1.0), (6.0, 1.0), (5.999, 0.0), (-3.0, 0.0)):
         out = m.outputs({"voltage": V})
         assert out["saturated"] == sat
         assert out["frequency"] == 4.0 * min(abs(V), 6.0)

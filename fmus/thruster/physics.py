@@ -101,8 +101,8 @@ def command(voltage: float, K_MC: float, V_max: float) -> Tuple[float, int, bool
     if not math.isfinite(v):
         raise ValueError(f"input 'voltage' is {voltage!r} (must be a finite number)")
     a = abs(v)
-    sat = a > V_max
-    f = K_MC * (V_max if sat else a)
+    sat = a >= V_max  # at the limit: a controller that clips its command to V_max is saturated there
+    f = K_MC * min(a, V_max)
     return f, (1 if v > 0 else (-1 if v < 0 else 0)), sat
 
 

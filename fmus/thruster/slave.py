@@ -40,7 +40,7 @@ class Thruster(VrtSlave):
         real_output("thrust_step_average", "N",
                     "net thrust averaged over the last step (its exact impulse / step size)"),
         real_output("impulse", "N.s", "net impulse delivered since the start"),
-        real_output("saturated", "1", "1 when |voltage| > V_max, else 0", depends=_V),
+        real_output("saturated", "1", "1 when |voltage| >= V_max (at the voltage limit), else 0", depends=_V),
         real_output("direction", "1", "sign of the voltage: +1, 0, -1", depends=_V),
         calc_param("C_v", "N/Hz2", "slug-model thrust coefficient rho pi^3/16 L^2 D^2 (eq. 1)"),
         calc_param("stroke_length", "m", "stroke length L = stroke_ratio * nozzle_diameter"),
