@@ -1,9 +1,11 @@
 """Frequency responses (issue 4, Figs. 11-14): the co-simulation is right, and every speed-up is harmless.
 
-Tolerance: the issue's 0.5 dB, for the co-simulation against a direct solve_ivp
-integration of the same nonlinear equations and for each shortcut against the
-brute-force way.  What we measured is far below it (<= 0.07 dB, see
-docs/reproduction_results.md); the linear model's error is printed, not asserted.
+Tolerances: the issue's 0.5 dB for the co-simulation against a direct solve_ivp
+integration of the same nonlinear equations.  Each shortcut against the brute-force
+way is held to SHORTCUT_DB = 0.15 dB: the measured differences are <= 0.07 dB (see
+docs/reproduction_results.md), so a shortcut that regressed by 2x would still pass but
+one that ate a third of the 0.5 dB budget would not.  The linear model's error is
+printed, not asserted.
 Reduced grids and shortened settle/fit windows keep this module at ~20 s.
 """
 from __future__ import annotations
@@ -16,6 +18,7 @@ import pytest
 from vrtcosim.experiments import freqresp as fr
 
 SHORT = {"settle_s": 6.0, "fit_s": 6.0}
+SHORTCUT_DB = 0.15
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +98,7 @@ def test_coarse_step_matches_fine_step(loop, regime, w):
     fine = _gain(loop, regime, w, engine="physics", h=0.001)
     assert coarse["h_s"] > 0.015 and fine["steps"] > 10 * coarse["steps"]
     print(f"{loop} {regime} w={w}: h={coarse['h_s']:.4f} s {coarse['gain_db']:.3f} dB, 1 ms {fine['gain_db']:.3f} dB")
-    assert abs(coarse["gain_db"] - fine["gain_db"]) < 0.5
+    assert abs(coarse["gain_db"] - fine["gain_db"]) < SHORTCUT_DB
 
 
 def test_calm_water_without_ocean_unit_is_exact(fmu_folder):
@@ -117,7 +120,7 @@ def test_steady_state_start_matches_long_run_from_rest(loop, regime, w):
     print(f"{loop} {regime} w={w}: {fast['gain_db']:.3f} dB ({fast['steps']} steps) vs {slow['gain_db']:.3f} dB "
           f"({slow['steps']} steps)")
     assert slow["steps"] > 3 * fast["steps"]
-    assert abs(fast["gain_db"] - slow["gain_db"]) < 0.5
+    assert abs(fast["gain_db"] - slow["gain_db"]) < SHORTCUT_DB
 
 
 def test_all_shortcuts_together_match_brute_force():
@@ -129,7 +132,7 @@ def test_all_shortcuts_together_match_brute_force():
     print(f"open cruising w=2: fast {fast['gain_db']:.3f} dB in {fast['steps']} steps, brute force "
           f"{brute['gain_db']:.3f} dB in {brute['steps']} steps")
     assert brute["steps"] > 30 * fast["steps"]
-    assert abs(fast["gain_db"] - brute["gain_db"]) < 0.5
+    assert abs(fast["gain_db"] - brute["gain_db"]) < SHORTCUT_DB
 
 
 def test_fmu_and_physics_engines_agree(fmu_folder):
