@@ -3,7 +3,7 @@
 Tolerances: the issue's 0.5 dB for the co-simulation against a direct solve_ivp
 integration of the same nonlinear equations.  Each shortcut against the brute-force
 way is held to SHORTCUT_DB = 0.15 dB: the measured differences are <= 0.07 dB (see
-docs/reproduction_results.md), so a shortcut that regressed by 2x would still pass but
+docs/reproduction.md), so a shortcut that regressed by 2x would still pass but
 one that ate a third of the 0.5 dB budget would not.  The linear model's error is
 printed, not asserted.
 Reduced grids and shortened settle/fit windows keep this module at ~20 s.

@@ -34,7 +34,7 @@ The two loops
   (|V| >= V_max) or the flag is set, over the fit window.
 
 Speed (what we chose; tests/test_freqresp.py shows each choice moves the gain
-by far less than the 0.5 dB tolerance, docs/reproduction_results.md the numbers)
+by far less than the 0.5 dB tolerance, docs/reproduction.md the numbers)
 ------------------------------------------------------------------------------
 1. *Step set by the control bandwidth, not the pulsation.*  The thruster FMU
    is exact over any step for a held voltage and its ``thrust_step_average``
