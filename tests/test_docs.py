@@ -16,3 +16,17 @@ def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     cmd = "pip install -e '.[dev]' && python -m pytest -q"
     assert cmd in readme and cmd in ci
+
+
+def test_readme_python_examples_run(built_fmus):
+    """The README's Python snippets run as written (FMU folder and stop times shortened for the test)."""
+    import re
+
+    fmu_dir = str(next(iter(built_fmus.values())).parent)
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+    assert blocks
+    for code in blocks:
+        code = code.replace('"build/fmus', f'"{fmu_dir}').replace("stop=30.0", "stop=0.5").replace("stop=10.0", "stop=0.5")
+        ns = {}
+        exec(compile(code, "README.md", "exec"), ns)
+        assert "res" in ns and len(ns["res"]) > 1
