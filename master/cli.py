@@ -20,6 +20,28 @@ class UserError(Exception):
     """An error caused by the user's input: printed as one line, exit 2."""
 
 
+def _number(text: str, ok, what: str) -> float:
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and ok(v)):
+        raise argparse.ArgumentTypeError(f"{text!r} must be {what}")
+    return v
+
+
+def positive(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    return _number(text, lambda v: v > 0, "> 0")
+
+
+def nonnegative(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    return _number(text, lambda v: v >= 0, ">= 0")
+
+
 # name -> (help, setup(parser) -> handler(args) -> int)
 COMMANDS: Dict[str, tuple] = {}
 

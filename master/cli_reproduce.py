@@ -19,7 +19,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Dict
 
-from .cli import UserError, command
+from .cli import UserError, command, nonnegative as _nonneg, positive as _positive
 
 #: experiments that ``vrtcosim reproduce`` runs: name -> runner(out_dir: Path, args) -> summary dict
 EXPERIMENTS: Dict[str, Callable[[Path, Any], Dict[str, Any]]] = {}
@@ -33,24 +33,6 @@ def experiment(name: str):
     return deco
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return v
-
-
-def _nonneg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return v
 
 
 def _float_list(text: str):

@@ -12,7 +12,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from .cli import UserError, command
+from .cli import UserError, command, positive as _positive
 
 
 def _workers(text: str) -> int:
@@ -25,14 +25,6 @@ def _workers(text: str) -> int:
     return n
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return v
 
 
 def _scheduler(text: str) -> str:
