@@ -37,6 +37,9 @@ class Ramp:
             if self.how == "exit":
                 os._exit(3)
             if self.how == "segfault":
+                import faulthandler
+
+                faulthandler.disable()  # a deliberate crash: keep pytest's traceback dump out of the log
                 ctypes.string_at(0)  # SIGSEGV
             if self.how == "hang":
                 time.sleep(60)
