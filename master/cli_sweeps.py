@@ -111,11 +111,11 @@ def _setup_freqresp(p: argparse.ArgumentParser):
         grid = fr.frequency_grid(lo, hi, n)
         regimes = args.regime or list(REGIME_ORDER)
         s = fr.FreqSettings(law=args.law, **({"settle_s": 8.0, "fit_s": 10.0} if args.quick else {}))
+        d = out_dir(args.out)  # before the sweep: an unwritable folder must not cost the whole run
         ensure_fmus(args.fmu_dir, log=_say)
         tasks = fr.sweep_tasks(args.loop, grid, s, regimes)
         res = run_sweep(tasks, args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
                         progress=not args.no_progress, desc=f"{args.loop} loop", log=_say)
-        d = out_dir(args.out)
         summ = fr.summarize(args.loop, res.rows, grid, s, out=d, regimes=regimes)
         summ["failures"] = [{"task": f["key"], "params": f["params"], "error": f["error"]} for f in res.failures]
         summ["timing"] = {"wall_s": res.wall_s, "mode": res.mode, "workers": res.workers}
@@ -155,6 +155,7 @@ def _setup_disturbance(p: argparse.ArgumentParser):
             raise UserError(f"--depth {args.depth} must be >= 0")
         s = dist.DisturbanceSettings(duration_s=args.duration, discard_s=args.discard, step_s=args.step,
                                      wind_speed=args.wind_speed, depth=args.depth, seed=args.seed).validate()
+        d = out_dir(args.out)  # before the sweep
         ensure_fmus(args.fmu_dir, log=_say)
         tasks = [Task("vrtcosim.experiments.disturbance:run_law", {"law": law, "settings": asdict(s)},
                       cost=dist.expected_steps(s), key=f"law{law}") for law in (0, 1)]
@@ -162,7 +163,6 @@ def _setup_disturbance(p: argparse.ArgumentParser):
                         progress=not args.no_progress, desc="disturbance", log=_say)
         if res.failures:
             return 1
-        d = out_dir(args.out)
         summ = dist.summarize(res.rows, s, out=d)
         write_json(d / "disturbance.json", summ)
         print(f"RMS position error: PD {1e3 * summ['rms_error_pd_m']:.3f} mm, observer law "

@@ -390,7 +390,11 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
 
         sysm = physics_system(sysm)
     record = ["vehicle.position", "thruster.voltage", "thruster.saturated"]
-    res = Execution(sysm, record=record, interval=h_ns / NS, manipulators=man, handle_sigint=False).run()
+    ex = Execution(sysm, record=record, interval=h_ns / NS, manipulators=man, handle_sigint=False)
+    try:
+        res = ex.run()
+    finally:
+        ex.close()
     return _row(loop, regime, omega, s, info, res, time.perf_counter() - wall0)
 
 

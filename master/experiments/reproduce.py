@@ -132,28 +132,29 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
     ensure_fmus(fmu_dir, log=lambda *a: say(" ".join(str(x) for x in a)))
     local = client is None and scheduler is None and int(workers) > 0
     cluster = own = None
-    with ThreadPoolExecutor(1) as pool:
-        # plan (the linear models, python-control's import) while the local workers start
-        planned = pool.submit(plan, quick, grid)
-        if local:
-            from distributed import Client
+    try:  # the local cluster is closed whatever fails (planning, the client, the sweep)
+        with ThreadPoolExecutor(1) as pool:
+            # plan (the linear models, python-control's import) while the local workers start
+            planned = pool.submit(plan, quick, grid)
+            if local:
+                from distributed import Client
 
-            from .sweep import local_cluster
+                from .sweep import local_cluster
 
-            t_c = time.perf_counter()
-            cluster = local_cluster(int(workers))
-            client = own = Client(cluster)
-            t_cluster = time.perf_counter() - t_c
-        tasks, parts, cfg = planned.result()
-    say(f"reproduce: {len(tasks)} co-simulations and experiments, "
-        + ("serial" if (workers == 0 and not scheduler and client is None) else
-           f"on {scheduler or (str(workers) + ' local worker processes')}"))
-    try:
+                t_c = time.perf_counter()
+                cluster = local_cluster(int(workers))
+                client = own = Client(cluster)
+                t_cluster = time.perf_counter() - t_c
+            tasks, parts, cfg = planned.result()
+        say(f"reproduce: {len(tasks)} co-simulations and experiments, "
+            + ("serial" if (workers == 0 and not scheduler and client is None) else
+               f"on {scheduler or (str(workers) + ' local worker processes')}"))
         res = run_sweep(tasks, fmu_dir, workers=workers, scheduler=scheduler, client=client, progress=progress,
                         desc="reproduce", log=say)
     finally:
         if own is not None:
             own.close()
+        if cluster is not None:
             cluster.close()
     if local:
         res.mode = "dask-local"

@@ -224,6 +224,10 @@ def _bar(total: int, desc: str, progress: bool):
     return tqdm(total=total, desc=desc, unit="case", file=sys.stderr, leave=False, mininterval=0.5, delay=0.5)
 
 
+#: how long a sweep waits for a worker to join a scheduler that has none [s]
+WORKER_WAIT_S = 60.0
+
+
 def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, scheduler: Optional[str] = None,
               client=None, progress: bool = True, desc: str = "sweep", log: Optional[Callable[[str], None]] = None
               ) -> SweepResult:
@@ -289,7 +293,15 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
             client.register_plugin(plugin)  # runs setup on every current and future worker
             token = plugin.token
         n_workers = len(client.scheduler_info().get("workers", {}))
+        if n_workers == 0:  # an external scheduler with no workers would otherwise wait forever
+            try:
+                client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+            except Exception:  # noqa: BLE001 - distributed raises TimeoutError (its own or asyncio's)
+                raise RuntimeError(f"the Dask scheduler {scheduler or ''} has no workers "
+                                   f"(waited {WORKER_WAIT_S:.0f} s)".replace("  ", " ")) from None
+            n_workers = len(client.scheduler_info().get("workers", {}))
         futs = {}
+        bar = None
         run_id = uuid.uuid4().hex[:8]
         for i in order:
             t = tasks[i]
@@ -310,9 +322,9 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
             if bar is not None:
                 bar.update(1)
             f.release()
+    finally:
         if bar is not None:
             bar.close()
-    finally:
         if own_client:
             client.close()
             if cluster is not None:
