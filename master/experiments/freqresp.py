@@ -621,7 +621,10 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         m = linear_model(reg)
         lsys = m.open_loop() if loop == "open" else m.closed_loop()
         lin_cut = cutoff(lsys, -3.0, float(grid[0]) / 10.0, 0.5 * 2 * math.pi * m.f0)
-        below = w <= (cut if math.isfinite(cut) else np.inf)
+        if math.isfinite(cut):
+            below = w <= cut
+        else:  # no crossing: the whole grid is below the cutoff, unless the gain starts below -3 dB
+            below = np.full(w.shape, bool(w.size) and float(g[np.argmin(w)]) >= -3.0)
         res["cutoff_rad_s"][reg] = cut
         res["linear_cutoff_rad_s"][reg] = lin_cut
         res["gain_db_low_omega"][reg] = float(g[0]) if w.size and math.isclose(w[0], grid[0]) else math.nan
@@ -646,7 +649,7 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         "run": asdict(s),
         "gain": "20 log10 of the fundamental's amplitude |x|/A (least squares over whole periods)",
         "cutoff": "first downward crossing of -3 dB of the co-simulated gains, linear in log w",
-        "below_cutoff": "grid points with w <= the co-simulated cutoff (all points if it does not cross)",
+        "below_cutoff": "grid points with w <= the co-simulated cutoff (all points if the gain never falls below -3 dB on the grid, none if it starts below)",
         "linear_model": "vrtcosim.experiments.linear (scaled space, secant gains, pulsation term, ideal PD)",
         "steps_total": int(sum(r["steps"] for r in rows if r is not None and r["loop"] == loop)),
         "h_range_s": [float(min((r["h_s"] for r in rows if r is not None), default=math.nan)),
