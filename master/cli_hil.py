@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 
@@ -38,6 +39,10 @@ def _setup_rig(p: argparse.ArgumentParser):
         from .hil_rig import RigServer
         from .hil_transport import LinkError
 
+        if args.priority is not None and hasattr(os, "sched_get_priority_max"):
+            lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+            if not lo <= args.priority <= hi:
+                raise UserError(f"--priority {args.priority} must be a SCHED_FIFO priority in [{lo}, {hi}]")
         try:
             server = RigServer(args.unit, args.listen, noise=args.noise, drift=args.drift, walk=args.walk,
                                latency=args.latency, jitter=args.jitter, drop=args.drop, corrupt=args.corrupt,
