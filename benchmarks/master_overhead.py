@@ -3,7 +3,7 @@
 Three ways to run the same loop (the default system: ocean -> thruster -> vehicle -> controller,
 Gauss-Seidel, the same parameters, the same initialization):
 
-(a) master -- ``vrtcosim.execution.Execution``: its generated stepping loop and its recording loop
+(a) master -- ``vrtcosim.engine.execution.Execution``: its generated stepping loop and its recording loop
               (vehicle.position every 10 ms), exactly as ``Execution.run`` drives them;
 (b) fmpy   -- a plain loop of fmpy's FMU2Slave wrapper calls (setReal / doStep / getReal);
 (c) floor  -- a hand-written loop of batched calls straight to the FMUs' C functions
@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # ------------------------------------------------------------------------ the three loops
 def _execution(system, stop, step, units=None):
-    from vrtcosim.execution import Execution
+    from vrtcosim.engine.execution import Execution
 
     ex = Execution(system, stop=stop, step=step, record=["vehicle.position"], interval=0.01, handle_sigint=False,
                    units=units)
@@ -177,8 +177,8 @@ def null_units(system):
     The other arguments are passed and converted by ctypes with the argument types fmpy gives the real
     functions, then ignored (SysV ABI), so each loop pays its full cost around the FMI calls.
     """
-    from vrtcosim.fmu_unit import FmuUnit
-    from vrtcosim.unit_api import CApi, Unit
+    from vrtcosim.units.fmu import FmuUnit
+    from vrtcosim.units.api import CApi, Unit
 
     def null(*argtypes):
         return ctypes.CFUNCTYPE(ctypes.c_int, *argtypes)(("abs", ctypes.CDLL(None)))
@@ -263,7 +263,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     stop = args.stop if args.stop is not None else (5.0 if args.quick else 60.0)
     repeats = args.repeats if args.repeats is not None else (3 if args.quick else 6)
-    from vrtcosim.build import ensure_fmus
+    from vrtcosim.fmu_build.build import ensure_fmus
     from vrtcosim.design import default_system
 
     ensure_fmus(Path(args.fmu_dir), log=lambda m: print(m, file=sys.stderr))

@@ -57,7 +57,7 @@ def _steps(duration: float, step: float) -> int:
 
 
 def work_vrtcosim(ssp: str, duration: float, step: float, algorithm: str) -> dict:
-    from vrtcosim.execution import Execution
+    from vrtcosim.engine.execution import Execution
     from vrtcosim.ssp import load_ssp
 
     system = load_ssp(ssp)
@@ -94,7 +94,7 @@ def work_libcosim(ssp: str, duration: float, step: float) -> dict:
 def work_ecos(ssp: str, duration: float, step: float) -> dict:
     from ecospy.EcosSimulation import EcosSimulation
     from ecospy.lib import EcosLib
-    from vrtcosim.peers import read_ssp
+    from vrtcosim.interop.peers import read_ssp
 
     EcosLib.set_log_level("err")
     pset = read_ssp(ssp).parameter_set_name
@@ -113,7 +113,7 @@ def work_ecos(ssp: str, duration: float, step: float) -> dict:
 def work_fmpy_ssp(ssp: str, duration: float, step: float) -> dict:
     import fmpy.ssp.simulation as fs
     from fmpy.ssp.ssd import Parameter, ParameterSet
-    from vrtcosim.peers import read_ssp
+    from vrtcosim.interop.peers import read_ssp
 
     view = read_ssp(ssp)
     pset = ParameterSet(name="bindings")
@@ -151,7 +151,7 @@ def work_fmpy_loop(ssp: str, duration: float, step: float) -> dict:
 
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    from vrtcosim.peers import read_ssp
+    from vrtcosim.interop.peers import read_ssp
 
     view = read_ssp(ssp)
     tmp = tempfile.mkdtemp(prefix="vrtcosim_bench_")
@@ -265,7 +265,7 @@ def available_tools(tools):
 
 
 def prepare_ssp(fmu_dir: Path, out: Path, duration: float, step: float) -> Path:
-    from vrtcosim.build import FMU_NAMES, build_unit
+    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
     from vrtcosim.design import default_system
     from vrtcosim.ssp import export_ssp
 

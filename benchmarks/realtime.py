@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _fmus(fmu_dir):
-    from vrtcosim.build import FMU_NAMES, build_unit
+    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
 
     d = Path(fmu_dir) if fmu_dir else ROOT / "build" / "fmus"
     missing = [u for u in FMU_NAMES if not (d / f"{FMU_NAMES[u]}.fmu").exists()]
@@ -49,10 +49,10 @@ def _fmus(fmu_dir):
 
 def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args):
     from vrtcosim.design import default_system
-    from vrtcosim.execution import Execution
-    from vrtcosim.hil_rig import RigProcess
-    from vrtcosim.hil_unit import swap
-    from vrtcosim.realtime import Pacer
+    from vrtcosim.engine.execution import Execution
+    from vrtcosim.hil.rig import RigProcess
+    from vrtcosim.hil.unit import swap
+    from vrtcosim.engine.pacing import Pacer
 
     h = 1.0 / rate
     extra = list(rig_args)

@@ -78,7 +78,7 @@ def main(argv=None) -> int:
     counts = [int(x) for x in args.workers.split(",") if x.strip()]
     if not counts or any(c < 0 for c in counts) or args.repeat < 1:
         ap.error("--workers must list counts >= 0 and --repeat must be >= 1")
-    from vrtcosim.build import ensure_fmus
+    from vrtcosim.fmu_build.build import ensure_fmus
 
     ensure_fmus(args.fmu_dir, log=lambda m: print(m, file=sys.stderr))  # not part of the timed runs
     runs = []

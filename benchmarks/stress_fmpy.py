@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as td:
         fmu_dir = args.fmu_dir
         if fmu_dir is None:
-            from vrtcosim.build import build_all
+            from vrtcosim.fmu_build.build import build_all
 
             fmu_dir = Path(td) / "fmus"
             build_all(fmu_dir, log=lambda *_: None)

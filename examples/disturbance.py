@@ -25,7 +25,7 @@ def main():
     ap.add_argument("--out", type=Path, default=Path("out/disturbance"))
     args = ap.parse_args()
 
-    from vrtcosim.build import ensure_fmus
+    from vrtcosim.fmu_build.build import ensure_fmus
     from vrtcosim.experiments import disturbance as dist
     from vrtcosim.experiments.sweep import Task, run_sweep
 

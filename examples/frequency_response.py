@@ -17,7 +17,7 @@ import numpy as np
 
 def one_maneuver(fmu_dir: Path, loop: str, regime: str, omega: float):
     """x_d = A sin(w t) on the physical vehicle (A = A* d0) through the master, read like run_case does."""
-    from vrtcosim.execution import Execution
+    from vrtcosim.engine.execution import Execution
     from vrtcosim.experiments import freqresp as fr
 
     s = fr.FreqSettings()
@@ -43,7 +43,7 @@ def main():
     ap.add_argument("--out", type=Path, default=Path("out/frequency_response"))
     args = ap.parse_args()
 
-    from vrtcosim.build import ensure_fmus
+    from vrtcosim.fmu_build.build import ensure_fmus
     from vrtcosim.experiments import freqresp as fr
     from vrtcosim.experiments.sweep import run_sweep
 

@@ -33,7 +33,7 @@ def main(argv=None) -> int:
     except ImportError as e:
         print(f"run_in_libcosim: error: libcosimpy is not installed ({e}); pip install libcosimpy", file=sys.stderr)
         return 2
-    from vrtcosim.peers import read_ssp  # only to check the SSP before libcosim sees it
+    from vrtcosim.interop.peers import read_ssp  # only to check the SSP before libcosim sees it
 
     view = read_ssp(args.ssp)
     if view.osp_step is None:

@@ -11,7 +11,7 @@ UNITS = ("thruster", "vehicle", "controller", "ocean")
 
 def _build(unit: str, out: Path) -> Path:
     """Build once per session (the folder is fresh per session unless VRTCOSIM_FMU_DIR is set)."""
-    from vrtcosim.build import FMU_NAMES, build_unit
+    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
 
     path = out / f"{FMU_NAMES[unit]}.fmu"
     if path.exists():

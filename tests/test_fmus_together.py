@@ -105,8 +105,8 @@ def test_fmpy_cli_runs_do_not_crash(built_fmus):
 
 
 def test_pythonfmu_exit_patch_applied(built_fmus):
-    """The Linux binary's finalizePythonInterpreter is a bare `ret` (see vrtcosim.pythonfmu_patch)."""
-    from vrtcosim.pythonfmu_patch import RET, SYMBOL, _symbol_file_offset
+    """The Linux binary's finalizePythonInterpreter is a bare `ret` (see vrtcosim.fmu_build.pythonfmu_patch)."""
+    from vrtcosim.fmu_build.pythonfmu_patch import RET, SYMBOL, _symbol_file_offset
 
     for unit, path in built_fmus.items():
         with zipfile.ZipFile(path) as z:
@@ -120,7 +120,7 @@ def test_stale_fmus_are_rebuilt(tmp_path, built_fmus):
     """An FMU records the hash of its source; ensure_fmus rebuilds one whose source changed."""
     import shutil
 
-    from vrtcosim.build import build_info, ensure_fmus, is_current, source_hash
+    from vrtcosim.fmu_build.build import build_info, ensure_fmus, is_current, source_hash
 
     assert build_info(built_fmus["vehicle"])["source_sha256"] == source_hash("vehicle")
     assert is_current(built_fmus["vehicle"], "vehicle")

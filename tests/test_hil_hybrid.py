@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from vrtcosim.design import default_system
-from vrtcosim.execution import Execution, simulate
-from vrtcosim.hil_rig import RigProcess
-from vrtcosim.hil_unit import HardwareUnit, infer_channels, split_url_options, swap, with_transport_delay
-from vrtcosim.unit_api import UnitError
+from vrtcosim.engine.execution import Execution, simulate
+from vrtcosim.hil.rig import RigProcess
+from vrtcosim.hil.unit import HardwareUnit, infer_channels, split_url_options, swap, with_transport_delay
+from vrtcosim.units.api import UnitError
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.filterwarnings("ignore:real-time overrun:RuntimeWarning")]
 
@@ -133,7 +133,7 @@ def test_ctrl_c_sends_the_safe_state_first(system, tmp_path):
     import os
     import signal
 
-    from vrtcosim.execution import Interrupted
+    from vrtcosim.engine.execution import Interrupted
 
     with RigProcess("--unit", "thruster", "--watchdog", "5") as rig:
         hy = system.copy()

@@ -8,7 +8,7 @@ import zlib
 import pytest
 
 from vrtcosim import hil_protocol as P
-from vrtcosim.hil_transport import LinkError, listen_link, open_link
+from vrtcosim.hil.transport import LinkError, listen_link, open_link
 
 
 def _cmd(seq=7, vals=(1.5, -2.25)):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vrtcosim.hil_protocol import Channel, ChannelMap
-from vrtcosim.hil_rig import Sensor, check_map, make_rig_model
+from vrtcosim.hil.protocol import Channel, ChannelMap
+from vrtcosim.hil.rig import Sensor, check_map, make_rig_model
 from vrtcosim_fmus.thruster.physics import ThrusterParams, thrust_series
 
 MS = 1_000_000
@@ -84,7 +84,7 @@ def test_speculation_is_invisible():
     ("controller", ["position", "thrust"], ["voltage", "position_error"], {"K": 2.0}),
 ])
 def test_other_units_are_their_own_physics(model, ins, outs, params):
-    from vrtcosim.hil_unit import slave_class
+    from vrtcosim.hil.unit import slave_class
 
     cm = check_map(model, ChannelMap(model, ins, outs))
     rig = make_rig_model(model, cm, params, Sensor(), np.random.default_rng(0), 0, 10_000.0)

@@ -2,7 +2,7 @@
 
 Every comparison is with our master under the same algorithm (Jacobi) and the
 same step, at common sample times t_k = k h (the peers differ on the first
-row, the last step and how they label rows; see vrtcosim.peers).
+row, the last step and how they label rows; see vrtcosim.interop.peers).
 
 Tolerances.  Most runs use h = 2**-9 s = 1953125 ns: a step that is exact both
 in binary floating point and in integer nanoseconds, so ecos's and fmpy's
@@ -161,7 +161,7 @@ def test_fmpy_ssp_runner_matches_our_jacobi_with_its_first_step(exact_ssp, maste
     first step's missing current drag impulse (bounded in the next test).
     """
     need("fmpy-ssp")
-    from vrtcosim.execution import Manipulator
+    from vrtcosim.engine.execution import Manipulator
     from vrtcosim.ssp import load_ssp
 
     system = load_ssp(exact_ssp)
@@ -199,7 +199,7 @@ def test_peers_at_the_default_1ms_step(peer, default_ssp, built_fmus):
     the 1e-30 N a thruster at rest gives, and 1-ulp time differences moved the position by up to 1e-4 m.
     """
     need(peer)
-    from vrtcosim.execution import Manipulator
+    from vrtcosim.engine.execution import Manipulator
     from vrtcosim.ssp import load_ssp
 
     system = load_ssp(default_ssp)
@@ -266,8 +266,8 @@ def _alone_cases():
 @pytest.mark.parametrize("unit,start,outputs", _alone_cases(), ids=[c[0] for c in _alone_cases()])
 def test_each_fmu_alone_in_libcosim_ecos_and_fmpy(unit, start, outputs, built_fmus):
     """One FMU, inputs held, 0.5 s at the exact step: libcosim, ecos and fmpy.simulate_fmu vs our master."""
-    from vrtcosim.execution import simulate
-    from vrtcosim.system import System
+    from vrtcosim.engine.execution import simulate
+    from vrtcosim.engine.system import System
 
     fmu = built_fmus[unit]
     stop = 256 * H_EXACT

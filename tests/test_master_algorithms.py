@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from vrtcosim.execution import Execution, Manipulator, dependency_order, simulate
-from vrtcosim.python_unit import PythonUnit, physics_system
-from vrtcosim.recording import read_csv, read_sidecar
-from vrtcosim.system import System
+from vrtcosim.engine.execution import Execution, Manipulator, dependency_order, simulate
+from vrtcosim.units.python import PythonUnit, physics_system
+from vrtcosim.engine.recording import read_csv, read_sidecar
+from vrtcosim.engine.system import System
 from vrtcosim_fmus.common.glue import real_input, real_output
 
 MS = 1e-3

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from vrtcosim.cli import main
-from vrtcosim.recording import read_csv, read_sidecar
+from vrtcosim.engine.recording import read_csv, read_sidecar
 
 
 def _run(capsys, *args):

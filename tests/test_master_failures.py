@@ -13,11 +13,11 @@ import time
 import numpy as np
 import pytest
 
-from vrtcosim.execution import Execution, Manipulator, simulate
-from vrtcosim.python_unit import PythonUnit
-from vrtcosim.recording import read_csv, read_sidecar
-from vrtcosim.system import System
-from vrtcosim.unit_api import UnitError
+from vrtcosim.engine.execution import Execution, Manipulator, simulate
+from vrtcosim.units.python import PythonUnit
+from vrtcosim.engine.recording import read_csv, read_sidecar
+from vrtcosim.engine.system import System
+from vrtcosim.units.api import UnitError
 from vrtcosim_fmus.common.glue import real_input, real_output
 
 
@@ -123,7 +123,7 @@ FATAL_FMU = '''
 from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
-_GUARD = [globals(), globals()]  # pythonfmu 0.7.0 loader refcount (see vrtcosim.build.ENTRY_TEMPLATE)
+_GUARD = [globals(), globals()]  # pythonfmu 0.7.0 loader refcount (see vrtcosim.fmu_build.build.ENTRY_TEMPLATE)
 
 
 class Fataler(Fmi2Slave):
@@ -163,9 +163,9 @@ def test_fmi2fatal_stops_and_never_calls_the_fmu_again(fatal_fmu, vehicle_fmu, t
     csv = tmp_path / "r.csv"
     script = textwrap.dedent(f"""
         import json
-        from vrtcosim.system import System
-        from vrtcosim.execution import Execution
-        from vrtcosim.unit_api import UnitError
+        from vrtcosim.engine.system import System
+        from vrtcosim.engine.execution import Execution
+        from vrtcosim.units.api import UnitError
         s = System("fatal")
         s.add_unit("fataler", fmu={str(fatal_fmu)!r}, parameters={{"fail_at": 0.25}})
         s.add_unit("vehicle", fmu={str(vehicle_fmu)!r})

@@ -6,10 +6,10 @@ import functools
 import numpy as np
 import pytest
 
-from vrtcosim.fmu_unit import FmuUnit, convert, extracted, file_hash
-from vrtcosim.isolation import IsolatedUnit
-from vrtcosim.python_unit import PhysicsUnit, PythonUnit
-from vrtcosim.unit_api import NS, UnitError, VarInfo
+from vrtcosim.units.fmu import FmuUnit, convert, extracted, file_hash
+from vrtcosim.units.isolated import IsolatedUnit
+from vrtcosim.units.python import PhysicsUnit, PythonUnit
+from vrtcosim.units.api import NS, UnitError, VarInfo
 
 MS = 1_000_000  # ns
 

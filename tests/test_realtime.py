@@ -1,4 +1,4 @@
-"""The wall-clock pacer (vrtcosim.realtime.Pacer).
+"""The wall-clock pacer (vrtcosim.engine.pacing.Pacer).
 
 Timing tests on a shared 2-core machine: every bound below is loose enough for
 a loaded machine (a preemption of a few ms is normal there) yet fails for the
@@ -15,7 +15,7 @@ import warnings
 import numpy as np
 import pytest
 
-from vrtcosim.realtime import Pacer, RealTimeOverrun
+from vrtcosim.engine.pacing import Pacer, RealTimeOverrun
 
 MS = 1_000_000
 

@@ -131,7 +131,7 @@ def test_round_trip_of_a_modified_system(system, tmp_path):
 
 
 def test_round_trip_identical_results(ssp, system):
-    from vrtcosim.execution import simulate
+    from vrtcosim.engine.execution import simulate
 
     rec = ["vehicle.position", "vehicle.velocity", "controller.voltage", "thruster.thrust_step_average",
            "ocean.current_velocity"]

@@ -30,7 +30,7 @@ from typing import Any, Dict, List, Mapping, Optional
 
 import numpy as np
 
-from .common import out_dir, pyplot, save_figure, write_table
+from vrtcosim.experiments.common import out_dir, pyplot, save_figure, write_table
 
 LAWS = {0: "PD (eq. 16)", 1: "observer law (eq. 18)"}
 
@@ -63,7 +63,7 @@ class DisturbanceSettings:
         return self
 
     def design_values(self) -> Dict[str, Any]:
-        from .common import get_regime
+        from vrtcosim.experiments.common import get_regime
 
         out: Dict[str, Any] = {"maneuver_scale": get_regime(self.regime).A_star, "mode": 0,
                                "position_setpoint": 0.0, "use_reference": False}
@@ -81,7 +81,7 @@ def expected_steps(settings: DisturbanceSettings) -> int:
 def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     """One station-keeping run (a sweep task): ``params`` = {"law": 0|1, "settings": {...}}."""
     from vrtcosim.design import Design, default_system
-    from vrtcosim.execution import Execution
+    from vrtcosim.engine.execution import Execution
 
     law = int(params["law"])
     if law not in LAWS:
@@ -96,7 +96,7 @@ def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     sysm = default_system(fmu_dir or ".", design, stop=n * s.step_s, step=s.step_s, verify=False)
     sysm.name = f"station_keeping_law{law}"
     if s.engine == "physics":
-        from vrtcosim.python_unit import physics_system
+        from vrtcosim.units.python import physics_system
 
         sysm = physics_system(sysm)
     record = ["vehicle.position", "vehicle.velocity", "ocean.current_velocity", "controller.current_estimate",

@@ -29,7 +29,7 @@ from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
-from .common import PAPER, log_grid, out_dir, pyplot, save_figure, versions, write_json, write_table
+from vrtcosim.experiments.common import PAPER, log_grid, out_dir, pyplot, save_figure, versions, write_json, write_table
 
 PAPER_EQ20_TAU_FACTOR = 0.4125  # tau = 0.4125 / w_c (eq. 20 as printed)
 

@@ -70,7 +70,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .common import nozzle_diameter_for, versions, write_json
+from vrtcosim.experiments.common import nozzle_diameter_for, versions, write_json
 
 TWO_PI = 2.0 * math.pi
 WAVEFORMS = {"slug": 0, "paper": 1, "none": None}
@@ -584,7 +584,7 @@ def fit_thruster_file(csv_path, out_ssv=None, report_path=None, waveform: str = 
 
 def plot_fit(path, record: LoadCellRecord, report: Dict[str, Any]) -> Path:
     """Measured thrust with the fitted model of every fitted segment (like the paper's Fig. 6)."""
-    from .common import pyplot, save_figure
+    from vrtcosim.experiments.common import pyplot, save_figure
 
     plt = pyplot()
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7.0, 5.5))

@@ -84,7 +84,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .common import REGIME_COLORS, REGIME_ORDER, REGIMES, get_regime, log_grid
+from vrtcosim.experiments.common import REGIME_COLORS, REGIME_ORDER, REGIMES, get_regime, log_grid
 
 LOOPS = ("open", "closed")
 #: initial states: the linear model's steady state; harmonic balance (open loop; the closed loop then uses the
@@ -185,7 +185,7 @@ def _design(regime: str, design=None, **values):
 
 def linear_model(regime: str, design=None, space: str = "scaled"):
     """The regime's linear model (:func:`.linear.regime_model`) for the physical design."""
-    from .linear import regime_model
+    from vrtcosim.experiments.linear import regime_model
 
     d = _design(regime, design).resolved()
     return regime_model(regime, d, space=space, K=d.K_paper, T_D=d.T_D)
@@ -193,7 +193,7 @@ def linear_model(regime: str, design=None, space: str = "scaled"):
 
 def linear_response(loop: str, regime: str, omega, design=None) -> np.ndarray:
     """Complex X/X_d of the linear open or closed loop at ``omega`` [rad/s] (scaled space)."""
-    from .linear import freqresp
+    from vrtcosim.experiments.linear import freqresp
 
     m = linear_model(regime, design)
     sys = m.open_loop() if loop == "open" else m.closed_loop()
@@ -322,14 +322,14 @@ def prepare_case(loop: str, regime: str, omega: float, settings: FreqSettings, d
 
 def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu_dir, design=None,
                prepared: Optional[Mapping[str, Any]] = None):
-    """(system, manipulators, h_ns, info) of one case, ready for :class:`vrtcosim.execution.Execution`.
+    """(system, manipulators, h_ns, info) of one case, ready for :class:`vrtcosim.engine.execution.Execution`.
 
     ``prepared``: :func:`prepare_case`'s numbers (computed here when not given).
     """
     from vrtcosim.design import default_system
-    from vrtcosim.execution import Manipulator
+    from vrtcosim.engine.execution import Manipulator
 
-    from .linear import open_loop_voltage
+    from vrtcosim.experiments.linear import open_loop_voltage
 
     if loop not in LOOPS:
         raise ValueError(f"loop {loop!r} must be 'open' or 'closed'")
@@ -377,7 +377,7 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     optionally ``settings`` (a dict of :class:`FreqSettings` fields) and
     ``prepared`` (:func:`prepare_case`'s numbers; computed here if absent).
     """
-    from vrtcosim.execution import Execution
+    from vrtcosim.engine.execution import Execution
 
     loop, regime, omega = str(case["loop"]), str(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
@@ -386,7 +386,7 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     wall0 = time.perf_counter()
     sysm, man, h_ns, info = build_case(loop, regime, omega, s, fmu_dir or ".", prepared=case.get("prepared"))
     if s.engine == "physics":
-        from vrtcosim.python_unit import physics_system
+        from vrtcosim.units.python import physics_system
 
         sysm = physics_system(sysm)
     record = ["vehicle.position", "thruster.voltage", "thruster.saturated"]
@@ -555,7 +555,7 @@ STEP_COST_S = {"open": 2.0e-4, "closed": 2.6e-4}
 def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSettings] = None,
                 regimes: Sequence[str] = REGIME_ORDER):
     """The sweep's tasks (one co-simulation each), with their expected cost [s]."""
-    from .sweep import Task
+    from vrtcosim.experiments.sweep import Task
 
     s = (settings or FreqSettings()).validate()
     sd = asdict(s)
@@ -583,8 +583,8 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
 
     ``rows``: :func:`run_case` rows (None for a failed case: reported, the rest still used).
     """
-    from .common import out_dir, write_rows
-    from .linear import cutoff, cutoff_from_samples
+    from vrtcosim.experiments.common import out_dir, write_rows
+    from vrtcosim.experiments.linear import cutoff, cutoff_from_samples
 
     s = (settings or FreqSettings()).validate()
     grid = np.asarray(grid, dtype=float)
@@ -684,7 +684,7 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
 
 def _plot_loop(d: Path, loop: str, curves, grid, regimes) -> List[Path]:
     """Figs. 12/14 (all regimes in one plot) and, for the open loop, Fig. 11 (cruising alone)."""
-    from .common import pyplot, save_figure
+    from vrtcosim.experiments.common import pyplot, save_figure
 
     plt = pyplot()
     dense = np.logspace(math.log10(grid[0]), math.log10(grid[-1]), 300)

@@ -64,8 +64,8 @@ from typing import Any, Dict, Optional, Sequence
 
 import numpy as np
 
-from .common import PAPER, as_physical_design
-from .scaling import ScaledSystem, scaled_system, terminal_velocity
+from vrtcosim.experiments.common import PAPER, as_physical_design
+from vrtcosim.experiments.scaling import ScaledSystem, scaled_system, terminal_velocity
 
 TWO_PI = 2.0 * math.pi
 

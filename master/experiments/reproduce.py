@@ -38,7 +38,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Callable, Dict, List, Optional
 
-from .common import REGIME_ORDER, jsonable, out_dir, versions, write_json
+from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, versions, write_json
 
 #: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
 EXPERIMENT_COST_S = {"transient": 14.0, "filter_design": 3.0}
@@ -50,7 +50,7 @@ def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
 
     Returns ``{"summary": ..., "files": {name: bytes}}``; the caller writes the files.
     """
-    from vrtcosim.cli_reproduce import EXPERIMENTS
+    from vrtcosim.cli.reproduce import EXPERIMENTS
 
     name = str(params["name"])
     if name not in EXPERIMENTS:
@@ -72,9 +72,9 @@ def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
 
 def plan(quick: bool = False, grid=None):
     """(tasks, parts): every task of the reproduction and, per part, the task indices."""
-    from . import disturbance as dist
-    from . import freqresp as fr
-    from .sweep import Task
+    from vrtcosim.experiments import disturbance as dist
+    from vrtcosim.experiments import freqresp as fr
+    from vrtcosim.experiments.sweep import Task
 
     g = fr.frequency_grid(*(fr.QUICK_GRID if quick else fr.DEFAULT_GRID)) if grid is None else grid
     fs = fr.FreqSettings(settle_s=8.0, fit_s=10.0) if quick else fr.FreqSettings()
@@ -119,11 +119,11 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
               progress: bool = True, client=None, log: Optional[Callable[[str], None]] = None,
               grid=None) -> Dict[str, Any]:
     """Run the five experiments and write figures, tables and ``summary.json`` into ``out``."""
-    from vrtcosim.build import ensure_fmus
+    from vrtcosim.fmu_build.build import ensure_fmus
 
-    from . import disturbance as dist
-    from . import freqresp as fr
-    from .sweep import run_sweep
+    from vrtcosim.experiments import disturbance as dist
+    from vrtcosim.experiments import freqresp as fr
+    from vrtcosim.experiments.sweep import run_sweep
 
     say = log or (lambda m: print(m, file=sys.stderr))
     t0 = time.perf_counter()
@@ -139,7 +139,7 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
             if local:
                 from distributed import Client
 
-                from .sweep import local_cluster
+                from vrtcosim.experiments.sweep import local_cluster
 
                 t_c = time.perf_counter()
                 cluster = local_cluster(int(workers))

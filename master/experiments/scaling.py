@@ -70,7 +70,7 @@ from typing import Any, Dict, Mapping, Optional
 
 import numpy as np
 
-from .common import PhysicalDesign, as_physical_design, get_regime
+from vrtcosim.experiments.common import PhysicalDesign, as_physical_design, get_regime
 
 UNIT_AMPLITUDE = 1.0  # m: the scaled space's maneuver amplitude ("A = 1")
 

@@ -24,7 +24,7 @@ Modes
 
 FMUs once per worker: a :class:`FmuCachePlugin` (a ``WorkerPlugin``) carries
 the FMU files' bytes to every worker when registered, writes them into the
-worker's local directory and extracts each once (``vrtcosim.fmu_unit``
+worker's local directory and extracts each once (``vrtcosim.units.fmu``
 caches extractions per process by SHA-256); the module-level
 :data:`_WORKER_FMUS` maps the plugin's token to that folder, and every task
 on that worker gets it as its ``fmu_dir``.  Nothing is extracted per task.
@@ -170,7 +170,7 @@ class FmuCachePlugin(_WorkerPluginBase):
         base = Path(getattr(worker, "local_directory", None) or os.environ.get("TMPDIR", "/tmp"))
         d = base / f"vrtcosim_fmus_{self.token}"
         d.mkdir(parents=True, exist_ok=True)
-        from vrtcosim.fmu_unit import extracted
+        from vrtcosim.units.fmu import extracted
 
         for name, data in self.files.items():
             p = d / name

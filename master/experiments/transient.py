@@ -26,8 +26,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .common import out_dir, pyplot, save_figure, versions, write_json, write_rows
-from .fit import LoadCellRecord, fit_record, segment_model_thrust
+from vrtcosim.experiments.common import out_dir, pyplot, save_figure, versions, write_json, write_rows
+from vrtcosim.experiments.fit import LoadCellRecord, fit_record, segment_model_thrust
 
 DEFAULT_LEVELS_N = (0.1, 0.2, 0.4, 0.6, 0.9, 1.2)  # steady thrust levels [N] (the default design: up to 1.41 N)
 WAVEFORM_NAMES = {0: "slug", 1: "paper"}
@@ -137,7 +137,7 @@ def transient(out=None, fmu=None, levels_N: Sequence[float] = DEFAULT_LEVELS_N, 
         raise ValueError(f"'sample_rate' = {sample_rate!r} must be > 0 Hz")
     tmp = None
     if fmu is None:
-        from vrtcosim.build import ensure_fmus
+        from vrtcosim.fmu_build.build import ensure_fmus
         import tempfile
 
         if fmu_dir is None:

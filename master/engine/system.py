@@ -2,7 +2,7 @@
 
 A :class:`System` is plain data.  It is built from Python in a few lines,
 read from / written to SSP 1.0 (``vrtcosim.ssp``), filled from the physical
-design (``vrtcosim.design``) and executed by ``vrtcosim.execution``.  Nothing
+design (``vrtcosim.design``) and executed by ``vrtcosim.engine.execution``.  Nothing
 here runs anything.
 
     sys = System("demo")
@@ -36,7 +36,7 @@ class UnitDecl:
     """One unit of a system.
 
     ``kind``: "fmu" (``source`` = path of the .fmu), "python" (``factory`` = a
-    callable returning a ``vrtcosim.unit_api.Unit``), "hardware" (``source``
+    callable returning a ``vrtcosim.units.api.Unit``), "hardware" (``source``
     = a URL such as ``udp://127.0.0.1:5555``).  ``step_multiple``: this unit
     steps every ``step_multiple`` base steps (multi-rate).  ``isolated``: run
     the unit in a child process.

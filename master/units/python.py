@@ -1,10 +1,10 @@
-"""Plain-Python units: a model object behind the :class:`~vrtcosim.unit_api.Unit` interface.
+"""Plain-Python units: a model object behind the :class:`~vrtcosim.units.api.Unit` interface.
 
 :class:`PythonUnit` wraps any object that follows the FMU glue's model
 protocol (``vrtcosim_fmus.common.glue.ModelProtocol``: ``initialize(t0,
 inputs)``, ``step(t, h, inputs)``, ``outputs(inputs)``, and optionally
 ``validate()``, ``derived()``, ``get_state()``, ``set_state()``), described by
-a list of variables (the glue's ``Var`` or :class:`~vrtcosim.unit_api.VarInfo`).
+a list of variables (the glue's ``Var`` or :class:`~vrtcosim.units.api.VarInfo`).
 
 :class:`PhysicsUnit` is the same for one of the project's units, taking the
 slave's ``SPEC`` and ``make_model``: it runs *the same physics code* as the
@@ -21,9 +21,9 @@ import importlib
 import math
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
 
-from .fmu_unit import check_settable, convert
-from .system import suggest
-from .unit_api import NS, Unit, UnitError, VarInfo
+from vrtcosim.units.fmu import check_settable, convert
+from vrtcosim.engine.system import suggest
+from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 
 
 def _finite(x) -> bool:
@@ -237,7 +237,7 @@ def _qualname(f) -> str:
 
 def slave_class(unit: str):
     """The pythonfmu slave class of one of the project's units ('thruster', 'vehicle', ...)."""
-    from .build import FMU_NAMES
+    from vrtcosim.fmu_build.build import FMU_NAMES
 
     if unit not in FMU_NAMES:
         raise ValueError(f"unknown unit '{unit}'{suggest(unit, FMU_NAMES)} (choose from {', '.join(FMU_NAMES)})")
@@ -269,7 +269,7 @@ def physics_unit_of(decl) -> Optional[str]:
     """Which of the project's units an FMU declaration is (by the FMU's file name, then the unit's name)."""
     from pathlib import Path
 
-    from .build import FMU_NAMES
+    from vrtcosim.fmu_build.build import FMU_NAMES
 
     by_model = {v.lower(): k for k, v in FMU_NAMES.items()}
     if decl.source:

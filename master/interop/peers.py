@@ -310,11 +310,11 @@ def _split(var: str) -> Tuple[str, str]:
 def run_vrtcosim(ssp_or_system, stop: float, h: float, record: Sequence[str], algorithm: str = "jacobi",
                  every: int = 1, **kwargs) -> Trajectory:
     """Our master on an SSP file (through ``vrtcosim.ssp.load_ssp``) or a System."""
-    from .execution import Execution
+    from vrtcosim.engine.execution import Execution
 
     system = ssp_or_system
     if isinstance(ssp_or_system, (str, os.PathLike)):
-        from .ssp import load_ssp
+        from vrtcosim.ssp import load_ssp
 
         system = load_ssp(ssp_or_system)
     start = float(system.experiment.start if system.experiment else 0.0)

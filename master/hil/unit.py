@@ -1,6 +1,6 @@
 """A unit whose values come from real hardware over a link (hardware in the loop).
 
-:class:`HardwareUnit` implements :class:`vrtcosim.unit_api.Unit`, so the
+:class:`HardwareUnit` implements :class:`vrtcosim.units.api.Unit`, so the
 master's algorithms treat it like an FMU; it only sets ``real_time = True``,
 which makes the master pace the run to the wall clock.
 
@@ -31,7 +31,7 @@ WATCHDOG (the rig's own watchdog went off) too.  Every wait has a timeout.
 :meth:`safe_state`, :meth:`terminate` and :meth:`free` send SAFE (then STOP);
 they never raise.
 
-:func:`swap` replaces a unit of a :class:`~vrtcosim.system.System` by a
+:func:`swap` replaces a unit of a :class:`~vrtcosim.engine.system.System` by a
 hardware unit keeping its connections, with the channel map inferred from the
 replaced unit's connected variables and their units.
 """
@@ -43,12 +43,12 @@ from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 from urllib.parse import parse_qsl, urlencode, urlsplit
 
-from . import __version__
-from .hil_protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT, SAFE, STOP,
+from vrtcosim import __version__
+from vrtcosim.hil.protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT, SAFE, STOP,
                            VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
-from .hil_transport import LinkError, open_link
-from .realtime import Series
-from .unit_api import NS, Unit, UnitError, VarInfo
+from vrtcosim.hil.transport import LinkError, open_link
+from vrtcosim.engine.pacing import Series
+from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 
 _clock = time.perf_counter_ns
 
@@ -91,7 +91,7 @@ def _jsonable(v):
 
 
 class HardwareUnit(Unit):
-    """A rig behind ``url``, speaking the protocol of :mod:`vrtcosim.hil_protocol`.
+    """A rig behind ``url``, speaking the protocol of :mod:`vrtcosim.hil.protocol`.
 
     ``channels``: the :class:`ChannelMap` (or its dict).  ``variables``: the
     replaced unit's :class:`VarInfo` (for its parameters and the channels'
@@ -474,7 +474,7 @@ def unit_variables(decl) -> Tuple[str, Dict[str, VarInfo]]:
     """(model name, VarInfo per variable) of a declared unit: from its FMU, else from the physics' SPEC."""
     model = decl.options.get("model") if decl.options else None
     if decl.kind == "fmu" and decl.source and Path(decl.source).exists():
-        from .fmu_unit import extracted, variables_of
+        from vrtcosim.units.fmu import extracted, variables_of
 
         _, md, _ = extracted(decl.source)
         return (model or md.modelName.lower()), variables_of(md)
@@ -484,7 +484,7 @@ def unit_variables(decl) -> Tuple[str, Dict[str, VarInfo]]:
 
 def spec_variables(model: str) -> Dict[str, VarInfo]:
     """VarInfo of one of the project's units from its slave's SPEC (no FMU needed)."""
-    from .python_unit import as_varinfo
+    from vrtcosim.units.python import as_varinfo
 
     cls = slave_class(model)
     return {v.name: as_varinfo(v) for v in cls.SPEC}
@@ -524,7 +524,7 @@ def infer_channels(system, unit_name: str, *, model: Optional[str] = None, input
     for n, causality in [(n, "input") for n in want_in] + [(n, "output") for n in want_out]:
         v = variables.get(n)
         if v is None:
-            from .system import suggest
+            from vrtcosim.engine.system import suggest
 
             raise ValueError(f"unit '{unit_name}' has no variable '{n}'{suggest(n, variables)}")
         if v.causality != causality:
@@ -631,7 +631,7 @@ class TransportDelayFactory:
         self.channels = list(channels)  # (name, unit)
 
     def __call__(self, name: str = "transport_delay"):
-        from .python_unit import PythonUnit
+        from vrtcosim.units.python import PythonUnit
 
         names = [n for n, _ in self.channels]
         vs = [VarInfo(f"in_{n}", "Real", "input", u, f"{n} before the delay", 0.0) for n, u in self.channels]
@@ -677,7 +677,7 @@ def unit_from_decl(decl) -> HardwareUnit:
     opts.pop("model", None)
     if channels is None:
         raise ValueError(f"unit '{decl.name}': a hardware unit needs a channel map "
-                         "(use vrtcosim.hil_unit.swap(system, name, url) or give channels=...)")
+                         "(use vrtcosim.hil.unit.swap(system, name, url) or give channels=...)")
     if not decl.source:
         raise ValueError(f"unit '{decl.name}': a hardware unit needs the rig's URL as its source")
     return HardwareUnit(decl.name, decl.source, channels, **{k: v for k, v in opts.items() if k in _UNIT_OPTIONS})

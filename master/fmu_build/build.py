@@ -6,7 +6,7 @@ start) on outputs and calculated parameters, ModelStructure with the outputs'
 direct-feedthrough ``dependencies`` and the InitialUnknowns FMI 2.0 requires,
 and the DefaultExperiment.  Each FMU is then checked with ``fmpy validate``.
 
-The Linux binary pythonfmu ships is patched (``vrtcosim.pythonfmu_patch``): it
+The Linux binary pythonfmu ships is patched (``vrtcosim.fmu_build.pythonfmu_patch``): it
 destroys its global Python state twice at process exit, which corrupted the
 heap and aborted some ``fmpy simulate`` runs after the results were written.
 
@@ -27,7 +27,7 @@ import zipfile
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional
 
-FMUS_DIR = Path(__file__).resolve().parent.parent / "fmus"
+FMUS_DIR = Path(__file__).resolve().parents[2] / "fmus"
 
 # unit folder -> (FMU model identifier, slave class name)
 FMU_NAMES = {
@@ -49,7 +49,7 @@ FMU_NAMES = {
 ENTRY_TEMPLATE = '''"""pythonfmu entry point of the vrtcosim {model_id} FMU."""
 from {pkg}.{unit}.slave import {model_id}  # noqa: F401
 
-_VRT_DICT_GUARD = [globals(), globals()]  # see vrtcosim.build.ENTRY_TEMPLATE
+_VRT_DICT_GUARD = [globals(), globals()]  # see vrtcosim.fmu_build.build.ENTRY_TEMPLATE
 '''
 
 
@@ -213,7 +213,7 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
 
 def _rewrite_zip(fmu: Path, name: str, data: bytes):
     """Replace one member, and apply the pythonfmu exit-crash patch to the Linux binary."""
-    from .pythonfmu_patch import patch_members
+    from vrtcosim.fmu_build.pythonfmu_patch import patch_members
 
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
@@ -228,7 +228,7 @@ def _rewrite_zip(fmu: Path, name: str, data: bytes):
 def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
     from pythonfmu import FmuBuilder
 
-    from . import __version__
+    from vrtcosim import __version__
 
     if unit not in FMU_NAMES:
         raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(FMU_NAMES)})")

@@ -10,7 +10,7 @@ controller, the ocean and the setpoint.  From it
   Sec. V-B, the current's standard deviation, ...);
 * :meth:`Design.bindings` maps each quantity to every unit variable that needs
   it (the controller needs the thruster's and the vehicle's values too), so one
-  change reaches every unit -- in a :class:`~vrtcosim.system.System` these are
+  change reaches every unit -- in a :class:`~vrtcosim.engine.system.System` these are
   the system-level ``parameters`` and ``bindings``, written to SSP as one
   system-level parameter set plus a parameter mapping (see ``vrtcosim.ssp``);
 * :meth:`Design.check` warns before a run when the design cannot do its job
@@ -38,7 +38,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 from vrtcosim_fmus.common.formulas import drag_constant, slug_cv
 
-from .system import Binding, Experiment, System, SystemError_, suggest
+from vrtcosim.engine.system import Binding, Experiment, System, SystemError_, suggest
 
 G = 9.81  # m/s2 (the ocean unit's value)
 
@@ -180,7 +180,7 @@ class Design:
     @classmethod
     def from_ssv(cls, path) -> "Design":
         """A design from an .ssv parameter set of design quantities (unknown names are errors)."""
-        from .ssp import read_ssv
+        from vrtcosim.ssp import read_ssv
 
         values = read_ssv(path)
         bad = [n for n in values if n not in cls.names()]
@@ -190,7 +190,7 @@ class Design:
 
     def to_ssv(self, path, resolved: bool = False, name: str = "design") -> Path:
         """Write the design as an .ssv (``resolved``: defaults of optional quantities filled in)."""
-        from .ssp import write_ssv
+        from vrtcosim.ssp import write_ssv
 
         d = self.resolved() if resolved else self
         values = {n: (getattr(d, n), self.unit_of(n)) for n in self.names() if getattr(d, n) is not None}
@@ -630,7 +630,7 @@ def coerce(name: str, value: Any, kind: type, optional: bool = False) -> Any:
 
 def load_params(path) -> Dict[str, Any]:
     """Values of a ``--params FILE`` (.ssv): design quantities and/or ``unit.variable`` names."""
-    from .ssp import read_ssv
+    from vrtcosim.ssp import read_ssv
 
     return read_ssv(path)
 
@@ -641,7 +641,7 @@ DEFAULT_STEP = 1e-3
 
 
 def fmu_path(fmu_dir, unit: str) -> Path:
-    from .build import FMU_NAMES
+    from vrtcosim.fmu_build.build import FMU_NAMES
 
     return Path(fmu_dir) / f"{FMU_NAMES[unit]}.fmu"
 
@@ -932,4 +932,4 @@ def _fmt(v) -> str:
 __all__ = ["Design", "DesignError", "DesignWarning", "BINDINGS", "DESIGN_ONLY", "UNIT_ORDER", "default_system",
            "configure", "apply_values", "resolve_bindings", "check_system", "verify_bindings", "parse_set",
            "parse_value", "load_params", "format_design", "steady_thrust_coefficient", "drag_constant",
-           "current_std"]
+           "current_std", "DEFAULT_STEP"]

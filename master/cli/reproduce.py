@@ -19,7 +19,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Dict
 
-from .cli import UserError, command, nonnegative as _nonneg, positive as _positive
+from vrtcosim.cli import UserError, command, nonnegative as _nonneg, positive as _positive
 
 #: experiments that ``vrtcosim reproduce`` runs: name -> runner(out_dir: Path, args) -> summary dict
 EXPERIMENTS: Dict[str, Callable[[Path, Any], Dict[str, Any]]] = {}
@@ -72,7 +72,7 @@ def _setup_fit(p: argparse.ArgumentParser):
                    help="shortest step segment fitted, in pulsation periods (default 4)")
 
     def run(args) -> int:
-        from .experiments.fit import fit_thruster_file
+        from vrtcosim.experiments.fit import fit_thruster_file
 
         out = args.out or Path(f"{args.csv.stem}_params.ssv")
         report = args.report or out.with_suffix(".json")
@@ -108,7 +108,7 @@ def _fmu_or_none(fmu_dir: Path, name: str):
 
 @experiment("transient")
 def run_transient(out: Path, args) -> Dict[str, Any]:
-    from .experiments.transient import DEFAULT_LEVELS_N, transient
+    from vrtcosim.experiments.transient import DEFAULT_LEVELS_N, transient
 
     fmu = _fmu_or_none(getattr(args, "fmu_dir", Path("build/fmus")), "Thruster.fmu")
     return transient(out, fmu=fmu, levels_N=getattr(args, "levels", None) or DEFAULT_LEVELS_N,
@@ -143,7 +143,7 @@ def _setup_transient(p: argparse.ArgumentParser):
 
 @experiment("filter_design")
 def run_filter_design(out: Path, args) -> Dict[str, Any]:
-    from .experiments.filter_design import filter_design
+    from vrtcosim.experiments.filter_design import filter_design
 
     return filter_design(out, wind_speed=getattr(args, "wind_speed", None), depth=getattr(args, "depth", None),
                          fraction=getattr(args, "fraction", 0.95))

@@ -6,7 +6,7 @@ import os
 import signal
 import sys
 
-from .cli import UserError, command
+from vrtcosim.cli import UserError, command
 
 
 @command("rig", "serve a unit's physics over the HIL protocol (a stand-in for a test stand)")
@@ -36,8 +36,8 @@ def _setup_rig(p: argparse.ArgumentParser):
                    help="run under SCHED_FIFO at this priority (1-99; needs root/CAP_SYS_NICE)")
 
     def run(args) -> int:
-        from .hil_rig import RigServer
-        from .hil_transport import LinkError
+        from vrtcosim.hil.rig import RigServer
+        from vrtcosim.hil.transport import LinkError
 
         if args.priority is not None and hasattr(os, "sched_get_priority_max"):
             lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
@@ -83,10 +83,10 @@ def _setup_ping(p: argparse.ArgumentParser):
     p.add_argument("--deadline", type=float, default=None, help="answer deadline [s] (default: half the step)")
 
     def run(args) -> int:
-        from .hil_protocol import ChannelMap, Channel
-        from .hil_unit import SAFE_INPUTS, HardwareUnit, spec_variables
-        from .realtime import Pacer
-        from .unit_api import UnitError, to_ns
+        from vrtcosim.hil.protocol import ChannelMap, Channel
+        from vrtcosim.hil.unit import SAFE_INPUTS, HardwareUnit, spec_variables
+        from vrtcosim.engine.pacing import Pacer
+        from vrtcosim.units.api import UnitError, to_ns
 
         vs = spec_variables(args.unit)
         ins = args.inputs.split(",") if args.inputs else [n for n, v in vs.items() if v.causality == "input"]

@@ -58,7 +58,7 @@ def patch_so_bytes(elf: bytes) -> bytes:
 
 
 def patch_members(name: str, data: bytes) -> bytes:
-    """Patch one FMU member if it is a Linux pythonfmu library (used by vrtcosim.build)."""
+    """Patch one FMU member if it is a Linux pythonfmu library (used by vrtcosim.fmu_build.build)."""
     if name.startswith("binaries/linux64/") and name.endswith(".so"):
         return patch_so_bytes(data)
     return data

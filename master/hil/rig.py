@@ -49,10 +49,10 @@ from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
-from . import __version__
-from .hil_protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_SATURATED, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT,
+from vrtcosim import __version__
+from vrtcosim.hil.protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_SATURATED, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT,
                            SAFE, STOP, VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
-from .hil_transport import LinkError, TcpServer, listen_link
+from vrtcosim.hil.transport import LinkError, TcpServer, listen_link
 
 _clock = time.perf_counter_ns
 TIMEBASES = ("sim", "wall")
@@ -110,7 +110,7 @@ class ModelRig:
 
     def __init__(self, model: str, cmap: ChannelMap, params: Dict[str, Any], sensor: Sensor,
                  rng: np.random.Generator, t0_ns: int, sample_rate: float):
-        from .hil_unit import slave_class
+        from vrtcosim.hil.unit import slave_class
 
         cls = slave_class(model)
         self.spec = cls.SPEC
@@ -292,8 +292,8 @@ def make_rig_model(model: str, cmap: ChannelMap, params, sensor, rng, t0_ns, sam
 
 def check_map(model: str, cmap: ChannelMap) -> ChannelMap:
     """The rig's view of the master's map (its own units), or ValueError naming the bad channel."""
-    from .hil_unit import spec_variables
-    from .system import suggest
+    from vrtcosim.hil.unit import spec_variables
+    from vrtcosim.engine.system import suggest
 
     if cmap.model != model:
         raise ValueError(f"this rig serves '{model}', the master asked for '{cmap.model}'")
@@ -342,7 +342,7 @@ class RigServer:
                  drop: float = 0.0, corrupt: float = 0.0, watchdog: float = 0.1, seed: int = 0,
                  sample_rate: float = 10_000.0, timebase: str = "sim", once: bool = False,
                  idle_exit: float = 0.0, quiet: bool = False, log=None, priority: Optional[int] = None):
-        from .hil_unit import KNOWN_MODELS
+        from vrtcosim.hil.unit import KNOWN_MODELS
 
         if model not in KNOWN_MODELS:
             raise ValueError(f"--unit {model!r} must be one of {', '.join(KNOWN_MODELS)}")
@@ -359,7 +359,7 @@ class RigServer:
         if timebase not in TIMEBASES:
             raise ValueError(f"--timebase {timebase!r} must be one of {', '.join(TIMEBASES)}")
         if priority is not None:
-            from .realtime import set_fifo_priority
+            from vrtcosim.engine.pacing import set_fifo_priority
 
             try:
                 set_fifo_priority(int(priority))

@@ -1,6 +1,6 @@
-"""The master algorithm: step the units of a :class:`~vrtcosim.system.System` together.
+"""The master algorithm: step the units of a :class:`~vrtcosim.engine.system.System` together.
 
-    from vrtcosim.execution import simulate
+    from vrtcosim.engine.execution import simulate
     res = simulate(system, stop=10.0, step=1e-3, output="results.csv")
     res["time"], res["vehicle.position"]
 
@@ -49,7 +49,7 @@ interval.
 **Failures**: a unit failing mid-run stops the run at once: the rows so far
 are written, the sidecar JSON says ``failed`` with the message, every unit is
 freed (except those that failed fatally, which are not called again), and
-the :class:`~vrtcosim.unit_api.UnitError` (one line naming the unit, the
+the :class:`~vrtcosim.units.api.UnitError` (one line naming the unit, the
 call, the simulation time and the FMU's logged text) reaches the caller,
 with ``.result`` holding the rows so far.  Ctrl-C (SIGINT) stops at the end
 of the current step, writes everything and raises :class:`Interrupted` (a
@@ -72,11 +72,11 @@ from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tupl
 
 import numpy as np
 
-from . import __version__
-from .fmu_unit import check_settable, convert
-from .recording import CsvWriter, git_revision, sidecar_path, to_structured, write_json_atomic
-from .system import ALGORITHMS, Connection, Experiment, System, SystemError_, suggest
-from .unit_api import NS, Unit, UnitError, VarInfo, to_ns
+from vrtcosim import __version__
+from vrtcosim.units.fmu import check_settable, convert
+from vrtcosim.engine.recording import CsvWriter, git_revision, sidecar_path, to_structured, write_json_atomic
+from vrtcosim.engine.system import ALGORITHMS, Connection, Experiment, System, SystemError_, suggest
+from vrtcosim.units.api import NS, Unit, UnitError, VarInfo, to_ns
 
 #: default record interval [s] (rounded to a multiple of the step; at least one step)
 DEFAULT_INTERVAL = 0.01
@@ -258,12 +258,12 @@ def make_unit(decl, fmu_dir=None, isolate: bool = False, timeout: Optional[float
     """The Unit object for one declaration (not set up yet)."""
     isolated = bool(isolate or decl.isolated)
     if decl.kind == "fmu":
-        from .fmu_unit import FmuUnit
+        from vrtcosim.units.fmu import FmuUnit
 
         path = str(resolve_fmu(decl, fmu_dir))
         if isolated:
-            from .fmu_unit import extracted
-            from .isolation import IsolatedUnit
+            from vrtcosim.units.fmu import extracted
+            from vrtcosim.units.isolated import IsolatedUnit
 
             extracted(path)  # a broken archive is reported here, in the parent
             kw = {} if timeout is None else {"timeout": timeout}
@@ -272,22 +272,22 @@ def make_unit(decl, fmu_dir=None, isolate: bool = False, timeout: Optional[float
     if decl.kind in ("python", "physics"):
         factory = decl.factory
         if factory is None and decl.kind == "physics":
-            from .python_unit import PhysicsUnit
+            from vrtcosim.units.python import PhysicsUnit
 
             factory = functools.partial(PhysicsUnit, unit=decl.source or decl.name)
         if factory is None:
             raise SystemError_(f"unit '{decl.name}': a python unit needs a factory")
         if isolated:
-            from .isolation import IsolatedUnit
+            from vrtcosim.units.isolated import IsolatedUnit
 
             kw = {} if timeout is None else {"timeout": timeout}
             return IsolatedUnit(decl.name, functools.partial(_call_factory, factory, decl.name, decl.options), **kw)
         return _call_factory(factory, decl.name, decl.options)
     if decl.kind == "hardware":
         try:
-            from . import hil_unit
+            from vrtcosim.hil import unit as hil_unit
         except ModuleNotFoundError as e:  # pragma: no cover - part of the package
-            raise SystemError_(f"unit '{decl.name}': hardware units need vrtcosim.hil_unit ({e})") from None
+            raise SystemError_(f"unit '{decl.name}': hardware units need vrtcosim.hil.unit ({e})") from None
         unit = hil_unit.unit_from_decl(decl)
         unit.name = decl.name
         return unit
@@ -958,9 +958,9 @@ class Execution:
         if self.pacer is not None:
             return self.pacer
         try:
-            from .realtime import Pacer
+            from vrtcosim.engine.pacing import Pacer
         except ImportError as e:  # pragma: no cover - part of the package
-            raise SystemError_(f"real-time runs need vrtcosim.realtime ({e})") from None
+            raise SystemError_(f"real-time runs need vrtcosim.engine.pacing ({e})") from None
         return Pacer(rtf=self.rtf)
 
     def run(self) -> np.ndarray:

@@ -13,7 +13,7 @@ import traceback
 from pathlib import Path
 from typing import Callable, Dict
 
-from . import __version__
+from vrtcosim import __version__
 
 
 class UserError(Exception):
@@ -62,7 +62,7 @@ def _setup_build(p: argparse.ArgumentParser):
     p.add_argument("--no-validate", action="store_true", help="skip fmpy validation")
 
     def run(args) -> int:
-        from .build import build_all
+        from vrtcosim.fmu_build.build import build_all
 
         build_all(args.out, args.unit, validate=not args.no_validate)
         return 0
@@ -70,20 +70,19 @@ def _setup_build(p: argparse.ArgumentParser):
     return run
 
 
-def _register_optional():
-    """Import the modules that add further subcommands (run, reproduce, rig, ...)."""
+SUBCOMMAND_MODULES = ("run", "ssp", "reproduce", "sweeps", "hil")
+
+
+def _register_subcommands():
+    """Import the modules of :mod:`vrtcosim.cli` that add the further subcommands (run, reproduce, rig, ...)."""
     import importlib
 
-    for mod in ("cli_run", "cli_ssp", "cli_reproduce", "cli_sweeps", "cli_hil", "cli_interop"):
-        try:
-            importlib.import_module(f"{__package__}.{mod}")
-        except ModuleNotFoundError as e:
-            if e.name != f"{__package__}.{mod}":
-                raise
+    for mod in SUBCOMMAND_MODULES:
+        importlib.import_module(f"vrtcosim.cli.{mod}")
 
 
 def make_parser() -> argparse.ArgumentParser:
-    _register_optional()
+    _register_subcommands()
     parser = argparse.ArgumentParser(prog="vrtcosim", description="FMI 2.0 co-simulation of an underwater vehicle with vortex-ring thrusters (Krieg & Mohseni 2010): build the FMUs, run systems, reproduce the paper, hardware in the loop.")
     parser.add_argument("--version", action="version", version=f"vrtcosim {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
@@ -118,9 +117,3 @@ def main(argv=None) -> int:
         for line in rest:
             print(f"  {line}", file=sys.stderr)
         return 2 if isinstance(e, UserError) else 1
-
-
-if __name__ == "__main__":  # `python -m vrtcosim.cli`: run the package's module, which holds the registry
-    from vrtcosim.cli import main as _main
-
-    sys.exit(_main())

@@ -1,4 +1,4 @@
-"""An FMI 2.0 co-simulation FMU as a :class:`~vrtcosim.unit_api.Unit`.
+"""An FMI 2.0 co-simulation FMU as a :class:`~vrtcosim.units.api.Unit`.
 
 Built on fmpy's low level: the modelDescription is read once, the archive
 extracted once per process (cached by the file's SHA-256), the instance is an
@@ -12,7 +12,7 @@ bound (a slower, list-based path).
 
 Logging is always on, with a logger callback that keeps the instance's last
 messages: when a call fails, the FMU's own words go into the
-:class:`~vrtcosim.unit_api.UnitError`.  Status handling (FMI 2.0 sec. 2.1.3):
+:class:`~vrtcosim.units.api.UnitError`.  Status handling (FMI 2.0 sec. 2.1.3):
 fmi2OK (0) and fmi2Warning (1) are fine; fmi2Discard (2) and fmi2Error (3)
 raise ``UnitError``; fmi2Fatal (4) raises ``UnitError(fatal=True)`` and the
 instance is never called again (not even ``fmi2FreeInstance``).  A call that
@@ -38,8 +38,8 @@ from ctypes import byref, c_double, c_int, c_uint, c_void_p
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from .system import suggest
-from .unit_api import CApi, NS, Unit, UnitError, VarInfo
+from vrtcosim.engine.system import suggest
+from vrtcosim.units.api import CApi, NS, Unit, UnitError, VarInfo
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)

@@ -25,7 +25,7 @@ import sys
 import traceback
 from typing import Any, Callable, Dict, Optional, Sequence
 
-from .unit_api import NS, Unit, UnitError, VarInfo
+from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 
 DEFAULT_TIMEOUT = 60.0
 

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 from typing import Dict, List, Optional
 
-from .cli import UserError, command
+from vrtcosim.cli import UserError, command
 
 DEFAULT_FMU_DIR = Path("build/fmus")
 
@@ -26,7 +26,7 @@ def _records(items: Optional[List[str]]) -> Optional[List[str]]:
 
 def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> None:
     """Build the four FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
-    from .build import ensure_fmus as _ensure
+    from vrtcosim.fmu_build.build import ensure_fmus as _ensure
 
     _ensure(Path(fmu_dir), log=lambda msg: print(f"vrtcosim run: {msg}", file=sys.stderr, flush=True))
 
@@ -36,14 +36,14 @@ def load_system(args) -> "System":  # noqa: F821
     values: Dict[str, object] = {}
     if args.params:
         try:
-            from .design import load_params
+            from vrtcosim.design import load_params
         except ImportError as e:
             raise UserError(f"--params needs vrtcosim.design/vrtcosim.ssp ({e})") from None
         if not Path(args.params).is_file():
             raise UserError(f"--params: file '{args.params}' not found")
         values.update(load_params(args.params))
     if args.set:
-        from .design import parse_set
+        from vrtcosim.design import parse_set
 
         values.update(parse_set(args.set))
     fmu_dir = Path(args.fmu_dir) if args.fmu_dir else None
@@ -52,18 +52,18 @@ def load_system(args) -> "System":  # noqa: F821
         if not path.is_file():
             raise UserError(f"system file '{path}' not found")
         try:
-            from .ssp import load_ssp
+            from vrtcosim.ssp import load_ssp
         except ModuleNotFoundError as e:
             if e.name and e.name.endswith("ssp"):
                 raise UserError("loading an SSP needs vrtcosim.ssp, which is not installed") from None
             raise
         system = load_ssp(path)
         if values:
-            from .design import apply_values
+            from vrtcosim.design import apply_values
 
             apply_values(system, values, log=None if args.quiet else _err)
     else:
-        from .design import configure
+        from vrtcosim.design import configure
 
         fmu_dir = fmu_dir or DEFAULT_FMU_DIR
         ensure_fmus(fmu_dir, args.quiet)
@@ -73,9 +73,9 @@ def load_system(args) -> "System":  # noqa: F821
             raise UserError(f"--swap {item!r}: expected UNIT=URL (e.g. thruster=udp://127.0.0.1:5555)")
         unit, url = item.split("=", 1)
         try:
-            from .hil_unit import swap
+            from vrtcosim.hil.unit import swap
         except ModuleNotFoundError:
-            raise UserError("--swap needs vrtcosim.hil_unit (hardware units), which is not installed") from None
+            raise UserError("--swap needs vrtcosim.hil.unit (hardware units), which is not installed") from None
         swap(system, unit.strip(), url.strip())
     return system, fmu_dir
 
@@ -114,15 +114,15 @@ def _setup_run(p: argparse.ArgumentParser):
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     def run(args) -> int:
-        from .execution import Execution, Interrupted
-        from .unit_api import UnitError
+        from vrtcosim.engine.execution import Execution, Interrupted
+        from vrtcosim.units.api import UnitError
 
         if args.rtf <= 0:
             raise UserError(f"--rtf {args.rtf} must be > 0")
         system, fmu_dir = load_system(args)
         if not args.quiet:
             try:
-                from .design import check_system
+                from vrtcosim.design import check_system
 
                 for w in check_system(system, step=args.step, stop=args.stop):
                     w = str(w)
@@ -133,7 +133,7 @@ def _setup_run(p: argparse.ArgumentParser):
         pacer = None
         if args.real_time and (args.overrun_policy != "warn" or args.cpu or args.priority is not None
                                or args.overrun_limit != 2e-3):
-            from .realtime import Pacer
+            from vrtcosim.engine.pacing import Pacer
 
             try:
                 pacer = Pacer(rtf=args.rtf, overrun_policy=args.overrun_policy, overrun_s=args.overrun_limit,
@@ -188,7 +188,7 @@ def _setup_plot(p: argparse.ArgumentParser):
     p.add_argument("--title", help="figure title")
 
     def run(args) -> int:
-        from .plotting import plot_csv
+        from vrtcosim.experiments.plotting import plot_csv
 
         if not Path(args.csv).is_file():
             raise UserError(f"results file '{args.csv}' not found")

@@ -32,7 +32,7 @@ import time
 from typing import List, Optional, Tuple
 from urllib.parse import parse_qs, urlsplit
 
-from .hil_protocol import MAX_FRAME, Frame, FrameDecoder, ProtocolError, decode
+from vrtcosim.hil.protocol import MAX_FRAME, Frame, FrameDecoder, ProtocolError, decode
 
 
 class LinkError(ConnectionError):

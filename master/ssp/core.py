@@ -1,4 +1,4 @@
-"""SSP 1.0 import and export of a :class:`~vrtcosim.system.System`.
+"""SSP 1.0 import and export of a :class:`~vrtcosim.engine.system.System`.
 
 Layout of an exported ``.ssp`` (a zip archive)::
 
@@ -57,7 +57,7 @@ from urllib.parse import unquote, urlparse
 
 from lxml import etree
 
-from .system import ALGORITHMS, Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
+from vrtcosim.engine.system import ALGORITHMS, Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -264,7 +264,7 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
     records connectors only).  Deterministic: the same system gives the same
     bytes.
     """
-    from . import __version__
+    from vrtcosim import __version__
 
     path = Path(path)
     fmu_paths = dict(fmu_paths or {})

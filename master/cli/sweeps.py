@@ -12,7 +12,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from .cli import UserError, command, positive as _positive
+from vrtcosim.cli import UserError, command, positive as _positive
 
 
 def _workers(text: str) -> int:
@@ -59,7 +59,7 @@ def _setup_reproduce(p: argparse.ArgumentParser):
     _add_dask(p)
 
     def run(args) -> int:
-        from .experiments.reproduce import headline, reproduce
+        from vrtcosim.experiments.reproduce import headline, reproduce
 
         s = reproduce(args.out, workers=args.workers, scheduler=args.scheduler, quick=args.quick,
                       fmu_dir=args.fmu_dir, progress=not args.no_progress, log=_say)
@@ -94,11 +94,11 @@ def _setup_freqresp(p: argparse.ArgumentParser):
     _add_dask(p)
 
     def run(args) -> int:
-        from vrtcosim.build import ensure_fmus
+        from vrtcosim.fmu_build.build import ensure_fmus
 
-        from .experiments import freqresp as fr
-        from .experiments.common import REGIME_ORDER, out_dir, write_json
-        from .experiments.sweep import run_sweep
+        from vrtcosim.experiments import freqresp as fr
+        from vrtcosim.experiments.common import REGIME_ORDER, out_dir, write_json
+        from vrtcosim.experiments.sweep import run_sweep
 
         lo, hi, n = fr.QUICK_GRID if args.quick else fr.DEFAULT_GRID
         lo = args.omega_min or lo
@@ -145,11 +145,11 @@ def _setup_disturbance(p: argparse.ArgumentParser):
     _add_dask(p)
 
     def run(args) -> int:
-        from vrtcosim.build import ensure_fmus
+        from vrtcosim.fmu_build.build import ensure_fmus
 
-        from .experiments import disturbance as dist
-        from .experiments.common import out_dir, write_json
-        from .experiments.sweep import Task, run_sweep
+        from vrtcosim.experiments import disturbance as dist
+        from vrtcosim.experiments.common import out_dir, write_json
+        from vrtcosim.experiments.sweep import Task, run_sweep
 
         if args.depth is not None and not args.depth >= 0:
             raise UserError(f"--depth {args.depth} must be >= 0")

@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .cli import UserError, command
+from vrtcosim.cli import UserError, command
 
 
 def _add_design_args(p: argparse.ArgumentParser):
@@ -21,7 +21,7 @@ def _add_design_args(p: argparse.ArgumentParser):
 
 
 def _values(args) -> dict:
-    from .design import load_params, parse_set
+    from vrtcosim.design import load_params, parse_set
 
     values = {}
     if args.params is not None:
@@ -32,7 +32,7 @@ def _values(args) -> dict:
 
 def _ensure_fmus(fmu_dir: Path, log=print) -> None:
     """Build the FMUs that are missing from ``fmu_dir`` or older than the source."""
-    from .build import ensure_fmus
+    from vrtcosim.fmu_build.build import ensure_fmus
 
     ensure_fmus(fmu_dir, log=log)
 
@@ -45,9 +45,9 @@ def _user_errors(fn):
     """Bad input (a design value, a malformed SSP, an unknown unit) -> UserError: one line, exit 2."""
 
     def run(args):
-        from .design import DesignError
-        from .ssp import SspError
-        from .system import SystemError_
+        from vrtcosim.design import DesignError
+        from vrtcosim.ssp import SspError
+        from vrtcosim.engine.system import SystemError_
 
         try:
             return fn(args)
@@ -72,8 +72,8 @@ def _setup_export(p: argparse.ArgumentParser):
                    help="add an output connector (fmpy's runner records connectors only); repeatable")
 
     def run(args) -> int:
-        from .design import check_system, configure
-        from .ssp import export_ssp
+        from vrtcosim.design import check_system, configure
+        from vrtcosim.ssp import export_ssp
 
         values = _values(args)
         _ensure_fmus(args.fmu_dir, log=_note)
@@ -106,12 +106,12 @@ def _setup_design(p: argparse.ArgumentParser):
     p.add_argument("--out", type=Path, metavar="FILE.ssv", help="also write the design as an .ssv parameter set")
 
     def run(args) -> int:
-        from .design import DEFAULT_STEP, Design, apply_values, format_design
+        from vrtcosim.design import DEFAULT_STEP, Design, apply_values, format_design
 
         values = _values(args)
         step = args.step
         if args.system is not None:
-            from .ssp import load_ssp
+            from vrtcosim.ssp import load_ssp
 
             system = load_ssp(args.system)
             if values:
@@ -120,7 +120,7 @@ def _setup_design(p: argparse.ArgumentParser):
             step = step if step is not None else system.experiment.step
         else:
             unit_keys = [k for k in values if "." in k]
-            from .design import BINDINGS
+            from vrtcosim.design import BINDINGS
 
             bound = {(u, v) for t in BINDINGS.values() for (u, v) in t}
             loose = [k for k in unit_keys if tuple(k.split(".", 1)) not in bound or args.decouple]

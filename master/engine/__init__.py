@@ -1,0 +1,1 @@
+"""The co-simulation engine: system description, plan, algorithms, stepping loops, execution, recording."""

@@ -1,0 +1,1 @@
+"""Hardware in the loop: wire protocol, transports, the hardware unit, the rig emulator."""

@@ -1,0 +1,1 @@
+"""Running our FMUs and SSPs in other FMI tools (libcosim, ecos, fmpy's SSP runner)."""

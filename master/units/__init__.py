@@ -1,0 +1,1 @@
+"""Unit kinds the engine steps: the unit interface, FMUs, Python physics units, isolated units."""
