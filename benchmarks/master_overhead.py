@@ -1,11 +1,13 @@
 """Master overhead: the four-FMU closed loop at a 1 ms step for 60 s of simulated time.
 
-Three ways to run the same loop (the default system: ocean -> thruster -> vehicle -> controller,
+Several ways to run the same loop (the default system: ocean -> thruster -> vehicle -> controller,
 Gauss-Seidel, the same parameters, the same initialization):
 
 (a) master -- ``vrtcosim.engine.execution.Execution``: its generated stepping loop and its recording loop
               (vehicle.position every 10 ms), exactly as ``Execution.run`` drives them;
 (b) fmpy   -- a plain loop of fmpy's FMU2Slave wrapper calls (setReal / doStep / getReal);
+(a') general -- the same Execution with its general (multi-rate, hooks) loop forced;
+(a'') legacy -- the former loop: Python source generated per run and exec()-ed (frozen in legacy_loop.py);
 (c) floor  -- a hand-written loop of batched calls straight to the FMUs' C functions
               (fmi2SetReal / fmi2DoStep / fmi2GetReal on preallocated ctypes arrays) with the same FMI
               calls per step as the master (3 per unit, 2 for the ocean, which has no input), no status
@@ -37,6 +39,7 @@ from ctypes import c_double, c_uint
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # legacy_loop.py
 
 
 # ------------------------------------------------------------------------ the three loops
@@ -50,12 +53,27 @@ def _execution(system, stop, step, units=None):
 
 
 class Master:
-    """(a): the Execution's own loop (generated run_steps + record points), advanced chunk by chunk."""
+    """(a): the Execution's own loop advanced chunk by chunk, as ``Execution.run`` drives it.
 
-    def __init__(self, system, stop, step, units=None):
+    ``loop``: "fast" (the algorithm's choice for this plan: the single-rate loop without hooks),
+    "general" (the multi-rate/hook loop forced on the same plan) or "legacy" (the former generated
+    source, frozen in ``legacy_loop.py``).
+    """
+
+    def __init__(self, system, stop, step, units=None, loop="fast"):
+        from vrtcosim.engine import loops
+
         self.ex = ex = _execution(system, stop, step, units)
         ex._pacer = None
-        run_steps, record = ex._generate()
+        if loop == "legacy":
+            import legacy_loop
+
+            run_steps, record = legacy_loop.generate(ex)
+        else:
+            run_steps, record = ex._make_loop()
+            if loop == "general":
+                general = {"gauss-seidel": loops.gauss_seidel_general, "jacobi": loops.jacobi_general}
+                run_steps = general[ex.algorithm](ex._plan())
         ex._loop = (run_steps, record, None, None, ex.K)  # as Execution.run sets it (no CSV, no bar)
         ex._emitted = 0
         record(ex.start_ns)
@@ -271,9 +289,12 @@ def main(argv=None) -> int:
     n = int(round(stop / args.step))
     la = " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"four-FMU closed loop (default system), step {args.step:g} s, {stop:g} s simulated = {n} steps; "
-          f"{repeats} repeats, the three interleaved in chunks of {args.chunk} steps; python "
+          f"{repeats} repeats, all interleaved in chunks of {args.chunk} steps; python "
           f"{sys.version.split()[0]}, {os.cpu_count()} CPUs, load average {la}", flush=True)
-    makers = [("master", lambda: Master(system, stop, args.step)), ("fmpy", lambda: Fmpy(system, stop, args.step)),
+    makers = [("master", lambda: Master(system, stop, args.step)),
+              ("general", lambda: Master(system, stop, args.step, loop="general")),
+              ("legacy", lambda: Master(system, stop, args.step, loop="legacy")),
+              ("fmpy", lambda: Fmpy(system, stop, args.step)),
               ("floor", lambda: Floor(system, stop, args.step))]
     wall = {m: [] for m, _ in makers}
     cpu = {m: [] for m, _ in makers}
@@ -290,7 +311,7 @@ def main(argv=None) -> int:
                                                 for name, (w, c) in times.items()), flush=True)
     mw = {k: statistics.median(v) for k, v in wall.items()}
     mc = {k: statistics.median(v) for k, v in cpu.items()}
-    print(f"\nmedians over {repeats} repeats (final vehicle.position identical in all three: {final!r} m)")
+    print(f"\nmedians over {repeats} repeats (final vehicle.position identical in all: {final!r} m)")
     print(f"  {'':<6} {'wall [s]':>9} {'steps/s':>9} {'/floor':>7}   {'cpu [s]':>9} {'steps/s':>9} {'/floor':>7}")
     for name, _ in makers:
         print(f"  {name:<6} {mw[name]:9.3f} {n / mw[name]:9,.0f} {mw[name] / mw['floor']:7.3f}   "
@@ -298,8 +319,10 @@ def main(argv=None) -> int:
 
     # the loops alone
     nmk = [("master", lambda: Master(system, stop, args.step, units=null_units(system))),
+           ("general", lambda: Master(system, stop, args.step, units=null_units(system), loop="general")),
+           ("legacy", lambda: Master(system, stop, args.step, units=null_units(system), loop="legacy")),
            ("floor", lambda: Floor(system, stop, args.step, units=null_units(system)))]
-    nul = {"master": [], "floor": []}
+    nul = {"master": [], "general": [], "legacy": [], "floor": []}
     for r in range(repeats):
         times, _ = interleaved(nmk, n, args.chunk, rotate=r)
         for name, (w, c) in times.items():
@@ -309,11 +332,16 @@ def main(argv=None) -> int:
           f"{nm / n * 1e6:.2f} us/step, floor {nf / n * 1e6:.2f} us/step, i.e. the master adds "
           f"{(nm - nf) / n * 1e6:+.2f} us/step = {(nm - nf) / mc['floor'] * 100:+.2f} % of the floor's time with "
           f"the FMUs (their own work: ~{(mc['floor'] - nf) / n * 1e6:.0f} us/step)")
+    nl, ng = statistics.median(nul["legacy"]), statistics.median(nul["general"])
+    print(f"  loops alone: general {ng / n * 1e6:.2f} us/step, legacy (generated source) {nl / n * 1e6:.2f} us/step")
+    fast_l, gen_l = mc["master"] / mc["legacy"], mc["general"] / mc["legacy"]
+    print(f"\nplain loops vs the former generated loop (cpu medians, real FMUs): fast {fast_l:.3f}x "
+          f"(target <= 1.02), general {gen_l:.3f}x (target <= 1.05); final states identical")
     ratio_w, ratio_c = mw["master"] / mw["floor"], mc["master"] / mc["floor"]
     print(f"\nmaster / floor = {ratio_w:.3f} (wall), {ratio_c:.3f} (cpu); target <= 1.1.  Plain fmpy loop / master "
           f"= {mw['fmpy'] / mw['master']:.2f} (wall).  Load average now "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    return 0 if min(ratio_w, ratio_c) <= 1.1 else 1
+    return 0 if min(ratio_w, ratio_c) <= 1.1 and fast_l <= 1.02 and gen_l <= 1.05 else 1
 
 
 if __name__ == "__main__":

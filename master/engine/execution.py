@@ -8,7 +8,7 @@
 accumulated float; a unit converts to seconds at its boundary (FMI wants
 doubles), always as ``t_ns / 1e9`` (correctly rounded).
 
-**Algorithms** (fixed base step ``h``):
+**Algorithms** (fixed base step ``h``; registered in :mod:`vrtcosim.engine.algorithms`):
 
 * ``gauss-seidel`` (default): the units step one after another; each unit's
   inputs are sampled just before it steps, so a unit sees the outputs at
@@ -39,12 +39,11 @@ inputs), once in initialization mode and once more right after
 then).  A cycle in that graph is an *algebraic loop* and is reported by name
 before anything runs.
 
-**Hot path**: the stepping loop is generated once per run as straight-line
-Python with every unit, buffer and C function bound to a local name: per
-step and unit one batched set, one step, one get (FMU units: the FMU's C
-functions on preallocated ctypes arrays), connections as index copies, no
-dicts, no name look-ups, no allocation; recording only at the record
-interval.
+**Hot path**: the algorithm (:mod:`vrtcosim.engine.algorithms`) turns a step plan prepared
+once per run (:mod:`vrtcosim.engine.plan`) into a plain loop (:mod:`vrtcosim.engine.loops`):
+per step and unit one batched set, one step, one get (FMU units: the FMU's C functions on
+preallocated ctypes arrays), connections as index copies, no dicts, no name look-ups, no
+allocation; recording only at the record interval.
 
 **Failures**: a unit failing mid-run stops the run at once: the rows so far
 are written, the sidecar JSON says ``failed`` with the message, every unit is
@@ -74,7 +73,10 @@ import numpy as np
 
 from vrtcosim import __version__
 from vrtcosim.units.fmu import check_settable, convert
+from vrtcosim.engine.plan import Rate, StepPlan, UnitStep, make_recorder
 from vrtcosim.engine.recording import CsvWriter, git_revision, sidecar_path, to_structured, write_json_atomic
+from vrtcosim.engine.algorithms import DEFAULT_ALGORITHM, algorithm as make_algorithm
+from vrtcosim.engine.graph import dependency_order, find_cycle, tarjan, topological_order
 from vrtcosim.engine.system import ALGORITHMS, Connection, Experiment, System, SystemError_, suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo, to_ns
 
@@ -105,122 +107,6 @@ class Manipulator:
     fn: Callable[[float, float], float]
 
 
-# ====================================================================== graphs
-def _tarjan(nodes: Sequence, succ: Dict[Any, List]) -> List[List]:
-    """Strongly connected components (iterative Tarjan), in reverse topological order."""
-    index: Dict[Any, int] = {}
-    low: Dict[Any, int] = {}
-    on: set = set()
-    stack: List = []
-    out: List[List] = []
-    counter = 0
-    for root in nodes:
-        if root in index:
-            continue
-        work = [(root, iter(succ.get(root, ())))]
-        index[root] = low[root] = counter
-        counter += 1
-        stack.append(root)
-        on.add(root)
-        while work:
-            v, it = work[-1]
-            advanced = False
-            for w in it:
-                if w not in index:
-                    index[w] = low[w] = counter
-                    counter += 1
-                    stack.append(w)
-                    on.add(w)
-                    work.append((w, iter(succ.get(w, ()))))
-                    advanced = True
-                    break
-                elif w in on:
-                    low[v] = min(low[v], index[w])
-            if advanced:
-                continue
-            work.pop()
-            if work:
-                low[work[-1][0]] = min(low[work[-1][0]], low[v])
-            if low[v] == index[v]:
-                comp = []
-                while True:
-                    w = stack.pop()
-                    on.discard(w)
-                    comp.append(w)
-                    if w == v:
-                        break
-                out.append(comp)
-    return out
-
-
-def dependency_order(names: Sequence[str], edges: Iterable[Tuple[str, str]]) -> List[str]:
-    """Topological order of ``names`` under ``edges`` (a -> b: a before b), ties and cycles by declaration order.
-
-    Each strongly connected component is ordered recursively after cutting
-    the edges into its first-declared unit.
-    """
-    rank = {n: i for i, n in enumerate(names)}
-    es = {(a, b) for a, b in edges if a != b and a in rank and b in rank}
-
-    def order(nodes: List[str], es: set) -> List[str]:
-        nodes = sorted(nodes, key=rank.get)
-        succ: Dict[str, List[str]] = {n: [] for n in nodes}
-        for a, b in sorted(es, key=lambda e: (rank[e[0]], rank[e[1]])):
-            succ[a].append(b)
-        comps = _tarjan(nodes, succ)
-        comp_of = {n: i for i, c in enumerate(comps) for n in c}
-        indeg = {i: 0 for i in range(len(comps))}
-        csucc: Dict[int, set] = {i: set() for i in range(len(comps))}
-        for a, b in es:
-            ca, cb = comp_of[a], comp_of[b]
-            if ca != cb and cb not in csucc[ca]:
-                csucc[ca].add(cb)
-                indeg[cb] += 1
-        key = {i: min(rank[n] for n in c) for i, c in enumerate(comps)}
-        ready = sorted((i for i in indeg if indeg[i] == 0), key=key.get)
-        result: List[str] = []
-        while ready:
-            i = ready.pop(0)
-            comp = comps[i]
-            if len(comp) == 1:
-                result.append(comp[0])
-            else:
-                first = min(comp, key=rank.get)
-                members = set(comp)
-                inner = {(a, b) for a, b in es if a in members and b in members and b != first}
-                result.extend(order(list(comp), inner))
-            for j in csucc[i]:
-                indeg[j] -= 1
-                if indeg[j] == 0:
-                    ready.append(j)
-            ready.sort(key=key.get)
-        return result
-
-    return order(list(names), es)
-
-
-def _find_cycle(comp: List, succ: Dict[Any, List], start) -> List:
-    """A cycle through ``start`` inside ``comp`` (list of nodes, start first, not repeated)."""
-    members = set(comp)
-    parent = {start: None}
-    stack = [start]
-    while stack:
-        v = stack.pop()
-        for w in succ.get(v, ()):
-            if w not in members:
-                continue
-            if w == start:
-                path = [v]
-                while parent[path[-1]] is not None:
-                    path.append(parent[path[-1]])
-                return list(reversed(path))
-            if w not in parent:
-                parent[w] = v
-                stack.append(w)
-    return [start]
-
-
-# ====================================================================== units
 def _call_factory(factory, name: str, options: Dict[str, Any]):
     kwargs = dict(options or {})
     try:
@@ -342,7 +228,7 @@ class Execution:
         self.start = float(ex.start if start is None else start)
         self.stop = float(ex.stop if stop is None else stop)
         self.step_size = float(ex.step if step is None else step)
-        self.algorithm = (algorithm or ex.algorithm or "gauss-seidel").lower().replace("_", "-")
+        self.algorithm = (algorithm or ex.algorithm or DEFAULT_ALGORITHM).lower().replace("_", "-")
         self._order_override = list(order) if order is not None else (list(ex.order) if ex.order else None)
         self.fmu_dir = fmu_dir
         self.output = None if output is None else Path(output)
@@ -384,6 +270,7 @@ class Execution:
         if self.algorithm not in ALGORITHMS:
             raise SystemError_(f"unknown algorithm '{self.algorithm}'{suggest(self.algorithm, ALGORITHMS)} "
                                f"(choose from {', '.join(ALGORITHMS)})")
+        self._algorithm = make_algorithm(self.algorithm)
         for nm, v in (("start", self.start), ("stop", self.stop), ("step", self.step_size)):
             if not math.isfinite(v):
                 raise SystemError_(f"experiment {nm} time {v!r} must be finite")
@@ -570,10 +457,8 @@ class Execution:
                                    + (f"; missing: {', '.join(missing)}" if missing else "")
                                    + (f"; repeated: {', '.join(sorted(dup))}" if dup else ""))
             self.order = order
-        elif self.algorithm == "gauss-seidel":
-            self.order = dependency_order(names, [(c.src_unit, c.dst_unit) for c in self.connections])
         else:
-            self.order = sorted(names)  # Jacobi: any order gives the same results; sorted = independent of addition
+            self.order = self._algorithm.order(names, [(c.src_unit, c.dst_unit) for c in self.connections])
         if any(getattr(p.unit, "real_time", False) for p in self._plans.values()):
             self.real_time = True
 
@@ -607,13 +492,13 @@ class Execution:
     def _check_loops(self):
         nodes, succ = self._var_graph()
         loops = []
-        for comp in _tarjan(nodes, succ):
+        for comp in tarjan(nodes, succ):
             if len(comp) == 1 and comp[0] not in succ.get(comp[0], ()):
                 continue
             decl = list(self._plans)
             outs = [n for n in comp if self._plans[n[0]].vars[n[1]].causality == "output"]
             start = min(outs or comp, key=lambda n: (decl.index(n[0]), n[1]))
-            cyc = _find_cycle(comp, succ, start)
+            cyc = find_cycle(comp, succ, start)
             named = [f"{u}.{v}" for u, v in cyc if self._plans[u].vars[v].causality == "output"] or \
                     [f"{u}.{v}" for u, v in cyc]
             loops.append(" -> ".join(named + [named[0]]))
@@ -731,26 +616,7 @@ class Execution:
                         p.obuf[j] = fn(t0, p.obuf[j])
 
     def _topo_vars(self):
-        nodes, succ = self._init_nodes, self._init_succ
-        indeg = {n: 0 for n in nodes}
-        for a in nodes:
-            for b in succ[a]:
-                indeg[b] += 1
-        rank = {n: i for i, n in enumerate(nodes)}
-        ready = sorted((n for n in nodes if indeg[n] == 0), key=rank.get)
-        out = []
-        import heapq
-
-        heap = [(rank[n], n) for n in ready]
-        heapq.heapify(heap)
-        while heap:
-            _, n = heapq.heappop(heap)
-            out.append(n)
-            for b in succ[n]:
-                indeg[b] -= 1
-                if indeg[b] == 0:
-                    heapq.heappush(heap, (rank[b], b))
-        return out
+        return topological_order(self._init_nodes, self._init_succ)
 
     def _manip_maps(self):
         man_in: Dict[Tuple[str, int], List[Callable]] = {}
@@ -764,143 +630,45 @@ class Execution:
                 man_out.setdefault((u, p.outputs.index(v)), []).append(m.fn)
         return man_in, man_out
 
-    # ------------------------------------------------------- code generation
-    def _generate(self):
-        """The stepping loop ``run_steps(k0, k1) -> k`` as straight-line code with local bindings."""
-        ns: Dict[str, Any] = {"NS": NS, "FLAG": self._flag}
-        K = self.K
-        seq = [self._plans[n] for n in self.order]
-        idx = {p.name: i for i, p in enumerate(seq)}
+    # ------------------------------------------------------------- the loop
+    def _plan(self) -> StepPlan:
+        """The step plan of this run: units in order, their copies, rates and hooks."""
         man_in, man_out = self._manip_maps()
-        lines_unit: Dict[int, Dict[str, List[str]]] = {}
-        for i, p in enumerate(seq):
-            ns[f"U{i}"], ns[f"I{i}"], ns[f"O{i}"] = p.unit, p.ibuf, p.obuf
-            m = p.m
-            h_u = m * self.h_ns
-            ns[f"HN{i}"], ns[f"HS{i}"] = h_u, h_u / NS
-            k_last = ((K - 1) // m) * m
-            trunc = m > 1 and (K - k_last) != m
-            if trunc:
-                ns[f"KL{i}"] = k_last
-                ns[f"HLN{i}"] = (K - k_last) * self.h_ns
-                ns[f"HLS{i}"] = (K - k_last) * self.h_ns / NS
-            copies = []
-            src_of = {c.dst_var: c for c in self.connections if c.dst_unit == p.name}
+        steps = []
+        for n in self.order:
+            p = self._plans[n]
+            split = self._algorithm.name == "jacobi" and p.capi is None and hasattr(p.unit, "step_begin")
+            u = UnitStep(n, p.unit, p.ibuf, p.obuf, Rate(p.m, self.h_ns, self.K), capi=p.capi, split=split)
+            src_of = {c.dst_var: c for c in self.connections if c.dst_unit == n}
             for j, v in enumerate(p.inputs):
-                c = src_of.get(v)
-                fns = man_in.get((p.name, j), ())
+                c, fns = src_of.get(v), man_in.get((n, j), ())
                 if c is not None:
                     sp = self._plans[c.src_unit]
-                    src = f"O{idx[sp.name]}[{sp.outputs.index(c.src_var)}]"
+                    src, si = sp.obuf, sp.outputs.index(c.src_var)
                 elif fns:
-                    # an unconnected input keeps its start value under the override
-                    ns[f"B{i}_{j}"] = self._base_inputs[(p.name, j)]
-                    src = f"B{i}_{j}"
+                    src, si = None, self._base_inputs[(n, j)]
                 else:
                     continue
-                if not fns:
-                    copies.append(f"I{i}[{j}] = {src}")
-                for q, fn in enumerate(fns):
-                    ns[f"MI{i}_{j}_{q}"] = fn
-                    copies.append(f"I{i}[{j}] = MI{i}_{j}_{q}(t, {src if q == 0 else f'I{i}[{j}]'})")
-            hs = f"(HLS{i} if k == KL{i} else HS{i})" if trunc else f"HS{i}"
-            hn = f"(HLN{i} if k == KL{i} else HN{i})" if trunc else f"HN{i}"
-            post = []
-            for (u, j), fns in man_out.items():
-                if u == p.name:
-                    for q, fn in enumerate(fns):
-                        ns[f"MO{i}_{j}_{q}"] = fn
-                        post.append(f"O{i}[{j}] = MO{i}_{j}_{q}(t_end, O{i}[{j}])")
-            ni, no = len(p.inputs), len(p.outputs)
-            if p.capi is not None:
-                a = p.capi
-                ns.update({f"C{i}": a.component, f"SR{i}": a.set_real, f"DS{i}": a.do_step, f"GR{i}": a.get_real,
-                           f"VI{i}": a.in_vr, f"VO{i}": a.out_vr, f"E{i}": a.error})
-                set_ = [f"s = SR{i}(C{i}, VI{i}, {ni}, I{i})",
-                        f"if s > 1: raise E{i}('fmi2SetReal', s, t_ns)"] if ni else []
-                step_ = [f"s = DS{i}(C{i}, t, {hs}, 0)", f"if s > 1: raise E{i}('fmi2DoStep', s, t_ns)"]
-                get_ = [f"s = GR{i}(C{i}, VO{i}, {no}, O{i})",
-                        f"if s > 1: raise E{i}('fmi2GetReal', s, t_ns + H)"] if no else []
-            else:
-                set_ = [f"U{i}.set_inputs(I{i})"] if ni else []
-                step_ = [f"U{i}.step(t_ns, {hn})"]
-                get_ = [f"O{i}[:] = U{i}.get_outputs()"] if no else []
-                if self.algorithm == "jacobi" and hasattr(p.unit, "step_begin"):
-                    # isolated units: start all their steps first, collect after the in-process ones
-                    step_ = [f"U{i}.step_begin(t_ns, {hn})"]
-                    lines_unit.setdefault("_end", []).append((i, f"U{i}.step_end()"))
-            due = None if m == 1 else f"k % {m} == 0"
-            gdue = None if m == 1 else f"(k + 1) % {m} == 0" + (f" or k + 1 == {K}" if trunc else "")
-            lines_unit[i] = {"due": due, "gdue": gdue, "set": copies + set_, "step": step_, "get": get_ + post}
-        ends = lines_unit.pop("_end", [])
-
-        body: List[str] = []
-
-        def block(cond, stmts):
-            if not stmts:
-                return
-            if cond is None:
-                body.extend(stmts)
-            else:
-                body.append(f"if {cond}:")
-                body.extend("    " + s for s in stmts)
-
-        if self.algorithm == "jacobi":
-            for i in range(len(seq)):
-                block(lines_unit[i]["due"], lines_unit[i]["set"])
-            begun = [i for i, _ in ends]
-            for i in begun:  # isolated units compute in their processes while the others step here
-                block(lines_unit[i]["due"], lines_unit[i]["step"])
-            for i in range(len(seq)):
-                if i not in begun:
-                    block(lines_unit[i]["due"], lines_unit[i]["step"])
-            for i, end in ends:
-                block(lines_unit[i]["due"], [end])
-            for i in range(len(seq)):
-                block(lines_unit[i]["gdue"], lines_unit[i]["get"])
-        else:
-            for i in range(len(seq)):
-                L = lines_unit[i]
-                if L["due"] == L["gdue"]:
-                    block(L["due"], L["set"] + L["step"] + L["get"])
+                if fns:
+                    u.man_in.append((j, src, si, list(fns)))
                 else:
-                    block(L["due"], L["set"] + L["step"])
-                    block(L["gdue"], L["get"])
-        for q, cb in enumerate(self.callbacks):
-            ns[f"CB{q}"] = cb
-            ns["EX"] = self
-            body.append(f"if CB{q}(EX, t_end): FLAG[0] = 2")
-        pace = []
-        if self._pacer is not None:
-            ns["PACE"] = self._pacer.wait
-            pace = ["PACE(t_ns)"]
-        ns["S0"], ns["H"] = self.start_ns, self.h_ns
-        need_tend = any("t_end" in s for s in body)
-        head = ["t_ns = S0 + k * H", "t = t_ns / NS"] + (["t_end = t_ns + H"] if need_tend else []) + pace
-        names = sorted(k for k in ns)
-        src = [f"def run_steps(k0, k1, {', '.join(f'{n}={n}' for n in names)}):",
-               "    for k in range(k0, k1):"]
-        src += ["        " + s for s in head + body]
-        src += ["        if FLAG[0]:", "            return k + 1", "    return k1"]
-        # the recorder
+                    u.copies.append((j, src, si))
+            u.man_out = [(j, list(fns)) for (un, j), fns in sorted(man_out.items()) if un == n]
+            steps.append(u)
+        pace = self._pacer.wait if self._pacer is not None else None
+        return StepPlan(steps, self.start_ns, self.h_ns, self.K, self._flag, tuple(self.callbacks), self, pace)
+
+    def _recorder(self):
         cols = []
         for r in self.record:
             u, v, var = self._var(r, "recorded variable")
             p = self._plans[u]
-            i = idx[u]
-            if var.causality == "input":
-                cols.append(f"I{i}[{p.inputs.index(v)}]")
-            else:
-                cols.append(f"O{i}[{p.outputs.index(v)}]")
-        ns["ROWS"] = self._rows
-        rec_names = sorted({c.split("[")[0] for c in cols} | {"ROWS", "NS"})
-        src += ["", f"def record(t_ns, {', '.join(f'{n}={n}' for n in rec_names)}):",
-                f"    ROWS.append((t_ns / NS, {''.join(c + ', ' for c in cols)}))"]
-        code = "\n".join(src) + "\n"
-        self.generated_source = code
-        glb = dict(ns)
-        exec(compile(code, f"<vrtcosim step loop {self.system.name}>", "exec"), glb)
-        return glb["run_steps"], glb["record"]
+            cols.append((p.ibuf, p.inputs.index(v)) if var.causality == "input" else (p.obuf, p.outputs.index(v)))
+        return make_recorder(self._rows, cols)
+
+    def _make_loop(self):
+        """``(run_steps(k0, k1) -> k, record(t_ns))`` for this run, from the algorithm."""
+        return self._algorithm.loop(self._plan()), self._recorder()
 
     # ---------------------------------------------------------------- reuse
     def reset(self, parameters: Optional[Dict[str, Any]] = None, *, stop: Optional[float] = None,
@@ -978,7 +746,7 @@ class Execution:
                 self._write_sidecar("running")
             self.initialize()
             self._pacer = self._make_pacer()
-            run_steps, record = self._generate()
+            run_steps, record = self._make_loop()
             for ob in self.observers:
                 if hasattr(ob, "on_start"):
                     ob.on_start(self)
