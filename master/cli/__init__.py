@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Callable, Dict
 
 from vrtcosim import __version__
+from vrtcosim.units.models import MODELS
 
 
 class UserError(Exception):
@@ -57,7 +58,7 @@ def command(name: str, help: str):
 @command("build", "build the four FMUs (Thruster, Vehicle, Controller, Ocean) and validate them")
 def _setup_build(p: argparse.ArgumentParser):
     p.add_argument("--out", type=Path, default=Path("build/fmus"), help="output folder (default build/fmus)")
-    p.add_argument("--unit", action="append", choices=["thruster", "vehicle", "controller", "ocean"],
+    p.add_argument("--unit", action="append", choices=list(MODELS),
                    help="build only this unit (repeatable)")
     p.add_argument("--no-validate", action="store_true", help="skip fmpy validation")
 

@@ -7,11 +7,12 @@ import signal
 import sys
 
 from vrtcosim.cli import UserError, command
+from vrtcosim.units.models import MODELS
 
 
 @command("rig", "serve a unit's physics over the HIL protocol (a stand-in for a test stand)")
 def _setup_rig(p: argparse.ArgumentParser):
-    p.add_argument("--unit", default="thruster", choices=["thruster", "vehicle", "controller", "ocean"],
+    p.add_argument("--unit", default="thruster", choices=list(MODELS),
                    help="which unit's physics to serve (default thruster)")
     p.add_argument("--listen", default="udp://127.0.0.1:5555",
                    help="udp://HOST:PORT, tcp://HOST:PORT (masters use socket://HOST:PORT) or pty:// "
@@ -74,7 +75,7 @@ def _setup_rig(p: argparse.ArgumentParser):
 @command("rig-ping", "check a rig: HELLO handshake, then N round trips at rest (safe inputs); prints the RTT")
 def _setup_ping(p: argparse.ArgumentParser):
     p.add_argument("url", help="the rig's URL (udp://HOST:PORT, serial:///dev/ttyUSB0?baudrate=..., socket://...)")
-    p.add_argument("--unit", default="thruster", choices=["thruster", "vehicle", "controller", "ocean"])
+    p.add_argument("--unit", default="thruster", choices=list(MODELS))
     p.add_argument("--inputs", default=None, help="comma-separated input channels (default: the unit's inputs)")
     p.add_argument("--outputs", default=None, help="comma-separated output channels (default: the unit's outputs)")
     p.add_argument("--count", type=int, default=100, help="round trips (default 100)")

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from vrtcosim.cli import UserError, command
+from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM
 
 DEFAULT_FMU_DIR = Path("build/fmus")
 
@@ -87,7 +88,7 @@ def _setup_run(p: argparse.ArgumentParser):
     p.add_argument("--stop", type=float, help="stop time [s] (default: the system's experiment)")
     p.add_argument("--step", type=float, help="base communication step [s] (default: the system's experiment)")
     p.add_argument("--start", type=float, help="start time [s] (default: the system's experiment)")
-    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="master algorithm (default gauss-seidel)")
+    p.add_argument("--algorithm", choices=list(ALGORITHMS), help=f"master algorithm (default {DEFAULT_ALGORITHM})")
     p.add_argument("--params", metavar="FILE.ssv", help="parameter set: design quantities and/or unit.variable")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="set a design quantity (K_MC=5) or a unit variable (vehicle.mass=12); repeatable")

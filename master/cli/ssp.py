@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command
+from vrtcosim.engine.algorithms import ALGORITHMS
 
 
 def _add_design_args(p: argparse.ArgumentParser):
@@ -65,7 +66,7 @@ def _setup_export(p: argparse.ArgumentParser):
                    help="folder of the FMUs (built there if missing; default build/fmus)")
     p.add_argument("--stop", type=float, help="default experiment stop time [s] (default 60)")
     p.add_argument("--step", type=float, help="communication step [s] (default 0.001)")
-    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="default algorithm recorded in the SSP")
+    p.add_argument("--algorithm", choices=list(ALGORITHMS), help="default algorithm recorded in the SSP")
     p.add_argument("--no-parameter-connectors", action="store_true",
                    help="omit the parameter connectors (fmpy's SSP runner records every connector)")
     p.add_argument("--output", action="append", default=[], metavar="UNIT.VARIABLE",

@@ -79,6 +79,7 @@ from vrtcosim.engine.algorithms import DEFAULT_ALGORITHM, algorithm as make_algo
 from vrtcosim.engine.graph import dependency_order, find_cycle, tarjan, topological_order
 from vrtcosim.engine.system import ALGORITHMS, Connection, Experiment, System, SystemError_, suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo, to_ns
+from vrtcosim.units.registry import make_unit
 
 #: default record interval [s] (rounded to a multiple of the step; at least one step)
 DEFAULT_INTERVAL = 0.01
@@ -105,79 +106,6 @@ class Manipulator:
 
     target: str
     fn: Callable[[float, float], float]
-
-
-def _call_factory(factory, name: str, options: Dict[str, Any]):
-    kwargs = dict(options or {})
-    try:
-        sig = inspect.signature(factory)
-        params = sig.parameters
-        takes_name = "name" in params or any(p.kind == p.VAR_KEYWORD for p in params.values())
-        if not any(p.kind == p.VAR_KEYWORD for p in params.values()):
-            kwargs = {k: v for k, v in kwargs.items() if k in params}
-    except (TypeError, ValueError):
-        takes_name = False
-    if takes_name and "name" not in kwargs:
-        kwargs["name"] = name
-    unit = factory(**kwargs)
-    if not isinstance(unit, Unit):
-        raise SystemError_(f"unit '{name}': its factory returned {type(unit).__name__}, not a vrtcosim Unit")
-    unit.name = name
-    return unit
-
-
-def resolve_fmu(decl, fmu_dir=None) -> Path:
-    if not decl.source:
-        raise SystemError_(f"unit '{decl.name}': no FMU given (source is empty)")
-    p = Path(decl.source)
-    if p.exists():
-        return p
-    if fmu_dir is not None:
-        for cand in (Path(fmu_dir) / p, Path(fmu_dir) / p.name):
-            if cand.exists():
-                return cand
-    raise FileNotFoundError(f"unit '{decl.name}': FMU '{decl.source}' not found"
-                            + (f" (also looked in '{fmu_dir}')" if fmu_dir is not None else ""))
-
-
-def make_unit(decl, fmu_dir=None, isolate: bool = False, timeout: Optional[float] = None) -> Unit:
-    """The Unit object for one declaration (not set up yet)."""
-    isolated = bool(isolate or decl.isolated)
-    if decl.kind == "fmu":
-        from vrtcosim.units.fmu import FmuUnit
-
-        path = str(resolve_fmu(decl, fmu_dir))
-        if isolated:
-            from vrtcosim.units.fmu import extracted
-            from vrtcosim.units.isolated import IsolatedUnit
-
-            extracted(path)  # a broken archive is reported here, in the parent
-            kw = {} if timeout is None else {"timeout": timeout}
-            return IsolatedUnit(decl.name, functools.partial(FmuUnit, decl.name, path), **kw)
-        return FmuUnit(decl.name, path)
-    if decl.kind in ("python", "physics"):
-        factory = decl.factory
-        if factory is None and decl.kind == "physics":
-            from vrtcosim.units.python import PhysicsUnit
-
-            factory = functools.partial(PhysicsUnit, unit=decl.source or decl.name)
-        if factory is None:
-            raise SystemError_(f"unit '{decl.name}': a python unit needs a factory")
-        if isolated:
-            from vrtcosim.units.isolated import IsolatedUnit
-
-            kw = {} if timeout is None else {"timeout": timeout}
-            return IsolatedUnit(decl.name, functools.partial(_call_factory, factory, decl.name, decl.options), **kw)
-        return _call_factory(factory, decl.name, decl.options)
-    if decl.kind == "hardware":
-        try:
-            from vrtcosim.hil import unit as hil_unit
-        except ModuleNotFoundError as e:  # pragma: no cover - part of the package
-            raise SystemError_(f"unit '{decl.name}': hardware units need vrtcosim.hil.unit ({e})") from None
-        unit = hil_unit.unit_from_decl(decl)
-        unit.name = decl.name
-        return unit
-    raise SystemError_(f"unit '{decl.name}': unknown kind '{decl.kind}' (fmu, python, physics or hardware)")
 
 
 # ================================================================= execution

@@ -39,7 +39,9 @@ class UnitDecl:
     callable returning a ``vrtcosim.units.api.Unit``), "hardware" (``source``
     = a URL such as ``udp://127.0.0.1:5555``).  ``step_multiple``: this unit
     steps every ``step_multiple`` base steps (multi-rate).  ``isolated``: run
-    the unit in a child process.
+    the unit in a child process.  ``model``: which of the project's models the
+    unit instantiates (``thruster2`` is a ``thruster``), for design bindings;
+    ``None``: inferred from the FMU's file name or the unit's name.
     """
 
     name: str
@@ -50,14 +52,22 @@ class UnitDecl:
     step_multiple: int = 1
     isolated: bool = False
     options: Dict[str, Any] = field(default_factory=dict)
+    model: Optional[str] = None
+
+
+#: how several connections into one input combine (libcosim's connection functions)
+COMBINE = ("sum",)
 
 
 @dataclass(frozen=True)
 class Connection:
+    """``src`` -> ``dst``.  ``combine="sum"``: the input is the sum of every such connection into it."""
+
     src_unit: str
     src_var: str
     dst_unit: str
     dst_var: str
+    combine: Optional[str] = None
 
     @property
     def src(self) -> str:
@@ -101,7 +111,7 @@ class System:
     def add_unit(self, name: str, fmu: Optional[str] = None, *, kind: Optional[str] = None,
                  factory: Optional[Callable] = None, source: Optional[str] = None,
                  parameters: Optional[Dict[str, Any]] = None, step_multiple: int = 1,
-                 isolated: bool = False, **options) -> UnitDecl:
+                 isolated: bool = False, model: Optional[str] = None, **options) -> UnitDecl:
         if not name or "." in name:
             raise SystemError_(f"unit name {name!r} must be non-empty and contain no '.'")
         if name in self.units:
@@ -112,7 +122,7 @@ class System:
             raise SystemError_(f"unit '{name}': step_multiple must be a positive integer, got {step_multiple!r}")
         decl = UnitDecl(name=name, kind=kind, source=str(fmu) if fmu is not None else source, factory=factory,
                         parameters=dict(parameters or {}), step_multiple=int(step_multiple), isolated=isolated,
-                        options=options)
+                        options=options, model=model)
         self.units[name] = decl
         return decl
 
@@ -122,17 +132,30 @@ class System:
         except KeyError:
             raise SystemError_(f"unknown unit '{name}' in system '{self.name}'{suggest(name, self.units)}") from None
 
-    def connect(self, src: str, dst: str) -> Connection:
+    def connect(self, src: str, dst: str, *, combine: Optional[str] = None) -> Connection:
+        """Connect an output to an input; ``combine="sum"`` lets several outputs add into one input."""
         su, sv = _split(src)
         du, dv = _split(dst)
         self.unit(su)
         self.unit(du)
+        if combine is not None and combine not in COMBINE:
+            raise SystemError_(f"connection {src} -> {dst}: unknown combine {combine!r} (choose from "
+                               f"{', '.join(COMBINE)})")
         for c in self.connections:
             if c.dst_unit == du and c.dst_var == dv:
-                raise SystemError_(f"input '{dst}' is already connected (from '{c.src}')")
-        c = Connection(su, sv, du, dv)
+                if combine is None or c.combine != combine:
+                    raise SystemError_(f"input '{dst}' is already connected (from '{c.src}')"
+                                       + ("" if combine else "; use connect(..., combine='sum') or connect_sum() "
+                                          "to add several outputs"))
+                if (c.src_unit, c.src_var) == (su, sv):
+                    raise SystemError_(f"connection {src} -> {dst} is already there")
+        c = Connection(su, sv, du, dv, combine)
         self.connections.append(c)
         return c
+
+    def connect_sum(self, sources, dst: str) -> List[Connection]:
+        """``dst`` = the sum of every output in ``sources`` (libcosim's ``vector_sum``)."""
+        return [self.connect(s, dst, combine="sum") for s in sources]
 
     def set(self, target: str, value: Any):
         """Set a unit parameter (or input start value): ``set("vehicle.mass", 12.0)``."""
@@ -145,7 +168,8 @@ class System:
         new = UnitDecl(name=name, kind=kwargs.pop("kind", old.kind), source=kwargs.pop("source", old.source),
                        factory=kwargs.pop("factory", None), parameters=dict(old.parameters),
                        step_multiple=kwargs.pop("step_multiple", old.step_multiple),
-                       isolated=kwargs.pop("isolated", False), options=kwargs)
+                       isolated=kwargs.pop("isolated", False), model=kwargs.pop("model", old.model),
+                       options=kwargs)
         self.units[name] = new
         return new
 

@@ -27,15 +27,12 @@ import zipfile
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional
 
+from vrtcosim.units.models import MODELS, slave_class
+
 FMUS_DIR = Path(__file__).resolve().parents[2] / "fmus"
 
 # unit folder -> (FMU model identifier, slave class name)
-FMU_NAMES = {
-    "thruster": "Thruster",
-    "vehicle": "Vehicle",
-    "controller": "Controller",
-    "ocean": "Ocean",
-}
+FMU_NAMES = MODELS  # model -> FMU model identifier (vrtcosim.units.registry)
 
 
 # The FMU's entry module.  pythonfmu 0.7.0's C loader (findClass) imports this
@@ -108,11 +105,6 @@ def ensure_fmus(fmu_dir: Path, units: Optional[Iterable[str]] = None, log=print)
             build_unit(unit, fmu_dir)
         out[unit] = path
     return out
-
-
-def slave_class(unit: str):
-    mod = importlib.import_module(f"vrtcosim_fmus.{unit}.slave")
-    return getattr(mod, FMU_NAMES[unit])
 
 
 def _copy_py(src: Path, dst: Path):

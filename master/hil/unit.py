@@ -49,6 +49,8 @@ from vrtcosim.hil.protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_WATCHDOG, HEL
 from vrtcosim.hil.transport import LinkError, open_link
 from vrtcosim.engine.pacing import Series
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
+from vrtcosim.units.models import MODELS, slave_class
+from vrtcosim.units.registry import register_kind
 
 _clock = time.perf_counter_ns
 
@@ -490,21 +492,7 @@ def spec_variables(model: str) -> Dict[str, VarInfo]:
     return {v.name: as_varinfo(v) for v in cls.SPEC}
 
 
-KNOWN_MODELS = ("thruster", "vehicle", "controller", "ocean")
-
-
-def slave_class(model: str):
-    import importlib
-
-    if model not in KNOWN_MODELS:
-        raise ValueError(f"unknown unit model {model!r} (known: {', '.join(KNOWN_MODELS)})")
-    mod = importlib.import_module(f"vrtcosim_fmus.{model}.slave")
-    from vrtcosim_fmus.common.glue import VrtSlave
-
-    for obj in vars(mod).values():
-        if isinstance(obj, type) and issubclass(obj, VrtSlave) and obj is not VrtSlave and obj.SPEC:
-            return obj
-    raise ValueError(f"vrtcosim_fmus.{model}.slave defines no VrtSlave subclass")
+KNOWN_MODELS = tuple(MODELS)
 
 
 def infer_channels(system, unit_name: str, *, model: Optional[str] = None, inputs: Iterable[str] = (),
@@ -666,6 +654,11 @@ def with_transport_delay(system, unit_name: str, name: str = "transport_delay"):
     for c in out_conns:
         s.connect(f"{name}.{c.src_var}", c.dst)
     return s
+
+
+@register_kind("hardware")
+def _hardware_kind(decl, fmu_dir=None, isolate=False, timeout=None) -> HardwareUnit:
+    return unit_from_decl(decl)
 
 
 def unit_from_decl(decl) -> HardwareUnit:

@@ -24,6 +24,7 @@ from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
 from vrtcosim.units.fmu import check_settable, convert
 from vrtcosim.engine.system import suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
+from vrtcosim.units.models import model_of, slave_class
 
 
 def _finite(x) -> bool:
@@ -235,16 +236,6 @@ def _qualname(f) -> str:
     return f"{mod}.{name}" if mod else name
 
 
-def slave_class(unit: str):
-    """The pythonfmu slave class of one of the project's units ('thruster', 'vehicle', ...)."""
-    from vrtcosim.fmu_build.build import FMU_NAMES
-
-    if unit not in FMU_NAMES:
-        raise ValueError(f"unknown unit '{unit}'{suggest(unit, FMU_NAMES)} (choose from {', '.join(FMU_NAMES)})")
-    mod = importlib.import_module(f"vrtcosim_fmus.{unit}.slave")
-    return getattr(mod, FMU_NAMES[unit])
-
-
 class PhysicsUnit(PythonUnit):
     """One of the project's units run from its pure physics (``fmus/<unit>/physics.py``), no FMI.
 
@@ -266,17 +257,8 @@ class PhysicsUnit(PythonUnit):
 
 
 def physics_unit_of(decl) -> Optional[str]:
-    """Which of the project's units an FMU declaration is (by the FMU's file name, then the unit's name)."""
-    from pathlib import Path
-
-    from vrtcosim.fmu_build.build import FMU_NAMES
-
-    by_model = {v.lower(): k for k, v in FMU_NAMES.items()}
-    if decl.source:
-        stem = Path(str(decl.source)).stem.lower()
-        if stem in by_model:
-            return by_model[stem]
-    return decl.name if decl.name in FMU_NAMES else None
+    """Which of the project's models an FMU declaration is (see :func:`vrtcosim.units.registry.model_of`)."""
+    return model_of(decl)
 
 
 def physics_system(system, units: Optional[Iterable[str]] = None):
