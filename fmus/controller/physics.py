@@ -247,9 +247,10 @@ class ControllerParams:
     ref_amplitude: float = _DEF_AMPLITUDE  # m (A* = 0.5 for d = 0.15 m, the docking regime)
     ref_omega: float = 0.5  # rad/s
     ref_offset: float = 0.0  # m
+    thruster_pairs: int = 1  # identical pairs driven by the one voltage: the steady map is N C_v
 
 
-_INT_FIELDS = {"law", "observer_form", "linearization"}
+_INT_FIELDS = {"law", "observer_form", "linearization", "thruster_pairs"}
 _BOOL_FIELDS = {"paper_time_constant", "use_reference"}
 
 # state vector layout
@@ -305,11 +306,14 @@ class ControllerModel:
         for name in ("law", "observer_form", "linearization"):
             if getattr(p, name) not in (0, 1):
                 raise ValueError(f"'{name}' = {getattr(p, name)!r} must be 0 or 1")
+        if not 1 <= p.thruster_pairs <= 64:
+            raise ValueError(f"'thruster_pairs' = {p.thruster_pairs!r} must be in [1, 64]")
         self._derive()
 
     def _derive(self):
         p = self.p
-        self.C_v = steady_thrust_coefficient(p.rho, p.nozzle_diameter, p.stroke_ratio)
+        # the vehicle's steady map: N identical pairs on one voltage give N C_v (K_MC V)|K_MC V|
+        self.C_v = p.thruster_pairs * steady_thrust_coefficient(p.rho, p.nozzle_diameter, p.stroke_ratio)
         self.C_d = drag_constant(p.rho, p.diameter, p.aspect_ratio, p.drag_coefficient)
         self.C2 = linear_drag(self.C_d, p.trim_velocity, p.linearization)
         self.tau = lowpass_time_constant(p.filter_cutoff, p.paper_time_constant)

@@ -27,6 +27,8 @@ class Controller(VrtSlave):
         real_param("stroke_ratio", _P.stroke_ratio, "1", "thruster stroke ratio L/D"),
         real_param("K_MC", _P.K_MC, "Hz/V", "motor-controller gain, frequency per volt"),
         real_param("V_max", _P.V_max, "V", "voltage limit; the output is clipped to +-V_max"),
+        int_param("thruster_pairs", _P.thruster_pairs, "identical thruster pairs driven by this voltage: the "
+                  "observer law inverts their summed steady map N C_v (K_MC V)|K_MC V|"),
         # ---- vehicle
         real_param("mass", _P.mass, "kg", "vehicle mass including added mass"),
         real_param("diameter", _P.diameter, "m", "vehicle (cylinder) diameter d"),
@@ -78,7 +80,7 @@ class Controller(VrtSlave):
         real_output("raw_current_estimate", "m/s", "water-velocity estimate before the low-pass",
                     depends=("position",)),
         # ---- calculated parameters
-        calc_param("C_v", "N/Hz2", "steady thrust coefficient rho pi^3/16 L^2 D^2 (eq. 1)"),
+        calc_param("C_v", "N/Hz2", "steady thrust coefficient of the thruster_pairs, N rho pi^3/16 L^2 D^2 (eq. 1)"),
         calc_param("drag_constant", "kg/m", "C_d = 1/2 rho sigma d^2 C_D"),
         calc_param("C2", "kg/s", "linearised drag of the linear observer form"),
         calc_param("filter_time_constant", "s", "tau of the low-pass L"),

@@ -25,6 +25,19 @@ def _records(items: Optional[List[str]]) -> Optional[List[str]]:
     return out
 
 
+def _pairs(text: str) -> int:
+    """argparse type of --thruster-pairs: an integer in [1, MAX_THRUSTER_PAIRS]."""
+    from vrtcosim.design import MAX_THRUSTER_PAIRS
+
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 1 <= n <= MAX_THRUSTER_PAIRS:
+        raise argparse.ArgumentTypeError(f"{text!r} must be in [1, {MAX_THRUSTER_PAIRS}]")
+    return n
+
+
 def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> None:
     """Build the four FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
     from vrtcosim.fmu_build.build import ensure_fmus as _ensure
@@ -47,6 +60,11 @@ def load_system(args) -> "System":  # noqa: F821
         from vrtcosim.design import parse_set
 
         values.update(parse_set(args.set))
+    if args.thruster_pairs is not None:
+        if args.system:
+            raise UserError(f"--thruster-pairs {args.thruster_pairs}: it builds the default system; "
+                            f"the system file '{args.system}' declares its own units")
+        values["thruster_pairs"] = args.thruster_pairs
     fmu_dir = Path(args.fmu_dir) if args.fmu_dir else None
     if args.system:
         path = Path(args.system)
@@ -90,6 +108,9 @@ def _setup_run(p: argparse.ArgumentParser):
     p.add_argument("--start", type=float, help="start time [s] (default: the system's experiment)")
     p.add_argument("--algorithm", choices=list(ALGORITHMS), help=f"master algorithm (default {DEFAULT_ALGORITHM})")
     p.add_argument("--params", metavar="FILE.ssv", help="parameter set: design quantities and/or unit.variable")
+    p.add_argument("--thruster-pairs", type=_pairs, metavar="N",
+                   help="identical thruster pairs on the default system's vehicle (units thruster, thruster2, ...; "
+                        "default 1): all take the controller's voltage, the vehicle gets the sum of their thrust")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="set a design quantity (K_MC=5) or a unit variable (vehicle.mass=12); repeatable")
     p.add_argument("--record", action="append", metavar="unit.var,...",

@@ -39,6 +39,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 from vrtcosim_fmus.common.formulas import drag_constant, slug_cv
 
 from vrtcosim.engine.system import Binding, Experiment, System, SystemError_, suggest
+from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
 
 G = 9.81  # m/s2 (the ocean unit's value)
 
@@ -54,6 +55,9 @@ def _q(default, unit: str, description: str, group: str):
 # The FMUs' model identifiers, in declaration order of the default system:
 # ocean -> thruster -> vehicle -> controller (the engine's Gauss-Seidel order).
 UNIT_ORDER = ("ocean", "thruster", "vehicle", "controller")
+assert sorted(UNIT_ORDER) == sorted(MODELS), "the default system declares each model once"
+#: a sanity bound on --thruster-pairs (each pair is one more FMU instance)
+MAX_THRUSTER_PAIRS = 64
 
 
 @dataclass
@@ -87,6 +91,9 @@ class Design:
                                        "(paper: 0; potential-flow cross-flow cylinder: 1)", "vehicle")
     inertia_coefficient: float = _q(0.0, "1", "C_m of the accelerating current's inertia force C_m rho V a_c "
                                     "(Morison; 0 = eq. 9 as printed, 2 = cylinder in potential flow)", "vehicle")
+    thruster_pairs: int = _q(1, "", "identical thruster pairs on the vehicle, all driven by the controller's "
+                             "voltage; the vehicle gets the sum of their thrusts (units thruster, thruster2, ...)",
+                             "vehicle")
     x0: float = _q(0.0, "m", "initial position", "vehicle")
     v0: float = _q(0.0, "m/s", "initial velocity (inertial)", "vehicle")
     # ------------------------------------------------------------------ controller (Sec. VI-B, VII)
@@ -203,7 +210,7 @@ class Design:
         return cls.from_dict(vals)
 
     # ================================================================== validation
-    def validate(self) -> None:
+    def validate(self) -> "Design":
         def pos(*names):
             for n in names:
                 v = getattr(self, n)
@@ -252,9 +259,39 @@ class Design:
             raise DesignError(f"'trim_voltage' = {self.trim_voltage!r} must be <= 'V_max' = {self.V_max!r}")
         if self.waveform == 0 and self.pulsation and self.eta < 2.0:
             raise DesignError(f"'eta' = {self.eta!r} must be >= 2 for the slug waveform (expulsion fraction 2/eta)")
+        if not (isinstance(self.thruster_pairs, int) and 1 <= self.thruster_pairs <= MAX_THRUSTER_PAIRS):
+            raise DesignError(f"'thruster_pairs' = {self.thruster_pairs!r} must be an integer in "
+                              f"[1, {MAX_THRUSTER_PAIRS}]")
+        return self
 
     def __post_init__(self):
         self.validate()
+
+    # ================================================================== one pair's key numbers
+    @property
+    def M(self) -> float:
+        """Vehicle mass [kg] (the default rule applied)."""
+        return self.resolved().mass
+
+    @property
+    def C_d(self) -> float:
+        """Quadratic drag constant 1/2 rho sigma d^2 C_D [kg/m] (the units' formula)."""
+        return float(drag_constant(self.rho, self.diameter, self.aspect_ratio, self.drag_coefficient))
+
+    @property
+    def C_v(self) -> float:
+        """Steady thrust coefficient of one pair, eq. 1 [N/Hz^2]."""
+        return steady_thrust_coefficient(self.rho, self.nozzle_diameter, self.stroke_ratio)
+
+    @property
+    def f_max(self) -> float:
+        """Largest pulsation frequency K_MC V_max [Hz]."""
+        return self.K_MC * self.V_max
+
+    @property
+    def T_max(self) -> float:
+        """Largest mean thrust of one pair C_v (K_MC V_max)^2 [N]."""
+        return self.C_v * self.f_max ** 2
 
     # ================================================================== derived values
     def displaced_mass(self) -> float:
@@ -263,7 +300,8 @@ class Design:
 
     def resolved(self) -> "Design":
         """The design with every optional quantity replaced by its default rule's value."""
-        C_v = steady_thrust_coefficient(self.rho, self.nozzle_diameter, self.stroke_ratio)
+        # the vehicle's steady map: identical pairs add (the trim point and the force gain are the vehicle's)
+        C_v = self.thruster_pairs * steady_thrust_coefficient(self.rho, self.nozzle_diameter, self.stroke_ratio)
         C_d = drag_constant(self.rho, self.diameter, self.aspect_ratio, self.drag_coefficient)
         mass = self.mass
         if mass is None:
@@ -304,7 +342,12 @@ class Design:
         put("mass", r.mass, "kg", "vehicle mass M in use")
         put("displaced_mass", r.displaced_mass(), "kg", "rho pi d^2/4 sigma d (neutral buoyancy)")
         put("f_max", f_max, "Hz", "largest pulsation frequency K_MC V_max")
-        put("T_max", T_max, "N", "thruster capacity C_v (K_MC V_max)^2 (Sec. V-B)")
+        put("T_max", T_max, "N", "thruster capacity C_v (K_MC V_max)^2 (Sec. V-B), one pair")
+        n_pairs = r.thruster_pairs
+        T_max = n_pairs * T_max  # the vehicle's capacity from here on (identical pairs add)
+        C_v = n_pairs * C_v
+        if n_pairs > 1:
+            put("T_capacity", T_max, "N", f"the vehicle's capacity: {n_pairs} pairs x T_max")
         put("a_max", T_max / r.mass, "m/s2", "largest acceleration T_max/M from rest (Sec. V-B design criterion)")
         v_term = math.sqrt(T_max / C_d) if C_d > 0 else math.inf
         put("v_terminal", v_term, "m/s", "terminal velocity at T_max, sqrt(T_max/C_d)")
@@ -390,7 +433,7 @@ class Design:
         return {n: (getattr(r, n), self.unit_of(n)) for n in self.names()}
 
     def unit_parameters(self) -> Dict[str, Dict[str, Any]]:
-        """unit -> {variable: value} as the bindings give them (resolved)."""
+        """model -> {variable: value} as the bindings give them (resolved; every unit of a model gets them)."""
         r = self.resolved()
         out: Dict[str, Dict[str, Any]] = {u: {} for u in UNIT_ORDER}
         for name, targets in BINDINGS.items():
@@ -529,7 +572,7 @@ def band_energy_fraction(design: Design) -> float:
 
 
 # ---------------------------------------------------------------------- bindings
-_CTRL_THRUSTER = ("rho", "nozzle_diameter", "stroke_ratio", "K_MC", "V_max")
+_CTRL_THRUSTER = ("rho", "nozzle_diameter", "stroke_ratio", "K_MC", "V_max", "thruster_pairs")
 _CTRL_VEHICLE = ("mass", "diameter", "aspect_ratio", "drag_coefficient")
 _CTRL_OWN = ("law", "K", "T_D", "derivative_filter", "K_force", "filter_cutoff", "paper_time_constant",
              "velocity_filter_bandwidth", "observer_form", "linearization", "trim_velocity",
@@ -557,9 +600,21 @@ def _binding_table() -> Dict[str, Tuple[Tuple[str, str], ...]]:
     return {q: tuple(t[q]) for q in sorted(t, key=order.index)}
 
 
-#: design quantity -> ((unit, variable), ...).  ``position_setpoint`` is the
-#: controller's input start value (unconnected in the default system).
+#: design quantity -> ((model, variable), ...), keyed by model: every unit of that model in a
+#: system is bound (:func:`bindings_for`).  ``position_setpoint`` is the controller's input start
+#: value (unconnected in the default system).
 BINDINGS: Dict[str, Tuple[Tuple[str, str], ...]] = _binding_table()
+
+
+def bindings_for(system: System) -> List[Binding]:
+    """The design's bindings for the units of ``system``: each (model, variable) to every unit of that model."""
+    by_model: Dict[str, List[str]] = {}
+    for name, decl in system.units.items():
+        m = model_of(decl)
+        if m is not None:
+            by_model.setdefault(m, []).append(name)
+    return [Binding(q, unit, var) for q, targets in BINDINGS.items() for (model, var) in targets
+            for unit in by_model.get(model, ())]
 
 #: quantities used only by the design's own derived values and checks
 DESIGN_ONLY = tuple(n for n in Design.names() if n not in BINDINGS)
@@ -640,40 +695,57 @@ DEFAULT_STOP = 60.0
 DEFAULT_STEP = 1e-3
 
 
-def fmu_path(fmu_dir, unit: str) -> Path:
-    from vrtcosim.fmu_build.build import FMU_NAMES
+def fmu_path(fmu_dir, model: str) -> Path:
+    return Path(fmu_dir) / fmu_file(model)
 
-    return Path(fmu_dir) / f"{FMU_NAMES[unit]}.fmu"
+
+def thruster_units(system: System) -> List[str]:
+    """The units of ``system`` that are thrusters (``thruster``, ``thruster2``, ...), in declaration order."""
+    return [n for n, d in system.units.items() if model_of(d) == "thruster"]
 
 
 def default_system(fmu_dir="build/fmus", design: Optional[Design] = None, *, stop: float = DEFAULT_STOP,
-                   step: float = DEFAULT_STEP, verify: bool = True) -> System:
+                   step: float = DEFAULT_STEP, verify: bool = True, thruster_pairs: Optional[int] = None) -> System:
     """The docking-regime vehicle holding station in a Pierson-Moskowitz current under PD control.
 
-    Units are declared ocean, thruster, vehicle, controller (the engine's
+    Units are declared ocean, thruster(s), vehicle, controller (the engine's
     Gauss-Seidel order); parameters come from ``design`` through the
     bindings, as system-level parameters (each quantity once) and as the
-    resolved values of every unit.  ``verify``: check every bound variable
+    resolved values of every unit.  ``thruster_pairs`` (default: the design's
+    ``thruster_pairs``): units ``thruster``, ``thruster2``, ... all take the
+    controller's voltage; ``vehicle.thrust`` and ``controller.thrust`` are the
+    sum of their ``thrust_step_average``.  ``verify``: check every bound variable
     against the FMU's modelDescription when the FMU file exists.
     """
     design = design or Design()
+    if thruster_pairs is not None:
+        design = design.update({"thruster_pairs": thruster_pairs})
     design.validate()
+    n = design.thruster_pairs
     sysm = System(name="vrtcosim_station_keeping",
                   description=("Docking-regime vehicle (Krieg & Mohseni 2010) holding station at the setpoint "
-                               "in a Pierson-Moskowitz current under PD control"))
-    per_unit = design.unit_parameters()
-    for unit in UNIT_ORDER:
-        sysm.add_unit(unit, fmu=str(fmu_path(fmu_dir, unit)), parameters=per_unit.get(unit, {}))
+                               "in a Pierson-Moskowitz current under PD control"
+                               + (f", {n} thruster pairs" if n > 1 else "")))
+    per_model = design.unit_parameters()
+    for model in UNIT_ORDER:
+        count = n if model == "thruster" else 1
+        for k in range(1, count + 1):
+            sysm.add_unit(instance_name(model, k), fmu=str(fmu_path(fmu_dir, model)),
+                          parameters=dict(per_model.get(model, {})), model=model)
+    thrusters = thruster_units(sysm)
     sysm.connect("ocean.current_velocity", "vehicle.current_velocity")
-    sysm.connect("controller.voltage", "thruster.voltage")
-    sysm.connect("thruster.thrust_step_average", "vehicle.thrust")
-    sysm.connect("thruster.thrust_step_average", "controller.thrust")
+    for th in thrusters:
+        sysm.connect("controller.voltage", f"{th}.voltage")
+    combine = "sum" if len(thrusters) > 1 else None
+    for dst in ("vehicle.thrust", "controller.thrust"):
+        for th in thrusters:
+            sysm.connect(f"{th}.thrust_step_average", dst, combine=combine)
     sysm.connect("vehicle.position", "controller.position")
     if design.inertia_coefficient:
         # the current's inertia force needs the water's acceleration (off by default: eq. 9 as printed)
         sysm.connect("ocean.current_acceleration", "vehicle.current_acceleration")
     sysm.parameters = design.parameters()
-    sysm.bindings = [Binding(q, u, v) for q, targets in BINDINGS.items() for (u, v) in targets]
+    sysm.bindings = bindings_for(sysm)
     sysm.experiment = Experiment(start=0.0, stop=float(stop), step=float(step), algorithm="gauss-seidel")
     sysm.seeds = {"ocean.seed": int(design.seed)}
     if verify:
@@ -749,6 +821,9 @@ def configure(values: Mapping[str, Any], fmu_dir="build/fmus", design: Optional[
     design_vals, unit_vals = _split_values(values, decouple=decouple, log=log)
     design = (design or Design()).update(design_vals)
     system = default_system(fmu_dir, design, **kwargs)
+    for key in values:  # a unit.variable names a unit of the system built (thruster2 needs two pairs)
+        if "." in key:
+            system.unit(key.split(".", 1)[0])
     _set_unit_values(system, unit_vals, decouple=decouple, log=log)
     return system
 
@@ -771,8 +846,8 @@ def _split_values(values: Mapping[str, Any], *, decouple: bool, system: Optional
     if system is not None:
         names = list(dict.fromkeys(list(system.parameters) + names))
         bindings = [(b.parameter, b.unit, b.variable) for b in system.bindings]
-    else:
-        bindings = [(q, u, v) for q, t in BINDINGS.items() for (u, v) in t]
+    else:  # a design: a unit.variable names a model's variable (thruster2.K_MC is the thruster's K_MC)
+        bindings = [(q, m, v) for q, t in BINDINGS.items() for (m, v) in t]
     design_vals: Dict[str, Any] = {}
     unit_vals: Dict[Tuple[str, str], Any] = {}
     for key, value in values.items():
@@ -785,8 +860,10 @@ def _split_values(values: Mapping[str, Any], *, decouple: bool, system: Optional
         unit, var = key.split(".", 1)
         if system is not None:
             system.unit(unit)  # unknown unit -> SystemError_ with suggestions
-        elif unit not in UNIT_ORDER:
+        elif model_of(unit) is None:
             raise DesignError(f"unknown unit '{unit}'{suggest(unit, UNIT_ORDER)}")
+        elif model_of(unit) != unit:
+            unit = model_of(unit)
         q = [p for (p, u, v) in bindings if u == unit and v == var]
         if q and not decouple:
             if q[0] in design_vals and design_vals[q[0]] != value:
@@ -801,6 +878,13 @@ def _split_values(values: Mapping[str, Any], *, decouple: bool, system: Optional
 
 
 def _apply_design_to_system(system: System, values: Mapping[str, Any]) -> None:
+    if "thruster_pairs" in values:
+        have = len(thruster_units(system))
+        want = coerce("thruster_pairs", values["thruster_pairs"], int)
+        if want != have:
+            raise DesignError(f"'thruster_pairs' = {values['thruster_pairs']!r}: the system has {have} thruster "
+                              f"unit(s); the number of pairs is fixed when the system is built "
+                              f"(default_system(..., thruster_pairs=N), vrtcosim run --thruster-pairs N)")
     known = {n for n in Design.names()}
     design_vals = {k: v for k, v in values.items() if k in known}
     other = {k: v for k, v in values.items() if k not in known}
@@ -888,6 +972,26 @@ def check_system(system: System, step: Optional[float] = None, stop: Optional[fl
             c.dst == "vehicle.current_acceleration" for c in system.connections):
         w.append(DesignWarning("warning", "vehicle", "inertia_coefficient > 0 but vehicle.current_acceleration is "
                                                      "not connected: the current's inertia force stays 0"))
+    w.extend(_check_pairs(system))
+    return w
+
+
+def _check_pairs(system: System) -> List[DesignWarning]:
+    """Several thruster pairs: the controller's inversion assumes they are identical (say so; find those that aren't)."""
+    pairs = thruster_units(system)
+    if len(pairs) < 2:
+        return []
+    w = [DesignWarning("note", "thruster", f"{len(pairs)} thruster pairs ({', '.join(pairs)}): the observer law "
+                                           f"inverts their summed steady map assuming identical pairs; the PD "
+                                           f"law is unchanged, so its loop gain is {len(pairs)}x one pair's")]
+    ref = system.units[pairs[0]].parameters
+    for other in pairs[1:]:
+        params = system.units[other].parameters
+        diff = sorted(k for k in set(ref) | set(params) if ref.get(k) != params.get(k))
+        if diff:
+            w.append(DesignWarning("warning", "thruster",
+                                   f"'{other}' differs from '{pairs[0]}' in {', '.join(diff)}: the controller's "
+                                   f"inversion assumes identical pairs"))
     return w
 
 
@@ -932,4 +1036,4 @@ def _fmt(v) -> str:
 __all__ = ["Design", "DesignError", "DesignWarning", "BINDINGS", "DESIGN_ONLY", "UNIT_ORDER", "default_system",
            "configure", "apply_values", "resolve_bindings", "check_system", "verify_bindings", "parse_set",
            "parse_value", "load_params", "format_design", "steady_thrust_coefficient", "drag_constant",
-           "current_std", "DEFAULT_STEP"]
+           "current_std", "DEFAULT_STEP", "bindings_for", "thruster_units", "MAX_THRUSTER_PAIRS"]

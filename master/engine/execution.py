@@ -316,9 +316,9 @@ class Execution:
                 raise SystemError_(f"connection {c.src} -> {c.dst}: String variables cannot be connected")
             if not _same_unit(svar.unit, dvar.unit):
                 raise SystemError_(f"unit mismatch: connection {c.src} [{svar.unit}] -> {c.dst} [{dvar.unit}]")
-            if (du, dv) in seen:
+            if (du, dv) in seen and not (c.combine == "sum" and seen[(du, dv)].combine == "sum"):
                 raise SystemError_(f"input '{c.dst}' is connected twice (from '{seen[(du, dv)].src}' and '{c.src}')")
-            seen[(du, dv)] = c
+            seen.setdefault((du, dv), c)
             self.connections.append(c)
         for (du, dv), c in seen.items():  # a value set on a connected input would be overwritten silently
             p = self._plans[du]
@@ -509,17 +509,19 @@ class Execution:
         order = self._topo_vars()
         t0 = self.start / 1.0
         man_in, man_out = self._manip_maps()
-        src_of = {(c.dst_unit, c.dst_var): (c.src_unit, c.src_var) for c in self.connections}
+        src_of: Dict[Tuple[str, str], List[Tuple[str, str]]] = {}
+        for c in self.connections:
+            src_of.setdefault((c.dst_unit, c.dst_var), []).append((c.src_unit, c.src_var))
         if not hasattr(self, "_base_inputs"):
             self._base_inputs = {(n, j): p.ibuf[j] for n, p in self._plans.items() for j in range(len(p.inputs))}
         for (u, v) in order:
             p = self._plans[u]
             if v in p.inputs and p.vars[v].causality == "input":
                 j = p.inputs.index(v)
-                s = src_of.get((u, v))
-                if s is not None:
-                    sp = self._plans[s[0]]
-                    p.ibuf[j] = sp.obuf[sp.outputs.index(s[1])]
+                srcs = src_of.get((u, v))
+                if srcs:
+                    vals = [self._plans[su].obuf[self._plans[su].outputs.index(sv)] for su, sv in srcs]
+                    p.ibuf[j] = vals[0] if len(vals) == 1 else sum(vals)
                 elif man_in.get((u, j)):
                     p.ibuf[j] = self._base_inputs[(u, j)]
                 for fn in man_in.get((u, j), ()):
@@ -567,12 +569,22 @@ class Execution:
             p = self._plans[n]
             split = self._algorithm.name == "jacobi" and p.capi is None and hasattr(p.unit, "step_begin")
             u = UnitStep(n, p.unit, p.ibuf, p.obuf, Rate(p.m, self.h_ns, self.K), capi=p.capi, split=split)
-            src_of = {c.dst_var: c for c in self.connections if c.dst_unit == n}
+            src_of: Dict[str, List[Connection]] = {}
+            for c in self.connections:
+                if c.dst_unit == n:
+                    src_of.setdefault(c.dst_var, []).append(c)
             for j, v in enumerate(p.inputs):
-                c, fns = src_of.get(v), man_in.get((n, j), ())
-                if c is not None:
-                    sp = self._plans[c.src_unit]
-                    src, si = sp.obuf, sp.outputs.index(c.src_var)
+                cs, fns = src_of.get(v, ()), man_in.get((n, j), ())
+                if len(cs) > 1:  # a summing connection: the loops add the terms in declaration order
+                    terms = tuple((self._plans[c.src_unit].obuf, self._plans[c.src_unit].outputs.index(c.src_var))
+                                  for c in cs)
+                    u.sums.append((j, terms))
+                    if fns:
+                        u.man_in.append((j, p.ibuf, j, list(fns)))
+                    continue
+                if cs:
+                    sp = self._plans[cs[0].src_unit]
+                    src, si = sp.obuf, sp.outputs.index(cs[0].src_var)
                 elif fns:
                     src, si = None, self._base_inputs[(n, j)]
                 else:

@@ -24,9 +24,11 @@ def gauss_seidel_fast(plan: StepPlan) -> RunSteps:
         for k in range(k0, k1):
             t_ns = S0 + k * H
             t = t_ns / NS
-            for copies, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, hs, hn in units:
+            for copies, sums, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, hs, hn in units:
                 for j, src, si in copies:
                     I[j] = src[si]
+                for j, terms in sums:
+                    I[j] = sum([b[i] for b, i in terms])
                 if DS is None:
                     if ni:
                         U.set_inputs(I)
@@ -63,9 +65,11 @@ def jacobi_fast(plan: StepPlan) -> RunSteps:
         for k in range(k0, k1):
             t_ns = S0 + k * H
             t = t_ns / NS
-            for copies, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, hs, hn in units:
+            for copies, sums, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, hs, hn in units:
                 for j, src, si in copies:
                     I[j] = src[si]
+                for j, terms in sums:
+                    I[j] = sum([b[i] for b, i in terms])
                 if ni:
                     if SR is None:
                         U.set_inputs(I)
@@ -75,7 +79,7 @@ def jacobi_fast(plan: StepPlan) -> RunSteps:
                             raise E("fmi2SetReal", s, t_ns)
             for U in begun:
                 U.step_begin(t_ns, H)
-            for copies, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, hs, hn in inproc:
+            for copies, sums, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, hs, hn in inproc:
                 if DS is None:
                     U.step(t_ns, hn)
                 else:
@@ -84,7 +88,7 @@ def jacobi_fast(plan: StepPlan) -> RunSteps:
                         raise E("fmi2DoStep", s, t_ns)
             for U in begun:
                 U.step_end()
-            for copies, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, hs, hn in units:
+            for copies, sums, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, hs, hn in units:
                 if no:
                     if GR is None:
                         O[:] = U.get_outputs()
@@ -105,6 +109,8 @@ def _set(u, k: int, t: float, t_ns: int) -> None:
     I = u.ibuf
     for j, src, si in u.copies:
         I[j] = src[si]
+    for j, terms in u.sums:
+        I[j] = sum([b[i] for b, i in terms])
     for j, src, si, fns in u.man_in:
         v = src[si] if src is not None else si  # an unconnected input keeps its start value under the override
         for fn in fns:

@@ -58,6 +58,8 @@ class UnitStep:
     rate: Rate
     #: (input index, source buffer, source index): plain connections
     copies: List[Tuple[int, Any, int]] = field(default_factory=list)
+    #: (input index, ((source buffer, source index), ...)): summing connections (before the manipulators)
+    sums: List[Tuple[int, Tuple[Tuple[Any, int], ...]]] = field(default_factory=list)
     #: (input index, source buffer or None, source index or base value, [fn(t_s, v)]): manipulated inputs
     man_in: List[Tuple[int, Any, Any, List[Callable]]] = field(default_factory=list)
     #: (output index, [fn(t_s, v)]): manipulated outputs
@@ -78,10 +80,10 @@ class UnitStep:
         a = self.capi
         h = self.rate.m * self.rate.h_ns
         if a is None:
-            return (self.copies, self.ibuf, self.obuf, self.ni, self.no, None, None, None, None, None, None, None,
-                    self.unit, h / NS, h)
-        return (self.copies, self.ibuf, self.obuf, self.ni, self.no, a.component, a.set_real, a.do_step,
-                a.get_real, a.in_vr, a.out_vr, a.error, self.unit, h / NS, h)
+            return (self.copies, self.sums, self.ibuf, self.obuf, self.ni, self.no, None, None, None, None, None,
+                    None, None, self.unit, h / NS, h)
+        return (self.copies, self.sums, self.ibuf, self.obuf, self.ni, self.no, a.component, a.set_real,
+                a.do_step, a.get_real, a.in_vr, a.out_vr, a.error, self.unit, h / NS, h)
 
 
 @dataclass
