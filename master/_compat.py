@@ -13,7 +13,7 @@ import sys
 
 ALIASES = {
     "vrtcosim.execution": "vrtcosim.engine.execution",
-    "vrtcosim.system": "vrtcosim.engine.system",
+    "vrtcosim.engine.system": "vrtcosim.system.model",  # where the system model sat for a few commits
     "vrtcosim.recording": "vrtcosim.engine.recording",
     "vrtcosim.realtime": "vrtcosim.engine.pacing",
     "vrtcosim.unit_api": "vrtcosim.units.api",

@@ -9,7 +9,7 @@ import pytest
 from vrtcosim.cli import main
 from vrtcosim.design import (BINDINGS, DESIGN_ONLY, UNIT_ORDER, Design, DesignError, apply_values, check_system,
                              configure, default_system, parse_set, resolve_bindings)
-from vrtcosim.engine.system import SystemError_
+from vrtcosim.system import SystemError_
 
 # The paper gives no prototype dimensions; the default design is justified in docs/design.md.
 D, LD, RHO = 0.015, 5.0, 1000.0

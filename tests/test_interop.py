@@ -267,7 +267,7 @@ def _alone_cases():
 def test_each_fmu_alone_in_libcosim_ecos_and_fmpy(unit, start, outputs, built_fmus):
     """One FMU, inputs held, 0.5 s at the exact step: libcosim, ecos and fmpy.simulate_fmu vs our master."""
     from vrtcosim.engine.execution import simulate
-    from vrtcosim.engine.system import System
+    from vrtcosim.system import System
 
     fmu = built_fmus[unit]
     stop = 256 * H_EXACT

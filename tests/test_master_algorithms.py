@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 from vrtcosim.engine.execution import Execution, Manipulator, dependency_order, simulate
 from vrtcosim.units.python import PythonUnit, physics_system
 from vrtcosim.engine.recording import read_csv, read_sidecar
-from vrtcosim.engine.system import System
+from vrtcosim.system import System
 from vrtcosim_fmus.common.glue import real_input, real_output
 
 MS = 1e-3

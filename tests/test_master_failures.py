@@ -16,7 +16,7 @@ import pytest
 from vrtcosim.engine.execution import Execution, Manipulator, simulate
 from vrtcosim.units.python import PythonUnit
 from vrtcosim.engine.recording import read_csv, read_sidecar
-from vrtcosim.engine.system import System
+from vrtcosim.system import System
 from vrtcosim.units.api import UnitError
 from vrtcosim_fmus.common.glue import real_input, real_output
 
@@ -163,7 +163,7 @@ def test_fmi2fatal_stops_and_never_calls_the_fmu_again(fatal_fmu, vehicle_fmu, t
     csv = tmp_path / "r.csv"
     script = textwrap.dedent(f"""
         import json
-        from vrtcosim.engine.system import System
+        from vrtcosim.system import System
         from vrtcosim.engine.execution import Execution
         from vrtcosim.units.api import UnitError
         s = System("fatal")

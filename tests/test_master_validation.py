@@ -5,7 +5,7 @@ import pytest
 
 from vrtcosim.engine.execution import Execution, Manipulator
 from vrtcosim.units.python import PythonUnit
-from vrtcosim.engine.system import Binding, System, SystemError_
+from vrtcosim.system import Binding, System, SystemError_
 from vrtcosim.units.api import VarInfo
 from vrtcosim_fmus.common.glue import Var
 
@@ -94,7 +94,7 @@ def test_unknown_names_suggest_near_ones():
     s.connect("vehicle.y", "b.u")
     s.connections[0] = type(s.connections[0])("vehicle", "yy", "b", "u")
     assert _err(s) == "connection source 'vehicle.yy': unit 'vehicle' has no variable 'yy' (did you mean: y?)"
-    from vrtcosim.engine.system import Connection
+    from vrtcosim.system import Connection
 
     s = _sys("vehicle", "b")
     s.connections.append(Connection("vehicel", "y", "b", "u"))

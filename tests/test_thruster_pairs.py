@@ -9,7 +9,7 @@ import pytest
 
 from vrtcosim.design import Design, apply_values, check_system, default_system, thruster_units
 from vrtcosim.engine.execution import simulate
-from vrtcosim.engine.system import System, SystemError_
+from vrtcosim.system import System, SystemError_
 
 
 @pytest.mark.parametrize("n", [2, 3])

@@ -48,7 +48,7 @@ def _user_errors(fn):
     def run(args):
         from vrtcosim.design import DesignError
         from vrtcosim.ssp import SspError
-        from vrtcosim.engine.system import SystemError_
+        from vrtcosim.system import SystemError_
 
         try:
             return fn(args)

@@ -10,7 +10,7 @@ controller, the ocean and the setpoint.  From it
   Sec. V-B, the current's standard deviation, ...);
 * :meth:`Design.bindings` maps each quantity to every unit variable that needs
   it (the controller needs the thruster's and the vehicle's values too), so one
-  change reaches every unit -- in a :class:`~vrtcosim.engine.system.System` these are
+  change reaches every unit -- in a :class:`~vrtcosim.system.System` these are
   the system-level ``parameters`` and ``bindings``, written to SSP as one
   system-level parameter set plus a parameter mapping (see ``vrtcosim.ssp``);
 * :meth:`Design.check` warns before a run when the design cannot do its job
@@ -38,7 +38,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 from vrtcosim_fmus.common.formulas import drag_constant, slug_cv
 
-from vrtcosim.engine.system import Binding, Experiment, System, SystemError_, suggest
+from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
 
 G = 9.81  # m/s2 (the ocean unit's value)

@@ -1,4 +1,4 @@
-"""The master algorithm: step the units of a :class:`~vrtcosim.engine.system.System` together.
+"""The master algorithm: step the units of a :class:`~vrtcosim.system.System` together.
 
     from vrtcosim.engine.execution import simulate
     res = simulate(system, stop=10.0, step=1e-3, output="results.csv")
@@ -75,9 +75,9 @@ from vrtcosim import __version__
 from vrtcosim.units.fmu import check_settable, convert
 from vrtcosim.engine.plan import Rate, StepPlan, UnitStep, make_recorder
 from vrtcosim.engine.recording import CsvWriter, git_revision, sidecar_path, to_structured, write_json_atomic
-from vrtcosim.engine.algorithms import DEFAULT_ALGORITHM, algorithm as make_algorithm
+from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, algorithm as make_algorithm
 from vrtcosim.engine.graph import dependency_order, find_cycle, tarjan, topological_order
-from vrtcosim.engine.system import ALGORITHMS, Connection, Experiment, System, SystemError_, suggest
+from vrtcosim.system import Connection, Experiment, System, SystemError_, suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo, to_ns
 from vrtcosim.units.registry import make_unit
 

@@ -7,7 +7,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from vrtcosim.engine.system import suggest
+from vrtcosim.system import suggest
 
 
 def select(columns: Sequence[str], wanted: Optional[Sequence[str]]) -> List[str]:

@@ -293,7 +293,7 @@ def make_rig_model(model: str, cmap: ChannelMap, params, sensor, rng, t0_ns, sam
 def check_map(model: str, cmap: ChannelMap) -> ChannelMap:
     """The rig's view of the master's map (its own units), or ValueError naming the bad channel."""
     from vrtcosim.hil.unit import spec_variables
-    from vrtcosim.engine.system import suggest
+    from vrtcosim.system import suggest
 
     if cmap.model != model:
         raise ValueError(f"this rig serves '{model}', the master asked for '{cmap.model}'")

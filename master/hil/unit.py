@@ -31,7 +31,7 @@ WATCHDOG (the rig's own watchdog went off) too.  Every wait has a timeout.
 :meth:`safe_state`, :meth:`terminate` and :meth:`free` send SAFE (then STOP);
 they never raise.
 
-:func:`swap` replaces a unit of a :class:`~vrtcosim.engine.system.System` by a
+:func:`swap` replaces a unit of a :class:`~vrtcosim.system.System` by a
 hardware unit keeping its connections, with the channel map inferred from the
 replaced unit's connected variables and their units.
 """
@@ -512,7 +512,7 @@ def infer_channels(system, unit_name: str, *, model: Optional[str] = None, input
     for n, causality in [(n, "input") for n in want_in] + [(n, "output") for n in want_out]:
         v = variables.get(n)
         if v is None:
-            from vrtcosim.engine.system import suggest
+            from vrtcosim.system import suggest
 
             raise ValueError(f"unit '{unit_name}' has no variable '{n}'{suggest(n, variables)}")
         if v.causality != causality:

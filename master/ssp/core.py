@@ -1,4 +1,4 @@
-"""SSP 1.0 import and export of a :class:`~vrtcosim.engine.system.System`.
+"""SSP 1.0 import and export of a :class:`~vrtcosim.system.System`.
 
 Layout of an exported ``.ssp`` (a zip archive)::
 
@@ -57,7 +57,8 @@ from urllib.parse import unquote, urlparse
 
 from lxml import etree
 
-from vrtcosim.engine.system import ALGORITHMS, Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
+from vrtcosim.engine.algorithms import ALGORITHMS
+from vrtcosim.system import Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

@@ -38,7 +38,7 @@ from ctypes import byref, c_double, c_int, c_uint, c_void_p
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from vrtcosim.engine.system import suggest
+from vrtcosim.system import suggest
 from vrtcosim.units.api import CApi, NS, Unit, UnitError, VarInfo
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")

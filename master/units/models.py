@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Dict, Optional
 
 import vrtcosim_fmus
-from vrtcosim.engine.system import UnitDecl, suggest
+from vrtcosim.system import UnitDecl, suggest
 
 #: model name -> FMU model identifier (= slave class name), in the default system's order
 MODELS: Dict[str, str] = {u: u.capitalize() for u in vrtcosim_fmus.UNITS}

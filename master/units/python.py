@@ -22,7 +22,7 @@ import math
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
 
 from vrtcosim.units.fmu import check_settable, convert
-from vrtcosim.engine.system import suggest
+from vrtcosim.system import suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 from vrtcosim.units.models import model_of, slave_class
 

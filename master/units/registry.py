@@ -12,7 +12,7 @@ import inspect
 from pathlib import Path
 from typing import Any, Callable, Dict, Optional
 
-from vrtcosim.engine.system import SystemError_, UnitDecl, suggest
+from vrtcosim.system import SystemError_, UnitDecl, suggest
 from vrtcosim.units.api import Unit
 from vrtcosim.units.models import model_of
 from vrtcosim.units.fmu import FmuUnit, extracted

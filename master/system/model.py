@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from vrtcosim.engine.algorithms import ALGORITHMS  # the registry: name -> class
 
 
 class SystemError_(ValueError):
