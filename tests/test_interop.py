@@ -310,8 +310,8 @@ def test_each_fmu_alone_in_libcosim_ecos_and_fmpy(unit, start, outputs, built_fm
 
 
 # ---------------------------------------------------------------------- a non-Python host: the ecos CLI
-def test_ecos_command_line_runs_the_fmus_with_libpython_preloaded(exact_ssp, master_exact, built_fmus, tmp_path):
-    """A C++ host (ecos's CLI) runs the pythonfmu FMUs given LD_PRELOAD=libpython and PYTHONPATH (numpy).
+def test_ecos_command_line_runs_the_fmus_with_or_without_libpython_preloaded(exact_ssp, master_exact, built_fmus, tmp_path):
+    """A C++ host (ecos's CLI) runs the pythonfmu FMUs given LD_PRELOAD=libpython and PYTHONPATH (numpy), or PYTHONPATH alone.
 
     Its CSV prints values with 6 decimals ('%f'), so the comparison tolerance
     is half a unit of the 6th decimal.
@@ -333,7 +333,8 @@ def test_ecos_command_line_runs_the_fmus_with_libpython_preloaded(exact_ssp, mas
     for v in ("vehicle.position", "ocean.current_velocity", "thruster.thrust_step_average"):
         assert_same(v, data[v], master_exact.at(v, k), 0.5e-6 + 1e-12, "ecos CLI (CSV, 6 decimals) vs vrtcosim")
     assert np.ptp(data["ocean.current_velocity"]) > 1e-3
-    # the numpy-using FMU alone (the ocean), and the requirement itself: without libpython the host crashes
+    # the numpy-using FMU alone (the ocean), with the preload and, since the binary names libpython
+    # as DT_AUXILIARY, without it (tests/test_c_hosts.py: with no environment at all)
     for fmu in (built_fmus["ocean"],):
         d = tmp_path / fmu.stem
         d.mkdir()
@@ -342,5 +343,6 @@ def test_ecos_command_line_runs_the_fmus_with_libpython_preloaded(exact_ssp, mas
         bare = {k_: v_ for k_, v_ in env.items() if k_ != "LD_PRELOAD"}
         d2 = tmp_path / (fmu.stem + "_bare")
         d2.mkdir()
-        proc2, _ = peers.run_ecos_cli(fmu, 0.1, 0.01, d2, env=bare)
-        assert proc2.returncode != 0, "the FMU ran in a C host without libpython preloaded: update docs/interop.md"
+        proc2, csv2 = peers.run_ecos_cli(fmu, 0.1, 0.01, d2, env=bare)
+        assert proc2.returncode == 0 and csv2 is not None, f"without LD_PRELOAD: {proc2.returncode} {proc2.stderr[-1500:]}"
+        assert np.array_equal(np.loadtxt(csv, delimiter=",", skiprows=1), np.loadtxt(csv2, delimiter=",", skiprows=1))

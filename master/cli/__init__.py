@@ -60,11 +60,13 @@ def _setup_build(p: argparse.ArgumentParser):
     p.add_argument("--unit", action="append", choices=["thruster", "vehicle", "controller", "ocean"],
                    help="build only this unit (repeatable)")
     p.add_argument("--no-validate", action="store_true", help="skip fmpy validation")
+    p.add_argument("--libpython", default="default", metavar="NAME",
+                   help="shared libpython the FMUs load in C/C++ hosts (default libpython3.<this minor>.so.1.0)")
 
     def run(args) -> int:
         from vrtcosim.fmu_build.build import build_all
 
-        build_all(args.out, args.unit, validate=not args.no_validate)
+        build_all(args.out, args.unit, validate=not args.no_validate, libpython=args.libpython)
         return 0
 
     return run

@@ -8,7 +8,10 @@ and the DefaultExperiment.  Each FMU is then checked with ``fmpy validate``.
 
 The Linux binary pythonfmu ships is patched (``vrtcosim.fmu_build.pythonfmu_patch``): it
 destroys its global Python state twice at process exit, which corrupted the
-heap and aborted some ``fmpy simulate`` runs after the results were written.
+heap and aborted some ``fmpy simulate`` runs after the results were written.  For C/C++
+hosts its unused DT_SONAME becomes DT_AUXILIARY naming the shared libpython (an optional
+dependency), and the entry module first makes that libpython RTLD_GLOBAL (``fmu_prelude``).
+The FMU declares what a target needs in ``documentation/`` (``fmu_docs``); no win64 binary.
 
 Each FMU carries its own copy of the unit's code under a unique top-level
 package (``vrtcosim_<unit>_fmu_<source hash>``): pythonfmu FMUs in one process share one
@@ -46,11 +49,35 @@ FMU_NAMES = {
 # crashes later, typically at exit.  The guard list below holds two spare
 # references from import time, and every slave instance adds one more
 # (VrtSlave.__init__ -> glue.pin_entry_module), so the count never reaches 0.
+#
+# Before that, in a C host, the prelude makes libpython global (numpy's C extensions need its
+# symbols), and a failed import becomes one line naming the module, the interpreter and the fix.
 ENTRY_TEMPLATE = '''"""pythonfmu entry point of the vrtcosim {model_id} FMU."""
+from {pkg} import _prelude
+
+try:
+    _prelude.make_libpython_global()
+except Exception:  # noqa: BLE001  never fatal: a failed import below names what is missing
+    pass
+try:
+    import numpy  # noqa: F401
+    _prelude.check_numpy(numpy)
+    from {pkg}.{unit}.slave import {model_id}  # noqa: F401
+except ImportError as _e:
+    raise ImportError(_prelude.import_failure(_e, "{model_id}")) from None
+
+_VRT_DICT_GUARD = [globals(), globals()]  # see vrtcosim.fmu_build.build.ENTRY_TEMPLATE
+'''
+
+# the entry as it was before the C-host step (``build_unit(..., libpython=None)``: the reference
+# that Python hosts must reproduce bit for bit)
+PLAIN_ENTRY_TEMPLATE = '''"""pythonfmu entry point of the vrtcosim {model_id} FMU."""
 from {pkg}.{unit}.slave import {model_id}  # noqa: F401
 
 _VRT_DICT_GUARD = [globals(), globals()]  # see vrtcosim.fmu_build.build.ENTRY_TEMPLATE
 '''
+
+DEFAULT = "default"  # build_unit(libpython=DEFAULT): libpython3.<this minor>.so.1.0
 
 
 class BuildError(RuntimeError):
@@ -72,7 +99,7 @@ def source_hash(unit: str) -> str:
     src = _fmus_source()
     here = Path(__file__).resolve().parent
     files = sorted((src / "common").glob("*.py")) + sorted((src / unit).glob("*.py"))
-    files += [here / "build.py", here / "pythonfmu_patch.py"]
+    files += [here / "build.py", here / "pythonfmu_patch.py", here / "fmu_prelude.py", here / "fmu_docs.py"]
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode())
@@ -141,6 +168,7 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
     root = ET.fromstring(xml_bytes)
     spec = {v.name: v for v in cls.SPEC}
     root.set("version", version)
+    root.set("generationTool", f"vrtcosim {version} with {root.get('generationTool') or 'PythonFMU'}")
     root.set("description", cls.DESCRIPTION)
     mv = root.find("ModelVariables")
     svs = list(mv)
@@ -211,21 +239,45 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
 
 
-def _rewrite_zip(fmu: Path, name: str, data: bytes):
-    """Replace one member, and apply the pythonfmu exit-crash patch to the Linux binary."""
+def _rewrite_zip(fmu: Path, replace: Dict[str, bytes], libpython: Optional[str] = None,
+                 add: Optional[Dict[str, bytes]] = None):
+    """Replace members, patch the Linux binary (exit crash; DT_AUXILIARY), drop binaries/win64, add members."""
     from vrtcosim.fmu_build.pythonfmu_patch import patch_members
 
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
-            if item.filename == name:
-                zout.writestr(name, data)
+            if item.filename.startswith("binaries/win64/"):
+                continue  # nothing here builds or tests it (the patches are Linux-only)
+            if item.filename in replace:
+                zout.writestr(item.filename, replace[item.filename])
             else:
-                zout.writestr(item, patch_members(item.filename, zin.read(item.filename)))
+                zout.writestr(item, patch_members(item.filename, zin.read(item.filename), libpython))
+        for name, data in (add or {}).items():
+            zout.writestr(name, data)
     tmp.replace(fmu)
 
 
-def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
+def resolve_libpython(libpython: Optional[str]) -> Optional[str]:
+    """The libpython name to record: DEFAULT -> libpython3.<minor>.so.1.0; None -> none; else checked."""
+    from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython
+
+    if libpython is None:
+        return None
+    if libpython == DEFAULT:
+        return default_libpython()
+    try:
+        return check_libpython_name(libpython)
+    except ValueError as e:
+        raise BuildError(str(e)) from None
+
+
+def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optional[str] = DEFAULT) -> Path:
+    """Build, complete and validate one unit's FMU.
+
+    ``libpython``: the shared libpython recorded as DT_AUXILIARY (DEFAULT: this interpreter's minor;
+    None: the FMU as before the C-host step, without the record or the entry's prelude).
+    """
     from pythonfmu import FmuBuilder
 
     from vrtcosim import __version__
@@ -235,6 +287,7 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
     src = _fmus_source()
     cls = slave_class(unit)
     model_id = FMU_NAMES[unit]
+    libpython = resolve_libpython(libpython)
     # unique per unit *and* per source version: two builds of one unit loaded in one process
     # (comparing versions) must not share a module
     pkg = f"vrtcosim_{unit}_fmu_{source_hash(unit)[:10]}"
@@ -249,7 +302,10 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
         _copy_py(src / "common", root / "common")
         _copy_py(src / unit, root / unit)
         entry = td / f"{pkg}_entry.py"
-        entry.write_text(ENTRY_TEMPLATE.format(model_id=model_id, pkg=pkg, unit=unit))
+        template = PLAIN_ENTRY_TEMPLATE if libpython is None else ENTRY_TEMPLATE
+        if libpython is not None:
+            shutil.copy2(Path(__file__).resolve().parent / "fmu_prelude.py", root / "_prelude.py")
+        entry.write_text(template.format(model_id=model_id, pkg=pkg, unit=unit))
         sys.path.insert(0, str(td))
         try:
             FmuBuilder.build_FMU(
@@ -266,10 +322,15 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True) -> Path:
                 del sys.modules[m]
     with zipfile.ZipFile(dest) as z:
         md = z.read("modelDescription.xml")
-    _rewrite_zip(dest, "modelDescription.xml", complete_model_description(md, cls, __version__))
-    info = {"unit": unit, "vrtcosim_version": __version__, "source_sha256": source_hash(unit)}
-    with zipfile.ZipFile(dest, "a", zipfile.ZIP_DEFLATED) as z:
-        z.writestr(BUILD_INFO, json.dumps(info, indent=1))
+        so = z.read(f"binaries/linux64/{model_id}.so")
+    from vrtcosim.fmu_build import fmu_docs
+    from vrtcosim.fmu_build.pythonfmu_patch import requirements
+
+    info = {"unit": unit, "vrtcosim_version": __version__, "source_sha256": source_hash(unit),
+            "libpython": libpython, "build_python": sys.version.split()[0]}
+    docs = fmu_docs.documentation(unit, cls, libpython, requirements(so), info) if libpython else {}
+    docs[BUILD_INFO] = json.dumps(info, indent=1).encode()
+    _rewrite_zip(dest, {"modelDescription.xml": complete_model_description(md, cls, __version__)}, libpython, docs)
     if validate:
         problems = validate_fmu(dest)
         if problems:
@@ -284,10 +345,13 @@ def validate_fmu(path: Path) -> List[str]:
 
 
 def build_all(out_dir: Path = Path("build/fmus"), units: Optional[Iterable[str]] = None,
-              validate: bool = True, log=print) -> Dict[str, Path]:
+              validate: bool = True, log=print, libpython: Optional[str] = DEFAULT) -> Dict[str, Path]:
+    name = resolve_libpython(libpython)
+    log(f"recording libpython {name} (DT_AUXILIARY: loaded when present) for C/C++ hosts" if name
+        else "recording no libpython (Python hosts only)")
     result = {}
     for unit in units or FMU_NAMES:
-        path = build_unit(unit, Path(out_dir), validate=validate)
+        path = build_unit(unit, Path(out_dir), validate=validate, libpython=libpython)
         log(f"built {path} ({'validated' if validate else 'not validated'})")
         result[unit] = path
     return result

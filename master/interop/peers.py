@@ -118,6 +118,24 @@ def c_host_env(base: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
     return env
 
 
+def clean_env(**extra: str) -> Dict[str, str]:
+    """What ``env -i PATH=/usr/bin:/bin HOME=$HOME`` gives a C host, plus ``extra``."""
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/")}
+    env.update(extra)
+    return env
+
+
+def own_prefix_env(prefix: Optional[str] = None) -> Dict[str, str]:
+    """The own-prefix recipe: a clean environment with LD_LIBRARY_PATH=<prefix>/lib and PYTHONHOME=<prefix>.
+
+    ``prefix`` defaults to this interpreter's base prefix (a venv's python lives in another prefix).
+    """
+    import sys
+
+    prefix = str(prefix or sys.base_prefix)
+    return clean_env(LD_LIBRARY_PATH=str(Path(prefix) / "lib"), PYTHONHOME=prefix)
+
+
 def libpython_path() -> str:
     """Absolute path of this interpreter's shared libpython (raises PeerError if it is static)."""
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
