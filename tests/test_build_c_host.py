@@ -1,0 +1,213 @@
+"""The build's C-host step: the DT_AUXILIARY edit, the entry's prelude, what the FMU declares, and
+Python hosts unchanged (fmpy results bit-identical to FMUs built without the step)."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from vrtcosim.fmu_build import pythonfmu_patch as pp
+from vrtcosim.fmu_build.build import FMU_NAMES, build_info, build_unit, validate_fmu
+
+UNITS = ("thruster", "vehicle", "controller", "ocean")
+
+
+def binary(fmu: Path) -> bytes:
+    with zipfile.ZipFile(fmu) as z:
+        return z.read(f"binaries/linux64/{fmu.stem}.so")
+
+
+@pytest.fixture(scope="module")
+def plain_fmus(tmp_path_factory):
+    """The four FMUs as built before the C-host step (no DT_AUXILIARY, no prelude)."""
+    out = tmp_path_factory.mktemp("plain")
+    return {u: build_unit(u, out, libpython=None) for u in UNITS}
+
+
+@pytest.fixture(scope="module")
+def missing_lib_fmus(tmp_path_factory):
+    """The four FMUs with a DT_AUXILIARY naming a library that exists nowhere."""
+    out = tmp_path_factory.mktemp("py399")
+    return {u: build_unit(u, out, libpython="libpython3.99.so.1.0") for u in UNITS}
+
+
+# ---------------------------------------------------------------------- the ELF edit
+def test_the_edit_retags_the_soname_and_verifies(plain_fmus):
+    before = binary(plain_fmus["ocean"])  # exit-crash patch only
+    assert pp.auxiliary_of(before) is None and b"libpythonfmu-export.so\0" in before
+    name = pp.default_libpython()
+    after = pp.add_auxiliary(before, name)
+    assert pp.auxiliary_of(after) == name and len(after) == len(before)
+    assert pp.verify_auxiliary(before, after, name) == []
+    assert pp.add_auxiliary(after, name) == after  # idempotent
+    with pytest.raises(ValueError, match="already has DT_AUXILIARY"):
+        pp.add_auxiliary(after, "libpython3.12.so.1.0")
+
+
+def test_the_verification_fails_on_what_it_checks(plain_fmus, tmp_path):
+    before = binary(plain_fmus["ocean"])
+    name = pp.default_libpython()
+    after = pp.add_auxiliary(before, name)
+    stray = bytearray(after)
+    stray[0x100] ^= 0xFF  # a byte outside the entry and the string
+    assert any("changed outside" in p for p in pp.verify_auxiliary(before, bytes(stray), name))
+    assert any("DT_AUXILIARY is" in p for p in pp.verify_auxiliary(before, after, "libpython3.12.so.1.0"))
+    assert any("DT_SONAME still present" in p for p in pp.verify_auxiliary(before, before, name))
+    # exports checked against a library's definitions: against itself every export collides
+    lib = tmp_path / "self.so"
+    lib.write_bytes(before)
+    assert any("exports" in p for p in pp.verify_auxiliary(before, after, name, libpython=str(lib)))
+
+
+def test_the_edit_refuses_names_and_shared_string_bytes(plain_fmus):
+    before = binary(plain_fmus["ocean"])
+    for bad in ("libfoo.so", "libpython3.so", "libpython3.11.so.1.0 ", "../libpython3.11.so", "libpython2.7.so.1.0"):
+        with pytest.raises(ValueError, match="not a CPython 3 shared library name"):
+            pp.add_auxiliary(before, bad)
+    for good in ("libpython3.11.so.1.0", "libpython3.13t.so.1.0", "libpython3.12.so", "libpython3.8d.so.1.0"):
+        assert pp.check_libpython_name(good) == good
+    # a DT_NEEDED pointing into the soname's bytes: overwriting them would rename that dependency
+    e = pp._Elf(before)
+    so = next(v for _, t, v in e.dyn if t == pp.DT_SONAME)
+    needed = next(o for o, t, _ in e.dyn if t == pp.DT_NEEDED)
+    shared = bytearray(before)
+    struct.pack_into("<qQ", shared, needed, pp.DT_NEEDED, so + 3)
+    with pytest.raises(ValueError, match="also used by"):
+        pp.add_auxiliary(bytes(shared), pp.default_libpython())
+
+
+def test_requirements_are_read_from_the_binary(built_fmus):
+    req = pp.requirements(binary(built_fmus["vehicle"]))
+    assert set(req) == {"GLIBC", "GLIBCXX", "CXXABI"}
+    assert req["GLIBC"].startswith("GLIBC_2.") and req["GLIBCXX"].startswith("GLIBCXX_3.4")
+
+
+# ---------------------------------------------------------------------- what the FMU declares
+@pytest.mark.parametrize("unit", UNITS)
+def test_the_fmu_declares_what_a_target_needs(unit, built_fmus):
+    fmu = built_fmus[unit]
+    name = pp.default_libpython()
+    with zipfile.ZipFile(fmu) as z:
+        names = set(z.namelist())
+        deps = z.read("documentation/externalDependencies.txt").decode()
+        index = z.read("documentation/index.html").decode()
+        md = z.read("modelDescription.xml").decode()
+        png = z.read("model.png")
+    assert not any(n.startswith("binaries/win64") for n in names)
+    assert {"documentation/licenses/LICENSE.txt", "documentation/licenses/pythonfmu-LICENSE.txt"} <= names
+    req = pp.requirements(binary(fmu))
+    assert f"glibc >= {req['GLIBC'][6:]}" in deps and req["GLIBCXX"] in deps and name in deps
+    assert "numpy" in deps and "PYTHONHOME=<prefix>" in deps and "LD_LIBRARY_PATH=<prefix>/lib" in deps
+    from vrtcosim.fmu_build.build import slave_class
+
+    for v in slave_class(unit).SPEC:
+        assert f"<td>{v.name}</td>" in index
+    readme = Path(__file__).resolve().parents[1] / "fmus" / unit / "README.md"
+    if readme.is_file():
+        assert "README (fmus/" in index
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert 'generationTool="vrtcosim ' in md and "PythonFMU 0.7.0" in md
+    info = build_info(fmu)
+    assert info["libpython"] == name and pp.auxiliary_of(binary(fmu)) == name
+    assert validate_fmu(fmu) == []
+
+
+def test_cli_prints_the_recorded_name_and_refuses_others(tmp_path):
+    def cli(*args):
+        return subprocess.run([sys.executable, "-c", "import sys; from vrtcosim.cli import main; sys.exit(main())",
+                               "build", *args], capture_output=True, text=True, timeout=300)
+
+    bad = cli("--out", str(tmp_path / "bad"), "--libpython", "libfoo.so.1")
+    assert bad.returncode != 0 and "libfoo.so.1" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "bad").exists()
+    ok = cli("--out", str(tmp_path / "ok"), "--unit", "vehicle", "--libpython", "libpython3.12.so.1.0")
+    assert ok.returncode == 0, ok.stderr
+    assert "recording libpython libpython3.12.so.1.0" in ok.stdout
+    fmu = tmp_path / "ok" / "Vehicle.fmu"
+    assert pp.auxiliary_of(binary(fmu)) == "libpython3.12.so.1.0"
+    assert "libpython3.12.so.1.0" in zipfile.ZipFile(fmu).read("documentation/externalDependencies.txt").decode()
+
+
+# ---------------------------------------------------------------------- the prelude
+def test_the_prelude_finds_the_running_libpython_or_does_nothing():
+    from vrtcosim.fmu_build import fmu_prelude
+
+    flags = sys.getdlopenflags()
+    path = fmu_prelude.make_libpython_global()
+    assert sys.getdlopenflags() == flags
+    import sysconfig
+
+    if sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        assert path and Path(path).name.startswith("libpython3.")
+    else:
+        assert path is None
+    # an interpreter linked into its executable (Debian's /usr/bin/python3): nothing to do
+    exe = "/usr/bin/python3"
+    if Path(exe).exists():
+        src = Path(fmu_prelude.__file__).read_text()
+        p = subprocess.run([exe, "-c", src + "\nprint(make_libpython_global())"], capture_output=True, text=True,
+                           env={"PATH": "/usr/bin:/bin"})
+        assert p.returncode == 0 and p.stdout.strip() == "None", p.stdout + p.stderr
+
+
+def test_an_import_failure_is_one_line():
+    from vrtcosim.fmu_build.fmu_prelude import import_failure
+
+    e = ImportError("\nIMPORTANT: PLEASE READ THIS\n...\nOriginal error was: x.so: undefined symbol: PyExc_X\n",
+                    name="numpy")
+    line = import_failure(e, "Ocean")
+    assert "\n" not in line and "cannot import numpy (Original error was: x.so: undefined symbol: PyExc_X)" in line
+    assert f"sys.prefix={sys.prefix}" in line and sys.version.split()[0] in line
+
+
+# ---------------------------------------------------------------------- Python hosts unchanged
+FMPY_SCRIPT = r"""
+import hashlib, json, sys
+from fmpy import simulate_fmu
+cases = json.loads(sys.argv[1])
+out = {}
+for path, start in cases:
+    r = simulate_fmu(path, stop_time=0.25, step_size=2.0 ** -9, output_interval=2.0 ** -9, start_values=start,
+                     fmi_type="CoSimulation")
+    out[path.rsplit("/", 1)[-1]] = [hashlib.sha256(r.tobytes()).hexdigest(), len(r)]
+print(json.dumps(out))
+"""
+STARTS = {"vehicle": {"thrust": 0.8, "current_velocity": 0.1}, "thruster": {"voltage": 3.0},
+          "controller": {"position": 0.01, "thrust": 0.2}, "ocean": {}}
+
+
+def fmpy_hashes(python: str, fmus: dict) -> dict:
+    cases = [(str(fmus[u]), STARTS[u]) for u in UNITS]
+    p = subprocess.run([python, "-c", FMPY_SCRIPT, json.dumps(cases)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, f"{python}: {p.stderr[-1500:]}"
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_fmpy_results_are_bit_identical_to_fmus_built_without_the_step(built_fmus, plain_fmus, missing_lib_fmus):
+    """Fresh processes (the FMUs share module names); the build Python, numpy of this environment."""
+    ref = fmpy_hashes(sys.executable, plain_fmus)
+    assert ref == fmpy_hashes(sys.executable, built_fmus)
+    assert ref == fmpy_hashes(sys.executable, missing_lib_fmus)  # DT_AUXILIARY names a missing library
+    assert all(n > 100 for _, n in ref.values())
+
+
+def test_fmpy_results_bit_identical_on_another_minor(built_fmus, plain_fmus, missing_lib_fmus):
+    """VRTCOSIM_OTHER_PYTHON: an interpreter of another minor with fmpy and numpy (.ci/run makes one)."""
+    other = os.environ.get("VRTCOSIM_OTHER_PYTHON")
+    if not other:
+        pytest.skip("VRTCOSIM_OTHER_PYTHON not set (.ci/run sets it when it can make a venv of another Python minor)")
+    v = subprocess.run([other, "-c", "import sys, fmpy, numpy; print(sys.version_info.minor)"], capture_output=True,
+                       text=True)
+    if v.returncode != 0:
+        pytest.skip(f"{other} has no fmpy/numpy: {v.stderr.strip()[-200:]}")
+    assert int(v.stdout) != sys.version_info.minor, "VRTCOSIM_OTHER_PYTHON is the build's own minor"
+    ref = fmpy_hashes(other, plain_fmus)
+    assert ref == fmpy_hashes(other, built_fmus)
+    assert ref == fmpy_hashes(other, missing_lib_fmus)
