@@ -103,10 +103,18 @@ def run_cli(path, workdir: Path, env, parameter_set=None):
 # ---------------------------------------------------------------------- each FMU, no environment
 @pytest.mark.parametrize("unit", UNITS)
 def test_each_fmu_runs_in_the_ecos_cli_with_no_environment(unit, built_fmus, ecos, debian, tmp_path):
-    fmu = built_fmus[unit]
+    check_fmu_in_ecos_cli(unit, built_fmus[unit], peers.clean_env(), tmp_path)
+
+
+@pytest.mark.parametrize("unit", UNITS)
+def test_each_fmu_runs_in_the_ecos_cli_with_a_python_in_its_own_prefix(unit, built_fmus, ecos, own_prefix, tmp_path):
+    check_fmu_in_ecos_cli(unit, built_fmus[unit], peers.own_prefix_env(own_prefix), tmp_path)
+
+
+def check_fmu_in_ecos_cli(unit, fmu, env, tmp_path):
     outputs = non_feedthrough_outputs(unit)
     assert outputs, unit
-    proc, csv = run_cli(fmu, tmp_path, peers.clean_env())
+    proc, csv = run_cli(fmu, tmp_path, env)
     assert proc.returncode == 0, f"ecos CLI on {fmu.name} exited {proc.returncode}: {(proc.stdout + proc.stderr)[-1500:]}"
     assert csv is not None
     data = peers.read_ecos_csv(csv)
