@@ -223,10 +223,13 @@ def test_without_the_libpython_the_binary_does_not_load(missing_lib_fmu, c_host,
     assert proc.returncode != 0, (proc.returncode, proc.stderr[-500:])  # measured: SIGSEGV (-11), nothing printed
 
 
-def test_without_a_standard_library_cpython_aborts_with_its_message(built_fmus, c_host, debian, tmp_path):
-    p = run_c_host(c_host, built_fmus["ocean"], tmp_path, peers.clean_env(PYTHONHOME="/nonexistent"))
-    assert p.returncode != 0
-    assert "Fatal Python error: init_fs_encoding" in p.stderr and "No module named 'encodings'" in p.stderr, p.stderr
+def test_without_a_standard_library_cpython_aborts_with_its_message(built_fmus, c_host, ecos, debian, tmp_path):
+    env = peers.clean_env(PYTHONHOME="/nonexistent")
+    p = run_c_host(c_host, built_fmus["ocean"], tmp_path, env)
+    proc, _ = run_cli(built_fmus["ocean"], tmp_path / "ecos", env)
+    for what, rc, text in (("c_host", p.returncode, p.stderr), ("ecos", proc.returncode, proc.stdout + proc.stderr)):
+        assert rc == 1, (what, rc, text[-800:])  # CPython's exit status for a failed initialisation
+        assert "Fatal Python error: init_fs_encoding" in text and "No module named 'encodings'" in text, (what, text)
 
 
 @pytest.fixture(scope="module")
