@@ -114,6 +114,9 @@ def test_the_fmu_declares_what_a_target_needs(unit, built_fmus):
         assert "README (fmus/" in index
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     assert 'generationTool="vrtcosim ' in md and "PythonFMU 0.7.0" in md
+    if unit == "thruster":  # the 0/1 and -1/0/+1 outputs
+        for out in ("saturated", "direction"):
+            assert f'name="{out}"' in md and 'variability="discrete"' in md.split(f'name="{out}"', 1)[1].split(">", 1)[0]
     info = build_info(fmu)
     assert info["libpython"] == name and pp.auxiliary_of(binary(fmu)) == name
     assert validate_fmu(fmu) == []

@@ -84,6 +84,10 @@ class BuildError(RuntimeError):
     pass
 
 
+# outputs that take only the values 0/1 or -1/0/+1: declared discrete (they change only with an input)
+DISCRETE_OUTPUTS = {"Thruster": ("saturated", "direction")}
+
+
 def _fmus_source() -> Path:
     """The fmus/ source folder (works for an editable or a regular install)."""
     import vrtcosim_fmus
@@ -185,6 +189,8 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
         if v.description:
             sv.set("description", v.description)
         sv.set("variability", v.resolved_variability)
+        if v.causality == "output" and v.name in DISCRETE_OUTPUTS.get(cls.__name__, ()):
+            sv.set("variability", "discrete")
         type_node = sv[0]
         if v.causality in ("output", "calculatedParameter"):
             sv.set("initial", "calculated")

@@ -199,8 +199,10 @@ def _typed(kind: str, text: Optional[str]):
         return None
     if kind == "Real":
         return float(text)
-    if kind in ("Integer", "Enumeration"):
+    if kind == "Integer":
         return int(text)
+    if kind == "Enumeration":  # SSP 1.0: the item's name (an integer where a tool wrote one)
+        return int(text) if text.strip().lstrip("+-").isdigit() else text
     if kind == "Boolean":
         return text.strip().lower() in ("true", "1")
     return text
