@@ -110,7 +110,7 @@ LIBPYTHON_RE = re.compile(r"libpython3\.[0-9]{1,2}[dt]?\.so(\.1\.0)?")
 
 def default_libpython() -> str:
     """The shared libpython of the building interpreter's minor version, by its usual soname."""
-    return f"libpython3.{sys.version_info.minor}.so.1.0"
+    return f"libpython3.{sys.version_info.minor}{getattr(sys, 'abiflags', '')}.so.1.0"
 
 
 def check_libpython_name(name: str) -> str:
