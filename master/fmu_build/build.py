@@ -103,6 +103,7 @@ def source_hash(unit: str) -> str:
     src = _fmus_source()
     here = Path(__file__).resolve().parent
     files = sorted((src / "common").glob("*.py")) + sorted((src / unit).glob("*.py"))
+    files += [f for f in [src / unit / "README.md"] if f.is_file()]  # in documentation/index.html
     files += [here / "build.py", here / "pythonfmu_patch.py", here / "fmu_prelude.py", here / "fmu_docs.py"]
     h = hashlib.sha256()
     for f in files:

@@ -126,23 +126,22 @@ Default experiment: start {start} s, stop {stop} s, step {step} s.</p>
 
 def model_png(cls, model_id: str) -> bytes:
     """A block with the unit's inputs on the left and outputs on the right."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # no pyplot: the caller's backend is untouched
     from matplotlib.figure import Figure
+    from matplotlib.patches import FancyBboxPatch
 
     ins = [v.name for v in cls.SPEC if v.causality == "input"]
     outs = [v.name for v in cls.SPEC if v.causality == "output"]
     n = max(len(ins), len(outs), 1)
-    fig = Figure(figsize=(4.8, 0.9 + 0.28 * n), dpi=80)
+    fig = Figure(figsize=(6.4, 0.9 + 0.28 * n), dpi=80)
+    FigureCanvasAgg(fig)
     ax = fig.add_axes([0, 0, 1, 1])
-    ax.set_xlim(0, 10)
+    ax.set_xlim(0, 12)
     ax.set_ylim(-0.5, n + 0.5)
     ax.axis("off")
-    ax.add_patch(matplotlib.patches.FancyBboxPatch((3.3, 0), 3.4, n, boxstyle="round,pad=0.1", fc="#dde8f5",
-                                                   ec="#2b4c7e"))
-    ax.text(5, n / 2, model_id, ha="center", va="center", fontsize=12, weight="bold")
-    for names, x0, x1, ha, xt in ((ins, 1.9, 3.3, "right", 1.8), (outs, 6.7, 8.1, "left", 8.2)):
+    ax.add_patch(FancyBboxPatch((4.2, 0), 3.6, n, boxstyle="round,pad=0.1", fc="#dde8f5", ec="#2b4c7e"))
+    ax.text(6, n / 2, model_id, ha="center", va="center", fontsize=12, weight="bold")
+    for names, x0, x1, ha, xt in ((ins, 2.8, 4.2, "right", 2.7), (outs, 7.8, 9.2, "left", 9.3)):
         for i, name in enumerate(names):
             y = n - (i + 0.5) * n / len(names)
             ax.annotate("", (x1, y), (x0, y), arrowprops=dict(arrowstyle="->", color="#2b4c7e"))
