@@ -118,6 +118,24 @@ def c_host_env(base: Optional[Mapping[str, str]] = None) -> Dict[str, str]:
     return env
 
 
+def clean_env(**extra: str) -> Dict[str, str]:
+    """What ``env -i PATH=/usr/bin:/bin HOME=$HOME`` gives a C host, plus ``extra``."""
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/")}
+    env.update(extra)
+    return env
+
+
+def own_prefix_env(prefix: Optional[str] = None) -> Dict[str, str]:
+    """The own-prefix recipe: a clean environment with LD_LIBRARY_PATH=<prefix>/lib and PYTHONHOME=<prefix>.
+
+    ``prefix`` defaults to this interpreter's base prefix (a venv's python lives in another prefix).
+    """
+    import sys
+
+    prefix = str(prefix or sys.base_prefix)
+    return clean_env(LD_LIBRARY_PATH=str(Path(prefix) / "lib"), PYTHONHOME=prefix)
+
+
 def libpython_path() -> str:
     """Absolute path of this interpreter's shared libpython (raises PeerError if it is static)."""
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
@@ -181,8 +199,10 @@ def _typed(kind: str, text: Optional[str]):
         return None
     if kind == "Real":
         return float(text)
-    if kind in ("Integer", "Enumeration"):
+    if kind == "Integer":
         return int(text)
+    if kind == "Enumeration":  # SSP 1.0: the item's name (an integer where a tool wrote one)
+        return int(text) if text.strip().lstrip("+-").isdigit() else text
     if kind == "Boolean":
         return text.strip().lower() in ("true", "1")
     return text
