@@ -1,0 +1,190 @@
+"""SSP 1.0 values: .ssv parameter sets (read/write), value parsing and text, unit definitions."""
+from __future__ import annotations
+
+import atexit
+import json
+import math
+import posixpath
+import shutil
+import tempfile
+import zipfile
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+from urllib.parse import unquote, urlparse
+
+from lxml import etree
+
+from vrtcosim.engine.system import ALGORITHMS, Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
+
+from vrtcosim.ssp.xml import *  # noqa: F401,F403
+from vrtcosim.ssp.xml import _checked, _local, _parse_xml, _q, _validate, _xml_bytes  # noqa: F401
+
+
+# ============================================================================ values
+def _type_of_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "Boolean"
+    if isinstance(value, int):
+        return "Integer"
+    if isinstance(value, float):
+        return "Real"
+    if isinstance(value, str):
+        return "String"
+    raise SspError(f"value {value!r} of type {type(value).__name__} cannot be written to SSP")
+
+
+def _text(value: Any, typ: str, where: str) -> str:
+    if typ == "Real":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SspError(f"{where}: {value!r} is not a Real value")
+        v = float(value)
+        if not math.isfinite(v):
+            raise SspError(f"{where}: {v!r} is not finite")
+        return repr(v)
+    if typ in ("Integer", "Enumeration"):
+        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
+            raise SspError(f"{where}: {value!r} is not an Integer value")
+        return str(int(value))
+    if typ == "Boolean":
+        if isinstance(value, bool) or value in (0, 1):
+            return "true" if value else "false"
+        raise SspError(f"{where}: {value!r} is not a Boolean value")
+    if typ == "String":
+        return str(value)
+    raise SspError(f"{where}: type {typ} is not supported")
+
+
+def _parse_value(typ: str, text: Optional[str], where: str) -> Any:
+    if text is None:
+        raise SspError(f"{where}: missing value")
+    s = text.strip()
+    if typ == "String":
+        return text
+    if typ not in ("Real", "Integer", "Enumeration", "Boolean"):
+        raise SspError(f"{where}: parameter type {typ} is not supported")
+    try:
+        if typ == "Real":
+            value: Any = float(s)
+        elif typ == "Boolean":
+            value = {"true": True, "1": True, "false": False, "0": False}[s]
+        else:
+            value = int(s)
+    except (ValueError, KeyError):
+        raise SspError(f"{where}: value {text!r} is not a valid {typ}") from None
+    if typ == "Real" and not math.isfinite(value):
+        raise SspError(f"{where}: value {text!r} is not finite")
+    return value
+
+
+# ============================================================================ .ssv
+def write_ssv(path, values: Mapping[str, Any], name: str = PARAMETER_SET, description: Optional[str] = None,
+              types: Optional[Mapping[str, str]] = None) -> Path:
+    """Write an SSP 1.0 parameter set.  ``values``: name -> value or (value, unit)."""
+    root = _ssv_element(values, name=name, description=description, types=types, where=str(path))
+    data = _xml_bytes(root)
+    errs = schema_errors(root, "ssv")
+    if errs:  # pragma: no cover - a bug here, not the user's
+        raise SspError(f"{path}: the written parameter set violates the SSV schema: {errs[0]}")
+    path = Path(path)
+    path.write_bytes(data)
+    return path
+
+
+def _ssv_element(values: Mapping[str, Any], name: str, description: Optional[str] = None,
+                 types: Optional[Mapping[str, str]] = None, units_table: Optional[Mapping[str, Any]] = None,
+                 where: str = "parameter set"):
+    root = etree.Element(_q("ssv", "ParameterSet"), nsmap={"ssv": NS["ssv"], "ssc": NS["ssc"]})
+    root.set("version", "1.0")
+    root.set("name", name)
+    if description:
+        root.set("description", description)
+    params = etree.SubElement(root, _q("ssv", "Parameters"))
+    used_units = []
+    for pname, val in values.items():
+        unit = ""
+        if isinstance(val, tuple):
+            val, unit = val
+        typ = (types or {}).get(pname) or _type_of_value(val)
+        p = etree.SubElement(params, _q("ssv", "Parameter"), name=pname)
+        el = etree.SubElement(p, _q("ssv", typ))
+        el.set("value", _text(val, typ, f"{where}: parameter '{pname}'"))
+        if typ == "Real" and unit:
+            el.set("unit", unit)
+            used_units.append(unit)
+    if used_units:
+        _units_element(root, used_units, _q("ssv", "Units"), units_table)
+    return root
+
+
+def read_ssv(path, with_units: bool = False, validate: bool = True) -> Dict[str, Any]:
+    """An .ssv parameter set as {name: value} (Real -> float, Integer -> int, Boolean -> bool).
+
+    ``with_units``: {name: (value, unit)}.  Errors name the file and line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SspError(f"{path}: no such parameter file")
+    root = _parse_xml(path.read_bytes(), str(path))
+    if validate:
+        _validate(root, "ssv", str(path))
+    if root.tag != _q("ssv", "ParameterSet"):
+        raise SspError(f"{path} line {root.sourceline}: expected an ssv:ParameterSet, found {_local(root)}")
+    out = _read_parameter_set(root, str(path))
+    if with_units:
+        return {k: (v, u) for k, (v, u, _t) in out.items()}
+    return {k: v for k, (v, _u, _t) in out.items()}
+
+
+def _read_parameter_set(root, where: str) -> Dict[str, Tuple[Any, str, str]]:
+    """name -> (value, unit, type) of an ssv:ParameterSet element."""
+    out: Dict[str, Tuple[Any, str, str]] = {}
+    params = root.find(_q("ssv", "Parameters"))
+    if params is None:
+        raise SspError(f"{where} line {root.sourceline}: ssv:ParameterSet has no ssv:Parameters")
+    for p in params.findall(_q("ssv", "Parameter")):
+        name = p.get("name")
+        if not name:
+            raise SspError(f"{where} line {p.sourceline}: ssv:Parameter without a name")
+        typed = [c for c in p if isinstance(c.tag, str) and c.tag.startswith("{" + NS["ssv"]) and
+                 _local(c) != "Annotations"]
+        if not typed:
+            raise SspError(f"{where} line {p.sourceline}: parameter '{name}' has no value element")
+        el = typed[0]
+        typ = _local(el)
+        if typ == "Binary":
+            raise SspError(f"{where} line {el.sourceline}: parameter '{name}': Binary values are not supported")
+        value = _parse_value(typ, el.get("value"), f"{where} line {el.sourceline}: parameter '{name}'")
+        out[name] = (value, el.get("unit") or "", typ)
+    return out
+
+
+
+def _ssc_type(fmi_type: str) -> str:
+    return {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String",
+            "Enumeration": "Integer"}.get(fmi_type, fmi_type)
+
+
+def _units_element(parent, names: Iterable[str], tag: str, table: Optional[Mapping[str, Any]] = None):
+    from vrtcosim_fmus.common.units import UNITS
+
+    node = etree.SubElement(parent, tag)
+    for name in sorted(set(names)):
+        bu = etree.SubElement(etree.SubElement(node, _q("ssc", "Unit"), name=name), _q("ssc", "BaseUnit"))
+        if table and name in table:
+            exps = table[name]
+        elif name in UNITS:
+            exps = dict(UNITS[name])
+        else:
+            raise SspError(f"unit '{name}' has no definition (not in the FMUs' UnitDefinitions nor in "
+                           f"vrtcosim_fmus.common.units)")
+        for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+            if exps.get(k):
+                bu.set(k, str(int(exps[k])))
+        if exps.get("factor", 1.0) != 1.0:
+            bu.set("factor", repr(float(exps["factor"])))
+        if exps.get("offset", 0.0) != 0.0:
+            bu.set("offset", repr(float(exps["offset"])))
+    return node
+
+
