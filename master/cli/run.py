@@ -49,15 +49,16 @@ def load_system(args) -> "System":  # noqa: F821
     fmu_dir = Path(args.fmu_dir) if args.fmu_dir else None
     if args.system:
         path = Path(args.system)
-        if not path.is_file():
-            raise UserError(f"system file '{path}' not found")
+        if not path.exists():
+            raise UserError(f"system file {str(path)!r} not found")
         try:
             from vrtcosim.ssp import load_ssp
         except ModuleNotFoundError as e:
             if e.name and e.name.endswith("ssp"):
                 raise UserError("loading an SSP needs vrtcosim.ssp, which is not installed") from None
             raise
-        system = load_ssp(path)
+        system = load_ssp(path, allow_outside=getattr(args, "allow_outside_ssp", False),
+                          limits=archive_limits(args))
         if values:
             from vrtcosim.design import apply_values
 
@@ -110,11 +111,12 @@ def _setup_run(p: argparse.ArgumentParser):
     p.add_argument("--swap", action="append", metavar="UNIT=URL",
                    help="replace a unit by hardware, e.g. thruster=udp://127.0.0.1:5555 (repeatable)")
     p.add_argument("--fmu-dir", help="folder of the FMUs (default build/fmus; built there if missing)")
-    p.add_argument("--timeout", type=float, help="per-call timeout of isolated units [s] (default 60)")
+    p.add_argument("--timeout", type=positive_opt("--timeout"), help="per-call timeout of isolated units [s] (default 60)")
+    add_archive_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     def run(args) -> int:
-        from vrtcosim.engine.execution import Execution, Interrupted
+        from vrtcosim.engine.execution import Execution, Interrupted, Terminated
         from vrtcosim.units.api import UnitError
 
         if args.rtf <= 0:
@@ -145,9 +147,13 @@ def _setup_run(p: argparse.ArgumentParser):
                        output=args.out, real_time=args.real_time, rtf=args.rtf, isolate=args.isolate,
                        progress=not args.quiet and sys.stderr.isatty(), timeout=args.timeout,
                        log=None if args.quiet else _err,
-                       extra_provenance={"command_line": ["vrtcosim", "run"] + sys.argv[2:]})
+                       extra_provenance={"command_line": ["vrtcosim", "run"] + sys.argv[2:]},
+                       inputs=[args.system, args.params])
         try:
             ex.run()
+        except Terminated as e:
+            _err(f"{ex.message}; {len(ex._rows)} rows written to {args.out}, every unit in its safe state")
+            return 128 + int(e.signum)
         except Interrupted:
             _err(f"interrupted at t={ex.time():.6g} s; {len(ex._rows)} rows written to {args.out}")
             return 130
@@ -163,6 +169,9 @@ def _setup_run(p: argparse.ArgumentParser):
             print(f"vrtcosim run: {ex.K} steps ({ex.stop - ex.start:g} s, step {ex.step_size:g} s, {ex.algorithm}) "
                   f"in {wall:.2f} s ({ex.K / loop:,.0f} steps/s while stepping); {len(ex._rows)} rows -> "
                   f"{args.out} (+ {args.out}.json)")
+            degraded = link_summary(ex)
+            if degraded:
+                print(f"vrtcosim run: degraded link: {degraded}")
             if ex.realtime_summary:
                 s = ex.realtime_summary
                 print(f"vrtcosim run: real time: lateness p50 {_ms(s.get('lateness_p50_s'))}, "
@@ -171,6 +180,66 @@ def _setup_run(p: argparse.ArgumentParser):
         return 0
 
     return run
+
+
+def link_summary(ex) -> str:
+    """'thruster: 12 missed, 3 corrupted' for hardware units whose link lost frames; '' if none did."""
+    parts = []
+    for name, unit in ex.units.items():
+        stats = getattr(unit, "stats", None)
+        if not callable(getattr(unit, "link_statistics", None)) and not isinstance(stats, dict):
+            continue
+        st = unit.link_statistics() if callable(getattr(unit, "link_statistics", None)) else stats
+        bad = [f"{st[k]} {k}" for k in ("missed", "late", "corrupted", "dropped", "rejected") if st.get(k)]
+        if bad:
+            parts.append(f"{name}: {', '.join(bad)}")
+    return "; ".join(parts)
+
+
+def positive_opt(option: str):
+    """argparse type: a finite number > 0, the error naming ``option``."""
+    def conv(text: str) -> float:
+        import math
+
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"{option} {text!r} must be a finite number > 0")
+        return v
+
+    return conv
+
+
+def add_archive_options(p: argparse.ArgumentParser) -> None:
+    """--archive-max-* (default: the VRTCOSIM_ARCHIVE_* environment variables, else Limits' defaults)."""
+    p.add_argument("--archive-max-entries", type=int, metavar="N", help="most entries of an SSP/FMU archive "
+                   "(env VRTCOSIM_ARCHIVE_MAX_ENTRIES, default 10000)")
+    p.add_argument("--archive-max-member", type=int, metavar="BYTES", help="largest uncompressed archive member "
+                   "(env VRTCOSIM_ARCHIVE_MAX_MEMBER, default 1 GiB)")
+    p.add_argument("--archive-max-total", type=int, metavar="BYTES", help="largest uncompressed archive total "
+                   "(env VRTCOSIM_ARCHIVE_MAX_TOTAL, default 4 GiB)")
+    p.add_argument("--archive-max-ratio", type=float, metavar="R", help="largest compression ratio of a member "
+                   "over 1 MiB (env VRTCOSIM_ARCHIVE_MAX_RATIO, default 200)")
+    p.add_argument("--allow-outside-ssp", action="store_true",
+                   help="let a folder SSP's components point outside its folder")
+
+
+def archive_limits(args):
+    """The archive limits of the environment with the --archive-* options applied."""
+    import math
+
+    from vrtcosim.ssp.archive import Limits
+
+    lim = Limits.from_env()
+    for name in ("max_entries", "max_member", "max_total", "max_ratio"):
+        v = getattr(args, f"archive_{name}", None)
+        if v is not None:
+            if not (math.isfinite(v) and v > 0):
+                raise UserError(f"--archive-{name.replace('_', '-')} {v!r} must be > 0")
+            setattr(lim, name, v)
+    return lim
 
 
 def _ms(x) -> str:

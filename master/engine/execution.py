@@ -74,7 +74,8 @@ import numpy as np
 
 from vrtcosim import __version__
 from vrtcosim.units.fmu import check_settable, convert
-from vrtcosim.engine.recording import CsvWriter, git_revision, sidecar_path, to_structured, write_json_atomic
+from vrtcosim.engine.provenance import cleanup_error
+from vrtcosim.engine.recording import CsvWriter, Sidecar, check_output, git_revision, sidecar_path, to_structured
 from vrtcosim.engine.system import ALGORITHMS, Connection, Experiment, System, SystemError_, suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo, to_ns
 
@@ -88,6 +89,19 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, message: str, result=None):
         super().__init__(message)
         self.result = result
+
+
+class Terminated(Interrupted):
+    """SIGTERM or SIGHUP stopped the run (handled like Ctrl-C); ``.signum`` is the signal."""
+
+    def __init__(self, message: str, result=None, signum: int = signal.SIGTERM):
+        super().__init__(message, result)
+        self.signum = signum
+
+
+#: signals handled like Ctrl-C: flag -> (signal, outcome)
+_SIGNALS = {1: ("SIGINT", "interrupted"), 3: ("SIGTERM", "terminated"), 4: ("SIGHUP", "terminated")}
+_FLAG_OF = {signal.SIGINT: 1, signal.SIGTERM: 3, signal.SIGHUP: 4}
 
 
 @dataclass
@@ -336,7 +350,8 @@ class Execution:
                  real_time: bool = False, rtf: float = 1.0, pacer=None, isolate: bool = False,
                  progress: bool = False, units: Optional[Dict[str, Unit]] = None,
                  handle_sigint: bool = True, timeout: Optional[float] = None, log: Optional[Callable] = None,
-                 extra_provenance: Optional[Dict[str, Any]] = None, keep_units: bool = False):
+                 extra_provenance: Optional[Dict[str, Any]] = None, keep_units: bool = False,
+                 inputs: Sequence[Any] = (), phase_hook: Optional[Callable[[str], None]] = None):
         self.system = system
         ex = system.experiment or Experiment()
         self.start = float(ex.start if start is None else start)
@@ -357,6 +372,13 @@ class Execution:
         self.log = log
         self.extra_provenance = dict(extra_provenance or {})
         self.keep_units = bool(keep_units)
+        #: files the run reads (system file, parameter file): never its output
+        self.inputs = [Path(i) for i in inputs if i is not None]
+        #: called with the name of each phase of :meth:`run` ('open-output', 'initialize', 'loop', 'finish')
+        self.phase_hook = phase_hook
+        self.cleanup_errors: List[Dict[str, Any]] = []
+        self._sidecar: Optional[Sidecar] = None
+        self._in_loop = False
         self._reset_pending = False
         self._overrides: Dict[Tuple[str, str], Any] = {}
         self.outcome = "created"
@@ -970,21 +992,26 @@ class Execution:
         self._pacer = None
         writer = None
         self._t_start_wall = time.perf_counter()
-        old_handler = None
+        old_handlers = {}
         try:
+            if self.handle_sigint and threading.current_thread() is threading.main_thread():
+                for sig in _FLAG_OF:
+                    old_handlers[sig] = signal.signal(sig, self._on_sigint)
+            self._phase("open-output")
             if self.output is not None:
+                sources = [d.source for d in self.system.units.values() if getattr(d, "source", None)]
+                check_output(self.output, self.inputs + [Path(x) for x in sources])
                 writer = CsvWriter(self.output, ["time"] + self.record)
                 self._writer = writer
+                self._sidecar = Sidecar(sidecar_path(self.output))
                 self._write_sidecar("running")
+            self._phase("initialize")
             self.initialize()
             self._pacer = self._make_pacer()
             run_steps, record = self._generate()
             for ob in self.observers:
                 if hasattr(ob, "on_start"):
                     ob.on_start(self)
-            if self.handle_sigint and threading.current_thread() is threading.main_thread():
-                old_handler = signal.getsignal(signal.SIGINT)
-                signal.signal(signal.SIGINT, self._on_sigint)
             bar = None
             if self.progress:
                 try:
@@ -999,6 +1026,8 @@ class Execution:
             self._loop = (run_steps, record, writer, bar, max(1, K // 200) if bar is not None else K)
             self._emitted = len(self._rows)
             record(self.start_ns + k * self.h_ns)
+            self._phase("loop")
+            self._in_loop = True
             gc_was = gc.isenabled()
             if self._pacer is not None:
                 self._pacer.start(self.start_ns + k * self.h_ns)
@@ -1010,6 +1039,7 @@ class Execution:
                 if self._pacer is not None and not self._flag[0]:
                     self._pacer.wait(self.start_ns + k * self.h_ns)
             finally:
+                self._in_loop = False
                 #: wall and CPU time of the stepping loop alone (recording included, setup/teardown not)
                 self.loop_wall, self.loop_cpu = time.perf_counter() - w0, time.process_time() - c0
                 if self._pacer is not None:
@@ -1019,22 +1049,32 @@ class Execution:
                     gc.enable()
                 if bar is not None:
                     bar.close()
-            if self._flag[0] == 1:
-                self.outcome, self.message = "interrupted", f"interrupted at t={self.time():.9g} s"
+            if self._flag[0] in _SIGNALS:
+                sig, self.outcome = _SIGNALS[self._flag[0]]
+                self.message = f"{self.outcome} by {sig} at t={self.time():.9g} s"
             elif self._flag[0] == 2:
                 self.outcome, self.message = "stopped", f"stopped by a callback at t={self.time():.9g} s"
             else:
                 self.outcome, self.message = "completed", None
+            self._phase("finish")
             self._finish(writer)
         except BaseException as e:
             self._fail_cleanup(e, writer)
             raise
         finally:
-            if old_handler is not None:
-                signal.signal(signal.SIGINT, old_handler)
+            for sig, old in old_handlers.items():
+                signal.signal(sig, old)
         if self.outcome == "interrupted":
             raise Interrupted(self.message, self.result)
+        if self.outcome == "terminated":
+            raise Terminated(self.message, self.result, getattr(signal, _SIGNALS[self._flag[0]][0]))
         return self.result
+
+    def _phase(self, name: str) -> None:
+        """Enter a named phase of :meth:`run` (tests drive start-up interrupts from ``phase_hook``)."""
+        self.phase = name
+        if self.phase_hook is not None:
+            self.phase_hook(name)
 
     def _advance(self, k_end: int) -> int:
         """Step from ``self.k`` to ``k_end`` (or until stopped), recording at the record points."""
@@ -1062,23 +1102,18 @@ class Execution:
         return k
 
     def _on_sigint(self, signum, frame):
-        if self._flag[0]:
-            raise KeyboardInterrupt  # second Ctrl-C: now
-        self._flag[0] = 1
+        """SIGINT/SIGTERM/SIGHUP: stop at the end of the step (at once before the loop or the 2nd time)."""
+        flag = _FLAG_OF.get(signum, 1)
+        if self._flag[0] or not self._in_loop:
+            self._flag[0] = self._flag[0] or flag
+            sig, outcome = _SIGNALS[flag]
+            msg = f"{outcome} by {sig} during {getattr(self, 'phase', 'set-up')}"
+            raise Interrupted(msg) if flag == 1 else Terminated(msg, signum=signum)
+        self._flag[0] = flag
 
     def _finish(self, writer):
-        """Normal end (completed / interrupted / stopped): safe state, terminate, free, write."""
-        errors = []
-        for p in self._plans.values():
-            try:
-                p.unit.safe_state()
-            except Exception as e:  # noqa: BLE001
-                errors.append(e)
-        for p in self._plans.values():
-            try:
-                p.unit.terminate()
-            except Exception as e:  # noqa: BLE001
-                errors.append(e)
+        """Normal end (completed / interrupted / terminated / stopped): safe state, terminate, free, write."""
+        errors = self._cleanup_calls(("safe_state", "terminate"))
         self._params_read = self._read_parameters()
         if not self.keep_units:
             self._free_units()
@@ -1098,9 +1133,26 @@ class Execution:
                 self._write_sidecar(self.outcome, self.message)
             raise e
 
+    def _cleanup_calls(self, calls, skip=None) -> List[BaseException]:
+        """Call ``safe_state``/``terminate``/``free`` on every unit; each error recorded, none raised."""
+        errors: List[BaseException] = []
+        for call in calls:
+            for p in self._plans.values():
+                fatal = getattr(p.unit, "fatal", False)
+                if (call == "safe_state" and fatal) or (call == "terminate" and (fatal or p.name == skip)):
+                    continue  # FMI 2.0: after Error only free; after Fatal nothing
+                try:
+                    getattr(p.unit, call)()
+                except Exception as e:  # noqa: BLE001 - recorded in the sidecar's cleanup_errors
+                    errors.append(e)
+                    self.cleanup_errors.append(cleanup_error(p.name, call, e))
+        return errors
+
     def _fail_cleanup(self, exc: BaseException, writer=None):
-        """Failure: rows so far written, every unit freed (not fatal ones), sidecar says why."""
-        if isinstance(exc, KeyboardInterrupt):
+        """Failure: every recorded row written, every unit freed (not fatal ones), sidecar says why."""
+        if isinstance(exc, Terminated):
+            self.outcome, self.message = "terminated", f"{exc} (t={self.time():.9g} s)"
+        elif isinstance(exc, KeyboardInterrupt):
             self.outcome, self.message = "interrupted", f"interrupted at t={self.time():.9g} s"
         else:
             self.outcome = "failed"
@@ -1109,63 +1161,49 @@ class Execution:
         if getattr(self, "_cleaned", False):
             return
         self._cleaned = True
-        for p in self._plans.values():
-            try:
-                if not getattr(p.unit, "fatal", False):
-                    p.unit.safe_state()
-            except Exception:  # noqa: BLE001
-                pass
-        for p in self._plans.values():
-            if p.name == failed or getattr(p.unit, "fatal", False):
-                continue  # FMI 2.0: after Error only free; after Fatal nothing
-            try:
-                p.unit.terminate()
-            except Exception:  # noqa: BLE001
-                pass
+        self._cleanup_calls(("safe_state", "terminate"), skip=failed)
         try:
             self._params_read = self._read_parameters(skip=failed)
-        except Exception:  # noqa: BLE001
+        except Exception as e:  # noqa: BLE001
             self._params_read = None
+            self.cleanup_errors.append(cleanup_error(None, "read parameters", e))
         self._free_units()
         self.result = to_structured(["time"] + self.record, self._rows) if hasattr(self, "record") else None
         self.wall_time = time.perf_counter() - getattr(self, "_t_start_wall", time.perf_counter())
         if writer is not None:
             try:
+                writer.add(self._rows[getattr(self, "_emitted", 0):])  # rows recorded, not yet emitted (t=0)
+                self._emitted = len(self._rows)
                 writer.close()
-            except Exception:  # noqa: BLE001
-                pass
-        if self.output is not None:
+            except Exception as e:  # noqa: BLE001
+                writer.close()
+                self.cleanup_errors.append(cleanup_error(None, f"write {writer.path}", e))
+        if self.output is not None and self._sidecar is not None:
             try:
                 self._write_sidecar(self.outcome, self.message)
-            except Exception:  # noqa: BLE001
-                pass
+            except Exception as e:  # noqa: BLE001 - the sidecar itself cannot be written
+                self.cleanup_errors.append(cleanup_error(None, "write sidecar", e))
         try:
             exc.result = self.result  # type: ignore[attr-defined]
-        except Exception:  # noqa: BLE001
+        except AttributeError:
             pass
         for ob in self.observers:
             if hasattr(ob, "on_end"):
                 try:
                     ob.on_end(self)
-                except Exception:  # noqa: BLE001
-                    pass
+                except Exception as e:  # noqa: BLE001
+                    self.cleanup_errors.append(cleanup_error(None, f"observer {type(ob).__name__}.on_end", e))
 
     def _free_units(self):
-        for p in self._plans.values():
-            try:
-                p.unit.free()
-            except Exception:  # noqa: BLE001
-                pass
+        self._cleanup_calls(("free",))
         self._closed = True
 
     def close(self):
         if not self._closed:
-            for p in self._plans.values():
-                try:
-                    p.unit.safe_state()
-                except Exception:  # noqa: BLE001
-                    pass
+            self._cleanup_calls(("safe_state",))
             self._free_units()
+        if self._sidecar is not None:
+            self._sidecar.close()
 
     def __enter__(self):
         return self
@@ -1238,14 +1276,19 @@ class Execution:
         return d
 
     def _write_sidecar(self, outcome: str, message: Optional[str] = None):
+        """The sidecar, rewritten in place (its space was reserved before the first step)."""
         d = self.provenance()
         wall = time.perf_counter() - getattr(self, "_t_start_wall", time.perf_counter())
         d["outcome"] = outcome
         d["message"] = message
+        d["cleanup_errors"] = list(self.cleanup_errors)
+        d["pid"] = os.getpid()
         d["wall_time_s"] = wall
         d["rows"] = len(self._rows)
         d["csv"] = Path(self.output).name
-        write_json_atomic(sidecar_path(self.output), d)
+        if self._sidecar is None:
+            self._sidecar = Sidecar(sidecar_path(self.output))
+        self._sidecar.write(d)
 
 
 def _a(word: str) -> str:

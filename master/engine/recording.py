@@ -10,19 +10,115 @@ The sidecar ``<csv>.json`` holds the provenance (package and FMU versions,
 GUIDs and file hashes, git revision, every parameter of every unit, seeds,
 algorithm, step, start/stop, wall time) and the outcome: ``running`` while
 the run goes, then ``completed``, ``failed`` (with the message) or
-``interrupted``.  It is rewritten atomically.
+``interrupted``/``terminated``/``stopped`` (see :mod:`vrtcosim.engine.provenance`).  It is created at a
+reserved size before the first step and rewritten in place, so finishing it needs no new disk space.
+
+The CSV is held under an exclusive non-blocking ``flock`` while it is written: a second run on the
+same path is refused.  Replace-at-end files (exports, summaries) go through :func:`replace_at_end`.
 """
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import json
-import math
 import os
-import subprocess
+import stat
+import tempfile
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, Iterable, List, Optional, Sequence
 
 import numpy as np
+
+from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - re-exported
+
+
+class OutputError(OSError, ValueError):
+    """An output that cannot be written safely (locked, an input, a symlink, a device, a write error)."""
+
+
+def check_output(path, inputs: Iterable = (), what: str = "--out") -> Path:
+    """Refuse an output path that is a symlink, an existing non-regular file, or one of ``inputs``."""
+    path = Path(path)
+    if path.is_symlink():
+        raise OutputError(f"{what} {str(path)!r} is a symbolic link; refusing to write through it")
+    if path.exists() and not stat.S_ISREG(path.stat().st_mode):
+        raise OutputError(f"{what} {str(path)!r} exists and is not a regular file; refusing to replace it")
+    for i in inputs:
+        if i is None:
+            continue
+        try:
+            same = path.exists() and Path(i).exists() and os.path.samefile(path, i)
+        except OSError:
+            same = False
+        if same:
+            raise OutputError(f"{what} {str(path)!r} is an input of this run ({str(i)!r}); refusing to overwrite it")
+    return path
+
+
+def _holder(path: Path) -> str:
+    """'pid N' of the run writing ``path`` (from its sidecar), or 'another process'."""
+    try:
+        pid = json.loads(sidecar_path(path).read_text(encoding="utf-8")).get("pid")
+        return f"pid {int(pid)}" if pid else "another process"
+    except (OSError, ValueError, TypeError, AttributeError):
+        return "another process"
+
+
+def _lock(fd: int, path: Path, holder) -> None:
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+        if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            os.close(fd)
+            raise OutputError(f"{str(path)!r} is being written by {holder()}") from None
+        raise
+
+
+@contextlib.contextmanager
+def lock_folder(folder, what: str = "--out"):
+    """Hold an output folder for one writer (a ``.vrtcosim.lock`` file under ``flock``)."""
+    folder = Path(folder)
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        raise OutputError(f"{what} {str(folder)!r} is not a folder (or is a symbolic link)")
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / ".vrtcosim.lock"
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+
+    def holder():
+        try:
+            return f"pid {int(lock.read_text().strip())}"
+        except (OSError, ValueError):
+            return "another process"
+
+    _lock(fd, folder, holder)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield folder
+    finally:
+        with contextlib.suppress(OSError):
+            lock.unlink()
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def replace_at_end(path, mode: str = "wb"):
+    """A file object for ``path`` that replaces it only when the block succeeds (mkstemp + rename)."""
+    path = check_output(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        with os.fdopen(fd, mode) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 def sidecar_path(csv_path) -> Path:
@@ -41,12 +137,14 @@ class CsvWriter:
     """Appends rows to a CSV as they come; flushes regularly."""
 
     def __init__(self, path, columns: Sequence[str], flush_rows: int = 500, flush_s: float = 1.0):
-        self.path = Path(path)
+        self.path = check_output(path)
         if self.path.parent and not self.path.parent.exists():
             self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "w", newline="\n", encoding="utf-8")
-        self._f.write(",".join(columns) + "\n")
-        self._f.flush()
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        _lock(fd, self.path, lambda: _holder(self.path))
+        os.ftruncate(fd, 0)
+        self._f = os.fdopen(fd, "w", newline="\n", encoding="utf-8")
+        self._guard(lambda: (self._f.write(",".join(columns) + "\n"), self._f.flush()))
         self.flush_rows = flush_rows
         self.flush_s = flush_s
         self._pending: List[str] = []
@@ -60,12 +158,20 @@ class CsvWriter:
         if len(self._pending) >= self.flush_rows or time.monotonic() - self._last >= self.flush_s:
             self.flush()
 
+    def _guard(self, fn):
+        try:
+            return fn()
+        except OSError as e:
+            err = OutputError(f"cannot write {str(self.path)!r}: {e.strerror or e}")
+            err.errno = e.errno
+            raise err from None
+
     def flush(self) -> None:
         if self._pending:
-            self._f.write("\n".join(self._pending) + "\n")
+            text = "\n".join(self._pending) + "\n"
+            self._guard(lambda: (self._f.write(text), self._f.flush()))
             self.rows += len(self._pending)
             self._pending.clear()
-        self._f.flush()
         try:
             os.fsync(self._f.fileno())
         except OSError:
@@ -73,9 +179,14 @@ class CsvWriter:
         self._last = time.monotonic()
 
     def close(self) -> None:
+        """Flush and release the file (the lock goes with it), even when the flush fails."""
         if self._f is not None and not self._f.closed:
-            self.flush()
-            self._f.close()
+            try:
+                self.flush()
+            finally:
+                self._pending.clear()
+                with contextlib.suppress(OSError):
+                    self._f.close()
 
 
 def to_structured(columns: Sequence[str], rows: Sequence[Sequence[float]]) -> np.ndarray:
@@ -113,52 +224,40 @@ def read_csv(path) -> np.ndarray:
     return to_structured(cols, rows)
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return repr(x)
-    if isinstance(x, (str, int, float, bool)) or x is None:
-        return x
-    if isinstance(x, Path):
-        return str(x)
-    return repr(x)
-
-
 def write_json_atomic(path, data: Dict[str, Any]) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(_jsonable(data), f, indent=2, sort_keys=False)
+    with replace_at_end(path, "w") as f:
+        json.dump(jsonable(data), f, indent=2, sort_keys=False)
         f.write("\n")
-    os.replace(tmp, path)
 
 
-_git_cache: Dict[str, Optional[str]] = {}
+class Sidecar:
+    """A run's JSON sidecar: created at a reserved size, then rewritten in place (no new disk space)."""
 
+    def __init__(self, path, reserve: int = 1 << 16):
+        self.path = check_output(path, what="sidecar")
+        self.reserve = reserve
+        self._f = None
 
-def git_revision(where=None) -> Optional[str]:
-    """``git describe --always --dirty`` of the source tree the package runs from, or None."""
-    where = str(where or Path(__file__).resolve().parent)
-    if where in _git_cache:
-        return _git_cache[where]
-    rev = None
-    try:
-        r = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=5)
-        if r.returncode == 0:
-            rev = r.stdout.strip()
-            d = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=where,
-                               capture_output=True, text=True, timeout=5)
-            if d.returncode == 0 and d.stdout.strip():
-                rev += "-dirty"
-    except (OSError, subprocess.SubprocessError):
-        rev = None
-    _git_cache[where] = rev
-    return rev
+    def write(self, data: Dict[str, Any]) -> None:
+        text = (json.dumps(jsonable(data), indent=2, sort_keys=False) + "\n").encode()
+        if self._f is None:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_TRUNC, 0o644)
+            self._f = os.fdopen(fd, "r+b")
+            self.size = max(self.reserve, 2 * len(text))
+            self._f.write(b" " * self.size)  # reserve the space now, while there is some
+        if len(text) > self.size:  # pragma: no cover - more than twice the first write
+            self.size = len(text)
+        self._f.seek(0)
+        self._f.write(text + b" " * (self.size - len(text)))
+        self._f.flush()
+        with contextlib.suppress(OSError):
+            os.fsync(self._f.fileno())
+
+    def close(self) -> None:
+        if self._f is not None:
+            with contextlib.suppress(OSError):
+                self._f.close()
+            self._f = None
 
 
 def read_sidecar(csv_path) -> Optional[Dict[str, Any]]:

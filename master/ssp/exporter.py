@@ -45,6 +45,7 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
     resources: Dict[str, Path] = {}  # archive name -> file
     comp_source: Dict[str, str] = {}
     for decl in units:
+        _check_component_name(decl.name)
         if decl.kind != "fmu":
             raise SspError(f"unit '{decl.name}' is a {decl.kind} unit; only FMU units can be exported to SSP")
         src = fmu_paths.get(decl.name, decl.source)
@@ -219,13 +220,22 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
 
     # ---------------------------------------------------------------- zip
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    from vrtcosim.engine.recording import replace_at_end
+
+    with replace_at_end(path) as f, zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as z:
         _zwrite(z, SSD_NAME, ssd_bytes)
         for name in sorted(set(files) | set(resources)):
             _zwrite(z, name, files[name] if name in files else resources[name].read_bytes())
-    tmp.replace(path)
     return path
+
+
+def _check_component_name(name: str) -> None:
+    """Refuse a unit name that would make a hostile archive member (``resources/<name>.ssv``)."""
+    import re
+
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", name or "") or ".." in name:
+        raise SspError(f"component name {name!r} cannot be exported: use letters, digits, '_', '-', '.' "
+                       f"(starting with a letter or '_', no '..')")
 
 
 def _zwrite(z: zipfile.ZipFile, name: str, data: bytes) -> None:

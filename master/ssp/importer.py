@@ -84,7 +84,8 @@ def _read_fmu(path: Path, unit: str) -> Tuple[Dict[str, Any], Dict[str, Dict[str
 
 
 
-def load_ssp(path, *, validate: bool = True, check_fmus: bool = True, extract_dir=None) -> System:
+def load_ssp(path, *, validate: bool = True, check_fmus: bool = True, extract_dir=None,
+             allow_outside: bool = False, limits=None) -> System:
     """Read an SSP 1.0 system: a ``.ssp`` archive, an unzipped folder, or a bare ``.ssd``.
 
     Applies, unlike fmpy's SSP runner, every ParameterBinding (component-level
@@ -93,10 +94,12 @@ def load_ssp(path, *, validate: bool = True, check_fmus: bool = True, extract_di
     vrtcosim or OSP annotation).  FMUs of an archive are extracted to
     ``extract_dir`` (default: a temporary folder removed at exit).
     ``check_fmus``: check connectors and parameters against each FMU's
-    modelDescription (names, causality, type, unit).
+    modelDescription (names, causality, type, unit).  Archive members and resource URIs are
+    checked (:mod:`vrtcosim.ssp.archive`, ``limits``); a folder SSP's files must stay inside
+    the folder unless ``allow_outside``.
     """
     path = Path(path)
-    src = _Source(path)
+    src = _Source(path, limits=limits, allow_outside=allow_outside)
     try:
         return _load(src, validate=validate, check_fmus=check_fmus, extract_dir=extract_dir)
     finally:
@@ -160,9 +163,9 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
         if not source:
             raise err(el, f"component '{name}' has no source")
         try:
-            arc = _resolve_uri(src.ssd, source)
+            arc = _resolve_uri(src.ssd, source, src.zip is None and src.allow_outside)
         except SspError as e:
-            raise err(el, f"component '{name}': source {source}: {e}") from None
+            raise err(el, f"component {name!r}: source {source!r}: {e}") from None
         if not src.exists(arc):
             raise err(el, f"component '{name}': FMU resource '{source}' is missing"
                           f"{' from the archive' if src.zip is not None else ''}")
@@ -332,7 +335,7 @@ def _float_attr(err, el, name: str) -> float:
 
 def _load_ref(src: _Source, uri: str, label: str, el, err, kind: str):
     try:
-        arc = _resolve_uri(src.ssd, uri)
+        arc = _resolve_uri(src.ssd, uri, src.zip is None and src.allow_outside)
     except SspError as e:
         raise err(el, f"source {uri}: {e}") from None
     if not src.exists(arc):

@@ -148,6 +148,9 @@ def extracted(path) -> Tuple[str, Any, str]:
             _extract_root = tempfile.mkdtemp(prefix="vrtcosim_fmus_")
             _owner_pid = os.getpid()
             atexit.register(_cleanup)
+        from vrtcosim.ssp.archive import SafeArchive, safe_extract
+
+        SafeArchive(path).close()  # member names and declared sizes checked before fmpy reads it
         try:
             md = fmpy.read_model_description(path, validate=False)
         except Exception as e:  # noqa: BLE001 - a broken archive is a user error
@@ -157,7 +160,7 @@ def extracted(path) -> Tuple[str, Any, str]:
         if md.coSimulation is None:
             raise ValueError(f"FMU '{path}' does not support co-simulation")
         d = os.path.join(_extract_root, h[:16])
-        fmpy.extract(path, unzipdir=d)
+        safe_extract(path, d)
         _extract_cache[h] = d
         _md_cache[h] = md
         return d, md, h
