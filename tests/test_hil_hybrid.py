@@ -39,8 +39,11 @@ def test_swap_infers_the_channel_map_from_the_connections(system):
     s = system.copy()
     decl = swap(s, "thruster", "udp://127.0.0.1:5555?hold=3&deadline=0.0008&outputs=thrust,mean_thrust")
     assert decl.kind == "hardware" and decl.source == "udp://127.0.0.1:5555"
-    assert decl.options["channels"]["outputs"] == [{"name": n, "unit": "N"}
-                                                  for n in ("thrust", "mean_thrust", "thrust_step_average")]
+    outs = decl.options["channels"]["outputs"]
+    assert [{k: c[k] for k in ("name", "unit")} for c in outs] == [{"name": n, "unit": "N"}
+                                                                  for n in ("thrust", "mean_thrust", "thrust_step_average")]
+    # protocol 2: each thrust channel declares its plausible range, admitting the slug peaks eta*T_max
+    assert all(c["range"][0] == -c["range"][1] and c["range"][1] > 4 * 0.98 for c in outs)
     u = decl.factory()
     assert isinstance(u, HardwareUnit) and u.hold_steps == 3 and u.deadline_s == 0.0008 and u.real_time
     assert "K_MC" in u.variables()  # the replaced unit's parameters stay settable (bindings)

@@ -17,14 +17,14 @@ def _cmd(seq=7, vals=(1.5, -2.25)):
 
 def test_round_trip_and_documented_layout():
     data = _cmd()
-    assert data[:2] == b"\xa5\x5a" and data[2] == 1 and data[3] == P.COMMAND and data[4] == P.FMT_F64
-    assert len(data) == P.HEADER_SIZE + 16 + 4 == 56
+    assert data[:2] == b"\xa5\x5a" and data[2] == 2 and data[3] == P.COMMAND and data[4] == P.FMT_F64
+    assert len(data) == P.HEADER_SIZE + 16 + 4 == 64
     (length,) = struct.unpack_from("<H", data, 6)
     assert length == 16
-    seq, t, h, clk = struct.unpack_from("<Iqqq", data, 8)
-    assert (seq, t, h, clk) == (7, 123_000_000, 1_000_000, 99)
-    assert struct.unpack_from("<2d", data, 36) == (1.5, -2.25)
-    assert struct.unpack_from("<I", data, 52)[0] == zlib.crc32(data[:52])
+    seq, t, h, clk, token = struct.unpack_from("<IqqqQ", data, 8)
+    assert (seq, t, h, clk, token) == (7, 123_000_000, 1_000_000, 99, 0)
+    assert struct.unpack_from("<2d", data, 44) == (1.5, -2.25)
+    assert struct.unpack_from("<I", data, 60)[0] == zlib.crc32(data[:60])
     f = P.decode(data)
     assert f.type == P.COMMAND and f.seq == 7 and list(f.values()) == [1.5, -2.25]
 

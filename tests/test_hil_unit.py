@@ -298,12 +298,12 @@ def test_watchdog_latches_and_the_thrust_decays():
     with RigProcess("--unit", "thruster", "--watchdog", "0.2", "--timebase", "wall") as rig:
         link = open_link(rig.url)
         try:
-            hello = {"protocol": 1, "channels": ChannelMap("thruster", ["voltage"], ["mean_thrust"]).to_dict(),
+            hello = {"protocol": 2, "channels": ChannelMap("thruster", ["voltage"], ["mean_thrust"]).to_dict(),
                      "start_ns": 0}
             link.send(encode(json_frame(HELLO, hello, seq=42)))
             ack = link.recv(5.0)
             assert ack.type == HELLO_ACK and ack.seq == 42
-            codec = ValuesCodec(1)
+            codec = ValuesCodec(1, token=ack.token)  # protocol 2: every frame carries the session token
             pacer = Pacer(gc_off=False)
             pacer.start(0)
             before = None

@@ -7,6 +7,20 @@ import signal
 import sys
 
 from vrtcosim.cli import UserError, command
+from vrtcosim.cli.run import positive_opt
+
+
+def read_key(path):
+    """The shared key of a --key-file (bytes, stripped), or None without one."""
+    if not path:
+        return None
+    try:
+        key = open(path, "rb").read().strip()
+    except OSError as e:
+        raise UserError(f"--key-file {path!r}: {e.strerror or e}") from None
+    if len(key) < 16:
+        raise UserError(f"--key-file {path!r}: the key must be at least 16 bytes")
+    return key
 
 
 @command("rig", "serve a unit's physics over the HIL protocol (a stand-in for a test stand)")
@@ -34,6 +48,8 @@ def _setup_rig(p: argparse.ArgumentParser):
     p.add_argument("--quiet", action="store_true", help="log only the ready line, watchdog trips and errors")
     p.add_argument("--priority", type=int, default=None,
                    help="run under SCHED_FIFO at this priority (1-99; needs root/CAP_SYS_NICE)")
+    p.add_argument("--key-file", default=None,
+                   help="shared key (a file): every frame carries its HMAC tag; required on a non-loopback --listen")
 
     def run(args) -> int:
         from vrtcosim.hil.rig import RigServer
@@ -48,7 +64,7 @@ def _setup_rig(p: argparse.ArgumentParser):
                                latency=args.latency, jitter=args.jitter, drop=args.drop, corrupt=args.corrupt,
                                watchdog=args.watchdog, seed=args.seed, sample_rate=args.sample_rate,
                                timebase=args.timebase, once=args.once, idle_exit=args.idle_exit, quiet=args.quiet,
-                               priority=args.priority)
+                               priority=args.priority, key=read_key(args.key_file))
         except (ValueError, LinkError) as e:
             raise UserError(str(e)) from None
 
@@ -56,6 +72,7 @@ def _setup_rig(p: argparse.ArgumentParser):
             server.stop()
 
         signal.signal(signal.SIGTERM, _term)
+        signal.signal(signal.SIGHUP, _term)
         print(f"vrtcosim rig: serving {args.unit} on {server.url} (watchdog {args.watchdog:g} s, "
               f"timebase {args.timebase}, seed {args.seed})", flush=True)
         try:
@@ -78,9 +95,12 @@ def _setup_ping(p: argparse.ArgumentParser):
     p.add_argument("--inputs", default=None, help="comma-separated input channels (default: the unit's inputs)")
     p.add_argument("--outputs", default=None, help="comma-separated output channels (default: the unit's outputs)")
     p.add_argument("--count", type=int, default=100, help="round trips (default 100)")
-    p.add_argument("--step", type=float, default=1e-3, help="step between round trips [s] (default 0.001)")
-    p.add_argument("--timeout", type=float, default=2.0, help="HELLO timeout [s]")
-    p.add_argument("--deadline", type=float, default=None, help="answer deadline [s] (default: half the step)")
+    p.add_argument("--step", type=positive_opt("--step"), default=1e-3,
+                   help="step between round trips [s] (default 0.001)")
+    p.add_argument("--timeout", type=positive_opt("--timeout"), default=2.0, help="HELLO timeout [s]")
+    p.add_argument("--deadline", type=positive_opt("--deadline"), default=None,
+                   help="answer deadline [s] (default: half the step)")
+    p.add_argument("--key-file", default=None, help="the rig's shared key (a file), if it has one")
 
     def run(args) -> int:
         from vrtcosim.hil.protocol import ChannelMap, Channel
@@ -88,6 +108,8 @@ def _setup_ping(p: argparse.ArgumentParser):
         from vrtcosim.engine.pacing import Pacer
         from vrtcosim.units.api import UnitError, to_ns
 
+        if args.count < 1:
+            raise UserError(f"--count {args.count} must be >= 1 (round trips)")
         vs = spec_variables(args.unit)
         ins = args.inputs.split(",") if args.inputs else [n for n, v in vs.items() if v.causality == "input"]
         outs = args.outputs.split(",") if args.outputs else [n for n, v in vs.items() if v.causality == "output"]
@@ -98,7 +120,7 @@ def _setup_ping(p: argparse.ArgumentParser):
         cmap = ChannelMap(args.unit, [Channel(n, vs[n].unit, safe.get(n, 0.0)) for n in ins],
                           [Channel(n, vs[n].unit) for n in outs])
         u = HardwareUnit(args.unit, args.url, cmap, variables=vs, hello_timeout_s=args.timeout, hold_steps=args.count,
-                         deadline_s=args.deadline)
+                         deadline_s=args.deadline, key=read_key(args.key_file))
         h = to_ns(args.step)
         try:
             u.setup({}, 0, None)
@@ -121,6 +143,9 @@ def _setup_ping(p: argparse.ArgumentParser):
         if r["p50"] is not None:
             print(f"round trip: p50 {r['p50'] * 1e3:.3f} ms, p99 {r['p99'] * 1e3:.3f} ms, max {r['max'] * 1e3:.3f} ms")
         print("frames: " + ", ".join(f"{k} {v}" for k, v in pr["frames"].items()))
+        if pr["frames"]["missed"]:
+            print(f"rig-ping: {pr['frames']['missed']} of {args.count} round trips missed their deadline",
+                  file=sys.stderr)
         print("last reading: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(cmap.output_names, u.get_outputs())))
         return 0
 

@@ -1,6 +1,7 @@
-"""The vrtcosim hardware-in-the-loop wire protocol (version 1).
+"""The vrtcosim hardware-in-the-loop wire protocol (version 2).
 
-One frame, all fields little-endian (full description in docs/hil.md)::
+One frame, all fields little-endian (full description in docs/hil.md; version 1 had no ``token``
+and no tag, and is decoded only to refuse it by name)::
 
     offset size field
      0     2    magic      b"\\xA5\\x5A"  (sync bytes; a stream reader scans for them)
@@ -15,8 +16,10 @@ One frame, all fields little-endian (full description in docs/hil.md)::
                            MEASUREMENT = start of the interval it measured
     20     8    h_ns       COMMAND = the step's length; MEASUREMENT = length of the measured interval [ns]
     28     8    clock_ns   sender's monotonic clock at sending [ns] (master: perf_counter; rig: its own clock)
-    36     L    payload    values in the channel order declared in HELLO (or JSON for HELLO/ACK/ERROR)
-    36+L   4    crc32      zlib.crc32 of bytes 0 .. 36+L-1 (magic and header included)
+    36     8    token      the session token (the rig's random choice, sent in HELLO_ACK; 0 in HELLO)
+    44     L    payload    values in the channel order declared in HELLO (or JSON for HELLO/ACK/ERROR)
+    44+L   16   tag        only with flag bit 7 (TAG): HMAC-SHA256 (shared key) of bytes 0 .. 44+L-1, truncated
+    ...    4    crc32      zlib.crc32 of every byte before it (magic and header included)
 
 A datagram transport (UDP) carries exactly one frame per datagram; a stream
 transport (serial, TCP) carries frames back to back, and
@@ -29,6 +32,8 @@ checked in the HELLO_ACK, so nothing about the unit is hard-coded here.
 """
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
 import struct
 import zlib
@@ -38,7 +43,9 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 
 MAGIC = b"\xa5\x5a"
-VERSION = 1
+VERSION = 2
+#: versions whose frames can be read (to answer an old peer with a message naming both versions)
+READABLE_VERSIONS = (1, 2)
 
 HELLO, HELLO_ACK, COMMAND, MEASUREMENT, SAFE, STOP, ERROR = 1, 2, 3, 4, 5, 6, 7
 TYPE_NAMES = {HELLO: "HELLO", HELLO_ACK: "HELLO_ACK", COMMAND: "COMMAND", MEASUREMENT: "MEASUREMENT",
@@ -48,13 +55,34 @@ FMT_JSON, FMT_F32, FMT_F64 = 0, 4, 8
 _DTYPES = {FMT_F32: np.dtype("<f4"), FMT_F64: np.dtype("<f8")}
 DTYPE_FMT = {"f4": FMT_F32, "float32": FMT_F32, "f8": FMT_F64, "float64": FMT_F64}
 
-FLAG_WATCHDOG, FLAG_SAFE, FLAG_SATURATED = 1, 2, 4
+FLAG_WATCHDOG, FLAG_SAFE, FLAG_SATURATED, FLAG_TAG = 1, 2, 4, 0x80
 
-_HEADER = struct.Struct("<2sBBBBHIqqq")
-HEADER_SIZE = _HEADER.size  # 36
+_HEADER_V1 = struct.Struct("<2sBBBBHIqqq")
+_HEADER = struct.Struct("<2sBBBBHIqqqQ")
+HEADER_SIZES = {1: _HEADER_V1.size, 2: _HEADER.size}  # 36, 44
+HEADER_SIZE = _HEADER.size
 CRC_SIZE = 4
+TAG_SIZE = 16
 MAX_PAYLOAD = 0xFFFF
-MAX_FRAME = HEADER_SIZE + MAX_PAYLOAD + CRC_SIZE
+MAX_FRAME = HEADER_SIZE + MAX_PAYLOAD + TAG_SIZE + CRC_SIZE
+#: bounds on a HELLO / HELLO_ACK: payload bytes and JSON nesting depth
+MAX_HELLO = 16384
+MAX_JSON_DEPTH = 8
+
+
+def mac(key: bytes, body: bytes) -> bytes:
+    """The frame tag: HMAC-SHA256 of ``body`` under ``key``, truncated to 16 bytes."""
+    return hmac.new(key, body, hashlib.sha256).digest()[:TAG_SIZE]
+
+
+def _depth(x, limit: int, d: int = 0) -> int:
+    if d > limit:
+        return d
+    if isinstance(x, dict):
+        return max([_depth(v, limit, d + 1) for v in x.values()] or [d + 1])
+    if isinstance(x, list):
+        return max([_depth(v, limit, d + 1) for v in x] or [d + 1])
+    return d
 
 
 class ProtocolError(ValueError):
@@ -71,6 +99,16 @@ class Frame:
     flags: int = 0
     fmt: int = FMT_JSON
     payload: bytes = b""
+    token: int = 0
+    version: int = VERSION
+    tag: Optional[bytes] = None
+    body: bytes = b""  # the bytes the tag covers (set by decode)
+
+    def verify(self, key: Optional[bytes]) -> bool:
+        """True if the frame carries the right tag for ``key`` (or no key is in use)."""
+        if not key:
+            return True
+        return self.tag is not None and hmac.compare_digest(self.tag, mac(key, self.body))
 
     @property
     def type_name(self) -> str:
@@ -87,41 +125,69 @@ class Frame:
         return np.frombuffer(self.payload, dtype=dt).astype(np.float64)
 
     def json(self) -> Any:
+        """The JSON payload (at most MAX_HELLO bytes, nested at most MAX_JSON_DEPTH deep)."""
         if self.fmt != FMT_JSON:
             raise ProtocolError(f"{self.type_name} frame has payload format {self.fmt}, not JSON")
+        if len(self.payload) > MAX_HELLO:
+            raise ProtocolError(f"{self.type_name} JSON payload of {len(self.payload)} bytes exceeds {MAX_HELLO}")
         try:
-            return json.loads(self.payload.decode("utf-8")) if self.payload else {}
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            obj = json.loads(self.payload.decode("utf-8")) if self.payload else {}
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
             raise ProtocolError(f"{self.type_name} frame has malformed JSON payload: {e}") from None
+        if _depth(obj, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:
+            raise ProtocolError(f"{self.type_name} JSON payload is nested deeper than {MAX_JSON_DEPTH}")
+        return obj
 
 
-def encode(frame: Frame) -> bytes:
-    """Frame -> bytes (header, payload, CRC-32)."""
+def encode(frame: Frame, key: Optional[bytes] = None, version: int = VERSION) -> bytes:
+    """Frame -> bytes (header, payload, tag if ``key``, CRC-32); ``version=1`` only to answer old peers."""
     n = len(frame.payload)
     if n > MAX_PAYLOAD:
         raise ProtocolError(f"payload of {n} bytes exceeds the protocol's {MAX_PAYLOAD}")
-    head = _HEADER.pack(MAGIC, VERSION, frame.type, frame.fmt, frame.flags & 0xFF, n, frame.seq & 0xFFFFFFFF,
-                        int(frame.t_ns), int(frame.h_ns), int(frame.clock_ns))
+    flags = (frame.flags | (FLAG_TAG if key else 0)) & 0xFF
+    fields = (MAGIC, version, frame.type, frame.fmt, flags, n, frame.seq & 0xFFFFFFFF,
+              int(frame.t_ns), int(frame.h_ns), int(frame.clock_ns))
+    head = _HEADER_V1.pack(*fields) if version == 1 else _HEADER.pack(*fields, int(frame.token) & (2**64 - 1))
     body = head + bytes(frame.payload)
+    if key and version != 1:
+        body += mac(key, body)
     return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
 
 
+def frame_size(ver: int, flags: int, n: int) -> int:
+    return HEADER_SIZES[ver] + n + (TAG_SIZE if (ver != 1 and flags & FLAG_TAG) else 0) + CRC_SIZE
+
+
 def decode(data: bytes) -> Frame:
-    """Bytes of exactly one frame (a datagram) -> Frame; ProtocolError says what is wrong."""
-    if len(data) < HEADER_SIZE + CRC_SIZE:
-        raise ProtocolError(f"frame of {len(data)} bytes is shorter than the {HEADER_SIZE + CRC_SIZE}-byte minimum")
-    magic, ver, typ, fmt, flags, n, seq, t_ns, h_ns, clk = _HEADER.unpack_from(data, 0)
-    if magic != MAGIC:
-        raise ProtocolError(f"bad magic {magic.hex()} (expected {MAGIC.hex()})")
-    if len(data) != HEADER_SIZE + n + CRC_SIZE:
+    """Bytes of exactly one frame (a datagram) -> Frame; ProtocolError says what is wrong.
+
+    Frames of every version in READABLE_VERSIONS decode (``.version`` says which): the receiver
+    refuses an old peer by name instead of dropping its frames as garbage.
+    """
+    if len(data) < HEADER_SIZES[1] + CRC_SIZE:
+        raise ProtocolError(f"frame of {len(data)} bytes is shorter than the {HEADER_SIZES[1] + CRC_SIZE}-byte minimum")
+    if data[:2] != MAGIC:
+        raise ProtocolError(f"bad magic {bytes(data[:2]).hex()} (expected {MAGIC.hex()})")
+    ver = data[2]
+    if ver not in READABLE_VERSIONS:
+        raise ProtocolError(f"protocol version {ver} (this side speaks version {VERSION})")
+    hs = HEADER_SIZES[ver]
+    if len(data) < hs + CRC_SIZE:
+        raise ProtocolError(f"frame of {len(data)} bytes is shorter than the {hs + CRC_SIZE}-byte minimum")
+    if ver == 1:
+        magic, ver, typ, fmt, flags, n, seq, t_ns, h_ns, clk = _HEADER_V1.unpack_from(data, 0)
+        token = 0
+    else:
+        magic, ver, typ, fmt, flags, n, seq, t_ns, h_ns, clk, token = _HEADER.unpack_from(data, 0)
+    total = frame_size(ver, flags, n)
+    if len(data) != total:
         raise ProtocolError(f"frame length {len(data)} does not match its declared payload of {n} bytes")
-    (crc,) = struct.unpack_from("<I", data, HEADER_SIZE + n)
-    if crc != (zlib.crc32(data[: HEADER_SIZE + n]) & 0xFFFFFFFF):
+    (crc,) = struct.unpack_from("<I", data, total - CRC_SIZE)
+    if crc != (zlib.crc32(data[: total - CRC_SIZE]) & 0xFFFFFFFF):
         raise ProtocolError("CRC-32 mismatch (corrupted frame)")
-    if ver != VERSION:
-        raise ProtocolError(f"protocol version {ver} (this master speaks version {VERSION})")
+    tag = bytes(data[hs + n: hs + n + TAG_SIZE]) if total - CRC_SIZE > hs + n else None
     return Frame(type=typ, seq=seq, t_ns=t_ns, h_ns=h_ns, clock_ns=clk, flags=flags, fmt=fmt,
-                 payload=bytes(data[HEADER_SIZE: HEADER_SIZE + n]))
+                 payload=bytes(data[hs: hs + n]), token=token, version=ver, tag=tag, body=bytes(data[: hs + n]))
 
 
 class FrameDecoder:
@@ -144,15 +210,17 @@ class FrameDecoder:
 
     def _plausible(self, buf, i: int) -> Optional[int]:
         """Total length of the candidate at i if its header is plausible (header must be complete)."""
-        if buf[i + 2] != VERSION or buf[i + 3] not in TYPE_NAMES or buf[i + 4] not in (FMT_JSON, FMT_F32, FMT_F64):
+        ver = buf[i + 2]
+        if ver not in READABLE_VERSIONS or buf[i + 3] not in TYPE_NAMES or buf[i + 4] not in (FMT_JSON, FMT_F32,
+                                                                                             FMT_F64):
             return None
         n = buf[i + 6] | (buf[i + 7] << 8)
         if n > self.max_payload:
             return None
-        return HEADER_SIZE + n + CRC_SIZE
+        return frame_size(ver, buf[i + 5], n)
 
     def _valid_at(self, buf, j: int) -> bool:
-        if len(buf) - j < HEADER_SIZE:
+        if len(buf) - j < 8:
             return False
         total = self._plausible(buf, j)
         if total is None or len(buf) - j < total:
@@ -177,7 +245,7 @@ class FrameDecoder:
             if i:
                 self.skipped_bytes += i
                 del buf[:i]
-            if len(buf) < HEADER_SIZE:
+            if len(buf) < 8:  # the fields _plausible reads
                 return out
             total = self._plausible(buf, 0)
             if total is None:
@@ -209,33 +277,41 @@ class FrameDecoder:
 
 
 # ------------------------------------------------------------------ builders
-def json_frame(typ: int, obj: Any, seq: int = 0, flags: int = 0, clock_ns: int = 0, t_ns: int = 0) -> Frame:
+def json_frame(typ: int, obj: Any, seq: int = 0, flags: int = 0, clock_ns: int = 0, t_ns: int = 0,
+               token: int = 0) -> Frame:
     data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
-    return Frame(type=typ, seq=seq, flags=flags, clock_ns=clock_ns, t_ns=t_ns, fmt=FMT_JSON, payload=data)
+    return Frame(type=typ, seq=seq, flags=flags, clock_ns=clock_ns, t_ns=t_ns, fmt=FMT_JSON, payload=data,
+                 token=token)
 
 
 def values_frame(typ: int, values: Sequence[float], seq: int, t_ns: int, h_ns: int, clock_ns: int,
-                 flags: int = 0, fmt: int = FMT_F64) -> Frame:
+                 flags: int = 0, fmt: int = FMT_F64, token: int = 0) -> Frame:
     return Frame(type=typ, seq=seq, t_ns=t_ns, h_ns=h_ns, clock_ns=clock_ns, flags=flags, fmt=fmt,
-                 payload=np.asarray(values, dtype=_DTYPES[fmt]).tobytes())
+                 payload=np.asarray(values, dtype=_DTYPES[fmt]).tobytes(), token=token)
 
 
 class ValuesCodec:
     """Fast encoder for the per-step COMMAND/MEASUREMENT frames (preallocated struct)."""
 
-    def __init__(self, n_values: int, fmt: int = FMT_F64):
+    def __init__(self, n_values: int, fmt: int = FMT_F64, token: int = 0, key: Optional[bytes] = None):
         if fmt not in _DTYPES:
             raise ProtocolError(f"payload format {fmt} is not a float format (4 or 8)")
         self.n = int(n_values)
         self.fmt = fmt
+        self.token = int(token) & (2**64 - 1)
+        self.key = key or None
         code = "f" if fmt == FMT_F32 else "d"
-        self._s = struct.Struct(f"<2sBBBBHIqqq{self.n}{code}")
+        self._s = struct.Struct(f"<2sBBBBHIqqqQ{self.n}{code}")
         self._plen = self.n * _DTYPES[fmt].itemsize
 
     def encode(self, typ: int, values: Sequence[float], seq: int, t_ns: int, h_ns: int, clock_ns: int,
                flags: int = 0) -> bytes:
+        if self.key:
+            flags |= FLAG_TAG
         body = self._s.pack(MAGIC, VERSION, typ, self.fmt, flags, self._plen, seq & 0xFFFFFFFF, t_ns, h_ns,
-                            clock_ns, *values)
+                            clock_ns, self.token, *values)
+        if self.key:
+            body += mac(self.key, body)
         return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
 
 
@@ -248,6 +324,8 @@ class Channel:
     unit: str = ""
     safe: float = 0.0
     start: Optional[float] = None
+    #: (outputs) the plausible measurement range [lo, hi]; a reading outside it is a fault
+    range: Optional[tuple] = None
 
     def to_dict(self) -> Dict[str, Any]:
         d: Dict[str, Any] = {"name": self.name, "unit": self.unit}
@@ -255,6 +333,8 @@ class Channel:
             d["safe"] = self.safe
         if self.start is not None:
             d["start"] = self.start
+        if self.range is not None:
+            d["range"] = [float(self.range[0]), float(self.range[1])]
         return d
 
     @classmethod
@@ -264,15 +344,18 @@ class Channel:
         if isinstance(x, str):
             return cls(x)
         if isinstance(x, dict) and isinstance(x.get("name"), str) and x["name"]:
-            unknown = set(x) - {"name", "unit", "safe", "start"}
+            unknown = set(x) - {"name", "unit", "safe", "start", "range"}
             if unknown:
                 raise ProtocolError(f"channel {x['name']!r}: unknown key(s) {', '.join(sorted(unknown))}")
             try:
                 safe = float(x.get("safe", 0.0))
                 start = None if x.get("start") is None else float(x["start"])
-            except (TypeError, ValueError):
-                raise ProtocolError(f"channel {x['name']!r}: 'safe'/'start' must be numbers") from None
-            return cls(x["name"], str(x.get("unit", "")), safe, start)
+                rng = None if x.get("range") is None else (float(x["range"][0]), float(x["range"][1]))
+            except (TypeError, ValueError, IndexError, KeyError):
+                raise ProtocolError(f"channel {x['name']!r}: 'safe'/'start'/'range' must be numbers") from None
+            if rng is not None and not (rng[0] <= rng[1]):
+                raise ProtocolError(f"channel {x['name']!r}: range {list(rng)} is empty")
+            return cls(x["name"], str(x.get("unit", "")), safe, start, rng)
         raise ProtocolError(f"channel {x!r} must be a name or {{'name': ..., 'unit': ..., 'safe': ...}}")
 
 

@@ -4,6 +4,12 @@
 :class:`RigServer` in its own process.  What it does, per frame (see
 docs/hil.md for the protocol):
 
+* **Sessions** (protocol 2): HELLO_ACK carries a random session token (``secrets``); the rig
+  accepts a COMMAND/SAFE/STOP only from the session's peer, with that token, a sequence number at
+  most ``window`` ahead of the last, and (with a shared ``key``) a valid HMAC tag.  A session ends
+  on STOP, on the watchdog, or on a HELLO carrying its token; other HELLOs are refused and logged
+  with their peer.  Rejects are counted per reason (``stats["rejected"]``), logged at most once
+  per second.  A v1 peer gets an ERROR (in v1 framing) naming both versions.
 * **HELLO**: checks the master's channel map against the unit's variables
   (names, causality, units), builds the unit's physics with the parameters
   the master sent (the same code as the FMU: ``vrtcosim_fmus.<unit>``),
@@ -41,7 +47,9 @@ from __future__ import annotations
 
 import copy
 import heapq
+import ipaddress
 import math
+import secrets
 import sys
 import time
 from dataclasses import dataclass
@@ -52,6 +60,7 @@ import numpy as np
 from vrtcosim import __version__
 from vrtcosim.hil.protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_SATURATED, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT,
                            SAFE, STOP, VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
+from urllib.parse import urlsplit
 from vrtcosim.hil.transport import LinkError, TcpServer, listen_link
 
 _clock = time.perf_counter_ns
@@ -312,14 +321,36 @@ def check_map(model: str, cmap: ChannelMap) -> ChannelMap:
     return ChannelMap(model, ins, outs, cmap.dtype)
 
 
+#: how far ahead of the last COMMAND's sequence number the next may be (lost frames)
+SEQ_WINDOW = 64
+REJECT_REASONS = ("version", "peer", "token", "tag", "sequence", "busy", "no_session", "malformed")
+
+
+def is_loopback(listen: str) -> bool:
+    """True if a listen URL binds only the loopback interface (pty:// is local too)."""
+    parts = urlsplit(listen)
+    if parts.scheme.lower() == "pty":
+        return True
+    host = (parts.hostname or "").strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class _Session:
-    def __init__(self, seq, cmap, rig, start_ns, rtf, now):
+    def __init__(self, seq, cmap, rig, start_ns, rtf, now, peer=None, key=None):
+        self.token = secrets.randbits(64) | 1
+        self.peer = peer
+        self.key = key
         self.seq = seq
         self.cmap = cmap
         self.rig = rig
         self.start_ns = start_ns
         self.rtf = rtf
-        self.codec = ValuesCodec(len(cmap.outputs), cmap.fmt)
+        self.codec = ValuesCodec(len(cmap.outputs), cmap.fmt, token=self.token, key=key)
         self.n_in = len(cmap.inputs)
         self.applied = list(cmap.safe_values)
         self.armed = False
@@ -329,7 +360,8 @@ class _Session:
         self.last_cmd_wall = now
         self.last_cmd_t = start_ns
         self.first_cmd_wall = now
-        self.last_seq = 0
+        self.last_seq = -1
+        self.last_rx = now
         self.commands = 0
         self.ack: bytes = b""
 
@@ -341,7 +373,8 @@ class RigServer:
                  drift: float = 0.0, walk: float = 0.0, latency: float = 0.0, jitter: float = 0.0,
                  drop: float = 0.0, corrupt: float = 0.0, watchdog: float = 0.1, seed: int = 0,
                  sample_rate: float = 10_000.0, timebase: str = "sim", once: bool = False,
-                 idle_exit: float = 0.0, quiet: bool = False, log=None, priority: Optional[int] = None):
+                 idle_exit: float = 0.0, quiet: bool = False, log=None, priority: Optional[int] = None,
+                 key: Optional[bytes] = None, window: int = SEQ_WINDOW):
         from vrtcosim.hil.unit import KNOWN_MODELS
 
         if model not in KNOWN_MODELS:
@@ -384,11 +417,24 @@ class RigServer:
         self._n = 0
         self.session: Optional[_Session] = None
         self.stats = {"received": 0, "sent": 0, "dropped": 0, "corrupted_out": 0, "delayed": 0,
-                      "rejected_in": 0, "sessions": 0, "watchdog_trips": 0}
+                      "rejected_in": 0, "sessions": 0, "watchdog_trips": 0, "garbage": 0,
+                      "rejected": {r: 0 for r in REJECT_REASONS}}
+        self.key = key or None
+        self.window = int(window)
+        self._reject_log = 0
+        self._reject_quiet = 0
+
         self._running = True
         self._server = None
         self._link = None
         obj = listen_link(listen)
+        if not is_loopback(listen):
+            if not self.key:
+                obj.close()
+                raise ValueError(f"--listen {listen!r} is not a loopback address: a shared key is required "
+                                 f"(--key-file) so that only the master holding it can drive the rig")
+            self._log(f"warning: listening on the non-loopback address {listen!r}: any host that can reach it "
+                      f"can try to connect (frames without the shared key's tag are refused)")
         if isinstance(obj, TcpServer):
             self._server = obj
             self.url = obj.client_url
@@ -435,9 +481,47 @@ class RigServer:
             _, _, data = heapq.heappop(self._pending)
             self._send_now(data)
 
-    def _error(self, msg: str, seq: int = 0):
-        self.log(f"error sent to the master: {msg}")
-        self._send_now(encode(json_frame(ERROR, {"message": msg}, seq=seq, clock_ns=_clock())))
+    def _error(self, msg: str, seq: int = 0, peer=None, version: int = VERSION, token: int = 0):
+        self.log(f"error sent to {peer or 'the master'}: {msg}")
+        data = encode(json_frame(ERROR, {"message": msg}, seq=seq, clock_ns=_clock(), token=token),
+                      key=self.key if version == VERSION else None, version=version)
+        self._send_to(data, peer)
+
+    def _send_to(self, data: bytes, peer):
+        """Send to ``peer`` (UDP) without making it the link's peer; the stream's other end otherwise."""
+        if peer is not None and hasattr(self._link, "send_to"):
+            try:
+                self._link.send_to(data, peer)
+                self.stats["sent"] += 1
+            except LinkError as e:
+                self.log(f"send to {peer} failed: {e}")
+        else:
+            self._send_now(data)
+
+    def _reject(self, reason: str, fr, peer, detail: str = ""):
+        """Count a refused frame; log it (at most one line per second, then how many were not logged)."""
+        self.stats["rejected"][reason] += 1
+        self.stats["rejected_in"] += 1
+        now = _clock()
+        if now - self._reject_log >= 1_000_000_000:
+            more = f" ({self._reject_quiet} more refused since the last report)" if self._reject_quiet else ""
+            self.log(f"refused {fr.type_name} seq {fr.seq} from {peer or 'the link'}: {reason}"
+                     f"{': ' + detail if detail else ''}{more}", always=True)
+            self._reject_log, self._reject_quiet = now, 0
+        else:
+            self._reject_quiet += 1
+
+    def _authentic(self, s: _Session, fr, peer) -> Optional[str]:
+        """Why a frame is not the session's (None if it is): peer, token, tag, sequence window."""
+        if s.peer is not None and peer is not None and peer != s.peer:
+            return "peer"
+        if fr.token != s.token:
+            return "token"
+        if not fr.verify(self.key):
+            return "tag"
+        if fr.type == COMMAND and not (0 < fr.seq - s.last_seq <= self.window):
+            return "sequence"
+        return None
 
     # --------------------------------------------------------- handling
     def _rig_time(self, s: _Session, now: int) -> int:
@@ -448,10 +532,22 @@ class RigServer:
             return s.start_ns + int((now - s.first_cmd_wall) * s.rtf)
         return s.last_cmd_t + int((now - s.last_cmd_wall) * s.rtf)
 
-    def _hello(self, fr, now: int):
+    def _hello(self, fr, now: int, peer=None):
         s = self.session
-        if s is not None and s.seq == fr.seq and s.ack:  # a resent HELLO: answer again, keep the state
-            self._send_now(s.ack)
+        idle_safe = s is not None and s.safe and now - s.last_rx > self.watchdog_ns
+        if s is not None and not s.tripped and not idle_safe:
+            if peer == s.peer and s.seq == fr.seq and s.ack and not s.commands:
+                self._send_to(s.ack, peer)  # a resent HELLO: answer again, keep the state
+                return
+            if not (peer == s.peer and fr.token == s.token and fr.verify(self.key)):
+                self._reject("busy", fr, peer, f"a session with {s.peer or 'the link'} is in progress")
+                self._error(f"HELLO refused: this rig is in a session with another master ({s.peer}); it ends "
+                            f"on STOP, on the watchdog or on a HELLO carrying its token", fr.seq, peer)
+                return
+            self.log(f"session {self.stats['sessions']} ended by a HELLO carrying its token")
+        if not fr.verify(self.key):
+            self._reject("tag", fr, peer)
+            self._error("HELLO refused: no valid authentication tag (this rig needs the shared key)", fr.seq, peer)
             return
         try:
             d = fr.json()
@@ -467,18 +563,18 @@ class RigServer:
                                  self.sample_rate)
             initial = rig.initial(cmap.safe_values)
         except (ProtocolError, ValueError, TypeError, KeyError) as e:
-            self._error(f"HELLO rejected: {e}", fr.seq)
+            self._error(f"HELLO rejected: {e}", fr.seq, peer)
             return
         if hasattr(self._link, "last_addr"):
-            self._link.peer = self._link.last_addr  # UDP: answer this master from now on
-        s = _Session(fr.seq, cmap, rig, start_ns, rtf, now)
+            self._link.peer = peer  # UDP: answer this master from now on
+        s = _Session(fr.seq, cmap, rig, start_ns, rtf, now, peer=peer, key=self.key)
         ack = {"protocol": VERSION, "rig": f"vrtcosim rig emulator {__version__}", "model": self.model,
                "channels": cmap.to_dict(), "initial": initial, "watchdog_s": self.watchdog_s,
                "sample_rate_hz": self.sample_rate if self.model == "thruster" else None,
                "timebase": self.timebase, "applied_parameters": rig.applied, "ignored_parameters": rig.ignored,
                "sensor": {"noise": self.sensor.noise, "drift": self.sensor.drift, "walk": self.sensor.walk},
                "seed": self.seed}
-        s.ack = encode(json_frame(HELLO_ACK, ack, seq=fr.seq, clock_ns=_clock()))
+        s.ack = encode(json_frame(HELLO_ACK, ack, seq=fr.seq, clock_ns=_clock(), token=s.token), key=self.key)
         self.session = s
         self.stats["sessions"] += 1
         self._send_now(s.ack)
@@ -503,7 +599,7 @@ class RigServer:
         except ProtocolError:
             vals = None
         if vals is None or len(vals) != s.n_in or not np.all(np.isfinite(vals)):
-            self.stats["rejected_in"] += 1
+            self._reject("malformed", fr, s.peer, "not the session's input values")
             return
         if not s.commands:
             s.first_cmd_wall = now
@@ -529,14 +625,33 @@ class RigServer:
             s.tripped = True
         s.safe = True
         flags |= FLAG_SAFE | flag
-        self._send_now(s.codec.encode(MEASUREMENT, out, s.last_seq, a, h, _clock(), flags))
+        self._send_now(s.codec.encode(MEASUREMENT, out, max(s.last_seq, 0), a, h, _clock(), flags))
         self.log(why, always=flag == FLAG_WATCHDOG)
 
     def _handle(self, fr, now: int):
         self.stats["received"] += 1
+        peer = getattr(self._link, "last_addr", None)
+        if fr.version != VERSION:
+            self._reject("version", fr, peer, f"protocol version {fr.version}")
+            if fr.type == HELLO:
+                self._error(f"HELLO refused: the master speaks protocol version {fr.version}, this rig version "
+                            f"{VERSION} (update the master: docs/hil.md)", fr.seq, peer, version=fr.version)
+            return
         if fr.type == HELLO:
-            self._hello(fr, now)
-        elif fr.type == COMMAND:
+            self._hello(fr, now, peer)
+            return
+        s = self.session
+        if s is None:
+            if fr.type == COMMAND:
+                self._error("COMMAND without a session: send HELLO first", fr.seq, peer)
+            self._reject("no_session", fr, peer)
+            return
+        why = self._authentic(s, fr, peer)
+        if why is not None:
+            self._reject(why, fr, peer)
+            return
+        s.last_rx = now
+        if fr.type == COMMAND:
             self._command(fr, now)
         elif fr.type == SAFE:
             s = self.session
@@ -544,18 +659,20 @@ class RigServer:
                 self._go_safe(s, now, "SAFE received: safe state "
                               f"({', '.join(f'{c.name} = {c.safe:g}' for c in s.cmap.inputs)})", FLAG_SAFE)
         elif fr.type == STOP:
-            s = self.session
-            if s is not None:
-                s.applied = list(s.cmap.safe_values)
-                self.log(f"STOP received after {s.commands} commands: session ended")
+            s.applied = list(s.cmap.safe_values)
+            self.log(f"STOP received after {s.commands} commands: session ended")
             self.session = None
             if self.once:
                 self._running = False
         else:
-            self.stats["rejected_in"] += 1
+            self._reject("malformed", fr, peer, "not a frame a master sends")
 
     def _check_watchdog(self, now: int):
         s = self.session
+        if s is not None and not s.armed and now - s.last_rx > max(5.0, 10 * self.watchdog_s) * 1e9:
+            self.log("session dropped: no COMMAND since its HELLO")  # a master that died during set-up
+            self.session = None
+            return
         if s is None or not s.armed or s.tripped or s.safe:
             return
         if now - s.last_cmd_wall > self.watchdog_ns:
@@ -607,6 +724,7 @@ class RigServer:
                 if fr is not None:
                     last_rx = now
                     self._handle(fr, now)
+                self.stats["garbage"] = int(getattr(self._link, "corrupted", 0) or 0)
                 self._check_watchdog(_clock())
                 if self.idle_exit_ns and _clock() - last_rx > self.idle_exit_ns:
                     self.log(f"no frame for {self.idle_exit_ns * 1e-9:g} s: exiting")

@@ -106,9 +106,24 @@ class UdpLink(Link):
         except OSError as e:
             raise LinkError(f"{self.url}: send failed: {e}") from None
 
+    def send_to(self, data: bytes, addr) -> None:
+        """A datagram to ``addr`` (the rig answering a peer that is not its session's)."""
+        try:
+            self.sock.sendto(data, addr)
+        except (BlockingIOError, ConnectionRefusedError):
+            pass
+        except OSError as e:
+            raise LinkError(f"{self.url}: send to {addr} failed: {e}") from None
+
+    #: undecodable datagrams handled per recv() call before it returns (a flood cannot starve the caller)
+    GARBAGE_PER_CALL = 64
+
     def recv(self, timeout_s: float) -> Optional[Frame]:
         deadline = time.perf_counter() + max(0.0, timeout_s)
+        garbage = 0
         while True:
+            if garbage >= self.GARBAGE_PER_CALL:
+                return None
             try:
                 data, addr = self.sock.recvfrom(MAX_FRAME)
             except BlockingIOError:
@@ -127,6 +142,7 @@ class UdpLink(Link):
                 frame = decode(data)
             except ProtocolError:
                 self.corrupted += 1
+                garbage += 1
                 continue
             self.last_addr = addr
             return frame

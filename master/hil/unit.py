@@ -20,6 +20,11 @@ exactly when the unit that consumes the hardware's outputs is stepped
 *before* the unit it replaces (e.g. Gauss-Seidel order ocean -> vehicle ->
 thruster -> controller instead of ocean -> thruster -> vehicle -> controller).
 
+**Sessions** (protocol 2): the HELLO_ACK's token rides in every frame after it; frames from the
+rig without it (or without a valid HMAC tag when a shared key is set: ``key_file=`` in the URL)
+are refused and counted (``rejected``).  A reading that is not finite or outside its channel's
+``range`` sends SAFE and raises UnitError naming the hardware channel.
+
 **Faults.**  A MEASUREMENT that is lost, late past its deadline, or corrupted
 (bad CRC: rejected and counted) leaves the outputs at their last value; after
 ``hold_steps`` consecutive steps without a valid measurement the unit sends
@@ -37,7 +42,8 @@ replaced unit's connected variables and their units.
 """
 from __future__ import annotations
 
-import random
+import math
+import os
 import time
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
@@ -59,7 +65,9 @@ def _names(text: str) -> List[str]:
 
 URL_OPTIONS = {"deadline": ("deadline_s", float), "hold": ("hold_steps", int),
                "hello_timeout": ("hello_timeout_s", float), "dtype": ("dtype", str),
-               "outputs": ("outputs", _names), "inputs": ("inputs", _names)}
+               "outputs": ("outputs", _names), "inputs": ("inputs", _names), "key_file": ("key_file", str)}
+#: schemes whose URL query belongs to the transport (pyserial options); elsewhere an unknown option is an error
+_TRANSPORT_QUERY = ("serial", "socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
 
 
 def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
@@ -75,8 +83,13 @@ def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
                 what = "comma-separated names" if conv is _names else {int: "an integer", float: "a number"}.get(
                     conv, "text")
                 raise ValueError(f"rig URL {url!r}: {k}={v!r} must be {what}") from None
-        else:
+        elif parts.scheme.lower() in _TRANSPORT_QUERY:
             keep.append((k, v))
+        else:
+            from vrtcosim.engine.system import suggest
+
+            raise ValueError(f"rig URL {url!r}: unknown option {k!r}{suggest(k, URL_OPTIONS)} "
+                             f"(known: {', '.join(URL_OPTIONS)})")
     base = url.split("?", 1)[0]  # (not urlunsplit: it turns serial:///dev/x into serial:/dev/x)
     return (base + "?" + urlencode(keep) if keep else base), opts
 
@@ -107,9 +120,20 @@ class HardwareUnit(Unit):
 
     def __init__(self, name: str, url: str, channels, *, variables: Optional[Dict[str, VarInfo]] = None,
                  deadline_s: Optional[float] = None, hold_steps: int = 10, hello_timeout_s: float = 2.0,
-                 safe_ack_s: float = 0.05, dtype: Optional[str] = None, rtf: float = 1.0):
+                 safe_ack_s: float = 0.05, dtype: Optional[str] = None, rtf: float = 1.0,
+                 key: Optional[bytes] = None, key_file: Optional[str] = None):
         self.name = name
         url, url_opts = split_url_options(url)
+        key_file = url_opts.get("key_file", key_file)
+        if key is None and key_file:
+            try:
+                key = Path(key_file).read_bytes().strip()
+            except OSError as e:
+                raise ValueError(f"unit '{name}': key_file {key_file!r}: {e.strerror or e}") from None
+            if not key:
+                raise ValueError(f"unit '{name}': key_file {key_file!r} is empty")
+        self.key = key or None
+        self.key_file = key_file
         deadline_s = url_opts.get("deadline_s", deadline_s)
         hold_steps = url_opts.get("hold_steps", hold_steps)
         hello_timeout_s = url_opts.get("hello_timeout_s", hello_timeout_s)
@@ -119,12 +143,13 @@ class HardwareUnit(Unit):
             cm = ChannelMap(cm.model, cm.inputs, cm.outputs, dtype)
         self.url = url
         self.channels = cm
-        if deadline_s is not None and not (deadline_s > 0):
-            raise ValueError(f"unit '{name}': deadline_s = {deadline_s!r} must be > 0")
+        if deadline_s is not None and not (0 < deadline_s < math.inf):
+            raise ValueError(f"unit '{name}': deadline (deadline_s) = {deadline_s!r} must be a finite number > 0")
         if int(hold_steps) != hold_steps or hold_steps < 0:
-            raise ValueError(f"unit '{name}': hold_steps = {hold_steps!r} must be an integer >= 0")
-        if not (hello_timeout_s > 0):
-            raise ValueError(f"unit '{name}': hello_timeout_s = {hello_timeout_s!r} must be > 0")
+            raise ValueError(f"unit '{name}': hold (hold_steps) = {hold_steps!r} must be an integer >= 0")
+        if not (0 < hello_timeout_s < math.inf):
+            raise ValueError(f"unit '{name}': hello_timeout (hello_timeout_s) = {hello_timeout_s!r} must be a "
+                             f"finite number > 0")
         self.deadline_s = deadline_s
         self.hold_steps = int(hold_steps)
         self.hello_timeout_s = float(hello_timeout_s)
@@ -150,8 +175,11 @@ class HardwareUnit(Unit):
         self._stopped = False
         self._safe_pending = False  # a COMMAND went out since the last SAFE
         self.fatal = False
-        self.stats = {"sent": 0, "received": 0, "missed": 0, "late": 0, "corrupted": 0, "malformed": 0,
-                      "unexpected": 0, "safe_sent": 0, "safe_acked": 0}
+        self.stats = {"sent": 0, "received": 0, "missed": 0, "late": 0, "duplicate": 0, "corrupted": 0,
+                      "malformed": 0, "unexpected": 0, "rejected": 0, "safe_sent": 0, "safe_acked": 0}
+        self._token = 0
+        self._missed_seqs: set = set()
+        self._ranges = [c.range for c in cm.outputs]
         self._rtt = Series(65536)
         self.watchdog_tripped = False
         self._start_ns = 0
@@ -207,12 +235,15 @@ class HardwareUnit(Unit):
         self._hello(start_ns, stop_ns)
 
     def _hello(self, start_ns: int, stop_ns: Optional[int]) -> None:
-        self._session = random.SystemRandom().randrange(1, 1 << 31)
+        import secrets
+
+        self._session = secrets.randbelow((1 << 31) - 1) + 1
         hello = {"protocol": VERSION, "master": f"vrtcosim {__version__}", "unit": self.name,
                  "channels": self.channels.to_dict(), "parameters": self._params,
                  "start_ns": int(start_ns), "stop_ns": None if stop_ns is None else int(stop_ns), "rtf": self.rtf}
         try:
-            data = encode(json_frame(HELLO, hello, seq=self._session, clock_ns=_clock()))
+            data = encode(json_frame(HELLO, hello, seq=self._session, clock_ns=_clock(), token=self._token),
+                          key=self.key)
         except (ValueError, ProtocolError) as e:
             raise self._err("setup (HELLO)", start_ns, f"cannot encode the HELLO: {e}") from None
         t_end = time.perf_counter() + self.hello_timeout_s
@@ -233,10 +264,17 @@ class HardwareUnit(Unit):
                     fr = self._link.recv(rem)
                     if fr is None:
                         break
+                    if fr.version != VERSION:
+                        raise self._err("setup (HELLO)", start_ns,
+                                        f"the rig at {self.url} speaks protocol version {fr.version}; this master "
+                                        f"speaks version {VERSION} (update the rig's firmware: docs/hil.md)")
                     if fr.type == ERROR:
                         raise self._err("setup (HELLO)", start_ns, f"the rig refused the session: {_error_text(fr)}")
                     if fr.type != HELLO_ACK or fr.seq != self._session:
                         continue  # a stale frame of an earlier session
+                    if not fr.verify(self.key):
+                        self.stats["rejected"] += 1
+                        continue
                     self._accept_ack(fr, start_ns)
                     return
         except LinkError as e:
@@ -245,6 +283,13 @@ class HardwareUnit(Unit):
     def _accept_ack(self, fr, start_ns) -> None:
         try:
             ack = fr.json()
+            if not isinstance(ack, dict):
+                raise ProtocolError("its payload is not a JSON object")
+            if ack.get("protocol") != VERSION:
+                raise ProtocolError(f"it claims protocol version {ack.get('protocol')!r}; this master speaks "
+                                    f"version {VERSION}")
+            if not fr.token:
+                raise ProtocolError("it carries no session token")
             theirs = ChannelMap.from_dict(ack.get("channels"))
             self.channels.check_against(theirs)
             initial = ack.get("initial")
@@ -255,6 +300,8 @@ class HardwareUnit(Unit):
         except (ProtocolError, TypeError, ValueError, AttributeError) as e:
             raise self._err("setup (HELLO)", start_ns, f"the rig's HELLO_ACK does not match: {e}") from None
         self._rig = {k: v for k, v in ack.items() if k not in ("channels", "initial")}
+        self._token = fr.token
+        self._codec = ValuesCodec(len(self.channels.inputs), self.channels.fmt, token=self._token, key=self.key)
 
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         ins, outs = self.channels.input_names, self.channels.output_names
@@ -301,6 +348,9 @@ class HardwareUnit(Unit):
                 fr = link.recv(0.0)
                 if fr is None:
                     break
+                if fr.token != self._token or not fr.verify(self.key):
+                    st["rejected"] += 1
+                    continue
                 self._other_frame(fr, seq, t_ns)
             sent = _clock()
             link.send(self._codec.encode(COMMAND, self._in_vals, seq, t_ns, h_ns, sent))
@@ -316,6 +366,9 @@ class HardwareUnit(Unit):
                 fr = link.recv(rem * 1e-9)
                 if fr is None:
                     break
+                if fr.token != self._token or not fr.verify(self.key):
+                    st["rejected"] += 1  # not from this session (a spoofer, a stale session)
+                    continue
                 if fr.type == MEASUREMENT and fr.seq == seq:
                     got = fr
                     break
@@ -336,6 +389,7 @@ class HardwareUnit(Unit):
             else:
                 st["received"] += 1
                 self._rtt.append((now - sent) * 1e-9)
+                self._check_range(vals, t_ns)
                 self._out_vals = vals.tolist()
                 self._misses = 0
                 self._last_good_t = t_ns / NS
@@ -343,6 +397,9 @@ class HardwareUnit(Unit):
                     self._watchdog(t_ns)
         if got is None:
             st["missed"] += 1
+            self._missed_seqs.add(seq)
+            if len(self._missed_seqs) > 4096:
+                self._missed_seqs = {x for x in self._missed_seqs if x > seq - 1024}
             self._misses += 1
             if self._misses > self.hold_steps:
                 self.safe_state()
@@ -354,13 +411,34 @@ class HardwareUnit(Unit):
                                 f"{st['corrupted'] + self._link_corrupted()} corrupted frames so far); "
                                 "safe-state command sent")
 
+    def _check_range(self, vals, t_ns: int) -> None:
+        """A non-finite or out-of-range reading: safe state, UnitError naming the hardware channel."""
+        for c, r, v in zip(self.channels.outputs, self._ranges, vals):
+            bad = not math.isfinite(v) or (r is not None and not (r[0] <= v <= r[1]))
+            if bad:
+                self.safe_state()
+                where = f"outside its range [{r[0]:g}, {r[1]:g}]" if r is not None else "not finite"
+                unit = f" {c.unit}" if c.unit else ""
+                raise self._err("step", t_ns, f"hardware channel '{c.name}' measured {float(v)!r}{unit}, {where}: "
+                                              f"a sensor or rig fault; safe-state command sent")
+
+    def link_statistics(self) -> Dict[str, int]:
+        """Frame counts (missed, late, corrupted, dropped = lost, rejected, duplicate) for the summary line."""
+        st = dict(self.stats)
+        st["corrupted"] += self._link_corrupted()
+        st["dropped"] = max(0, st["missed"] - st["late"])
+        return st
+
     def _link_corrupted(self) -> int:
         return int(getattr(self._link, "corrupted", 0) or 0)
 
     def _other_frame(self, fr, seq: int, t_ns: int) -> None:
         if fr.type == MEASUREMENT:
-            if fr.seq < seq:
+            if fr.seq in self._missed_seqs:
+                self._missed_seqs.discard(fr.seq)
                 self.stats["late"] += 1
+            elif fr.seq < seq:
+                self.stats["duplicate"] += 1  # answered already (or a repeat): not a late one
             else:
                 self.stats["unexpected"] += 1
             if fr.flags & FLAG_WATCHDOG:
@@ -398,7 +476,7 @@ class HardwareUnit(Unit):
                     fr = link.recv(rem)
                     if fr is None:
                         break
-                    if fr.type == MEASUREMENT and fr.flags & FLAG_SAFE:
+                    if fr.type == MEASUREMENT and fr.flags & FLAG_SAFE and fr.token == self._token:
                         self.stats["safe_acked"] += 1
                         self._safe_pending = False
                         return
@@ -413,7 +491,8 @@ class HardwareUnit(Unit):
         try:
             if self._safe_pending or not self.stats["safe_sent"]:
                 self.safe_state()
-            self._link.send(encode(json_frame(STOP, {"reason": "end of run"}, seq=self._seq, clock_ns=_clock())))
+            self._link.send(encode(json_frame(STOP, {"reason": "end of run"}, seq=self._seq, clock_ns=_clock(),
+                                              token=self._token), key=self.key))
         except Exception:  # noqa: BLE001
             pass
 
@@ -439,14 +518,14 @@ class HardwareUnit(Unit):
 
     # ---------------------------------------------------------- provenance
     def provenance(self) -> Dict[str, Any]:
-        st = dict(self.stats)
-        st["corrupted"] += self._link_corrupted()
-        st["lost"] = st["missed"] - st["late"]
+        st = self.link_statistics()
+        st["lost"] = st.pop("dropped")
         rtt = self._rtt.stats()
         return {"kind": "HardwareUnit", "url": self.url, "channels": self.channels.to_dict(),
                 "deadline_s": self.deadline_s, "hold_steps": self.hold_steps, "rig": self._rig,
                 "frames": st, "rtt_s": rtt, "watchdog_tripped": self.watchdog_tripped,
-                "transport_delay": "one step: the outputs after step k are the rig's measurement over step k-1"}
+                "transport_delay": "one step: the outputs after step k are the rig's measurement over step k-1",
+                "authenticated": bool(self.key)}
 
 
 def _error_text(fr) -> str:
@@ -468,6 +547,29 @@ def _start_of(variables: Dict[str, VarInfo], name: str) -> float:
 # ----------------------------------------------------------------- swapping
 #: safe input values per model (anything not listed: 0.0)
 SAFE_INPUTS = {"thruster": {"voltage": 0.0}}
+#: thruster outputs in newtons that a load cell measures (default range: see default_ranges)
+_THRUST_OUTPUTS = ("thrust", "thrust_step_average", "mean_thrust", "steady_thrust")
+
+
+def default_ranges(model: str, params: Optional[Dict[str, Any]] = None) -> Dict[str, Tuple[float, float]]:
+    """Plausible ranges of a rig's outputs: the thruster's thrust within +-(2 eta T_max + 1 N).
+
+    T_max = C_v (K_MC V_max)^2 (eq. 1 at saturation); the slug waveform peaks at eta T_max and
+    eq. 5 as printed swings to -(eta - 1) T_ss, so 2 eta T_max + 1 N admits both plus sensor noise.
+    """
+    if model != "thruster":
+        return {}
+    from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams
+
+    known = {k: v for k, v in (params or {}).items() if k in ThrusterParams.__dataclass_fields__}
+    try:
+        p = ThrusterParams.from_dict(known)
+        bound = 2.0 * max(p.eta, 1.0) * ThrusterModel(p).max_thrust + 1.0
+    except (TypeError, ValueError):
+        return {}
+    if not math.isfinite(bound):
+        return {}
+    return {n: (-bound, bound) for n in _THRUST_OUTPUTS}
 
 
 def unit_variables(decl) -> Tuple[str, Dict[str, VarInfo]]:
@@ -534,9 +636,10 @@ def infer_channels(system, unit_name: str, *, model: Optional[str] = None, input
             raise ValueError(f"unit '{unit_name}': '{n}' is {v.type}; hardware channels carry Real values only")
     safe_vals = dict(SAFE_INPUTS.get(model, {}))
     safe_vals.update(safe or {})
+    ranges = default_ranges(model, getattr(decl, "parameters", None))
     order = list(variables)
     ins = [Channel(n, variables[n].unit, float(safe_vals.get(n, 0.0))) for n in order if n in want_in]
-    outs = [Channel(n, variables[n].unit) for n in order if n in want_out]
+    outs = [Channel(n, variables[n].unit, range=ranges.get(n)) for n in order if n in want_out]
     if not outs:
         raise ValueError(f"unit '{unit_name}': nothing to measure (no connected output; pass outputs=[...])")
     return ChannelMap(model, ins, outs, dtype)
@@ -557,7 +660,7 @@ class HardwareFactory:
         return f"HardwareFactory({self.name!r}, {self.url!r})"
 
 
-_UNIT_OPTIONS = ("deadline_s", "hold_steps", "hello_timeout_s", "safe_ack_s", "dtype", "rtf")
+_UNIT_OPTIONS = ("deadline_s", "hold_steps", "hello_timeout_s", "safe_ack_s", "dtype", "rtf", "key", "key_file")
 
 
 def swap(system, unit_name: str, url: str, *, model: Optional[str] = None, inputs: Iterable[str] = (),
