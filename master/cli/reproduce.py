@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Callable, Dict
 
 from vrtcosim.cli import UserError, command, nonnegative as _nonneg, positive as _positive
+from vrtcosim.cli.run import locked_out
 
 #: experiments that ``vrtcosim reproduce`` runs: name -> runner(out_dir: Path, args) -> summary dict
 EXPERIMENTS: Dict[str, Callable[[Path, Any], Dict[str, Any]]] = {}
@@ -135,7 +136,7 @@ def _setup_transient(p: argparse.ArgumentParser):
         print(f"wrote {args.out}/transient.csv, transient.json, transient_fig6..9.png")
         return 0
 
-    return run
+    return locked_out(run)
 
 
 # --------------------------------------------------------------------------- filter design
@@ -171,4 +172,4 @@ def _setup_filter(p: argparse.ArgumentParser):
         print(f"wrote {args.out}/filter_design.png, .csv, .json")
         return 0
 
-    return run
+    return locked_out(run)

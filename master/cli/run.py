@@ -15,12 +15,14 @@ def _err(msg: str):
     print(f"vrtcosim run: {msg}", file=sys.stderr, flush=True)
 
 
-def _records(items: Optional[List[str]]) -> Optional[List[str]]:
+def _records(items: Optional[List[str]], option: str = "--record") -> Optional[List[str]]:
     if not items:
         return None
     out: List[str] = []
     for it in items:
         out.extend(x.strip() for x in it.split(",") if x.strip())
+    if not out:
+        raise UserError(f"{option} {','.join(map(repr, items))} selects nothing (give unit.variable names)")
     return out
 
 
@@ -85,24 +87,25 @@ def load_system(args) -> "System":  # noqa: F821
 def _setup_run(p: argparse.ArgumentParser):
     p.add_argument("system", nargs="?", help="SSP file (.ssp) of the system; default: the built-in default system "
                                              "(docking-regime vehicle holding station in a PM current, PD control)")
-    p.add_argument("--stop", type=float, help="stop time [s] (default: the system's experiment)")
-    p.add_argument("--step", type=float, help="base communication step [s] (default: the system's experiment)")
-    p.add_argument("--start", type=float, help="start time [s] (default: the system's experiment)")
+    p.add_argument("--stop", type=time_opt("--stop"), help="stop time [s] (default: the system's experiment)")
+    p.add_argument("--step", type=positive_opt("--step"), help="base communication step [s] (default: the system's experiment)")
+    p.add_argument("--start", type=time_opt("--start"), help="start time [s] (default: the system's experiment)")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="master algorithm (default gauss-seidel)")
     p.add_argument("--params", metavar="FILE.ssv", help="parameter set: design quantities and/or unit.variable")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="set a design quantity (K_MC=5) or a unit variable (vehicle.mass=12); repeatable")
     p.add_argument("--record", action="append", metavar="unit.var,...",
                    help="variables to record (comma-separated, repeatable; default: every output)")
-    p.add_argument("--interval", type=float, help="record interval [s], a multiple of the step (default 0.01 s)")
+    p.add_argument("--interval", type=positive_opt("--interval"),
+                   help="record interval [s], a multiple of the step (default 0.01 s)")
     p.add_argument("--out", default="results.csv", help="results CSV (default results.csv; sidecar <out>.json)")
     p.add_argument("--isolate", action="store_true", help="run every unit in its own child process")
     p.add_argument("--real-time", action="store_true", help="pace the run to the wall clock")
-    p.add_argument("--rtf", type=float, default=1.0, help="real-time factor for --real-time (default 1.0)")
+    p.add_argument("--rtf", type=positive_opt("--rtf"), default=1.0, help="real-time factor for --real-time (default 1.0)")
     p.add_argument("--overrun-policy", choices=["warn", "skip", "abort"], default="warn",
                    help="--real-time: on a step later than --overrun-limit: warn and catch up (default), "
                         "skip (resynchronise), abort")
-    p.add_argument("--overrun-limit", type=float, default=2e-3, metavar="S",
+    p.add_argument("--overrun-limit", type=positive_opt("--overrun-limit"), default=2e-3, metavar="S",
                    help="--real-time: lateness counted as an overrun [s] (default 0.002)")
     p.add_argument("--cpu", type=int, action="append", metavar="N",
                    help="--real-time: pin the master to this CPU (repeatable)")
@@ -196,6 +199,26 @@ def link_summary(ex) -> str:
     return "; ".join(parts)
 
 
+#: the largest time an integer-nanosecond clock holds (int64 ns is about 292 years)
+MAX_TIME_S = 9.2e9
+
+
+def time_opt(option: str):
+    """argparse type: a finite time [s] that integer nanoseconds can hold, the error naming ``option``."""
+    def conv(text: str) -> float:
+        import math
+
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
+        if not (math.isfinite(v) and abs(v) <= MAX_TIME_S):
+            raise argparse.ArgumentTypeError(f"{option} {text!r} must be a finite time within +-{MAX_TIME_S:g} s")
+        return v
+
+    return conv
+
+
 def positive_opt(option: str):
     """argparse type: a finite number > 0, the error naming ``option``."""
     def conv(text: str) -> float:
@@ -210,6 +233,17 @@ def positive_opt(option: str):
         return v
 
     return conv
+
+
+def locked_out(fn):
+    """Wrap a subcommand writing into the folder ``args.out``: one writer at a time (``... is being written by pid N``)."""
+    def run(args):
+        from vrtcosim.engine.recording import lock_folder
+
+        with lock_folder(args.out):
+            return fn(args)
+
+    return run
 
 
 def add_archive_options(p: argparse.ArgumentParser) -> None:

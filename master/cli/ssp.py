@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command
+from vrtcosim.cli.run import positive_opt, time_opt
 
 
 def _add_design_args(p: argparse.ArgumentParser):
@@ -63,8 +64,8 @@ def _setup_export(p: argparse.ArgumentParser):
     _add_design_args(p)
     p.add_argument("--fmu-dir", type=Path, default=Path("build/fmus"),
                    help="folder of the FMUs (built there if missing; default build/fmus)")
-    p.add_argument("--stop", type=float, help="default experiment stop time [s] (default 60)")
-    p.add_argument("--step", type=float, help="communication step [s] (default 0.001)")
+    p.add_argument("--stop", type=time_opt("--stop"), help="default experiment stop time [s] (default 60)")
+    p.add_argument("--step", type=positive_opt("--step"), help="communication step [s] (default 0.001)")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="default algorithm recorded in the SSP")
     p.add_argument("--no-parameter-connectors", action="store_true",
                    help="omit the parameter connectors (fmpy's SSP runner records every connector)")
@@ -75,6 +76,10 @@ def _setup_export(p: argparse.ArgumentParser):
         from vrtcosim.design import check_system, configure
         from vrtcosim.ssp import export_ssp
 
+        from vrtcosim.engine.execution import Execution
+        from vrtcosim.engine.recording import check_output
+
+        check_output(args.out, [args.params])
         values = _values(args)
         _ensure_fmus(args.fmu_dir, log=_note)
         kw = {}
@@ -85,8 +90,14 @@ def _setup_export(p: argparse.ArgumentParser):
         system = configure(values, args.fmu_dir, decouple=args.decouple, log=_note, **kw)
         if args.algorithm:
             system.experiment.algorithm = args.algorithm
+        check_output(args.out, [args.params] + [d.source for d in system.units.values()])
+        errors = 0
         for w in check_system(system):
             _note(f"vrtcosim export-ssp: {w}")
+            errors += getattr(w, "level", "") == "error"
+        if errors:
+            raise UserError(f"{errors} error-level finding(s) above: nothing written to {str(args.out)!r}")
+        Execution(system).close()  # the experiment checks of 'run' (time grid, names, loops)
         out = export_ssp(system, args.out, parameter_connectors=not args.no_parameter_connectors,
                          extra_outputs=args.output)
         print(f"wrote {out} ({len(system.units)} components, {len(system.connections)} connections, "

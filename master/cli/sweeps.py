@@ -13,6 +13,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command, positive as _positive
+from vrtcosim.cli.run import locked_out
 
 
 def _workers(text: str) -> int:
@@ -72,7 +73,7 @@ def _setup_reproduce(p: argparse.ArgumentParser):
             return 1
         return 0
 
-    return run
+    return locked_out(run)
 
 
 # --------------------------------------------------------------------------- freqresp
@@ -101,9 +102,11 @@ def _setup_freqresp(p: argparse.ArgumentParser):
         from vrtcosim.experiments.sweep import run_sweep
 
         lo, hi, n = fr.QUICK_GRID if args.quick else fr.DEFAULT_GRID
-        lo = args.omega_min or lo
-        hi = args.omega_max or hi
-        n = args.points or n
+        lo = args.omega_min if args.omega_min is not None else lo
+        hi = args.omega_max if args.omega_max is not None else hi
+        n = args.points if args.points is not None else n
+        if not (lo > 0 and math.isfinite(lo) and math.isfinite(hi)):
+            raise UserError(f"--omega-min {lo} and --omega-max {hi} must be finite and > 0")
         if not hi > lo:
             raise UserError(f"--omega-max {hi} must exceed --omega-min {lo}")
         if n < 2:
@@ -127,7 +130,7 @@ def _setup_freqresp(p: argparse.ArgumentParser):
         print(f"wrote {d}/{args.loop}_loop.csv, .png, .json ({res.wall_s:.1f} s, {res.mode})")
         return 1 if res.failures else 0
 
-    return run
+    return locked_out(run)
 
 
 # --------------------------------------------------------------------------- disturbance
@@ -170,4 +173,4 @@ def _setup_disturbance(p: argparse.ArgumentParser):
         print(f"wrote {d}/disturbance.png, disturbance_timeseries.csv, disturbance.json")
         return 0
 
-    return run
+    return locked_out(run)

@@ -397,6 +397,13 @@ class Execution:
         try:
             self._build_units(units or {}, isolate, timeout)
             self._validate(record, interval)
+            for p in self._plans.values():  # FMI 2.0 Integer is 32-bit: never wrap a value silently
+                for k, v in p.params.items():
+                    vi = p.vars.get(k)
+                    if (vi is not None and vi.type in ("Integer", "Enumeration") and isinstance(v, int)
+                            and not isinstance(v, bool) and not -2**31 <= v <= 2**31 - 1):
+                        raise SystemError_(f"'{p.name}.{k}' = {v!r} is outside the FMI 2.0 Integer range "
+                                           f"[-2147483648, 2147483647]")
         except BaseException:
             self._free_units()
             raise

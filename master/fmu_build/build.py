@@ -103,6 +103,9 @@ def ensure_fmus(fmu_dir: Path, units: Optional[Iterable[str]] = None, log=print)
         if not path.exists():
             log(f"building {path} (missing)")
             build_unit(unit, fmu_dir)
+        elif not zipfile.is_zipfile(path):
+            log(f"rebuilding {str(path)!r}: it is not a readable FMU (not a zip archive)")
+            build_unit(unit, fmu_dir)
         elif not is_current(path, unit):
             log(f"rebuilding {path} (its source changed since it was built)")
             build_unit(unit, fmu_dir)

@@ -520,8 +520,3 @@ def _check_parameter(err, el, comp: str, name: str, value, unit: str, typ: str, 
         raise err(el, f"component '{comp}': parameter '{name}'{src} has unit {unit}, but the FMU's variable has "
                       f"{v.unit}")
     return value
-
-
-__all__ = ["SspError", "export_ssp", "load_ssp", "read_ssv", "write_ssv", "schema_errors", "schema_dir",
-           "PARAMETER_SET", "NS"]
-

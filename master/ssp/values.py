@@ -155,6 +155,8 @@ def _read_parameter_set(root, where: str) -> Dict[str, Tuple[Any, str, str]]:
         if typ == "Binary":
             raise SspError(f"{where} line {el.sourceline}: parameter '{name}': Binary values are not supported")
         value = _parse_value(typ, el.get("value"), f"{where} line {el.sourceline}: parameter '{name}'")
+        if name in out:
+            raise SspError(f"{where} line {p.sourceline}: parameter {name!r} is given twice")
         out[name] = (value, el.get("unit") or "", typ)
     return out
 
