@@ -13,12 +13,14 @@ import time
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from vrtcosim.cli import main
 from vrtcosim.ssp import SspError, export_ssp, load_ssp
 
 PY = sys.executable
+pytestmark = pytest.mark.filterwarnings("ignore:real-time overrun")
 
 
 def cli(capsys, *argv) -> tuple:
@@ -178,3 +180,465 @@ def test_2_export_refuses_hostile_component_names(built_fmus, fmu_dir, tmp_path)
     with pytest.raises(SspError, match=r"component name '../../evil'"):
         export_ssp(s, tmp_path / "x.ssp")
     assert list(tmp_path.iterdir()) == []
+
+
+# ============================================================ helpers for runs and rigs
+def rc_of(capsys, *argv) -> tuple:
+    """(exit code, stderr) of ``vrtcosim argv`` in-process; argparse errors (SystemExit) included."""
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as e:
+        rc = e.code
+    return rc, capsys.readouterr().err
+
+
+VRT = [PY, "-c", "import sys; from vrtcosim.cli import main; sys.exit(main())"]
+
+
+def wait_for(cond, timeout=60.0, proc=None, what="condition"):
+    """Poll ``cond()`` (a state on disk or in a log, never a sleep standing in for one)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"process ended (rc {proc.returncode}) before {what}: {proc.stderr.read()}")
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def rig_log(rig) -> str:
+    """The rig's log so far, read without moving the file offset it writes at."""
+    return os.pread(rig._err.fileno(), 1 << 20, 0).decode(errors="replace")
+
+
+def csv_rows(csv: Path) -> int:
+    return max(0, len(csv.read_text().splitlines()) - 1) if csv.exists() else 0
+
+
+MS5 = 5_000_000  # 200 Hz
+
+
+# ============================================================ 3. the rig obeys only its session
+SPOOFER = r'''
+import socket, sys, time
+from vrtcosim.hil.protocol import COMMAND, STOP, ValuesCodec, encode, json_frame
+host, port = sys.argv[1].split("//")[1].split(":")
+token, seconds = int(sys.argv[2]), float(sys.argv[3])
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+bad = [ValuesCodec(1, token=t) for t in (0, token)]   # a guessed token, and the session's (sniffed)
+end, k = time.monotonic() + seconds, 0
+print("spoofing", flush=True)
+while time.monotonic() < end:
+    for c in bad:
+        s.sendto(c.encode(COMMAND, [6.0], k, k * 5_000_000, 5_000_000, 0), (host, int(port)))
+    s.sendto(encode(json_frame(STOP, {"reason": "spoof"}, token=token)), (host, int(port)))
+    k += 1
+    time.sleep(0.002)
+'''
+
+
+def _thruster_unit(url, **kw):
+    from vrtcosim.hil.protocol import Channel, ChannelMap
+    from vrtcosim.hil.unit import HardwareUnit, spec_variables
+
+    cmap = ChannelMap("thruster", [Channel("voltage", "V", 0.0)],
+                      [Channel("mean_thrust", "N", range=(-20.0, 20.0))])
+    u = HardwareUnit("thruster", url, cmap, variables=spec_variables("thruster"), hello_timeout_s=5.0,
+                     deadline_s=0.05, **kw)
+    u.setup({}, 0, None)
+    u.bind(["voltage"], ["mean_thrust"])
+    return u
+
+
+def _drive(u, steps, volts=1.0, k0=0, hook=None):
+    from vrtcosim.engine.pacing import Pacer
+
+    pacer = Pacer(gc_off=False)
+    pacer.start(k0 * MS5)
+    out = []
+    try:
+        for k in range(k0, k0 + steps):
+            pacer.wait(k * MS5)
+            if hook:
+                hook(k)
+            u.set_inputs([volts])
+            u.step(k * MS5, MS5)
+            out.append(u.get_outputs()[0])
+    finally:
+        pacer.stop()
+    return out
+
+
+def test_3_spoofed_commands_and_stop_are_refused(tmp_path):
+    from vrtcosim.hil.protocol import COMMAND
+    from vrtcosim.hil.rig import RigProcess
+
+    spoof = tmp_path / "spoof.py"
+    spoof.write_text(SPOOFER)
+    with RigProcess("--unit", "thruster", "--watchdog", "0.5") as rig:
+        u = _thruster_unit(rig.url)
+        sp = subprocess.Popen([PY, str(spoof), rig.url, str(u._token), "1.2"], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+        try:
+            assert sp.stdout.readline().strip() == "spoofing"
+            jumped = []
+
+            def jump(k):  # the session's own peer and token, but a sequence number far ahead
+                if k == 100:
+                    u._link.send(u._codec.encode(COMMAND, [6.0], k + 1000, k * MS5, MS5, 0))
+                    jumped.append(k)
+
+            thrust = _drive(u, 200, volts=1.0, hook=jump)  # 1 s at 200 Hz
+        finally:
+            sp.wait(10)
+        u.free()
+        log = rig.stop()
+    assert jumped and sp.returncode == 0
+    # 1 V -> f = 4 Hz, T_ss = 0.98 N * (4/20)^2 = 0.039 N; the spoofer's 6 V would give 1.4 N
+    assert max(thrust) < 0.05, max(thrust)
+    assert "refused COMMAND" in log and ": peer" in log, log
+    assert "STOP received after 200 commands" in log  # the spoofed STOPs did not end the session
+    stats = log.splitlines()[-1]
+    assert "'peer': " in stats and "'sequence': 1" in stats, stats
+
+
+def test_3_a_second_master_is_refused_while_a_session_runs(tmp_path):
+    from vrtcosim.hil.rig import RigProcess
+    from vrtcosim.units.api import UnitError
+
+    with RigProcess("--unit", "thruster", "--watchdog", "0.5") as rig:
+        u = _thruster_unit(rig.url)
+        _drive(u, 10)
+        with pytest.raises(UnitError, match="in a session with another master"):
+            _thruster_unit(rig.url)
+        _drive(u, 10, k0=10)
+        u.free()
+        log = rig.stop()
+    assert "refused HELLO" in log and "busy" in log
+
+
+def test_3_a_v1_peer_is_refused_naming_both_versions():
+    from vrtcosim.hil.protocol import HELLO, decode, encode, json_frame
+    from vrtcosim.hil.rig import RigProcess
+    import socket
+
+    with RigProcess("--unit", "thruster") as rig:
+        host, port = rig.url.split("//")[1].split(":")
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.settimeout(5)
+        s.sendto(encode(json_frame(HELLO, {"protocol": 1}, seq=5), version=1), (host, int(port)))
+        fr = decode(s.recv(65536))
+        log = rig.stop()
+    assert fr.version == 1 and "protocol version 1, this rig version 2" in fr.json()["message"]
+    assert "refused HELLO seq 5" in log and "version" in log
+
+
+def test_3_hmac_key_required_off_loopback_and_checked(tmp_path, capsys):
+    from vrtcosim.hil.rig import RigProcess
+    from vrtcosim.units.api import UnitError
+
+    rc, err = rc_of(capsys, "rig", "--listen", "udp://0.0.0.0:0")
+    assert rc == 2 and "'udp://0.0.0.0:0' is not a loopback address: a shared key is required" in err
+    key = tmp_path / "key"
+    key.write_bytes(b"0123456789abcdef0123")
+    with RigProcess("--unit", "thruster", "--key-file", str(key)) as rig:
+        with pytest.raises(UnitError, match="no valid authentication tag"):
+            _thruster_unit(rig.url)  # no key
+        u = _thruster_unit(f"{rig.url}?key_file={key}")
+        assert max(_drive(u, 20)) < 0.05
+        u.free()
+        log = rig.stop()
+    assert "refused HELLO" in log and "tag" in log and "STOP received after 20 commands" in log
+
+
+# ============================================================ 4. every exit is safe
+def _hybrid(rig_url, csv, fmu_dir, stop="30"):
+    return subprocess.Popen(VRT + ["run", "--real-time", "--swap", f"thruster={rig_url}", "--stop", stop,
+                                   "--step", "0.005", "--fmu-dir", str(fmu_dir), "--out", str(csv), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize("sig, rc", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_4_sigterm_and_sighup_are_safe_exits(built_fmus, fmu_dir, tmp_path, sig, rc):
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+    from vrtcosim.hil.rig import RigProcess
+
+    csv = tmp_path / "r.csv"
+    with RigProcess("--unit", "thruster", "--watchdog", "0.5") as rig:
+        p = _hybrid(rig.url, csv, fmu_dir)
+        try:
+            wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
+            p.send_signal(sig)
+            out, err = p.communicate(timeout=30)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        log = rig.stop()
+    assert p.returncode == rc, err
+    assert f"terminated by {signal.Signals(sig).name}" in err and "every unit in its safe state" in err
+    assert "SAFE received" in log and "STOP received" in log and "watchdog:" not in log
+    side = read_sidecar(csv)
+    data = read_csv(csv)
+    assert side["outcome"] == "terminated" and side["rows"] == len(data) >= 3
+    assert side["cleanup_errors"] == [] and data["time"][-1] == side["time_reached"]
+
+
+def test_4_sigkill_leaves_the_rig_to_its_watchdog(built_fmus, fmu_dir, tmp_path):
+    from vrtcosim.hil.rig import RigProcess
+
+    csv = tmp_path / "r.csv"
+    with RigProcess("--unit", "thruster", "--watchdog", "0.2") as rig:
+        p = _hybrid(rig.url, csv, fmu_dir)
+        try:
+            wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
+            p.kill()
+            t_kill = time.monotonic()
+            p.wait(10)
+            wait_for(lambda: "watchdog: no valid COMMAND" in rig_log(rig), timeout=5, what="the rig's watchdog")
+            elapsed = time.monotonic() - t_kill
+        finally:
+            if p.poll() is None:
+                p.kill()
+        log = rig.stop()
+    assert "safe state (voltage = 0)" in log
+    assert elapsed <= 0.2 + 0.3, elapsed  # the watchdog time, plus the poll and a loaded machine's slack
+    assert json.loads(Path(str(csv) + ".json").read_text())["outcome"] == "running"  # no chance to say more
+
+
+DRIVER = r'''
+import os, signal, sys
+from vrtcosim.design import default_system
+from vrtcosim.engine.execution import Execution, Terminated
+phase = sys.argv[3]
+def hook(name):
+    if name == phase:
+        os.kill(os.getpid(), signal.SIGTERM)
+ex = Execution(default_system(sys.argv[1], stop=1.0), output=sys.argv[2], phase_hook=hook)
+try:
+    ex.run()
+except Terminated as e:
+    print("terminated:", e, file=sys.stderr)
+    sys.exit(143)
+finally:
+    ex.close()
+'''
+
+
+@pytest.mark.parametrize("phase", ["initialize", "loop"])
+def test_4_sigterm_at_a_named_start_up_phase(built_fmus, fmu_dir, tmp_path, phase):
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+
+    drv = tmp_path / "drv.py"
+    drv.write_text(DRIVER)
+    csv = tmp_path / "r.csv"
+    r = subprocess.run([PY, str(drv), str(fmu_dir), str(csv), phase], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 143, r.stderr
+    assert "terminated by SIGTERM" in r.stderr
+    side, data = read_sidecar(csv), read_csv(csv)
+    assert side["outcome"] == "terminated" and side["rows"] == len(data)
+    if phase == "loop":  # the t=0 row was recorded: it is on disk
+        assert len(data) >= 1 and data["time"][0] == 0.0
+
+
+def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fmus, fmu_dir, tmp_path):
+    import errno
+
+    from vrtcosim.design import default_system
+    from vrtcosim.engine.execution import Execution
+    from vrtcosim.engine.recording import OutputError, read_csv, read_sidecar
+
+    class Full:
+        def __init__(self, f):
+            self.f = f
+
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def __getattr__(self, k):
+            return getattr(self.f, k)
+
+    def fill_disk(ex, t_end):
+        if t_end >= 300_000_000 and not isinstance(ex._writer._f, Full):
+            ex._writer.flush()
+            ex._writer._f = Full(ex._writer._f)
+            ex._writer.flush_rows = 1
+        return False
+
+    csv = tmp_path / "r.csv"
+    ex = Execution(default_system(fmu_dir, stop=1.0), output=csv, callbacks=[fill_disk])
+    with pytest.raises(OutputError, match=r"cannot write '.*r\.csv': No space left on device"):
+        ex.run()
+    ex.close()
+    side = read_sidecar(csv)
+    assert side["outcome"] == "failed" and "No space left on device" in side["message"]
+    assert str(csv) in side["message"]
+    data = read_csv(csv)
+    assert 0.29 <= data["time"][-1] <= 0.31 and np.all(np.diff(data["time"]) > 0)
+
+
+# ============================================================ 5. --params units
+SSV_G = """<?xml version="1.0" encoding="UTF-8"?>
+<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+  xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" version="1.0" name="rig">
+  <ssv:Parameters>
+    <ssv:Parameter name="vehicle.mass"><ssv:Real value="12000" unit="g"/></ssv:Parameter>
+  </ssv:Parameters>
+  <ssv:Units><ssc:Unit name="g"><ssc:BaseUnit kg="1" factor="0.001"/></ssc:Unit></ssv:Units>
+</ssv:ParameterSet>
+"""
+
+def test_5_params_unit_is_checked_as_ssp_import_does(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.ssp import write_ssv
+
+    ssv = tmp_path / "rig.ssv"
+    ssv.write_text(SSV_G)
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv)
+    assert rc != 0 and "rig.ssv" in err and "'vehicle.mass' = 12000.0 has unit 'g'" in err and "'kg'" in err, err
+    assert not csv.exists()
+    ok = write_ssv(tmp_path / "ok.ssv", {"vehicle.mass": (12.0, "kg"), "K_MC": (5.0, "Hz/V")})
+    assert rc_of(capsys, "run", "--params", ok, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, "--quiet")[0] == 0
+
+
+# ============================================================ 6. Integer parameters never wrap
+@pytest.mark.parametrize("seed", ["4294967297", "2147483648"])
+def test_6_integer_outside_the_fmi_range_refused(built_fmus, fmu_dir, tmp_path, capsys, seed):
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", "--set", f"ocean.seed={seed}", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv)
+    assert rc != 0 and f"'ocean.seed' = {seed} is outside the FMI 2.0 Integer range" in err, err
+    assert not csv.exists() and not Path(str(csv) + ".json").exists()
+
+
+# ============================================================ 7. two runs on one --out
+def test_7_second_run_on_the_same_out_is_refused(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+
+    csv = tmp_path / "r.csv"
+    p = subprocess.Popen(VRT + ["run", "--fmu-dir", str(fmu_dir), "--stop", "10000", "--out", str(csv), "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
+        rc, err = rc_of(capsys, "run", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, "--quiet")
+        assert rc != 0 and f"'{csv}' is being written by pid {p.pid}" in err, err
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    side, data = read_sidecar(csv), read_csv(csv)
+    assert side["pid"] == p.pid and side["outcome"] == "interrupted" and side["rows"] == len(data)
+    assert np.all(np.diff(data["time"]) > 0)  # one run's rows, not two interleaved
+
+
+def test_7_output_folder_is_locked(tmp_path):
+    from vrtcosim.engine.recording import OutputError, lock_folder
+
+    with lock_folder(tmp_path / "res"):
+        with pytest.raises(OutputError, match=rf"'{tmp_path / 'res'}' is being written by pid {os.getpid()}"):
+            with lock_folder(tmp_path / "res"):
+                pass
+    assert list((tmp_path / "res").iterdir()) == []
+
+
+# ============================================================ 8, 9. outputs that cannot destroy
+def test_8_out_equal_to_an_input_is_refused(built_fmus, fmu_dir, ssp, tmp_path, capsys):
+    from vrtcosim.ssp import write_ssv
+
+    sys_file = tmp_path / "system.ssp"
+    sys_file.write_bytes(ssp.read_bytes())
+    before = sys_file.read_bytes()
+    rc, err = rc_of(capsys, "run", sys_file, "--stop", "0.1", "--out", sys_file)
+    assert rc != 0 and f"--out '{sys_file}' is an input of this run" in err, err
+    assert sys_file.read_bytes() == before
+    ssv = write_ssv(tmp_path / "p.ssv", {"K_MC": 5.0})
+    before = ssv.read_bytes()
+    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", ssv)
+    assert rc != 0 and "is an input of this run" in err and ssv.read_bytes() == before
+
+
+def test_9_export_does_not_replace_a_device_or_follow_a_symlink(built_fmus, fmu_dir, tmp_path, capsys):
+    import stat
+
+    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", "/dev/null")
+    assert rc != 0 and "--out '/dev/null' exists and is not a regular file" in err, err
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    victim = tmp_path / "victim"
+    victim.write_text("precious\n")
+    link = tmp_path / "x.ssp"
+    link.symlink_to(victim)
+    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", link)
+    assert rc != 0 and "is a symbolic link" in err and victim.read_text() == "precious\n"
+    ok = tmp_path / "ok.ssp"
+    assert rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", ok)[0] == 0
+    assert zipfile.is_zipfile(ok) and [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+# ============================================================ 10. export-ssp checks like run
+@pytest.mark.parametrize("args, msg", [
+    (["--stop", "-1"], "stop -1.0 s is shorter than one step"),
+    (["--step", "0"], "--step '0' must be a finite number > 0"),
+    (["--stop", "5", "--step", "0.003"], "not on the step grid"),
+])
+def test_10_export_ssp_error_exits_non_zero_and_writes_nothing(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
+    out = tmp_path / "s.ssp"
+    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", out, *args)
+    assert rc == 2 and msg in err, err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+# ============================================================ 11. no endless wait
+def test_11_infinite_hello_timeout_and_bad_timeout_refused(built_fmus, fmu_dir, tmp_path, capsys):
+    t0 = time.monotonic()
+    rc, err = rc_of(capsys, "run", "--real-time", "--swap", "thruster=udp://127.0.0.1:9?hello_timeout=inf",
+                    "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", tmp_path / "r.csv")
+    assert rc != 0 and "hello_timeout (hello_timeout_s) = inf must be a finite number > 0" in err, err
+    assert time.monotonic() - t0 < 30 and not (tmp_path / "r.csv").exists()
+    for bad in ("nan", "0", "-1", "inf"):
+        rc, err = rc_of(capsys, "run", "--timeout", bad, "--out", tmp_path / "r.csv")
+        assert rc == 2 and f"--timeout {bad!r}" in err, err
+
+
+# ============================================================ 12. the t=0 row survives an early failure
+def test_12_failure_before_the_first_record_point_keeps_t0(tmp_path):
+    from vrtcosim.engine.execution import Execution
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+    from vrtcosim.engine.system import System
+    from vrtcosim.units.api import UnitError
+    from vrtcosim.units.python import PythonUnit
+    from vrtcosim_fmus.common.glue import real_output
+
+    class Early:
+        def __init__(self, p):
+            pass
+
+        def initialize(self, t0, inputs):
+            self.t = t0
+
+        def step(self, t, h, inputs):
+            if t >= 0.002:
+                raise RuntimeError("boom at 2 ms")
+            self.t = t + h
+
+        def outputs(self, inputs):
+            return {"y": self.t}
+
+    s = System("early")
+    s.add_unit("ramp", factory=lambda name="ramp", **kw: PythonUnit(name, [real_output("y", "N", "t")], Early))
+    csv = tmp_path / "r.csv"
+    ex = Execution(s, stop=1.0, step=1e-3, interval=0.01, output=csv)
+    with pytest.raises(UnitError, match="boom at 2 ms"):
+        ex.run()
+    ex.close()
+    data, side = read_csv(csv), read_sidecar(csv)
+    assert list(data["time"]) == [0.0] and side["rows"] == 1 and side["outcome"] == "failed"
+
+
+# ============================================================ 13. rig-ping --step 0
+@pytest.mark.parametrize("args, msg", [(["--step", "0"], "--step '0'"), (["--step", "nan"], "--step 'nan'"),
+                                       (["--count", "0"], "--count 0 must be >= 1"),
+                                       (["--count", "-1"], "--count -1 must be >= 1"),
+                                       (["--timeout", "nan"], "--timeout 'nan'")])
+def test_13_rig_ping_options_validated(capsys, args, msg):
+    rc, err = rc_of(capsys, "rig-ping", "udp://127.0.0.1:9", *args)
+    assert rc == 2 and msg in err and "hold_steps" not in err and "convert" not in err, err

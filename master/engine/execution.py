@@ -1182,9 +1182,12 @@ class Execution:
                 writer.add(self._rows[getattr(self, "_emitted", 0):])  # rows recorded, not yet emitted (t=0)
                 self._emitted = len(self._rows)
                 writer.close()
-            except Exception as e:  # noqa: BLE001
-                writer.close()
+            except Exception as e:  # noqa: BLE001 - the write error itself is the run's message
                 self.cleanup_errors.append(cleanup_error(None, f"write {writer.path}", e))
+                try:
+                    writer.close()  # releases the file (its flush failed above)
+                except OSError as e2:
+                    self.cleanup_errors.append(cleanup_error(None, f"close {writer.path}", e2))
         if self.output is not None and self._sidecar is not None:
             try:
                 self._write_sidecar(self.outcome, self.message)
