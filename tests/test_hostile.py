@@ -538,7 +538,11 @@ def test_7_output_folder_is_locked(tmp_path):
         with pytest.raises(OutputError, match=rf"'{tmp_path / 'res'}' is being written by pid {os.getpid()}"):
             with lock_folder(tmp_path / "res"):
                 pass
-    assert list((tmp_path / "res").iterdir()) == []
+    assert not (tmp_path / "res").exists()  # created by the lock, left empty: removed again
+    (tmp_path / "kept").mkdir()
+    with lock_folder(tmp_path / "kept"):
+        (tmp_path / "kept" / "a.csv").write_text("x\n")
+    assert [p.name for p in (tmp_path / "kept").iterdir()] == ["a.csv"]  # no lock file left behind
 
 
 # ============================================================ 8, 9. outputs that cannot destroy
@@ -642,3 +646,203 @@ def test_12_failure_before_the_first_record_point_keeps_t0(tmp_path):
 def test_13_rig_ping_options_validated(capsys, args, msg):
     rc, err = rc_of(capsys, "rig-ping", "udp://127.0.0.1:9", *args)
     assert rc == 2 and msg in err and "hold_steps" not in err and "convert" not in err, err
+
+
+# ============================================================ the unclear cases
+class FakeRig:
+    """A scripted rig on loopback UDP (a thread): answers HELLO and each COMMAND as told.
+
+    ``value(k)``: the MEASUREMENT of COMMAND k; ``ack``: changes to the HELLO_ACK; ``twice``: every
+    MEASUREMENT sent twice; ``v1``: an old firmware that answers every frame with a v1 ERROR.
+    """
+
+    def __init__(self, value=lambda k: 0.0, ack=None, twice=False, v1=False):
+        import socket
+        import threading
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.url = f"udp://127.0.0.1:{self.sock.getsockname()[1]}"
+        self.value, self.ack, self.twice, self.v1 = value, ack or {}, twice, v1
+        self.token = 12345
+        self.running = True
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _frame(self, fn, *a, **kw):
+        from vrtcosim.hil import protocol as P
+
+        if "token" in fn.__code__.co_varnames:
+            kw["token"] = self.token
+        return fn(*a, **kw)
+
+    def _serve(self):
+        import socket
+
+        from vrtcosim.hil import protocol as P
+
+        while self.running:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            if self.v1:
+                err = P.json_frame(P.ERROR, {"message": "bad frame"})
+                self.sock.sendto(P.encode(err, version=1) if "version" in P.encode.__code__.co_varnames
+                                 else P.encode(err), addr)
+                continue
+            try:
+                fr = P.decode(data)
+            except P.ProtocolError:
+                continue
+            if fr.type == P.HELLO:
+                d = fr.json()
+                ack = {"protocol": P.VERSION, "rig": "fake", "channels": d["channels"],
+                       "initial": [0.0] * len(d["channels"]["outputs"]), "watchdog_s": 0.5}
+                ack.update(self.ack)
+                self.sock.sendto(P.encode(self._frame(P.json_frame, P.HELLO_ACK, ack, seq=fr.seq)), addr)
+            elif fr.type in (P.COMMAND, P.SAFE):
+                v = self.value(fr.seq) if fr.type == P.COMMAND else 0.0
+                flags = P.FLAG_SAFE if fr.type == P.SAFE else 0
+                out = P.encode(self._frame(P.values_frame, P.MEASUREMENT, [v], fr.seq, fr.t_ns, fr.h_ns, 0,
+                                           flags=flags))
+                for _ in range(2 if self.twice else 1):
+                    self.sock.sendto(out, addr)
+
+    def close(self):
+        self.running = False
+        self.thread.join(2)
+        self.sock.close()
+
+
+def _run_swapped(capsys, fmu_dir, tmp_path, url, *extra):
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", "--real-time", "--swap", f"thruster={url}", "--stop", "0.5", "--step", "0.005",
+                    "--fmu-dir", fmu_dir, "--out", csv, "--quiet", *extra)
+    return rc, err, csv
+
+
+@pytest.mark.parametrize("bad", [float("nan"), 1e300])
+def test_u_absurd_rig_reading_names_the_hardware_channel(built_fmus, fmu_dir, tmp_path, capsys, bad):
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+
+    rig = FakeRig(value=lambda k: bad if k >= 20 else 0.01)
+    try:
+        rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, rig.url)
+    finally:
+        rig.close()
+    assert rc == 1 and f"hardware channel 'thrust_step_average' measured {bad!r} N" in err, err
+    assert "vehicle" not in err.splitlines()[0]
+    side = read_sidecar(csv)
+    assert side["outcome"] == "failed" and side["rows"] == len(read_csv(csv)) >= 1
+
+
+def test_u_protocol_mismatch_is_named(built_fmus, fmu_dir, tmp_path, capsys):
+    rig = FakeRig(v1=True)
+    try:
+        rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, rig.url)
+    finally:
+        rig.close()
+    assert rc == 1 and "speaks protocol version 1; this master speaks version 2" in err, err
+    rig = FakeRig(ack={"protocol": 3})
+    try:
+        rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, rig.url)
+    finally:
+        rig.close()
+    assert rc == 1 and "claims protocol version 3; this master speaks version 2" in err, err
+
+
+def test_u_duplicated_measurements_are_not_negative_losses(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.engine.recording import read_sidecar
+
+    rig = FakeRig(value=lambda k: 0.01, twice=True)
+    try:
+        rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, rig.url)
+    finally:
+        rig.close()
+    frames = read_sidecar(csv)["units"]["thruster"]["frames"]
+    # every COMMAND answered twice: the second copies are duplicates, never "late" ones or negative losses
+    assert rc == 0 and frames["lost"] >= 0 and frames["late"] <= frames["missed"] and frames["duplicate"] > 50, frames
+
+
+def test_u_degraded_link_is_visible_in_the_summary(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.hil.rig import RigProcess
+
+    with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3") as rig:
+        csv = tmp_path / "r.csv"
+        rc = main(["run", "--real-time", "--swap", f"thruster={rig.url}?hold=50", "--stop", "1", "--step", "0.005",
+                   "--fmu-dir", str(fmu_dir), "--out", str(csv)])
+        out = capsys.readouterr().out
+        rig.stop()
+    assert rc == 0 and "vrtcosim run: degraded link: thruster: " in out and " missed" in out, out
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--step", "nan"], "--step 'nan' must be a finite number > 0"),
+    (["--stop", "1e300"], "--stop '1e300' must be a finite time"),
+    (["--stop", "nan"], "--stop 'nan' must be a finite time"),
+    (["--interval", "0"], "--interval '0' must be a finite number > 0"),
+    (["--rtf", "inf"], "--rtf 'inf' must be a finite number > 0"),
+    (["--record", ","], "--record ',' selects nothing"),
+    (["--archive-max-ratio", "0"], "--archive-max-ratio 0.0 must be > 0"),
+])
+def test_u_numeric_options_named(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, *args)
+    assert rc != 0 and msg in err and "Traceback" not in err and "Overflow" not in err, err
+    assert not csv.exists()
+
+
+def test_u_unknown_rig_url_option_refused(built_fmus, fmu_dir, tmp_path, capsys):
+    rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, "udp://127.0.0.1:9?dealine=0.001")
+    assert rc != 0 and "unknown option 'dealine' (did you mean: deadline?)" in err, err
+    assert not csv.exists()
+
+
+def test_u_parameter_twice_in_an_ssv_refused(built_fmus, fmu_dir, tmp_path, capsys):
+    ssv = tmp_path / "twice.ssv"
+    ssv.write_text(SSV_G.replace('<ssv:Real value="12000" unit="g"/>', '<ssv:Real value="12"/>')
+                   .replace("</ssv:Parameters>", '<ssv:Parameter name="vehicle.mass"><ssv:Real value="13"/>'
+                                                 '</ssv:Parameter></ssv:Parameters>'))
+    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", tmp_path / "r.csv")
+    assert rc != 0 and "twice.ssv line 6: parameter 'vehicle.mass' is given twice" in err, err
+
+
+def test_u_folder_ssp_runs_and_is_not_reported_missing(ssp, tmp_path, capsys):
+    folder = tmp_path / "unzipped"
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(folder)
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", folder, "--stop", "0.05", "--out", csv, "--quiet")
+    assert rc == 0 and "not found" not in err and csv_rows(csv) >= 5, err
+
+
+def test_u_corrupt_fmu_in_fmu_dir_is_named_as_corrupt(built_fmus, fmu_dir, tmp_path, capsys):
+    import shutil
+
+    d = tmp_path / "fmus"
+    shutil.copytree(fmu_dir, d)
+    (d / "Vehicle.fmu").write_bytes(b"garbage")
+    rc, err = rc_of(capsys, "run", "--fmu-dir", d, "--stop", "0.05", "--out", tmp_path / "r.csv", "--quiet")
+    assert "Vehicle.fmu': it is not a readable FMU (not a zip archive)" in err and "source changed" not in err, err
+    assert rc == 0 and zipfile.is_zipfile(d / "Vehicle.fmu")
+
+
+def test_u_freqresp_zero_points_refused_leaving_nothing(tmp_path, capsys):
+    out = tmp_path / "fr"
+    rc, err = rc_of(capsys, "freqresp", "--points", "0", "--out", out)
+    assert rc == 2 and "--points 0 must be >= 2" in err and not out.exists(), err
+    rc, err = rc_of(capsys, "freqresp", "--omega-min", "0", "--out", out)
+    assert rc == 2 and "--omega-min: '0' must be > 0" in err and not out.exists(), err
+
+
+def test_u_untrusted_text_is_quoted(ssp, tmp_path):
+    evil = "Vehicle\u202e.fmu"  # a right-to-left override: printed raw it would reorder the line
+    bad = _rewrite(ssp, tmp_path / "evil.ssp",
+                   lambda d: d.replace(b'source="resources/Vehicle.fmu"', f'source="{evil}"'.encode()))
+    with pytest.raises(SspError) as e:
+        load_ssp(bad)
+    assert repr(evil) in str(e.value) and "\u202e" not in str(e.value)

@@ -35,6 +35,7 @@ def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> None:
 
 def load_system(args) -> "System":  # noqa: F821
     """The system to run: the SSP given, or the default system; --params/--set/--swap applied."""
+    limits = archive_limits(args)  # the options checked even when no archive is read
     values: Dict[str, object] = {}
     if args.params:
         try:
@@ -60,7 +61,7 @@ def load_system(args) -> "System":  # noqa: F821
                 raise UserError("loading an SSP needs vrtcosim.ssp, which is not installed") from None
             raise
         system = load_ssp(path, allow_outside=getattr(args, "allow_outside_ssp", False),
-                          limits=archive_limits(args))
+                          limits=limits)
         if values:
             from vrtcosim.design import apply_values
 

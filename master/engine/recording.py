@@ -82,6 +82,7 @@ def lock_folder(folder, what: str = "--out"):
     folder = Path(folder)
     if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
         raise OutputError(f"{what} {str(folder)!r} is not a folder (or is a symbolic link)")
+    created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     lock = folder / ".vrtcosim.lock"
     fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
@@ -101,6 +102,9 @@ def lock_folder(folder, what: str = "--out"):
         with contextlib.suppress(OSError):
             lock.unlink()
         os.close(fd)
+        if created:
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # refused before writing anything: leave no empty folder behind
 
 
 @contextlib.contextmanager

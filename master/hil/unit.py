@@ -254,7 +254,8 @@ class HardwareUnit(Unit):
                 if now >= t_end:
                     raise self._err("setup (HELLO)", start_ns,
                                     f"no answer from the rig at {self.url} within {self.hello_timeout_s:g} s "
-                                    "(is the rig, or `vrtcosim rig`, running and listening there?)")
+                                    "(is the rig, or `vrtcosim rig`, running and listening there? A rig that "
+                                    f"speaks another protocol version than {VERSION} drops our frames unanswered)")
                 self._send(data)
                 wait_end = min(t_end, now + resend)
                 while True:

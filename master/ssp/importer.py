@@ -155,19 +155,19 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
         if not name:
             raise err(el, "ssd:Component without a name")
         if name in comp_el:
-            raise err(el, f"component '{name}' is declared twice")
+            raise err(el, f"component {name!r} is declared twice")
         ctype = el.get("type", FMU_TYPE)
         if ctype != FMU_TYPE:
-            raise err(el, f"component '{name}' has type {ctype!r}; only {FMU_TYPE} (an FMU) is supported")
+            raise err(el, f"component {name!r} has type {ctype!r}; only {FMU_TYPE} (an FMU) is supported")
         source = el.get("source")
         if not source:
-            raise err(el, f"component '{name}' has no source")
+            raise err(el, f"component {name!r} has no source")
         try:
             arc = _resolve_uri(src.ssd, source, src.zip is None and src.allow_outside)
         except SspError as e:
             raise err(el, f"component {name!r}: source {source!r}: {e}") from None
         if not src.exists(arc):
-            raise err(el, f"component '{name}': FMU resource '{source}' is missing"
+            raise err(el, f"component {name!r}: FMU resource {source!r} is missing"
                           f"{' from the archive' if src.zip is not None else ''}")
         fmu_file = src.file(arc, extract_dir)
         try:
@@ -187,7 +187,7 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
             ctyp = _local(typed[0]) if typed else ""
             unit = typed[0].get("unit", "") if typed else ""
             if cname in cons:
-                raise err(c, f"component '{name}': connector '{cname}' is declared twice")
+                raise err(c, f"component {name!r}: connector {cname!r} is declared twice")
             cons[cname] = (c.get("kind"), ctyp, unit, c)
             if check_fmus:
                 _check_connector(err, c, name, cname, c.get("kind"), ctyp, unit, comp_vars[name])
@@ -213,14 +213,14 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
                             decl.step_multiple = int(u.get("stepMultiple"))
                             assert decl.step_multiple >= 1
                         except (ValueError, AssertionError):
-                            raise err(u, f"component '{name}': stepMultiple {u.get('stepMultiple')!r} must be a "
+                            raise err(u, f"component {name!r}: stepMultiple {u.get('stepMultiple')!r} must be a "
                                          f"positive integer") from None
                     decl.isolated = u.get("isolated", "false") in ("true", "1")
                     if u.get("options"):
                         try:
                             decl.options = dict(json.loads(u.get("options")))
                         except (ValueError, TypeError):
-                            raise err(u, f"component '{name}': options are not a JSON object") from None
+                            raise err(u, f"component {name!r}: options are not a JSON object") from None
 
     # ---------------------------------------------------------------- connections
     conns = sysel.find(_q("ssd", "Connections"))
@@ -231,11 +231,11 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
             raise err(c, f"{text}: connections to the system's own connectors are not supported")
         for elname in (se, ee):
             if elname not in comp_connectors:
-                raise err(c, f"{text}: no component '{elname}'{suggest(elname, comp_connectors)}")
+                raise err(c, f"{text}: no component {elname!r}{suggest(elname, comp_connectors)}")
         for elname, cname, want in ((se, sc, "output"), (ee, ec, "input")):
             cons = comp_connectors[elname]
             if cname not in cons:
-                raise err(c, f"{text}: component '{elname}' has no connector '{cname}'{suggest(cname, cons)}")
+                raise err(c, f"{text}: component {elname!r} has no connector {cname!r}{suggest(cname, cons)}")
             if cons[cname][0] != want:
                 raise err(c, f"{text}: {elname}.{cname} is a connector of kind {cons[cname][0]}; only output -> "
                              f"input connections are supported")
@@ -302,7 +302,7 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
                     ex.order = v.get("order").split()
                     for u in ex.order:
                         if u not in system.units:
-                            raise err(v, f"order names unknown unit '{u}'{suggest(u, system.units)}")
+                            raise err(v, f"order names unknown unit {u!r}{suggest(u, system.units)}")
     if vrt_step is not None:
         ex.step = vrt_step
     elif osp_step is not None:
@@ -315,10 +315,10 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
     for name, (hint, hel) in hints.items():
         m = hint / ex.step
         if not (m >= 1 and abs(m - round(m)) <= 1e-9 * m):
-            raise err(hel, f"component '{name}': StepSizeHint {hint!r} s is not a positive integer multiple of "
+            raise err(hel, f"component {name!r}: StepSizeHint {hint!r} s is not a positive integer multiple of "
                            f"the step {ex.step!r} s")
         if system.units[name].step_multiple not in (1, int(round(m))):
-            raise err(hel, f"component '{name}': StepSizeHint {hint!r} s disagrees with its stepMultiple")
+            raise err(hel, f"component {name!r}: StepSizeHint {hint!r} s disagrees with its stepMultiple")
         system.units[name].step_multiple = int(round(m))
     return system
 
@@ -339,7 +339,7 @@ def _load_ref(src: _Source, uri: str, label: str, el, err, kind: str):
     except SspError as e:
         raise err(el, f"source {uri}: {e}") from None
     if not src.exists(arc):
-        raise err(el, f"{'parameter set' if kind == 'ssv' else 'parameter mapping'} '{uri}' is missing"
+        raise err(el, f"{'parameter set' if kind == 'ssv' else 'parameter mapping'} {uri!r} is missing"
                       f"{' from the archive' if src.zip is not None else ''}")
     lab = src.label(arc)
     root = _parse_xml(src.read(arc), lab)
@@ -387,7 +387,7 @@ def _binding_values(src: _Source, pb, label: str, err) -> Dict[str, Tuple[Any, s
             v = value
             if factor != 1.0 or offset != 0.0:
                 if typ != "Real":
-                    raise _at(mwhere, mel, f"a LinearTransformation needs a Real parameter, '{name}' is {typ}")
+                    raise _at(mwhere, mel, f"a LinearTransformation needs a Real parameter, {name!r} is {typ}")
                 v = value * factor + offset
             out[target] = (v, unit, typ, el, where)
     return out
@@ -458,7 +458,7 @@ def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars
     if mapping is not None:
         for source, targets in mapping.items():
             if source not in raw:
-                raise _at(targets[0][3], targets[0][2], f"mapping entry for '{source}': the parameter set has no "
+                raise _at(targets[0][3], targets[0][2], f"mapping entry for {source!r}: the parameter set has no "
                                                         f"such parameter{suggest(source, raw)}")
         # in the mapping's document order
         entries = sorted(((s, t, tr, mel, mw) for s, ts in mapping.items() for (t, tr, mel, mw) in ts),
@@ -469,15 +469,15 @@ def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars
             entries.append((name, name, (1.0, 0.0), pel, pwhere))
     for name, target, (factor, offset), mel, mwhere in entries:
         if (factor, offset) != (1.0, 0.0):
-            raise _at(mwhere, mel, f"mapping of '{name}': a LinearTransformation in a system-level mapping is not "
+            raise _at(mwhere, mel, f"mapping of {name!r}: a LinearTransformation in a system-level mapping is not "
                                    f"supported")
         if not target or "." not in target:
-            raise _at(mwhere, mel, f"mapping of '{name}': target {target!r} must be 'component.variable'")
+            raise _at(mwhere, mel, f"mapping of {name!r}: target {target!r} must be 'component.variable'")
         unit, var = target.split(".", 1)
         if unit not in system.units:
-            raise _at(mwhere, mel, f"mapping of '{name}': no component '{unit}'{suggest(unit, system.units)}")
+            raise _at(mwhere, mel, f"mapping of {name!r}: no component '{unit}'{suggest(unit, system.units)}")
         if comp_vars is not None and var not in comp_vars[unit]:
-            raise _at(mwhere, mel, f"mapping of '{name}': component '{unit}' has no variable '{var}'"
+            raise _at(mwhere, mel, f"mapping of {name!r}: component '{unit}' has no variable '{var}'"
                                    f"{suggest(var, comp_vars[unit])}")
         # a later binding of the same variable takes priority
         system.bindings = [b for b in system.bindings if not (b.unit == unit and b.variable == var)]
@@ -488,35 +488,35 @@ def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars
 def _check_connector(err, el, comp: str, name: str, kind: str, typ: str, unit: str, variables) -> None:
     v = variables.get(name)
     if v is None:
-        raise err(el, f"component '{comp}': connector '{name}' is not a variable of its FMU"
+        raise err(el, f"component {comp!r}: connector {name!r} is not a variable of its FMU"
                       f"{suggest(name, variables)}")
     if kind != v.causality and not (kind == "parameter" and v.causality == "input"):
-        raise err(el, f"component '{comp}': connector '{name}' has kind {kind}, but the FMU's variable has "
+        raise err(el, f"component {comp!r}: connector {name!r} has kind {kind}, but the FMU's variable has "
                       f"causality {v.causality}")
     if typ and _ssc_type(v.type) != typ:
-        raise err(el, f"component '{comp}': connector '{name}' is {typ}, but the FMU's variable is {v.type}")
+        raise err(el, f"component {comp!r}: connector {name!r} is {typ}, but the FMU's variable is {v.type}")
     if unit and v.unit and unit != v.unit:
-        raise err(el, f"component '{comp}': connector '{name}' has unit {unit}, but the FMU's variable has "
+        raise err(el, f"component {comp!r}: connector {name!r} has unit {unit}, but the FMU's variable has "
                       f"{v.unit}")
 
 
 def _check_parameter(err, el, comp: str, name: str, value, unit: str, typ: str, variables, via: str = "") -> Any:
-    src = f" (system parameter '{via}')" if via else ""
+    src = f" (system parameter {via!r})" if via else ""
     v = variables.get(name)
     if v is None:
-        raise err(el, f"component '{comp}': parameter '{name}'{src} is not a variable of its FMU"
+        raise err(el, f"component {comp!r}: parameter {name!r}{src} is not a variable of its FMU"
                       f"{suggest(name, variables)}")
     if v.causality not in ("parameter", "input"):
-        raise err(el, f"component '{comp}': '{name}'{src} has causality {v.causality} and cannot be set")
+        raise err(el, f"component {comp!r}: {name!r}{src} has causality {v.causality} and cannot be set")
     if v.variability == "constant":
-        raise err(el, f"component '{comp}': '{name}'{src} is a constant and cannot be set")
+        raise err(el, f"component {comp!r}: {name!r}{src} is a constant and cannot be set")
     want = "Integer" if v.type == "Enumeration" else v.type
     if want == "Real" and typ == "Integer":
         value = float(value)
     elif want != typ:
-        raise err(el, f"component '{comp}': parameter '{name}'{src} is {typ} {value!r}, but the FMU's variable is "
+        raise err(el, f"component {comp!r}: parameter {name!r}{src} is {typ} {value!r}, but the FMU's variable is "
                       f"{v.type}")
     if unit and v.unit and unit != v.unit:
-        raise err(el, f"component '{comp}': parameter '{name}'{src} has unit {unit}, but the FMU's variable has "
+        raise err(el, f"component {comp!r}: parameter {name!r}{src} has unit {unit}, but the FMU's variable has "
                       f"{v.unit}")
     return value

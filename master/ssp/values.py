@@ -108,7 +108,7 @@ def _ssv_element(values: Mapping[str, Any], name: str, description: Optional[str
         typ = (types or {}).get(pname) or _type_of_value(val)
         p = etree.SubElement(params, _q("ssv", "Parameter"), name=pname)
         el = etree.SubElement(p, _q("ssv", typ))
-        el.set("value", _text(val, typ, f"{where}: parameter '{pname}'"))
+        el.set("value", _text(val, typ, f"{where}: parameter {pname!r}"))
         if typ == "Real" and unit:
             el.set("unit", unit)
             used_units.append(unit)
@@ -149,12 +149,12 @@ def _read_parameter_set(root, where: str) -> Dict[str, Tuple[Any, str, str]]:
         typed = [c for c in p if isinstance(c.tag, str) and c.tag.startswith("{" + NS["ssv"]) and
                  _local(c) != "Annotations"]
         if not typed:
-            raise SspError(f"{where} line {p.sourceline}: parameter '{name}' has no value element")
+            raise SspError(f"{where} line {p.sourceline}: parameter {name!r} has no value element")
         el = typed[0]
         typ = _local(el)
         if typ == "Binary":
-            raise SspError(f"{where} line {el.sourceline}: parameter '{name}': Binary values are not supported")
-        value = _parse_value(typ, el.get("value"), f"{where} line {el.sourceline}: parameter '{name}'")
+            raise SspError(f"{where} line {el.sourceline}: parameter {name!r}: Binary values are not supported")
+        value = _parse_value(typ, el.get("value"), f"{where} line {el.sourceline}: parameter {name!r}")
         if name in out:
             raise SspError(f"{where} line {p.sourceline}: parameter {name!r} is given twice")
         out[name] = (value, el.get("unit") or "", typ)
@@ -178,7 +178,7 @@ def _units_element(parent, names: Iterable[str], tag: str, table: Optional[Mappi
         elif name in UNITS:
             exps = dict(UNITS[name])
         else:
-            raise SspError(f"unit '{name}' has no definition (not in the FMUs' UnitDefinitions nor in "
+            raise SspError(f"unit {name!r} has no definition (not in the FMUs' UnitDefinitions nor in "
                            f"vrtcosim_fmus.common.units)")
         for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
             if exps.get(k):
