@@ -228,25 +228,7 @@ def write_rows(path, rows: Sequence[Mapping[str, Any]], fmt: str = "%.10g") -> P
     return write_table(path, {k: [r[k] for r in rows] for k in names}, fmt)
 
 
-def jsonable(obj):
-    """Convert numpy scalars/arrays and Paths so json.dump accepts the summary."""
-    if isinstance(obj, Mapping):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, (np.floating,)):
-        obj = float(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
+from vrtcosim.engine.provenance import jsonable  # noqa: E402,F401 - the one conversion of master/
 
 
 def write_json(path, data) -> Path:
@@ -261,18 +243,9 @@ def write_json(path, data) -> Path:
 
 
 def _git_revision() -> Optional[str]:
-    try:
-        here = Path(__file__).resolve().parent
-        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
-                           timeout=5)
-        if r.returncode == 0:
-            rev = r.stdout.strip()
-            d = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                               capture_output=True, text=True, timeout=5)
-            return rev + ("+dirty" if d.returncode == 0 and d.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return None
+    from vrtcosim.engine.provenance import git_revision
+
+    return git_revision()
 
 
 def versions() -> Dict[str, Optional[str]]:

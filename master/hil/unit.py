@@ -54,6 +54,7 @@ from vrtcosim.hil.protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_WATCHDOG, HEL
                            VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
 from vrtcosim.hil.transport import LinkError, open_link
 from vrtcosim.engine.pacing import Series
+from vrtcosim.engine.provenance import jsonable
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 
 _clock = time.perf_counter_ns
@@ -92,15 +93,6 @@ def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
                              f"(known: {', '.join(URL_OPTIONS)})")
     base = url.split("?", 1)[0]  # (not urlunsplit: it turns serial:///dev/x into serial:/dev/x)
     return (base + "?" + urlencode(keep) if keep else base), opts
-
-
-def _jsonable(v):
-    if isinstance(v, (bool, int, float, str)) or v is None:
-        return v
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return str(v)
 
 
 class HardwareUnit(Unit):
@@ -226,7 +218,7 @@ class HardwareUnit(Unit):
                     self._in_vals[i] = float(v)
                 except (TypeError, ValueError):
                     raise ValueError(f"unit '{self.name}': input '{k}' start value {v!r} must be a number") from None
-        self._params = {k: _jsonable(v) for k, v in (params or {}).items()}
+        self._params = jsonable(dict(params or {}))
         self._start_ns = int(start_ns)
         try:
             self._link = open_link(self.url, timeout_s=self.hello_timeout_s)
