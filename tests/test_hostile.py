@@ -401,8 +401,12 @@ def test_4_sigkill_leaves_the_rig_to_its_watchdog(built_fmus, fmu_dir, tmp_path)
             if p.poll() is None:
                 p.kill()
         log = rig.stop()
+    import re
+
     assert "safe state (voltage = 0)" in log
-    assert elapsed <= 0.2 + 0.3, elapsed  # the watchdog time, plus the poll and a loaded machine's slack
+    gap = float(re.search(r"last valid COMMAND ([0-9.]+) s ago", log).group(1))
+    assert 0.2 <= gap <= 0.2 + 0.05, gap  # the rig's own clock: safe within its watchdog time
+    assert elapsed <= 0.2 + 1.0, elapsed  # seen from here: plus process start-up, polling, a loaded machine
     assert json.loads(Path(str(csv) + ".json").read_text())["outcome"] == "running"  # no chance to say more
 
 
@@ -771,7 +775,7 @@ def test_u_duplicated_measurements_are_not_negative_losses(built_fmus, fmu_dir, 
 def test_u_degraded_link_is_visible_in_the_summary(built_fmus, fmu_dir, tmp_path, capsys):
     from vrtcosim.hil.rig import RigProcess
 
-    with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3") as rig:
+    with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3", "--watchdog", "1") as rig:
         csv = tmp_path / "r.csv"
         rc = main(["run", "--real-time", "--swap", f"thruster={rig.url}?hold=50", "--stop", "1", "--step", "0.005",
                    "--fmu-dir", str(fmu_dir), "--out", str(csv)])

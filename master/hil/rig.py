@@ -678,7 +678,8 @@ class RigServer:
         if now - s.last_cmd_wall > self.watchdog_ns:
             self.stats["watchdog_trips"] += 1
             self._go_safe(s, now, f"watchdog: no valid COMMAND for {self.watchdog_s:g} s -> safe state "
-                          f"({', '.join(f'{c.name} = {c.safe:g}' for c in s.cmap.inputs)})", FLAG_WATCHDOG)
+                          f"({', '.join(f'{c.name} = {c.safe:g}' for c in s.cmap.inputs)}) "
+                          f"[last valid COMMAND {(now - s.last_cmd_wall) * 1e-9:.3f} s ago]", FLAG_WATCHDOG)
 
     # ------------------------------------------------------------- loop
     def stop(self):
