@@ -30,107 +30,155 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
     ``fmu_paths``: unit -> .fmu file (default: each unit's ``source``).
     ``extra_outputs``: further ``unit.output`` connectors (fmpy's runner
     records connectors only).  Deterministic: the same system gives the same
-    bytes.
+    bytes.  The archive replaces ``path`` only when complete (mkstemp + rename).
     """
-    from vrtcosim import __version__
+    from vrtcosim.engine.recording import replace_at_end
 
     path = Path(path)
-    fmu_paths = dict(fmu_paths or {})
-    units = list(system.units.values())
-    if not units:
-        raise SspError(f"system '{system.name}' has no units to export")
-    # ---------------------------------------------------------------- FMUs
-    md_vars: Dict[str, Dict[str, Any]] = {}
-    md_units: Dict[str, Any] = {}
-    resources: Dict[str, Path] = {}  # archive name -> file
-    comp_source: Dict[str, str] = {}
-    for decl in units:
-        _check_component_name(decl.name)
-        if decl.kind != "fmu":
-            raise SspError(f"unit '{decl.name}' is a {decl.kind} unit; only FMU units can be exported to SSP")
-        src = fmu_paths.get(decl.name, decl.source)
-        if not src:
-            raise SspError(f"unit '{decl.name}' has no FMU file")
-        src = Path(src)
-        if not src.is_file():
-            raise SspError(f"unit '{decl.name}': FMU {src} does not exist (build it with 'vrtcosim build')")
-        md_vars[decl.name], defs = _read_fmu(src, decl.name)
-        md_units.update(defs)
-        arc = f"resources/{src.name}"
-        if arc in resources and resources[arc].resolve() != src.resolve():
-            arc = f"resources/{decl.name}_{src.name}"
-        resources[arc] = src
-        comp_source[decl.name] = arc
-    unknown = [n for n in fmu_paths if n not in system.units]
-    if unknown:
-        raise SspError(f"fmu_paths names unknown unit '{unknown[0]}'{suggest(unknown[0], system.units)}")
+    x = _Export(system, dict(fmu_paths or {}))
+    x.collect_fmus()
+    x.collect_connectors(extra_outputs, parameter_connectors)
+    ssd_bytes = x.ssd()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with replace_at_end(path) as f, zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as z:
+        _zwrite(z, SSD_NAME, ssd_bytes)
+        for name in sorted(set(x.files) | set(x.resources)):
+            _zwrite(z, name, x.files[name] if name in x.files else x.resources[name].read_bytes())
+    return path
 
-    def var(unit: str, name: str, what: str):
-        v = md_vars[unit].get(name)
+
+class _Export:
+    """The state of one export: the FMUs' variables and units, connectors, archive members."""
+
+    def __init__(self, system: System, fmu_paths: Dict[str, Any]):
+        self.system = system
+        self.fmu_paths = fmu_paths
+        self.units = list(system.units.values())
+        if not self.units:
+            raise SspError(f"system {system.name!r} has no units to export")
+        self.md_vars: Dict[str, Dict[str, Any]] = {}
+        self.md_units: Dict[str, Any] = {}
+        self.resources: Dict[str, Path] = {}  # archive name -> file
+        self.comp_source: Dict[str, str] = {}
+        self.connectors: Dict[str, Dict[str, Any]] = {d.name: {} for d in self.units}
+        self.files: Dict[str, bytes] = {}
+        self.used_units: List[str] = []
+
+    def collect_fmus(self) -> None:
+        system = self.system
+        for decl in self.units:
+            _check_component_name(decl.name)
+            if decl.kind != "fmu":
+                raise SspError(f"unit {decl.name!r} is a {decl.kind} unit; only FMU units can be exported to SSP")
+            src = self.fmu_paths.get(decl.name, decl.source)
+            if not src:
+                raise SspError(f"unit {decl.name!r} has no FMU file")
+            src = Path(src)
+            if not src.is_file():
+                raise SspError(f"unit {decl.name!r}: FMU {src} does not exist (build it with 'vrtcosim build')")
+            self.md_vars[decl.name], defs = _read_fmu(src, decl.name)
+            self.md_units.update(defs)
+            arc = f"resources/{src.name}"
+            if arc in self.resources and self.resources[arc].resolve() != src.resolve():
+                arc = f"resources/{decl.name}_{src.name}"
+            self.resources[arc] = src
+            self.comp_source[decl.name] = arc
+        unknown = [n for n in self.fmu_paths if n not in system.units]
+        if unknown:
+            raise SspError(f"fmu_paths names unknown unit {unknown[0]!r}{suggest(unknown[0], system.units)}")
+
+    def var(self, unit: str, name: str, what: str):
+        v = self.md_vars[unit].get(name)
         if v is None:
-            raise SspError(f"{what}: unit '{unit}' ({Path(resources[comp_source[unit]]).name}) has no variable "
-                           f"'{name}'{suggest(name, md_vars[unit])}")
+            raise SspError(f"{what}: unit {unit!r} ({Path(self.resources[self.comp_source[unit]]).name}) has no "
+                           f"variable {name!r}{suggest(name, self.md_vars[unit])}")
         return v
 
-    # ---------------------------------------------------------------- connectors
-    connectors: Dict[str, Dict[str, Any]] = {d.name: {} for d in units}
-    for c in system.connections:
-        for unit, name, kind in ((c.src_unit, c.src_var, "output"), (c.dst_unit, c.dst_var, "input")):
+    def collect_connectors(self, extra_outputs: Sequence[str], parameter_connectors: bool) -> None:
+        system, connectors = self.system, self.connectors
+        for c in system.connections:
+            for unit, name, kind in ((c.src_unit, c.src_var, "output"), (c.dst_unit, c.dst_var, "input")):
+                if unit not in system.units:
+                    raise SspError(f"connection {c.src} -> {c.dst}: unknown unit {unit!r}{suggest(unit, system.units)}")
+                v = self.var(unit, name, f"connection {c.src} -> {c.dst}")
+                if v.causality != kind:
+                    raise SspError(f"connection {c.src} -> {c.dst}: {unit}.{name} is an {v.causality}, not an {kind}")
+                connectors[unit][name] = v
+        for item in extra_outputs:
+            if "." not in item:
+                raise SspError(f"extra output {item!r} must be 'unit.variable'")
+            unit, name = item.split(".", 1)
             if unit not in system.units:
-                raise SspError(f"connection {c.src} -> {c.dst}: unknown unit '{unit}'{suggest(unit, system.units)}")
-            v = var(unit, name, f"connection {c.src} -> {c.dst}")
-            if v.causality != kind:
-                raise SspError(f"connection {c.src} -> {c.dst}: {unit}.{name} is an {v.causality}, not an {kind}")
+                raise SspError(f"extra output {item!r}: unknown unit {unit!r}{suggest(unit, system.units)}")
+            v = self.var(unit, name, f"extra output {item!r}")
+            if v.causality != "output":
+                raise SspError(f"extra output {item!r} is an {v.causality}, not an output")
             connectors[unit][name] = v
-    for item in extra_outputs:
-        if "." not in item:
-            raise SspError(f"extra output {item!r} must be 'unit.variable'")
-        unit, name = item.split(".", 1)
-        if unit not in system.units:
-            raise SspError(f"extra output {item!r}: unknown unit '{unit}'{suggest(unit, system.units)}")
-        v = var(unit, name, f"extra output {item!r}")
-        if v.causality != "output":
-            raise SspError(f"extra output {item!r} is an {v.causality}, not an output")
-        connectors[unit][name] = v
-    for decl in units:
-        for name in decl.parameters:
-            v = var(decl.name, name, f"unit '{decl.name}' parameter")
-            if v.causality not in ("parameter", "input"):
-                raise SspError(f"unit '{decl.name}': '{name}' has causality {v.causality} and cannot be set")
-            if parameter_connectors and v.causality == "parameter":
-                connectors[decl.name].setdefault(name, v)
+        for decl in self.units:
+            for name in decl.parameters:
+                v = self.var(decl.name, name, f"unit {decl.name!r} parameter")
+                if v.causality not in ("parameter", "input"):
+                    raise SspError(f"unit {decl.name!r}: {name!r} has causality {v.causality} and cannot be set")
+                if parameter_connectors and v.causality == "parameter":
+                    connectors[decl.name].setdefault(name, v)
 
-    # ---------------------------------------------------------------- SSD
-    nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "vrt")}
-    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap)
-    root.set("version", "1.0")
-    root.set("name", system.name)
-    root.set("generationTool", f"vrtcosim {__version__}")
-    if system.description:
-        root.set("description", system.description)
-    sysel = etree.SubElement(root, _q("ssd", "System"), name=system.name)
-    if system.description:
-        sysel.set("description", system.description)
-    files: Dict[str, bytes] = {}
-    if system.parameters:
+    def ssd(self) -> bytes:
+        """The SystemStructure.ssd (and, into ``files``, the parameter sets and mapping)."""
+        from vrtcosim import __version__
+
+        system = self.system
+        nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "vrt")}
+        root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap)
+        root.set("version", "1.0")
+        root.set("name", system.name)
+        root.set("generationTool", f"vrtcosim {__version__}")
+        if system.description:
+            root.set("description", system.description)
+        sysel = etree.SubElement(root, _q("ssd", "System"), name=system.name)
+        if system.description:
+            sysel.set("description", system.description)
+        if system.parameters:
+            self.system_parameters(sysel)
+        elements = etree.SubElement(sysel, _q("ssd", "Elements"))
+        for decl in self.units:
+            self.component(elements, decl)
+        if system.connections:
+            conns = etree.SubElement(sysel, _q("ssd", "Connections"))
+            for c in system.connections:
+                etree.SubElement(conns, _q("ssd", "Connection"), startElement=c.src_unit, startConnector=c.src_var,
+                                 endElement=c.dst_unit, endConnector=c.dst_var)
+        if system.seeds:
+            anns = etree.SubElement(sysel, _q("ssd", "Annotations"))
+            a = etree.SubElement(anns, _q("ssc", "Annotation"), type=VRT_ANNOTATION)
+            s = etree.SubElement(a, _q("vrt", "Seeds"))
+            for k, v in system.seeds.items():
+                etree.SubElement(s, _q("vrt", "Seed"), name=str(k), value=str(int(v)))
+        if self.used_units:
+            _units_element(root, self.used_units, _q("ssd", "Units"), self.md_units)
+        self.experiment(root)
+        return _checked(root, "ssd", SSD_NAME)
+
+    def system_parameters(self, sysel) -> None:
+        """The design once, as a system-level parameter set plus its mapping to the unit variables."""
+        system = self.system
         for b in system.bindings:
             if b.parameter not in system.parameters:
-                raise SspError(f"binding {b.unit}.{b.variable}: no system parameter '{b.parameter}'"
+                raise SspError(f"binding {b.unit}.{b.variable}: no system parameter {b.parameter!r}"
                                f"{suggest(b.parameter, system.parameters)}")
             if b.unit not in system.units:
-                raise SspError(f"binding of '{b.parameter}': unknown unit '{b.unit}'{suggest(b.unit, system.units)}")
-            var(b.unit, b.variable, f"binding of '{b.parameter}'")
+                raise SspError(f"binding of {b.parameter!r}: unknown unit {b.unit!r}{suggest(b.unit, system.units)}")
+            self.var(b.unit, b.variable, f"binding of {b.parameter!r}")
         types = {}
         for n, (v, _u) in system.parameters.items():
             try:
                 types[n] = _type_of_value(v)
             except SspError as e:
-                raise SspError(f"system parameter '{n}': {e}") from None
+                raise SspError(f"system parameter {n!r}: {e}") from None
         pvals = {n: (v, u if types[n] == "Real" else "") for n, (v, u) in system.parameters.items()}
         ssv = _ssv_element(pvals, name=PARAMETER_SET, description=f"system-level parameters of {system.name}: "
-                           "each physical quantity once (vrtcosim.design)", types=types, units_table=md_units,
+                           "each physical quantity once (vrtcosim.design)", types=types, units_table=self.md_units,
                            where=DESIGN_SSV)
-        files[DESIGN_SSV] = _checked(ssv, "ssv", DESIGN_SSV)
+        self.files[DESIGN_SSV] = _checked(ssv, "ssv", DESIGN_SSV)
         pbs = etree.SubElement(sysel, _q("ssd", "ParameterBindings"))
         pb = etree.SubElement(pbs, _q("ssd", "ParameterBinding"), source=DESIGN_SSV)
         if system.bindings:
@@ -138,39 +186,48 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
             ssm.set("version", "1.0")
             for b in system.bindings:
                 etree.SubElement(ssm, _q("ssm", "MappingEntry"), source=b.parameter, target=f"{b.unit}.{b.variable}")
-            files[DESIGN_SSM] = _checked(ssm, "ssm", DESIGN_SSM)
+            self.files[DESIGN_SSM] = _checked(ssm, "ssm", DESIGN_SSM)
             etree.SubElement(pb, _q("ssd", "ParameterMapping"), source=DESIGN_SSM)
-    elements = etree.SubElement(sysel, _q("ssd", "Elements"))
-    used_units: List[str] = []
-    for decl in units:
+
+    def component(self, elements, decl) -> None:
+        """One ssd:Component: connectors, its own parameter set, annotations."""
         comp = etree.SubElement(elements, _q("ssd", "Component"), name=decl.name, type=FMU_TYPE,
-                                source=comp_source[decl.name], implementation="CoSimulation")
-        if connectors[decl.name]:
+                                source=self.comp_source[decl.name], implementation="CoSimulation")
+        if self.connectors[decl.name]:
             cons = etree.SubElement(comp, _q("ssd", "Connectors"))
-            for name, v in connectors[decl.name].items():
+            for name, v in self.connectors[decl.name].items():
                 con = etree.SubElement(cons, _q("ssd", "Connector"), name=name, kind=v.causality)
                 t = etree.SubElement(con, _q("ssc", _ssc_type(v.type)))
                 if v.type == "Real" and v.unit:
                     t.set("unit", v.unit)
-                    used_units.append(v.unit)
+                    self.used_units.append(v.unit)
         if decl.parameters:
             vals, types = {}, {}
             for name, value in decl.parameters.items():
-                v = md_vars[decl.name][name]
+                v = self.md_vars[decl.name][name]
                 types[name] = "Integer" if v.type == "Enumeration" else v.type
                 vals[name] = (value, v.unit or "") if v.type == "Real" else value
             arc = f"resources/{decl.name}.ssv"
-            if arc in files or arc in resources:
-                raise SspError(f"unit '{decl.name}': resource name {arc} collides")
+            if arc in self.files or arc in self.resources:
+                raise SspError(f"unit {decl.name!r}: resource name {arc} collides")
             ssv = _ssv_element(vals, name=PARAMETER_SET, description=f"parameters of component {decl.name}",
-                               types=types, units_table=md_units, where=arc)
-            files[arc] = _checked(ssv, "ssv", arc)
+                               types=types, units_table=self.md_units, where=arc)
+            self.files[arc] = _checked(ssv, "ssv", arc)
             pbs = etree.SubElement(comp, _q("ssd", "ParameterBindings"))
             etree.SubElement(pbs, _q("ssd", "ParameterBinding"), source=arc)
+        ann = self.annotations(decl)
+        if ann:
+            anns = etree.SubElement(comp, _q("ssd", "Annotations"))
+            for a in ann:
+                anns.append(a)
+
+    def annotations(self, decl) -> list:
+        """OSP StepSizeHint and the vrtcosim Unit annotation (step multiple, isolation, options)."""
         ann = []
         if decl.step_multiple != 1:
             a = etree.Element(_q("ssc", "Annotation"), type=OSP_ANNOTATION)
-            etree.SubElement(a, _q("osp", "StepSizeHint"), value=repr(system.experiment.step * decl.step_multiple))
+            etree.SubElement(a, _q("osp", "StepSizeHint"),
+                             value=repr(self.system.experiment.step * decl.step_multiple))
             ann.append(a)
         extra = {}
         if decl.step_multiple != 1:
@@ -181,52 +238,28 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
             try:
                 extra["options"] = json.dumps(decl.options, sort_keys=True)
             except TypeError:
-                raise SspError(f"unit '{decl.name}': options {decl.options!r} cannot be written to SSP") from None
+                raise SspError(f"unit {decl.name!r}: options {decl.options!r} cannot be written to SSP") from None
         if extra:
             a = etree.Element(_q("ssc", "Annotation"), type=VRT_ANNOTATION)
             etree.SubElement(a, _q("vrt", "Unit"), **extra)
             ann.append(a)
-        if ann:
-            anns = etree.SubElement(comp, _q("ssd", "Annotations"))
-            for a in ann:
-                anns.append(a)
-    if system.connections:
-        conns = etree.SubElement(sysel, _q("ssd", "Connections"))
-        for c in system.connections:
-            etree.SubElement(conns, _q("ssd", "Connection"), startElement=c.src_unit, startConnector=c.src_var,
-                             endElement=c.dst_unit, endConnector=c.dst_var)
-    if system.seeds:
-        anns = etree.SubElement(sysel, _q("ssd", "Annotations"))
+        return ann
+
+    def experiment(self, root) -> None:
+        """DefaultExperiment with the step in both the OSP and the vrtcosim annotation."""
+        ex = self.system.experiment
+        if ex.algorithm not in ALGORITHMS:
+            raise SspError(f"experiment algorithm {ex.algorithm!r} must be one of {', '.join(ALGORITHMS)}")
+        de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(float(ex.start)),
+                              stopTime=repr(float(ex.stop)))
+        anns = etree.SubElement(de, _q("ssd", "Annotations"))
+        a = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
+        alg = etree.SubElement(a, _q("osp", "Algorithm"))
+        etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=repr(float(ex.step)))
         a = etree.SubElement(anns, _q("ssc", "Annotation"), type=VRT_ANNOTATION)
-        s = etree.SubElement(a, _q("vrt", "Seeds"))
-        for k, v in system.seeds.items():
-            etree.SubElement(s, _q("vrt", "Seed"), name=str(k), value=str(int(v)))
-    if used_units:
-        _units_element(root, used_units, _q("ssd", "Units"), md_units)
-    ex = system.experiment
-    if ex.algorithm not in ALGORITHMS:
-        raise SspError(f"experiment algorithm {ex.algorithm!r} must be one of {', '.join(ALGORITHMS)}")
-    de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(float(ex.start)),
-                          stopTime=repr(float(ex.stop)))
-    anns = etree.SubElement(de, _q("ssd", "Annotations"))
-    a = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
-    alg = etree.SubElement(a, _q("osp", "Algorithm"))
-    etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=repr(float(ex.step)))
-    a = etree.SubElement(anns, _q("ssc", "Annotation"), type=VRT_ANNOTATION)
-    vex = etree.SubElement(a, _q("vrt", "Experiment"), stepSize=repr(float(ex.step)), algorithm=ex.algorithm)
-    if ex.order:
-        vex.set("order", " ".join(ex.order))
-    ssd_bytes = _checked(root, "ssd", SSD_NAME)
-
-    # ---------------------------------------------------------------- zip
-    path.parent.mkdir(parents=True, exist_ok=True)
-    from vrtcosim.engine.recording import replace_at_end
-
-    with replace_at_end(path) as f, zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as z:
-        _zwrite(z, SSD_NAME, ssd_bytes)
-        for name in sorted(set(files) | set(resources)):
-            _zwrite(z, name, files[name] if name in files else resources[name].read_bytes())
-    return path
+        vex = etree.SubElement(a, _q("vrt", "Experiment"), stepSize=repr(float(ex.step)), algorithm=ex.algorithm)
+        if ex.order:
+            vex.set("order", " ".join(ex.order))
 
 
 def _check_component_name(name: str) -> None:

@@ -138,91 +138,120 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
         extract_dir = Path(extract_dir)
         extract_dir.mkdir(parents=True, exist_ok=True)
 
-    # ---------------------------------------------------------------- components
-    comp_connectors: Dict[str, Dict[str, Tuple[str, str, str, Any]]] = {}
-    comp_vars: Dict[str, Dict[str, Any]] = {}
-    comp_el: Dict[str, Any] = {}
-    hints: Dict[str, Tuple[float, Any]] = {}
+    st = _LoadState(src, label, err, system, check_fmus, extract_dir)
     elements = sysel.find(_q("ssd", "Elements"))
     for el in (list(elements) if elements is not None else []):
-        if not isinstance(el.tag, str):
-            continue
-        kind = _local(el)
-        if kind != "Component":
-            raise err(el, f"ssd:{kind} '{el.get('name')}' is not supported (only FMU components, no nested "
-                          f"systems or signal dictionaries)")
-        name = el.get("name")
-        if not name:
-            raise err(el, "ssd:Component without a name")
-        if name in comp_el:
-            raise err(el, f"component {name!r} is declared twice")
-        ctype = el.get("type", FMU_TYPE)
-        if ctype != FMU_TYPE:
-            raise err(el, f"component {name!r} has type {ctype!r}; only {FMU_TYPE} (an FMU) is supported")
-        source = el.get("source")
-        if not source:
-            raise err(el, f"component {name!r} has no source")
-        try:
-            arc = _resolve_uri(src.ssd, source, src.zip is None and src.allow_outside)
-        except SspError as e:
-            raise err(el, f"component {name!r}: source {source!r}: {e}") from None
-        if not src.exists(arc):
-            raise err(el, f"component {name!r}: FMU resource {source!r} is missing"
-                          f"{' from the archive' if src.zip is not None else ''}")
-        fmu_file = src.file(arc, extract_dir)
-        try:
-            decl = system.add_unit(name, fmu=str(fmu_file))
-        except SystemError_ as e:
-            raise err(el, str(e)) from None
-        comp_el[name] = el
-        if check_fmus:
-            try:
-                comp_vars[name], _defs = _read_fmu(fmu_file, name)
-            except SspError as e:
-                raise err(el, str(e)) from None
-        cons = {}
-        for c in el.findall(f"{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}"):
-            cname = c.get("name")
-            typed = [t for t in c if isinstance(t.tag, str) and t.tag.startswith("{" + NS["ssc"])]
-            ctyp = _local(typed[0]) if typed else ""
-            unit = typed[0].get("unit", "") if typed else ""
-            if cname in cons:
-                raise err(c, f"component {name!r}: connector {cname!r} is declared twice")
-            cons[cname] = (c.get("kind"), ctyp, unit, c)
-            if check_fmus:
-                _check_connector(err, c, name, cname, c.get("kind"), ctyp, unit, comp_vars[name])
-        comp_connectors[name] = cons
-        # parameter bindings of the component
-        for pb in el.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
-            values = _binding_values(src, pb, label, err)
-            for pname, (value, unit, typ, pel, pwhere) in values.items():
-                if check_fmus:
-                    value = _check_parameter(_errf(pwhere), pel, name, pname, value, unit, typ, comp_vars[name])
-                decl.parameters[pname] = value
-        # annotations
-        for a in el.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
-            if a.get("type") == OSP_ANNOTATION:
-                h = a.find(_q("osp", "StepSizeHint"))
-                if h is not None:
-                    hints[name] = (_float_attr(err, h, "value"), h)
-            elif a.get("type") == VRT_ANNOTATION:
-                u = a.find(_q("vrt", "Unit"))
-                if u is not None:
-                    if u.get("stepMultiple"):
-                        try:
-                            decl.step_multiple = int(u.get("stepMultiple"))
-                            assert decl.step_multiple >= 1
-                        except (ValueError, AssertionError):
-                            raise err(u, f"component {name!r}: stepMultiple {u.get('stepMultiple')!r} must be a "
-                                         f"positive integer") from None
-                    decl.isolated = u.get("isolated", "false") in ("true", "1")
-                    if u.get("options"):
-                        try:
-                            decl.options = dict(json.loads(u.get("options")))
-                        except (ValueError, TypeError):
-                            raise err(u, f"component {name!r}: options are not a JSON object") from None
+        if isinstance(el.tag, str):
+            _component(st, el)
+    _connections(st, sysel)
+    _system_parameters(st, sysel)
+    _seeds(st, sysel)
+    _experiment(st, root)
+    return system
 
-    # ---------------------------------------------------------------- connections
+
+class _LoadState:
+    """What the parts of one SSP import share (the components' connectors, variables, hints)."""
+
+    def __init__(self, src, label, err, system, check_fmus, extract_dir):
+        self.src, self.label, self.err, self.system = src, label, err, system
+        self.check_fmus, self.extract_dir = check_fmus, extract_dir
+        self.comp_connectors: Dict[str, Dict[str, Tuple[str, str, str, Any]]] = {}
+        self.comp_vars: Dict[str, Dict[str, Any]] = {}
+        self.comp_el: Dict[str, Any] = {}
+        self.hints: Dict[str, Tuple[float, Any]] = {}
+
+
+def _component(st: _LoadState, el) -> None:
+    """One ssd:Component: its FMU (extracted safely), connectors, parameter bindings, annotations."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    comp_connectors, comp_vars, comp_el, extract_dir = st.comp_connectors, st.comp_vars, st.comp_el, st.extract_dir
+    kind = _local(el)
+    if kind != "Component":
+        raise err(el, f"ssd:{kind} {el.get('name')!r} is not supported (only FMU components, no nested "
+                      f"systems or signal dictionaries)")
+    name = el.get("name")
+    if not name:
+        raise err(el, "ssd:Component without a name")
+    if name in comp_el:
+        raise err(el, f"component {name!r} is declared twice")
+    ctype = el.get("type", FMU_TYPE)
+    if ctype != FMU_TYPE:
+        raise err(el, f"component {name!r} has type {ctype!r}; only {FMU_TYPE} (an FMU) is supported")
+    source = el.get("source")
+    if not source:
+        raise err(el, f"component {name!r} has no source")
+    try:
+        arc = _resolve_uri(src.ssd, source, src.zip is None and src.allow_outside)
+    except SspError as e:
+        raise err(el, f"component {name!r}: source {source!r}: {e}") from None
+    if not src.exists(arc):
+        raise err(el, f"component {name!r}: FMU resource {source!r} is missing"
+                      f"{' from the archive' if src.zip is not None else ''}")
+    fmu_file = src.file(arc, extract_dir)
+    try:
+        decl = system.add_unit(name, fmu=str(fmu_file))
+    except SystemError_ as e:
+        raise err(el, str(e)) from None
+    comp_el[name] = el
+    if check_fmus:
+        try:
+            comp_vars[name], _defs = _read_fmu(fmu_file, name)
+        except SspError as e:
+            raise err(el, str(e)) from None
+    cons = {}
+    for c in el.findall(f"{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}"):
+        cname = c.get("name")
+        typed = [t for t in c if isinstance(t.tag, str) and t.tag.startswith("{" + NS["ssc"])]
+        ctyp = _local(typed[0]) if typed else ""
+        unit = typed[0].get("unit", "") if typed else ""
+        if cname in cons:
+            raise err(c, f"component {name!r}: connector {cname!r} is declared twice")
+        cons[cname] = (c.get("kind"), ctyp, unit, c)
+        if check_fmus:
+            _check_connector(err, c, name, cname, c.get("kind"), ctyp, unit, comp_vars[name])
+    comp_connectors[name] = cons
+    # parameter bindings of the component
+    for pb in el.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
+        values = _binding_values(src, pb, label, err)
+        for pname, (value, unit, typ, pel, pwhere) in values.items():
+            if check_fmus:
+                value = _check_parameter(_errf(pwhere), pel, name, pname, value, unit, typ, comp_vars[name])
+            decl.parameters[pname] = value
+    _component_annotations(st, el, name, decl)
+
+
+def _component_annotations(st: _LoadState, el, name: str, decl) -> None:
+    """The OSP StepSizeHint and the vrtcosim Unit annotation of a component."""
+    err, hints = st.err, st.hints
+    for a in el.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+        if a.get("type") == OSP_ANNOTATION:
+            h = a.find(_q("osp", "StepSizeHint"))
+            if h is not None:
+                hints[name] = (_float_attr(err, h, "value"), h)
+        elif a.get("type") == VRT_ANNOTATION:
+            u = a.find(_q("vrt", "Unit"))
+            if u is not None:
+                if u.get("stepMultiple"):
+                    try:
+                        decl.step_multiple = int(u.get("stepMultiple"))
+                        assert decl.step_multiple >= 1
+                    except (ValueError, AssertionError):
+                        raise err(u, f"component {name!r}: stepMultiple {u.get('stepMultiple')!r} must be a "
+                                     f"positive integer") from None
+                decl.isolated = u.get("isolated", "false") in ("true", "1")
+                if u.get("options"):
+                    try:
+                        decl.options = dict(json.loads(u.get("options")))
+                    except (ValueError, TypeError):
+                        raise err(u, f"component {name!r}: options are not a JSON object") from None
+
+
+
+def _connections(st: _LoadState, sysel) -> None:
+    """ssd:Connections: output -> input, units and types checked."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    comp_connectors = st.comp_connectors
     conns = sysel.find(_q("ssd", "Connections"))
     for c in (conns.findall(_q("ssd", "Connection")) if conns is not None else []):
         se, sc, ee, ec = c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector")
@@ -252,7 +281,12 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
         except SystemError_ as e:
             raise err(c, f"{text}: {e}") from None
 
-    # ---------------------------------------------------------------- system-level parameters
+
+
+def _system_parameters(st: _LoadState, sysel) -> None:
+    """System-level bindings (they take precedence), pushed into the bound unit variables."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    comp_vars = st.comp_vars
     origin: Dict[str, Tuple[Any, str]] = {}
     for pb in sysel.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
         origin.update(_system_binding(src, pb, label, err, system, comp_vars if check_fmus else None))
@@ -265,7 +299,11 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
                                      via=b.parameter)
         system.units[b.unit].parameters[b.variable] = value
 
-    # ---------------------------------------------------------------- system annotations
+
+
+def _seeds(st: _LoadState, sysel) -> None:
+    """The vrtcosim Seeds annotation of the system."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
     for a in sysel.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
         if a.get("type") == VRT_ANNOTATION:
             for s in a.findall(f"{_q('vrt', 'Seeds')}/{_q('vrt', 'Seed')}"):
@@ -274,7 +312,12 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
                 except (TypeError, ValueError):
                     raise err(s, f"seed {s.get('name')!r}: value {s.get('value')!r} is not an integer") from None
 
-    # ---------------------------------------------------------------- experiment
+
+
+def _experiment(st: _LoadState, root) -> None:
+    """DefaultExperiment: start, stop, the step (vrtcosim or OSP annotation), algorithm, order, hints."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    hints = st.hints
     ex = Experiment()
     de = root.find(_q("ssd", "DefaultExperiment"))
     osp_step = vrt_step = None
@@ -320,7 +363,6 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
         if system.units[name].step_multiple not in (1, int(round(m))):
             raise err(hel, f"component {name!r}: StepSizeHint {hint!r} s disagrees with its stepMultiple")
         system.units[name].step_multiple = int(round(m))
-    return system
 
 
 def _float_attr(err, el, name: str) -> float:
