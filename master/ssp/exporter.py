@@ -1,21 +1,14 @@
 """SSP 1.0 export of a System (layout: see vrtcosim.ssp.importer's docstring)."""
 from __future__ import annotations
 
-import atexit
 import json
-import math
-import posixpath
-import shutil
-import tempfile
 import zipfile
-from functools import lru_cache
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
-from urllib.parse import unquote, urlparse
+from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 from lxml import etree
 
-from vrtcosim.engine.system import ALGORITHMS, Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
+from vrtcosim.engine.system import ALGORITHMS, System, suggest
 
 from vrtcosim.ssp.xml import *  # noqa: F401,F403
 from vrtcosim.ssp.xml import _checked, _local, _q, _xml_bytes  # noqa: F401

@@ -43,21 +43,15 @@ element and its line, before anything runs.
 """
 from __future__ import annotations
 
-import atexit
 import json
 import math
-import posixpath
-import shutil
 import tempfile
-import zipfile
-from functools import lru_cache
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
-from urllib.parse import unquote, urlparse
+from typing import Any, Dict, List, Optional, Tuple
 
 from lxml import etree
 
-from vrtcosim.engine.system import ALGORITHMS, Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
+from vrtcosim.engine.system import ALGORITHMS, Binding, Experiment, System, SystemError_, suggest
 
 from vrtcosim.ssp.xml import *  # noqa: F401,F403
 from vrtcosim.ssp.xml import _SCHEMAS, _local, _parse_xml, _q, _schema, _short, _validate  # noqa: F401

@@ -1,21 +1,11 @@
 """SSP 1.0 values: .ssv parameter sets (read/write), value parsing and text, unit definitions."""
 from __future__ import annotations
 
-import atexit
-import json
 import math
-import posixpath
-import shutil
-import tempfile
-import zipfile
-from functools import lru_cache
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
-from urllib.parse import unquote, urlparse
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 
 from lxml import etree
-
-from vrtcosim.engine.system import ALGORITHMS, Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
 
 from vrtcosim.ssp.xml import *  # noqa: F401,F403
 from vrtcosim.ssp.xml import _checked, _local, _parse_xml, _q, _validate, _xml_bytes  # noqa: F401

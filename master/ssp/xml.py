@@ -1,21 +1,12 @@
 """SSP 1.0 XML: namespaces, names, schemas, parsing and validation."""
 from __future__ import annotations
 
-import atexit
-import json
-import math
-import posixpath
-import shutil
-import tempfile
-import zipfile
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
-from urllib.parse import unquote, urlparse
+from typing import List
 
 from lxml import etree
 
-from vrtcosim.engine.system import ALGORITHMS, Binding, Connection, Experiment, System, SystemError_, UnitDecl, suggest
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
