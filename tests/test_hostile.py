@@ -850,3 +850,33 @@ def test_u_untrusted_text_is_quoted(ssp, tmp_path):
     with pytest.raises(SspError) as e:
         load_ssp(bad)
     assert repr(evil) in str(e.value) and "\u202e" not in str(e.value)
+
+
+@pytest.mark.parametrize("var", ["=HYPERLINK(1)", "a,b", "x\ny", "@cmd"])
+def test_u_foreign_csv_headers_validated(tmp_path, var):
+    from vrtcosim.engine.execution import Execution
+    from vrtcosim.engine.system import System
+    from vrtcosim.units.python import PythonUnit
+    from vrtcosim_fmus.common.glue import real_output
+
+    class Const:
+        def __init__(self, p):
+            pass
+
+        def initialize(self, t0, inputs):
+            pass
+
+        def step(self, t, h, inputs):
+            pass
+
+        def outputs(self, inputs):
+            return {var: 1.0}
+
+    s = System("foreign")
+    s.add_unit("u", factory=lambda name="u", **kw: PythonUnit(name, [real_output(var, "1", "x")], Const))
+    csv = tmp_path / "r.csv"
+    ex = Execution(s, stop=0.01, step=1e-3, output=csv)
+    with pytest.raises(ValueError, match="cannot be a CSV column"):
+        ex.run()
+    ex.close()
+    assert not csv.exists()

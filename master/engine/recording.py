@@ -57,6 +57,16 @@ def check_output(path, inputs: Iterable = (), what: str = "--out") -> Path:
     return path
 
 
+def check_column(name: str) -> str:
+    """Refuse a CSV column name (from a foreign FMU) that would break the CSV or act as a spreadsheet formula."""
+    bad = [c for c in name if c in ',"\r\n' or ord(c) < 32]
+    parts = [name] + name.split(".")[1:2]
+    if bad or not name or any(p[:1] in "=+-@" for p in parts if p):
+        raise ValueError(f"variable name {name!r} cannot be a CSV column (no ',', quotes or control characters, "
+                         f"no leading '=', '+', '-', '@')")
+    return name
+
+
 def _holder(path: Path) -> str:
     """'pid N' of the run writing ``path`` (from its sidecar), or 'another process'."""
     try:
@@ -141,6 +151,8 @@ class CsvWriter:
     """Appends rows to a CSV as they come; flushes regularly."""
 
     def __init__(self, path, columns: Sequence[str], flush_rows: int = 500, flush_s: float = 1.0):
+        for col in columns:
+            check_column(col)
         self.path = check_output(path)
         if self.path.parent and not self.path.parent.exists():
             self.path.parent.mkdir(parents=True, exist_ok=True)
