@@ -880,3 +880,50 @@ def test_u_foreign_csv_headers_validated(tmp_path, var):
         ex.run()
     ex.close()
     assert not csv.exists()
+
+
+FLOOD = r'''
+import os, socket, sys, time
+host, port = sys.argv[1].split("//")[1].split(":")
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+end, n = time.monotonic() + float(sys.argv[2]), 0
+junk = [b"\xa5\x5a\x02" + os.urandom(60), os.urandom(64), b"\xa5\x5a" * 40]
+print("flooding", flush=True)
+while time.monotonic() < end:
+    for j in junk:
+        s.sendto(j, (host, int(port)))
+        n += 1
+print(n, flush=True)
+'''
+
+
+def test_3_a_garbage_flood_does_not_starve_the_rig(tmp_path):
+    from vrtcosim.hil.rig import RigProcess
+
+    flood = tmp_path / "flood.py"
+    flood.write_text(FLOOD)
+    with RigProcess("--unit", "thruster", "--watchdog", "0.5") as rig:
+        u = _thruster_unit(rig.url)
+        fl = subprocess.Popen([PY, str(flood), rig.url, "1.2"], stdout=subprocess.PIPE, text=True)
+        try:
+            assert fl.stdout.readline().strip() == "flooding"
+            thrust = _drive(u, 200, volts=5.0)  # 1 s at 200 Hz while the flood runs
+        finally:
+            sent = int(fl.communicate(timeout=10)[0].strip())
+        st = dict(u.stats)
+        u.free()
+        log = rig.stop()
+    garbage = int(log.split("garbage ")[1].split(",")[0])
+    assert sent > 1000 and garbage > 1000, (sent, garbage)
+    assert st["received"] >= 150 and "watchdog:" not in log, (st, log[-500:])  # the session kept being served
+    assert 0.5 < thrust[-1] < 1.0  # 5 V: settling towards T_ss = 0.98 N
+
+
+def test_3_hello_size_and_depth_bounded():
+    from vrtcosim.hil.protocol import HELLO, MAX_HELLO, Frame, ProtocolError
+
+    deep = b"[" * 50 + b"]" * 50
+    with pytest.raises(ProtocolError, match="nested deeper than 8"):
+        Frame(HELLO, payload=deep).json()
+    with pytest.raises(ProtocolError, match=f"exceeds {MAX_HELLO}"):
+        Frame(HELLO, payload=b'{"a": "' + b"x" * MAX_HELLO + b'"}').json()
