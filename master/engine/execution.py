@@ -1010,6 +1010,8 @@ class Execution:
                 check_output(self.output, self.inputs + [Path(x) for x in sources])
                 writer = CsvWriter(self.output, ["time"] + self.record)
                 self._writer = writer
+                if self._sidecar is not None:  # a run after a reset: the previous run's file is done
+                    self._sidecar.close()
                 self._sidecar = Sidecar(sidecar_path(self.output))
                 self._write_sidecar("running")
             self._phase("initialize")
