@@ -85,7 +85,7 @@ def non_feedthrough_outputs(unit: str):
 
 def ours_alone(unit: str, fmu: Path, outputs):
     from vrtcosim.engine.execution import simulate
-    from vrtcosim.engine.system import System
+    from vrtcosim.system import System
 
     s = System(name=f"{unit}_alone")
     s.add_unit(unit, fmu=str(fmu))

@@ -1,0 +1,559 @@
+"""SSP 1.0 import and export of a :class:`~vrtcosim.system.System`.
+
+Layout of an exported ``.ssp`` (a zip archive)::
+
+    SystemStructure.ssd        the system: components, connectors, connections,
+                               units, default experiment
+    resources/Thruster.fmu ... the FMUs
+    resources/design.ssv       the physical design: each quantity once
+    resources/design.ssm       ... mapped to every unit variable that needs it
+    resources/<unit>.ssv       each component's resolved parameter values
+
+Why both a system-level design and per-component parameter sets: the SSP
+standard's way to define a value once and bind it to several components is a
+system-level ParameterBinding whose ParameterMapping maps one source name to
+several hierarchical targets ("rho" -> "thruster.rho", "vehicle.rho",
+"controller.rho"); bindings at the system level take precedence over those of
+the components.  The peers read only component-level bindings: libcosim
+(ssp_parser.cpp) reads a component's ParameterBindings with the set inline or
+by ``source`` and applies the first set by default; ecos groups every
+component's sets by the ParameterSet ``name`` and applies one only when named at
+initialisation (all sets here are named :data:`PARAMETER_SET`); fmpy's SSP
+runner parses (and schema-validates) every binding but applies none.  So the
+design lives once at the system level (what :func:`load_ssp` applies last), and
+its resolved values are repeated per component (what the peers apply); both are
+written from the same System, so they agree.
+
+The step size, which SSP 1.0 has no attribute for, is written twice: as the OSP
+annotation libcosim reads (``osp:Algorithm/osp:FixedStepAlgorithm
+baseStepSize``; without it libcosim has no algorithm and crashes unless one is
+passed) and in a ``vrtcosim`` annotation together with the algorithm,
+Gauss-Seidel order, multi-rate factors and seeds.  A unit's ``step_multiple``
+also becomes the OSP ``StepSizeHint`` of its component.
+
+Only connected inputs get an input connector: fmpy's SSP runner fails on an
+input connector without a connection.  Unconnected inputs' start values go into
+the component's parameter set (SSP allows start values of inputs there;
+libcosim and ecos apply them).
+
+Every problem of a malformed SSP -- not a zip, no SystemStructure.ssd, an XML
+syntax error, a schema violation, an unknown component or connector, a missing
+FMU, a bad value -- raises :class:`SspError` with one line naming the file, the
+element and its line, before anything runs.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Tuple
+
+from lxml import etree
+
+from vrtcosim.engine.algorithms import ALGORITHMS
+from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
+
+from vrtcosim.ssp.xml import *  # noqa: F401,F403
+from vrtcosim.ssp.xml import _SCHEMAS, _local, _parse_xml, _q, _schema, _short, _validate  # noqa: F401
+from vrtcosim.ssp.values import _parse_value, _read_parameter_set, _ssc_type, _type_of_value  # noqa: F401
+from vrtcosim.ssp.archive import _CLEANUP, _Source, _resolve_uri  # noqa: F401
+
+
+def _read_fmu(path: Path, unit: str) -> Tuple[Dict[str, Any], Dict[str, Dict[str, float]]]:
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as e:  # noqa: BLE001
+        raise SspError(f"unit '{unit}': cannot read the modelDescription of {path}: {e}") from None
+    defs = {}
+    for u in md.unitDefinitions or ():
+        b = u.baseUnit
+        if b is None:
+            continue
+        defs[u.name] = {k: getattr(b, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor",
+                                                  "offset")}
+    return {v.name: v for v in md.modelVariables}, defs
+
+
+
+
+def load_ssp(path, *, validate: bool = True, check_fmus: bool = True, extract_dir=None,
+             allow_outside: bool = False, limits=None) -> System:
+    """Read an SSP 1.0 system: a ``.ssp`` archive, an unzipped folder, or a bare ``.ssd``.
+
+    Applies, unlike fmpy's SSP runner, every ParameterBinding (component-level
+    sets first, then system-level ones, which take precedence as SSP 1.0
+    requires) and the DefaultExperiment (start, stop, and the step from the
+    vrtcosim or OSP annotation).  FMUs of an archive are extracted to
+    ``extract_dir`` (default: a temporary folder removed at exit).
+    ``check_fmus``: check connectors and parameters against each FMU's
+    modelDescription (names, causality, type, unit).  Archive members and resource URIs are
+    checked (:mod:`vrtcosim.ssp.archive`, ``limits``); a folder SSP's files must stay inside
+    the folder unless ``allow_outside``.
+    """
+    path = Path(path)
+    src = _Source(path, limits=limits, allow_outside=allow_outside)
+    try:
+        return _load(src, validate=validate, check_fmus=check_fmus, extract_dir=extract_dir)
+    finally:
+        src.close()
+
+
+def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> System:
+    if not src.exists(src.ssd):
+        found = sorted(src.names)[:5] if src.zip is not None else []
+        hint = f" (found: {', '.join(found)}{' ...' if len(src.names) > 5 else ''})" if found else ""
+        where = f"{src.path}" if src.zip is not None else f"{src.dir}"
+        raise SspError(f"{where}: no {src.ssd}{' in the archive' if src.zip is not None else ''}{hint}")
+    label = src.label(src.ssd)
+    root = _parse_xml(src.read(src.ssd), label)
+    if root.tag != _q("ssd", "SystemStructureDescription"):
+        raise SspError(f"{label} line {root.sourceline}: the root element is {root.tag}, not "
+                       f"ssd:SystemStructureDescription (SSP 1.0)")
+    if validate:
+        _validate(root, "ssd", label)
+    version = root.get("version", "")
+    if not version.startswith("1."):
+        raise SspError(f"{label} line {root.sourceline}: SSD version {version!r} is not SSP 1.x")
+
+    def err(el, msg):
+        return SspError(f"{label} line {el.sourceline}: {msg}")
+
+    sysel = root.find(_q("ssd", "System"))
+    if sysel is None:
+        raise err(root, "no ssd:System")
+    system = System(name=sysel.get("name") or root.get("name") or "system",
+                    description=sysel.get("description") or root.get("description") or "")
+    if extract_dir is None and src.zip is not None:
+        extract_dir = Path(tempfile.mkdtemp(prefix="vrtcosim_ssp_"))
+        _CLEANUP.append(extract_dir)
+    elif extract_dir is not None:
+        extract_dir = Path(extract_dir)
+        extract_dir.mkdir(parents=True, exist_ok=True)
+
+    st = _LoadState(src, label, err, system, check_fmus, extract_dir)
+    elements = sysel.find(_q("ssd", "Elements"))
+    for el in (list(elements) if elements is not None else []):
+        if isinstance(el.tag, str):
+            _component(st, el)
+    _connections(st, sysel)
+    _system_parameters(st, sysel)
+    _seeds(st, sysel)
+    _experiment(st, root)
+    return system
+
+
+class _LoadState:
+    """What the parts of one SSP import share (the components' connectors, variables, hints)."""
+
+    def __init__(self, src, label, err, system, check_fmus, extract_dir):
+        self.src, self.label, self.err, self.system = src, label, err, system
+        self.check_fmus, self.extract_dir = check_fmus, extract_dir
+        self.comp_connectors: Dict[str, Dict[str, Tuple[str, str, str, Any]]] = {}
+        self.comp_vars: Dict[str, Dict[str, Any]] = {}
+        self.comp_el: Dict[str, Any] = {}
+        self.hints: Dict[str, Tuple[float, Any]] = {}
+
+
+def _component(st: _LoadState, el) -> None:
+    """One ssd:Component: its FMU (extracted safely), connectors, parameter bindings, annotations."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    comp_connectors, comp_vars, comp_el, extract_dir = st.comp_connectors, st.comp_vars, st.comp_el, st.extract_dir
+    kind = _local(el)
+    if kind != "Component":
+        raise err(el, f"ssd:{kind} {el.get('name')!r} is not supported (only FMU components, no nested "
+                      f"systems or signal dictionaries)")
+    name = el.get("name")
+    if not name:
+        raise err(el, "ssd:Component without a name")
+    if name in comp_el:
+        raise err(el, f"component {name!r} is declared twice")
+    ctype = el.get("type", FMU_TYPE)
+    if ctype != FMU_TYPE:
+        raise err(el, f"component {name!r} has type {ctype!r}; only {FMU_TYPE} (an FMU) is supported")
+    source = el.get("source")
+    if not source:
+        raise err(el, f"component {name!r} has no source")
+    try:
+        arc = _resolve_uri(src.ssd, source, src.zip is None and src.allow_outside)
+    except SspError as e:
+        raise err(el, f"component {name!r}: source {source!r}: {e}") from None
+    if not src.exists(arc):
+        raise err(el, f"component {name!r}: FMU resource {source!r} is missing"
+                      f"{' from the archive' if src.zip is not None else ''}")
+    fmu_file = src.file(arc, extract_dir)
+    try:
+        decl = system.add_unit(name, fmu=str(fmu_file))
+    except SystemError_ as e:
+        raise err(el, str(e)) from None
+    comp_el[name] = el
+    if check_fmus:
+        try:
+            comp_vars[name], _defs = _read_fmu(fmu_file, name)
+        except SspError as e:
+            raise err(el, str(e)) from None
+    cons = {}
+    for c in el.findall(f"{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}"):
+        cname = c.get("name")
+        typed = [t for t in c if isinstance(t.tag, str) and t.tag.startswith("{" + NS["ssc"])]
+        ctyp = _local(typed[0]) if typed else ""
+        unit = typed[0].get("unit", "") if typed else ""
+        if cname in cons:
+            raise err(c, f"component {name!r}: connector {cname!r} is declared twice")
+        cons[cname] = (c.get("kind"), ctyp, unit, c)
+        if check_fmus:
+            _check_connector(err, c, name, cname, c.get("kind"), ctyp, unit, comp_vars[name])
+    comp_connectors[name] = cons
+    # parameter bindings of the component
+    for pb in el.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
+        values = _binding_values(src, pb, label, err)
+        for pname, (value, unit, typ, pel, pwhere) in values.items():
+            if check_fmus:
+                value = _check_parameter(_errf(pwhere), pel, name, pname, value, unit, typ, comp_vars[name])
+            decl.parameters[pname] = value
+    _component_annotations(st, el, name, decl)
+
+
+def _component_annotations(st: _LoadState, el, name: str, decl) -> None:
+    """The OSP StepSizeHint and the vrtcosim Unit annotation of a component."""
+    err, hints = st.err, st.hints
+    for a in el.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+        if a.get("type") == OSP_ANNOTATION:
+            h = a.find(_q("osp", "StepSizeHint"))
+            if h is not None:
+                hints[name] = (_float_attr(err, h, "value"), h)
+        elif a.get("type") == VRT_ANNOTATION:
+            u = a.find(_q("vrt", "Unit"))
+            if u is not None:
+                if u.get("stepMultiple"):
+                    try:
+                        decl.step_multiple = int(u.get("stepMultiple"))
+                        assert decl.step_multiple >= 1
+                    except (ValueError, AssertionError):
+                        raise err(u, f"component {name!r}: stepMultiple {u.get('stepMultiple')!r} must be a "
+                                     f"positive integer") from None
+                decl.isolated = u.get("isolated", "false") in ("true", "1")
+                if u.get("options"):
+                    try:
+                        decl.options = dict(json.loads(u.get("options")))
+                    except (ValueError, TypeError):
+                        raise err(u, f"component {name!r}: options are not a JSON object") from None
+
+
+
+def _connections(st: _LoadState, sysel) -> None:
+    """ssd:Connections: output -> input, units and types checked."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    comp_connectors = st.comp_connectors
+    conns = sysel.find(_q("ssd", "Connections"))
+    for c in (conns.findall(_q("ssd", "Connection")) if conns is not None else []):
+        se, sc, ee, ec = c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector")
+        text = f"connection {se or '<system>'}.{sc} -> {ee or '<system>'}.{ec}"
+        if not se or not ee:
+            raise err(c, f"{text}: connections to the system's own connectors are not supported")
+        for elname in (se, ee):
+            if elname not in comp_connectors:
+                raise err(c, f"{text}: no component {elname!r}{suggest(elname, comp_connectors)}")
+        for elname, cname, want in ((se, sc, "output"), (ee, ec, "input")):
+            cons = comp_connectors[elname]
+            if cname not in cons:
+                raise err(c, f"{text}: component {elname!r} has no connector {cname!r}{suggest(cname, cons)}")
+            if cons[cname][0] != want:
+                raise err(c, f"{text}: {elname}.{cname} is a connector of kind {cons[cname][0]}; only output -> "
+                             f"input connections are supported")
+        s_unit, e_unit = comp_connectors[se][sc][2], comp_connectors[ee][ec][2]
+        if s_unit and e_unit and s_unit != e_unit and c.get("suppressUnitConversion") not in ("true", "1"):
+            raise err(c, f"{text}: unit mismatch ({s_unit} -> {e_unit})")
+        if comp_connectors[se][sc][1] != comp_connectors[ee][ec][1]:
+            raise err(c, f"{text}: type mismatch ({comp_connectors[se][sc][1]} -> {comp_connectors[ee][ec][1]})")
+        tr = [t for t in c if isinstance(t.tag, str) and _local(t).endswith("Transformation")]
+        if tr:
+            raise err(tr[0], f"{text}: ssc:{_local(tr[0])} is not supported")
+        try:
+            system.connect(f"{se}.{sc}", f"{ee}.{ec}")
+        except SystemError_ as e:
+            raise err(c, f"{text}: {e}") from None
+
+
+
+def _system_parameters(st: _LoadState, sysel) -> None:
+    """System-level bindings (they take precedence), pushed into the bound unit variables."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    comp_vars = st.comp_vars
+    origin: Dict[str, Tuple[Any, str]] = {}
+    for pb in sysel.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
+        origin.update(_system_binding(src, pb, label, err, system, comp_vars if check_fmus else None))
+    for b in system.bindings:
+        value = system.parameters[b.parameter][0]
+        if check_fmus:
+            pel, pwhere = origin[b.parameter]
+            value = _check_parameter(_errf(pwhere), pel, b.unit, b.variable, value,
+                                     system.parameters[b.parameter][1], _type_of_value(value), comp_vars[b.unit],
+                                     via=b.parameter)
+        system.units[b.unit].parameters[b.variable] = value
+
+
+
+def _seeds(st: _LoadState, sysel) -> None:
+    """The vrtcosim Seeds annotation of the system."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    for a in sysel.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+        if a.get("type") == VRT_ANNOTATION:
+            for s in a.findall(f"{_q('vrt', 'Seeds')}/{_q('vrt', 'Seed')}"):
+                try:
+                    system.seeds[s.get("name")] = int(s.get("value"))
+                except (TypeError, ValueError):
+                    raise err(s, f"seed {s.get('name')!r}: value {s.get('value')!r} is not an integer") from None
+
+
+
+def _experiment(st: _LoadState, root) -> None:
+    """DefaultExperiment: start, stop, the step (vrtcosim or OSP annotation), algorithm, order, hints."""
+    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    hints = st.hints
+    ex = Experiment()
+    de = root.find(_q("ssd", "DefaultExperiment"))
+    osp_step = vrt_step = None
+    if de is not None:
+        if de.get("startTime") is not None:
+            ex.start = _float_attr(err, de, "startTime")
+        if de.get("stopTime") is not None:
+            ex.stop = _float_attr(err, de, "stopTime")
+        for a in de.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+            if a.get("type") == OSP_ANNOTATION:
+                fs = a.find(f"{_q('osp', 'Algorithm')}/{_q('osp', 'FixedStepAlgorithm')}")
+                if fs is not None:
+                    osp_step = _float_attr(err, fs, "baseStepSize")
+            elif a.get("type") == VRT_ANNOTATION:
+                v = a.find(_q("vrt", "Experiment"))
+                if v is None:
+                    continue
+                if v.get("stepSize") is not None:
+                    vrt_step = _float_attr(err, v, "stepSize")
+                alg = v.get("algorithm", ex.algorithm)
+                if alg not in ALGORITHMS:
+                    raise err(v, f"algorithm {alg!r} must be one of {', '.join(ALGORITHMS)}")
+                ex.algorithm = alg
+                if v.get("order"):
+                    ex.order = v.get("order").split()
+                    for u in ex.order:
+                        if u not in system.units:
+                            raise err(v, f"order names unknown unit {u!r}{suggest(u, system.units)}")
+    if vrt_step is not None:
+        ex.step = vrt_step
+    elif osp_step is not None:
+        ex.step = osp_step
+    if not (ex.step > 0 and math.isfinite(ex.step)):
+        raise err(de if de is not None else root, f"step size {ex.step!r} must be > 0")
+    if not (math.isfinite(ex.start) and math.isfinite(ex.stop)) or ex.stop < ex.start:
+        raise err(de if de is not None else root, f"stopTime {ex.stop!r} must be >= startTime {ex.start!r}")
+    system.experiment = ex
+    for name, (hint, hel) in hints.items():
+        m = hint / ex.step
+        if not (m >= 1 and abs(m - round(m)) <= 1e-9 * m):
+            raise err(hel, f"component {name!r}: StepSizeHint {hint!r} s is not a positive integer multiple of "
+                           f"the step {ex.step!r} s")
+        if system.units[name].step_multiple not in (1, int(round(m))):
+            raise err(hel, f"component {name!r}: StepSizeHint {hint!r} s disagrees with its stepMultiple")
+        system.units[name].step_multiple = int(round(m))
+
+
+def _float_attr(err, el, name: str) -> float:
+    try:
+        v = float(el.get(name))
+    except (TypeError, ValueError):
+        raise err(el, f"{_local(el)}@{name} = {el.get(name)!r} is not a number") from None
+    if not math.isfinite(v):
+        raise err(el, f"{_local(el)}@{name} = {el.get(name)!r} is not finite")
+    return v
+
+
+def _load_ref(src: _Source, uri: str, label: str, el, err, kind: str):
+    try:
+        arc = _resolve_uri(src.ssd, uri, src.zip is None and src.allow_outside)
+    except SspError as e:
+        raise err(el, f"source {uri}: {e}") from None
+    if not src.exists(arc):
+        raise err(el, f"{'parameter set' if kind == 'ssv' else 'parameter mapping'} {uri!r} is missing"
+                      f"{' from the archive' if src.zip is not None else ''}")
+    lab = src.label(arc)
+    root = _parse_xml(src.read(arc), lab)
+    _validate(root, kind, lab)
+    return root, lab
+
+
+def _binding_raw(src: _Source, pb, label: str, err):
+    """The parameter set of one ParameterBinding (inline or by source, prefix applied) and its mapping."""
+    ptype = pb.get("type", SSV_TYPE)
+    if ptype != SSV_TYPE:
+        raise err(pb, f"ParameterBinding of type {ptype!r} is not supported (only {SSV_TYPE})")
+    if pb.get("sourceBase", "SSD") != "SSD":
+        raise err(pb, "ParameterBinding sourceBase='component' is not supported")
+    inline = pb.find(_q("ssd", "ParameterValues"))
+    if pb.get("source"):
+        ps, where = _load_ref(src, pb.get("source"), label, pb, err, "ssv")
+    elif inline is not None:
+        ps = inline.find(_q("ssv", "ParameterSet"))
+        if ps is None:
+            raise err(inline, "ssd:ParameterValues holds no ssv:ParameterSet")
+        _validate_fragment(ps, "ssv", label, err)
+        where = label
+    else:
+        raise err(pb, "ParameterBinding has neither a source nor inline ssd:ParameterValues")
+    raw = _read_parameter_set_el(ps, where)
+    prefix = pb.get("prefix", "")
+    if prefix:
+        raw = {k[len(prefix):]: v for k, v in raw.items() if k.startswith(prefix)}
+    return raw, _mapping(src, pb, label, err)
+
+
+def _binding_values(src: _Source, pb, label: str, err) -> Dict[str, Tuple[Any, str, str, Any]]:
+    """name -> (value, unit, type, element) of one ParameterBinding (mapping and prefix applied)."""
+    raw, mapping = _binding_raw(src, pb, label, err)
+    if mapping is None:
+        return raw
+    out = {}
+    for name, (value, unit, typ, el, where) in raw.items():
+        targets = mapping.get(name)
+        if not targets:
+            out[name] = (value, unit, typ, el, where)
+            continue
+        for target, (factor, offset), mel, mwhere in targets:
+            v = value
+            if factor != 1.0 or offset != 0.0:
+                if typ != "Real":
+                    raise _at(mwhere, mel, f"a LinearTransformation needs a Real parameter, {name!r} is {typ}")
+                v = value * factor + offset
+            out[target] = (v, unit, typ, el, where)
+    return out
+
+
+def _read_parameter_set_el(ps, where: str) -> Dict[str, Tuple[Any, str, str, Any]]:
+    vals = _read_parameter_set(ps, where)
+    els = {p.get("name"): p for p in ps.iter(_q("ssv", "Parameter"))}
+    return {k: (v, u, t, els[k], where) for k, (v, u, t) in vals.items()}
+
+
+def _at(where: str, el, msg: str) -> SspError:
+    return SspError(f"{where} line {el.sourceline}: {msg}")
+
+
+def _errf(where: str):
+    return lambda el, msg: _at(where, el, msg)
+
+
+def _validate_fragment(el, kind: str, label: str, err) -> None:
+    """Validate an inline ssv/ssm element (SSP 1.0's XSD admits it only as lax xs:any)."""
+    schema = _schema(_SCHEMAS[kind])
+    copy = etree.fromstring(etree.tostring(el))
+    if not schema.validate(copy):
+        e = schema.error_log[0]
+        raise err(el, f"inline {etree.QName(el).localname}: SSP 1.0 schema violation: {_short(e.message)}")
+
+
+def _mapping(src: _Source, pb, label: str, err) -> Optional[Dict[str, List[Tuple[str, Tuple[float, float], Any, str]]]]:
+    """source name -> [(target, (factor, offset), entry element, file label)] of a binding's mapping."""
+    pm = pb.find(_q("ssd", "ParameterMapping"))
+    if pm is None:
+        return None
+    mtype = pm.get("type", SSM_TYPE)
+    if mtype != SSM_TYPE:
+        raise err(pm, f"ParameterMapping of type {mtype!r} is not supported (only {SSM_TYPE})")
+    if pm.get("source"):
+        root, where = _load_ref(src, pm.get("source"), label, pm, err, "ssm")
+    else:
+        root = pm.find(_q("ssm", "ParameterMapping"))
+        if root is None:
+            raise err(pm, "ssd:ParameterMapping has neither a source nor an inline ssm:ParameterMapping")
+        _validate_fragment(root, "ssm", label, err)
+        where = label
+    out: Dict[str, List[Tuple[str, Tuple[float, float], Any, str]]] = {}
+    for me in root.findall(_q("ssm", "MappingEntry")):
+        tr = (1.0, 0.0)
+        lt = me.find(_q("ssc", "LinearTransformation"))
+        if lt is not None:
+            tr = (float(lt.get("factor", 1.0)), float(lt.get("offset", 0.0)))
+        elif [t for t in me if isinstance(t.tag, str) and _local(t).endswith("Transformation")]:
+            raise _at(where, me, f"mapping of '{me.get('source')}': only ssc:LinearTransformation is supported")
+        out.setdefault(me.get("source"), []).append((me.get("target"), tr, me, where))
+    return out
+
+
+def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars) -> Dict[str, Tuple[Any, str]]:
+    """A system-level binding: its values become system parameters bound to unit variables.
+
+    Returns name -> (element, file label) of each parameter, for later messages.
+    """
+    raw, mapping = _binding_raw(src, pb, label, err)
+    origin = {}
+    for name, (value, unit, typ, pel, pwhere) in raw.items():
+        system.parameters[name] = (value, unit)
+        origin[name] = (pel, pwhere)
+    entries: List[Tuple[str, str, Tuple[float, float], Any, str]] = []
+    if mapping is not None:
+        for source, targets in mapping.items():
+            if source not in raw:
+                raise _at(targets[0][3], targets[0][2], f"mapping entry for {source!r}: the parameter set has no "
+                                                        f"such parameter{suggest(source, raw)}")
+        # in the mapping's document order
+        entries = sorted(((s, t, tr, mel, mw) for s, ts in mapping.items() for (t, tr, mel, mw) in ts),
+                         key=lambda e: e[3].sourceline or 0)
+    for name, (value, unit, typ, pel, pwhere) in raw.items():
+        # unmapped: a hierarchical name 'unit.variable' binds as is; others address system connectors
+        if (mapping is None or name not in mapping) and "." in name and name.split(".", 1)[0] in system.units:
+            entries.append((name, name, (1.0, 0.0), pel, pwhere))
+    for name, target, (factor, offset), mel, mwhere in entries:
+        if (factor, offset) != (1.0, 0.0):
+            raise _at(mwhere, mel, f"mapping of {name!r}: a LinearTransformation in a system-level mapping is not "
+                                   f"supported")
+        if not target or "." not in target:
+            raise _at(mwhere, mel, f"mapping of {name!r}: target {target!r} must be 'component.variable'")
+        unit, var = target.split(".", 1)
+        if unit not in system.units:
+            raise _at(mwhere, mel, f"mapping of {name!r}: no component '{unit}'{suggest(unit, system.units)}")
+        if comp_vars is not None and var not in comp_vars[unit]:
+            raise _at(mwhere, mel, f"mapping of {name!r}: component '{unit}' has no variable '{var}'"
+                                   f"{suggest(var, comp_vars[unit])}")
+        # a later binding of the same variable takes priority
+        system.bindings = [b for b in system.bindings if not (b.unit == unit and b.variable == var)]
+        system.bindings.append(Binding(name, unit, var))
+    return origin
+
+
+def _check_connector(err, el, comp: str, name: str, kind: str, typ: str, unit: str, variables) -> None:
+    v = variables.get(name)
+    if v is None:
+        raise err(el, f"component {comp!r}: connector {name!r} is not a variable of its FMU"
+                      f"{suggest(name, variables)}")
+    if kind != v.causality and not (kind == "parameter" and v.causality == "input"):
+        raise err(el, f"component {comp!r}: connector {name!r} has kind {kind}, but the FMU's variable has "
+                      f"causality {v.causality}")
+    if typ and _ssc_type(v.type) != typ:
+        raise err(el, f"component {comp!r}: connector {name!r} is {typ}, but the FMU's variable is {v.type}")
+    if unit and v.unit and unit != v.unit:
+        raise err(el, f"component {comp!r}: connector {name!r} has unit {unit}, but the FMU's variable has "
+                      f"{v.unit}")
+
+
+def _check_parameter(err, el, comp: str, name: str, value, unit: str, typ: str, variables, via: str = "") -> Any:
+    src = f" (system parameter {via!r})" if via else ""
+    v = variables.get(name)
+    if v is None:
+        raise err(el, f"component {comp!r}: parameter {name!r}{src} is not a variable of its FMU"
+                      f"{suggest(name, variables)}")
+    if v.causality not in ("parameter", "input"):
+        raise err(el, f"component {comp!r}: {name!r}{src} has causality {v.causality} and cannot be set")
+    if v.variability == "constant":
+        raise err(el, f"component {comp!r}: {name!r}{src} is a constant and cannot be set")
+    want = "Integer" if v.type == "Enumeration" else v.type
+    if want == "Real" and typ == "Integer":
+        value = float(value)
+    elif want != typ:
+        raise err(el, f"component {comp!r}: parameter {name!r}{src} is {typ} {value!r}, but the FMU's variable is "
+                      f"{v.type}")
+    if unit and v.unit and unit != v.unit:
+        raise err(el, f"component {comp!r}: parameter {name!r}{src} has unit {unit}, but the FMU's variable has "
+                      f"{v.unit}")
+    return value
