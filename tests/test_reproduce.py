@@ -75,3 +75,15 @@ def test_figures_and_tables_exist_with_the_grid(quick_run):
             w = [float(r["omega_rad_s"]) for r in rows if r["regime"] == reg]
             assert w == pytest.approx(grid), (name, reg)
         assert {"gain_db", "gain_db_linear", "error_db", "phase_deg", "saturated_fraction", "h_s"} <= set(rows[0])
+
+
+def test_experiments_do_not_import_the_cli():
+    """The experiments package has its own registry; the CLI uses it, never the other way round."""
+    import subprocess
+    import sys
+
+    code = ("import sys, vrtcosim.experiments.reproduce, vrtcosim.experiments.registry as r; "
+            "assert set(r.EXPERIMENTS) == {'transient', 'filter_design'}, r.EXPERIMENTS; "
+            "bad = [m for m in sys.modules if m.startswith('vrtcosim.cli')]; assert not bad, bad")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr

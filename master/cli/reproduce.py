@@ -1,38 +1,22 @@
-"""``vrtcosim`` subcommands that reproduce the paper (issue 4).
+"""``vrtcosim`` subcommands that reproduce the paper.
 
 Each experiment is a function in :mod:`vrtcosim.experiments` returning a
 summary dict (numbers beside their settings) and writing PNG/CSV/JSON into an
 output folder; each subcommand here is a thin wrapper around one of them.
 
-Structure (for adding ``reproduce`` and the Dask sweeps): every subcommand is
-registered with :func:`vrtcosim.cli.command` and, if it is one of the
-experiments ``reproduce`` runs, also listed in :data:`EXPERIMENTS` as
-``name -> runner(out_dir, args) -> summary dict``.  ``reproduce`` can iterate
-over :data:`EXPERIMENTS`, merge the summaries (each has its own top-level key,
-e.g. ``transient``, ``pm``/``filter_design``, plus ``settings``) and write
-``summary.json``.
+Every subcommand is registered with :func:`vrtcosim.cli.command`; the
+experiments ``reproduce`` runs as single tasks live in
+:mod:`vrtcosim.experiments.registry` (``EXPERIMENTS``: name -> runner(out_dir,
+args) -> summary dict), which the subcommands here call.
 """
 from __future__ import annotations
 
 import argparse
 import math
 from pathlib import Path
-from typing import Any, Callable, Dict
 
 from vrtcosim.cli import UserError, command, nonnegative as _nonneg, positive as _positive
-
-#: experiments that ``vrtcosim reproduce`` runs: name -> runner(out_dir: Path, args) -> summary dict
-EXPERIMENTS: Dict[str, Callable[[Path, Any], Dict[str, Any]]] = {}
-
-
-def experiment(name: str):
-    def deco(fn):
-        EXPERIMENTS[name] = fn
-        return fn
-
-    return deco
-
-
+from vrtcosim.experiments.registry import EXPERIMENTS, run_filter_design, run_transient  # noqa: F401
 
 
 def _float_list(text: str):
@@ -101,21 +85,6 @@ def _add_fmu_args(p):
                    help="folder with the built FMUs (default build/fmus; built into a temporary folder if absent)")
 
 
-def _fmu_or_none(fmu_dir: Path, name: str):
-    f = Path(fmu_dir) / name
-    return f if f.is_file() else None
-
-
-@experiment("transient")
-def run_transient(out: Path, args) -> Dict[str, Any]:
-    from vrtcosim.experiments.transient import DEFAULT_LEVELS_N, transient
-
-    fmu = _fmu_or_none(getattr(args, "fmu_dir", Path("build/fmus")), "Thruster.fmu")
-    return transient(out, fmu=fmu, levels_N=getattr(args, "levels", None) or DEFAULT_LEVELS_N,
-                     sample_rate=getattr(args, "rate", 10_000.0), seed=getattr(args, "seed", 1),
-                     noise_std=getattr(args, "noise", 0.01))
-
-
 @command("transient", "thrust transient through the Thruster FMU, tau* fitted to noisy load-cell data (Figs. 6-9)")
 def _setup_transient(p: argparse.ArgumentParser):
     p.add_argument("--out", type=Path, default=Path("results/transient"), help="output folder")
@@ -139,14 +108,6 @@ def _setup_transient(p: argparse.ArgumentParser):
 
 
 # --------------------------------------------------------------------------- filter design
-
-
-@experiment("filter_design")
-def run_filter_design(out: Path, args) -> Dict[str, Any]:
-    from vrtcosim.experiments.filter_design import filter_design
-
-    return filter_design(out, wind_speed=getattr(args, "wind_speed", None), depth=getattr(args, "depth", None),
-                         fraction=getattr(args, "fraction", 0.95))
 
 
 @command("filter-design", "wave energy captured vs observer low-pass cutoff, elevation and velocity spectra (Fig. 16)")

@@ -1,4 +1,4 @@
-"""``vrtcosim`` subcommands for the sweeps (issue 4): ``reproduce``, ``freqresp``, ``disturbance``.
+"""``vrtcosim`` subcommands for the sweeps: ``reproduce``, ``freqresp``, ``disturbance``.
 
 Every sweep runs on Dask: ``--workers N`` local single-threaded worker
 processes (default 2), ``--workers 0`` serially without Dask, or

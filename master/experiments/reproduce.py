@@ -50,7 +50,7 @@ def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
 
     Returns ``{"summary": ..., "files": {name: bytes}}``; the caller writes the files.
     """
-    from vrtcosim.cli.reproduce import EXPERIMENTS
+    from vrtcosim.experiments.registry import EXPERIMENTS
 
     name = str(params["name"])
     if name not in EXPERIMENTS:
