@@ -155,3 +155,96 @@ def test_bad_inputs_are_named():
         fr.FreqSettings(start="later").validate()
     with pytest.raises(ValueError, match="fmu_dir"):
         fr.run_case({"loop": "open", "regime": "docking", "omega": 1.0})
+
+
+# --------------------------------------------------------------------------- the paper's open loop (trim drive)
+
+REGIME_NAMES = ("cruising", "transition", "docking")
+
+
+def _reduced_grid(regime):
+    """Three grid points from 0.05 rad/s to 0.8 x the regime's linear cutoff (where the 0.5 dB claim applies)."""
+    wc = fr.linear_cutoff("open", regime)
+    return [0.05, 0.3 * wc, fr.BELOW_CUTOFF_FRACTION * wc]
+
+
+@pytest.mark.parametrize("regime", REGIME_NAMES)
+def test_paper_open_loop_within_half_db_of_G_below_cutoff(fmu_folder, regime):
+    """V = V_trim x_d/A through the FMUs and the master vs |G(jw)| V_trim/A, at every point w <= 0.8 x the cutoff."""
+    for w in _reduced_grid(regime):
+        r = _gain("open", regime, w, fmu_folder)
+        assert r["command_law"] == "trim" and r["saturated_fraction"] == 0.0
+        lin = float(fr._db(fr.linear_response("open", regime, w, law="trim"))[0])
+        print(f"{regime} w={w:.3f}: co-sim {r['gain_db']:.3f} dB, |G| V_trim/A {lin:.3f} dB")
+        assert abs(r["gain_db"] - lin) < 0.5
+
+
+@pytest.mark.parametrize("regime", REGIME_NAMES)
+def test_open_loop_start_and_drift_change_gains_by_at_most_005_db(regime):
+    """The integrating plant: a start on the periodic (harmonic-balance) orbit vs a start from rest, whose offset
+    and decaying drift the fit's offset and drift terms absorb after 60 s of settling."""
+    for w in _reduced_grid(regime)[1:]:
+        periodic = fr.run_case({"loop": "open", "regime": regime, "omega": w, "settings": {"engine": "physics"}})
+        rest = fr.run_case({"loop": "open", "regime": regime, "omega": w,
+                            "settings": {"engine": "physics", "start": "rest", "settle_s": 60.0}})
+        print(f"{regime} w={w:.3f}: periodic start {periodic['gain_db']:.4f} dB, from rest {rest['gain_db']:.4f} dB")
+        assert abs(periodic["gain_db"] - rest["gain_db"]) <= 0.05
+
+
+def test_below_cutoff_uses_the_linear_cutoff():
+    w = np.array([0.1, 0.2, 0.29, 0.3, 0.5])
+    assert list(fr.below_linear_cutoff(w, 0.37, 10.0)) == [True, True, True, False, False]  # 0.8 x 0.37 = 0.296
+    assert list(fr.below_linear_cutoff(w, math.nan, 1.0)) == [True] * 5
+    assert list(fr.below_linear_cutoff(w, math.nan, -5.0)) == [False] * 5
+
+
+def _rows(loop, regimes, grid, **settings):
+    s = dict(SHORT, engine="physics", **settings)
+    return [fr.run_case({"loop": loop, "regime": r, "omega": float(w), "settings": s}) for r in regimes for w in grid]
+
+
+def test_open_loop_figure_shows_regimes_points_linear_curves_and_minus_3_db(tmp_path):
+    """The plotted data (not the pixels): per regime the linear |G| V_trim/A curve and the co-simulated points,
+    and the -3 dB line; the feed-forward law goes to a figure of its own."""
+    grid = [0.1, 0.4, 1.5]
+    s = fr.FreqSettings(**SHORT, engine="physics")
+    rows = _rows("open", REGIME_NAMES, grid)
+    summ = fr.summarize("open", rows, grid, s, out=tmp_path)
+    assert {"open_loop.png", "open_loop_cruising.png", "open_loop.csv"} <= {p.name for p in tmp_path.iterdir()}
+    fig = fr.loop_figure("open", fr.curves_from_rows("open", rows, REGIME_NAMES, s), grid, REGIME_NAMES, s)
+    lines = fig.axes[0].get_lines()
+    for reg in REGIME_NAMES:
+        lab = fr.REGIMES[reg].label
+        lin = [ln for ln in lines if ln.get_label() == f"{lab}: linear model, $f_0$ = {fr.REGIMES[reg].f0:g} Hz"]
+        pts = [ln for ln in lines if ln.get_label() == f"{lab}: co-simulation (FMUs)"]
+        assert len(lin) == 1 and len(pts) == 1, reg
+        x, y = lin[0].get_data()
+        np.testing.assert_allclose(y, fr._db(fr.linear_response("open", reg, x, law="trim")), atol=1e-9)
+        px, py = pts[0].get_data()
+        np.testing.assert_allclose(px, grid)
+        np.testing.assert_allclose(py, [r["gain_db"] for r in rows if r["regime"] == reg])
+        assert py[0] > py[-1] + 20  # the integrator: high at low frequency, falling through -3 dB
+        assert math.isfinite(summ["cutoff_rad_s"][reg])
+    m3 = [ln for ln in lines if ln.get_label() == "-3 dB"]
+    assert len(m3) == 1 and set(m3[0].get_ydata()) == {-3.0}
+    # the feed-forward experiment: its own files, never over the paper's
+    ff = tmp_path / "ff"
+    sff = fr.FreqSettings(**SHORT, engine="physics", law="thrust")
+    fr.summarize("open", _rows("open", ["docking"], grid, law="thrust"), grid, sff, out=ff, regimes=["docking"])
+    assert {p.name for p in ff.iterdir()} == {"open_loop_feedforward_thrust.png", "open_loop_feedforward_thrust.csv"}
+
+
+def test_closed_loop_pd_scalings_report_saturation_at_every_frequency():
+    grid = [0.3, 1.2]
+    out = {}
+    for ps in ("unit", "trim"):
+        s = fr.FreqSettings(**SHORT, engine="physics", pd_scaling=ps)
+        rows = _rows("closed", ["cruising"], grid, pd_scaling=ps)
+        out[ps] = fr.summarize("closed", rows, grid, s, regimes=["cruising"])
+        sat = out[ps]["saturated_fraction_by_omega"]["cruising"]
+        assert [p[0] for p in sat] == pytest.approx(grid) and all(0.0 <= p[1] <= 1.0 for p in sat)
+    assert out["trim"]["settings"]["controller"]["K_V_m"]["cruising"] == pytest.approx(
+        5.0 * out["unit"]["settings"]["controller"]["K_V_m"]["cruising"])
+    # V_trim K = 20 V per unit error saturates cruising at 1.2 rad/s far more than K = 4 does
+    assert out["trim"]["saturated_fraction_by_omega"]["cruising"][1][1] > \
+        out["unit"]["saturated_fraction_by_omega"]["cruising"][1][1] + 0.3

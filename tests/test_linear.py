@@ -150,11 +150,63 @@ def test_bad_parameters_name_themselves():
 
 @pytest.mark.parametrize("space", ["scaled", "physical"])
 def test_regime_open_loop_command_is_the_same_voltage_in_both_spaces(space):
-    """The default (thrust) law asks the thruster for the linear model's steady thrust C x'_d."""
+    """The feed-forward thrust law asks the thruster for the linear model's steady thrust C x'_d."""
     t = np.linspace(0, 20, 201)
     m = regime_model("docking", space=space)
-    V = m.open_loop_voltage(t, 0.3)
-    ref = regime_model("docking", space="physical").open_loop_voltage(t, 0.3)
+    V = m.open_loop_voltage(t, 0.3, law="thrust")
+    ref = regime_model("docking", space="physical").open_loop_voltage(t, 0.3, law="thrust")
     np.testing.assert_allclose(V, ref, rtol=1e-12, atol=1e-12)
     T = m.C_v * (m.K_MC * V) ** 2 * np.sign(V)
     np.testing.assert_allclose(T, m.C * m.amplitude * 0.3 * np.cos(0.3 * t), rtol=1e-9, atol=1e-15)
+
+
+# --------------------------------------------------------------------------- the paper's open loop (trim drive)
+
+
+@pytest.mark.parametrize("regime,V_trim", [("cruising", 5.0), ("transition", 2.25), ("docking", 1.25)])
+def test_trim_open_loop_is_G_times_V_trim_over_A(regime, V_trim):
+    """X/X_d = (V_trim/A) K_MC G_VRT G_sub (eqs. 8, 10) with V_trim = f0/K_MC0; the same in both spaces."""
+    ph = regime_model(regime, space="physical")
+    sc = regime_model(regime, space="scaled")
+    assert ph.V_trim == pytest.approx(V_trim, rel=1e-12)
+    w = np.logspace(-2, 1, 25)
+    G = ph.K_MC * freqresp(g_vrt(ph.C_v, ph.f0, ph.tau_star, ph.eta), w) * freqresp(g_sub(ph.m, ph.C), w)
+    np.testing.assert_allclose(freqresp(ph.open_loop_trim(), w), G * V_trim / ph.amplitude, rtol=1e-10)
+    np.testing.assert_allclose(gain_db(sc.open_loop_trim(), w), gain_db(ph.open_loop_trim(), w), atol=1e-9)
+    # quasi-static: C_v f0^2 sin against the secant drag C = C_d v_trim gives v = v_trim sin, |x|/A = v_trim/(w A)
+    v_trim = math.sqrt(ph.C_v * ph.f0 ** 2 / PhysicalDesign().C_d)
+    assert gain_db(ph.open_loop_trim(), 1e-4) == pytest.approx(20 * math.log10(v_trim / (1e-4 * ph.amplitude)),
+                                                               abs=1e-3)
+    # the pulsation term of eq. 8 is in it: without it the gain differs
+    no_p = regime_model(regime, space="physical", pulsation=False).open_loop_trim()
+    assert abs(gain_db(no_p, 3.0) - gain_db(ph.open_loop_trim(), 3.0)) > 1e-3
+
+
+def test_trim_open_loop_cutoffs_and_regime_order():
+    """The first downward -3 dB crossings of the paper's open loop, and the regimes' order at both ends."""
+    cut = {r: cutoff(regime_model(r, space="physical").open_loop_trim(), -3.0, 1e-3, 50.0) for r in REGIMES}
+    assert cut["cruising"] == pytest.approx(0.372, abs=0.005)
+    assert cut["transition"] == pytest.approx(0.367, abs=0.005)
+    assert cut["docking"] == pytest.approx(0.308, abs=0.005)
+    lo = {r: gain_db(regime_model(r, space="physical").open_loop_trim(), 0.05) for r in REGIMES}
+    hi = {r: gain_db(regime_model(r, space="physical").open_loop_trim(), 5.0) for r in REGIMES}
+    assert lo["docking"] > lo["transition"] > lo["cruising"]
+    assert hi["cruising"] > hi["transition"] > hi["docking"]
+
+
+def test_trim_voltage_law_and_pd_scaling():
+    t = np.linspace(0, 10, 101)
+    V = open_loop_voltage(t, 0.15, 0.7, 0.0, 6.0, law="trim", V_trim=2.25)
+    np.testing.assert_allclose(V, 2.25 * np.sin(0.7 * t), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(open_loop_voltage(t, 0.15, 0.7, 0.0, 2.0, law="trim", V_trim=2.25),
+                               np.clip(2.25 * np.sin(0.7 * t), -2.0, 2.0))
+    with pytest.raises(ValueError, match="law='trim' needs V_trim"):
+        open_loop_voltage(t, 0.15, 0.7, 0.0, 6.0, law="trim")
+    with pytest.raises(ValueError, match="'law' = 'sideways'"):
+        open_loop_voltage(t, 0.15, 0.7, 0.0, 6.0, law="sideways")
+    unit = regime_model("cruising", space="physical")
+    trim = regime_model("cruising", space="physical", pd_scaling="trim")
+    assert trim.physical_pd_gain == pytest.approx(5.0 * unit.physical_pd_gain, rel=1e-12)
+    assert cutoff(trim.closed_loop()) > cutoff(unit.closed_loop())
+    with pytest.raises(ValueError, match="'pd_scaling'"):
+        regime_model("docking", pd_scaling="volts")

@@ -15,23 +15,30 @@ frequency of the shared grid where the gain crosses -3 dB downwards
 
 The two loops
 -------------
-* **Open loop** (Figs. 11-12): Thruster and Vehicle FMUs; the voltage is the
-  feed-forward of :mod:`.linear` (its ``law='thrust'``, the default there and
-  here): the linear model's thrust demand C x'_d (the thrust that holds the
-  linear vehicle at x'_d, C the secant drag of eq. 10 at the regime's trim
-  frequency f0) through the inverse of the thruster's steady map,
-  V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC, clipped at +-V_max.  The master
-  sets it on the thruster's ``voltage`` input before each step (an input
-  manipulator), sampled at the step's midpoint and held over the step, so the
-  staircase is centred on the command (no half-step delay).
+* **Open loop** (Figs. 11-12), our reading of Sec. VI-A (``law='trim'``, the
+  default): Thruster and Vehicle FMUs driven by V = V_trim x_d/A (V_trim =
+  f0/K_MC0 of the simulated thruster, clipped at +-V_max), beside the Bode
+  plot of G(s) = K_MC G_VRT(s) G_sub(s) (eqs. 8, 10) as |G(jw)| V_trim/A, G
+  and A in the physical space.  Gain = the fundamental of x over A; cutoff =
+  first downward -3 dB crossing.  The plant integrates, so the mean position
+  depends on the start: each run starts on the harmonic-balance periodic
+  orbit and the fit carries an offset and a drift term (tests: the start moves
+  the gains by <= 0.05 dB).  ``law='thrust'|'velocity'``: our feed-forward
+  laws of :mod:`.linear` (options of ``vrtcosim freqresp`` only, not the
+  paper's experiment; their own files).  The master sets the voltage on the
+  thruster's ``voltage`` input before each step (an input manipulator),
+  sampled at the step's midpoint and held over the step.
 * **Closed loop** (Fig. 14): Thruster, Vehicle and Controller FMUs, the
-  controller's PD law (``law`` = 0) with K = 4 in the scaled space, i.e.
-  K/A volts per metre on the physical vehicle, T_D = 0.75 s, its built-in
-  reference x_d = A sin(w t); the thruster's ``thrust_step_average`` drives
-  the vehicle (the exact impulse).  Saturation: the controller clips its
-  voltage to +-V_max, so the thruster's ``saturated`` flag (|V| > V_max) never
-  rises; the reported fraction is the time the command sits at the limit
-  (|V| >= V_max) or the flag is set, over the fit window.
+  controller's PD law (``law`` = 0) on its built-in x_d = A sin(w t),
+  T_D = 0.75 s; ``pd_scaling='unit'`` (default): V = K (e + T_D e')/A, K = 4
+  per unit of normalised error (Sec. V-B); ``'trim'``: V = V_trim K (e + T_D
+  e')/A.  Saturation: the controller clips at +-V_max, so the reported
+  fraction (per frequency) is the time the command sits at |V| >= V_max (or
+  the thruster's flag is set) over the fit window.
+* Linear error: ``max_abs_db_error_below_cutoff`` = the largest |co-sim -
+  linear| over the grid points w <= 0.8 x the *linear* cutoff; above, the
+  differences are listed beside 20 log10(8/(3 pi)) = -1.4 dB, the
+  describing-function factor of f|f|.
 
 Speed (what we chose; tests/test_freqresp.py shows each choice moves the gain
 by far less than the 0.5 dB tolerance, docs/reproduction.md the numbers)
@@ -85,6 +92,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from vrtcosim.experiments.common import REGIME_COLORS, REGIME_ORDER, REGIMES, get_regime, log_grid
+from vrtcosim.experiments.linear import DESCRIBING_FUNCTION_DB, OPEN_LOOP_LAWS, PD_SCALINGS
 
 LOOPS = ("open", "closed")
 #: initial states: the linear model's steady state; harmonic balance (open loop; the closed loop then uses the
@@ -117,7 +125,8 @@ class FreqSettings:
     fit_s: float = 20.0  # s
     max_fit_periods: int = 16
     start: str = "harmonic"  # see STARTS
-    law: str = "thrust"  # open-loop command law of .linear.open_loop_voltage
+    law: str = "trim"  # open-loop command law of .linear.open_loop_voltage (OPEN_LOOP_LAWS)
+    pd_scaling: str = "unit"  # closed-loop PD convention (PD_SCALINGS): K/A or V_trim K/A volts per metre
     h: Optional[float] = None  # fixed step [s] instead of the rule above (brute force)
     engine: str = "fmu"  # "fmu" (the FMUs through the master) or "physics" (same code, no FMI; tests)
     ocean: bool = False  # keep an Ocean unit (mode 1, zero current) in the system: shortcut check only
@@ -137,8 +146,10 @@ class FreqSettings:
                 raise ValueError(f"'{n}' = {v!r} must be >= 0")
         if self.start not in STARTS:
             raise ValueError(f"'start' = {self.start!r} must be one of {', '.join(STARTS)}")
-        if self.law not in ("thrust", "velocity"):
-            raise ValueError(f"'law' = {self.law!r} must be 'thrust' or 'velocity'")
+        if self.law not in OPEN_LOOP_LAWS:
+            raise ValueError(f"'law' = {self.law!r} must be one of {', '.join(OPEN_LOOP_LAWS)}")
+        if self.pd_scaling not in PD_SCALINGS:
+            raise ValueError(f"'pd_scaling' = {self.pd_scaling!r} must be one of {', '.join(PD_SCALINGS)}")
         if self.engine not in ("fmu", "physics"):
             raise ValueError(f"'engine' = {self.engine!r} must be 'fmu' or 'physics'")
         if self.h is not None and not (math.isfinite(self.h) and self.h > 0):
@@ -183,21 +194,42 @@ def _design(regime: str, design=None, **values):
     return base.replace(maneuver_scale=r.A_star, **values)
 
 
-def linear_model(regime: str, design=None, space: str = "scaled"):
+def linear_model(regime: str, design=None, space: str = "scaled", pd_scaling: str = "unit"):
     """The regime's linear model (:func:`.linear.regime_model`) for the physical design."""
     from vrtcosim.experiments.linear import regime_model
 
     d = _design(regime, design).resolved()
-    return regime_model(regime, d, space=space, K=d.K_paper, T_D=d.T_D)
+    return regime_model(regime, d, space=space, K=d.K_paper, T_D=d.T_D, pd_scaling=pd_scaling)
 
 
-def linear_response(loop: str, regime: str, omega, design=None) -> np.ndarray:
-    """Complex X/X_d of the linear open or closed loop at ``omega`` [rad/s] (scaled space)."""
+def linear_system(loop: str, regime: str, design=None, law: str = "trim", pd_scaling: str = "unit"):
+    """The linear X/X_d transfer function of a case: open loop under ``law``, closed loop under ``pd_scaling``.
+
+    The paper's open loop (``law='trim'``) is built in the physical space
+    (A = A* d0, the same space as G); the others in the scaled space (the
+    normalised responses of the two spaces are identical).
+    """
+    if loop == "open":
+        m = linear_model(regime, design, space="physical" if law == "trim" else "scaled")
+        return m.open_loop_law(law)
+    return linear_model(regime, design, pd_scaling=pd_scaling).closed_loop()
+
+
+def linear_response(loop: str, regime: str, omega, design=None, law: str = "trim",
+                    pd_scaling: str = "unit") -> np.ndarray:
+    """Complex X/X_d of the linear open (under ``law``) or closed loop at ``omega`` [rad/s]."""
     from vrtcosim.experiments.linear import freqresp
 
+    return freqresp(linear_system(loop, regime, design, law, pd_scaling), omega)
+
+
+def linear_cutoff(loop: str, regime: str, design=None, law: str = "trim", pd_scaling: str = "unit",
+                  omega_lo: float = 1e-3) -> float:
+    """The linear model's first downward -3 dB crossing [rad/s] (below the pulsation resonance)."""
+    from vrtcosim.experiments.linear import cutoff
+
     m = linear_model(regime, design)
-    sys = m.open_loop() if loop == "open" else m.closed_loop()
-    return freqresp(sys, omega)
+    return cutoff(linear_system(loop, regime, design, law, pd_scaling), -3.0, omega_lo, 0.5 * 2 * math.pi * m.f0)
 
 
 def _db(x):
@@ -205,7 +237,7 @@ def _db(x):
         return 20.0 * np.log10(np.abs(x))
 
 
-def describing_function_start(regime: str, omega: float, design=None, law: str = "thrust",
+def describing_function_start(regime: str, omega: float, design=None, law: str = "trim",
                               n: int = 512) -> Tuple[complex, complex]:
     """Open-loop steady state by harmonic balance: complex phasors (X, X') of x(t) = Re(X e^(i w t)).
 
@@ -303,7 +335,7 @@ def prepare_case(loop: str, regime: str, omega: float, settings: FreqSettings, d
     base = _design(regime, design)
     A = reg.A_star * base.diameter
     if settings.start == "linear" or (settings.start == "harmonic" and loop == "closed"):
-        G = complex(linear_response(loop, regime, omega, base)[0])
+        G = complex(linear_response(loop, regime, omega, base, settings.law, settings.pd_scaling)[0])
         R, phi = abs(G), math.atan2(G.imag, G.real)
         x0, v0 = A * R * math.sin(phi), A * omega * R * math.cos(phi)
     elif settings.start == "harmonic":
@@ -316,7 +348,10 @@ def prepare_case(loop: str, regime: str, omega: float, settings: FreqSettings, d
         m = linear_model(regime, base, space="physical")
         out["command"] = {"amplitude": float(m.amplitude), "k_ff": float(m.feedforward_gain),
                           "V_max": float(m.system.physical.V_max), "C": float(m.C), "C_v": float(m.C_v),
-                          "K_MC": float(m.K_MC)}
+                          "K_MC": float(m.K_MC), "V_trim": float(m.V_trim)}
+    else:
+        out["K_V_m"] = float(linear_model(regime, base, space="physical",
+                                          pd_scaling=settings.pd_scaling).physical_pd_gain)
     return out
 
 
@@ -341,6 +376,8 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
     A, x0, v0 = float(prep["amplitude_m"]), float(prep["x0_m"]), float(prep["v0_m_s"])
     d = base.replace(x0=x0, v0=v0, law=0, use_reference=(loop == "closed"), ref_omega=float(omega),
                      ref_amplitude=A, mode=1, mean_current=0.0)
+    if loop == "closed" and settings.pd_scaling != "unit":
+        d = d.replace(K=float(prep["K_V_m"]))
     h_ns, N, K = settings.schedule(loop, omega)
     sysm = default_system(fmu_dir, d, stop=K * h_ns / NS, step=h_ns / NS, verify=False)
     sysm.name = f"{loop}_loop_{regime}_w{omega:.6g}"
@@ -356,17 +393,18 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
         # centred on the command (no half-step delay); the step's voltage is looked up by its index
         tk = (np.arange(K + 1) + 0.5) * (h_ns / NS)
         Vk = [float(v) for v in open_loop_voltage(tk, c["amplitude"], omega, c["k_ff"], c["V_max"], settings.law,
-                                                  C=c["C"], C_v=c["C_v"], K_MC=c["K_MC"])]
+                                                  C=c["C"], C_v=c["C_v"], K_MC=c["K_MC"], V_trim=c.get("V_trim"))]
 
         def command(t, _v, Vk=Vk, h=h_ns):
             return Vk[int(round(t * NS / h))]
 
         man.insert(0, Manipulator("thruster.voltage", command))
-        info.update(command_law=settings.law, feedforward_C_kg_s=c["C"], V_max=float(d.V_max))
+        info.update(command_law=settings.law, feedforward_C_kg_s=c["C"], V_trim=c.get("V_trim"),
+                    V_max=float(d.V_max))
     else:
         r = d.resolved()
         info.update(K_V_m=float(r.K), T_D_s=float(r.T_D), derivative_filter_s=float(r.derivative_filter),
-                    V_max=float(r.V_max))
+                    V_max=float(r.V_max), pd_scaling=settings.pd_scaling)
     return sysm, man, h_ns, info
 
 
@@ -434,7 +472,7 @@ def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any
         "start": s.start, "engine": s.engine,
         "wall_s": wall,
     }
-    for k in ("x0_m", "v0_m_s", "command_law", "feedforward_C_kg_s", "K_V_m", "T_D_s"):
+    for k in ("x0_m", "v0_m_s", "command_law", "V_trim", "feedforward_C_kg_s", "K_V_m", "T_D_s", "pd_scaling"):
         if k in info:
             row[k] = info[k]
     return row
@@ -481,7 +519,9 @@ def reference_response(case: Mapping[str, Any], rtol: float = 1e-8, design=None)
 
         def command(t, x, w):
             xd_dot = A * omega * math.cos(omega * t)
-            if s.law == "velocity":
+            if s.law == "trim":
+                V = model.V_trim * math.sin(omega * t)
+            elif s.law == "velocity":
                 V = model.feedforward_gain * xd_dot
             else:
                 V = math.copysign(math.sqrt(C_lin * abs(xd_dot) / C_v) / K_MC, xd_dot)
@@ -571,9 +611,52 @@ def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSetting
     return out
 
 
-def _linear_columns(loop: str, regime: str, omega) -> Tuple[np.ndarray, np.ndarray]:
-    h = linear_response(loop, regime, omega)
+def _linear_columns(loop: str, regime: str, omega, law: str = "trim", pd_scaling: str = "unit"
+                    ) -> Tuple[np.ndarray, np.ndarray]:
+    h = linear_response(loop, regime, omega, law=law, pd_scaling=pd_scaling)
     return _db(h), np.degrees(np.unwrap(np.angle(h)))
+
+
+def case_name(loop: str, settings: Optional[FreqSettings] = None) -> str:
+    """The files' stem: ``open_loop`` / ``closed_loop`` for the defaults, else the law or scaling appended."""
+    s = settings or FreqSettings()
+    if loop == "open":
+        return "open_loop" if s.law == "trim" else f"open_loop_feedforward_{s.law}"
+    return "closed_loop" if s.pd_scaling == "unit" else f"closed_loop_pd_{s.pd_scaling}"
+
+
+#: grid points compared with the linear model: w <= BELOW_CUTOFF_FRACTION x the linear cutoff
+BELOW_CUTOFF_FRACTION = 0.8
+
+
+def below_linear_cutoff(w, lin_cut: float, lin_gain_lo: float) -> np.ndarray:
+    """Mask of the grid points with w <= 0.8 x the linear cutoff (all if it never crosses, none if it starts low)."""
+    w = np.asarray(w, dtype=float)
+    if math.isfinite(lin_cut):
+        return w <= BELOW_CUTOFF_FRACTION * lin_cut * (1 + 1e-12)
+    return np.full(w.shape, lin_gain_lo >= -3.0)
+
+
+def _regime_rows(loop: str, rows, regime: str) -> List[Dict[str, Any]]:
+    return sorted((r for r in rows if r is not None and r["regime"] == regime and r["loop"] == loop),
+                  key=lambda r: r["omega_rad_s"])
+
+
+def curves_from_rows(loop: str, rows: Sequence[Optional[Dict[str, Any]]], regimes: Sequence[str] = REGIME_ORDER,
+                     settings: Optional[FreqSettings] = None) -> Dict[str, Tuple]:
+    """Per regime (w, gain dB, saturated fraction, harmonic-balance dB or None, phase deg) of the co-simulated rows."""
+    s = settings or FreqSettings()
+    curves = {}
+    for reg in regimes:
+        rr = _regime_rows(loop, rows, reg)
+        w = np.array([r["omega_rad_s"] for r in rr])
+        hb = None
+        if loop == "open" and w.size:
+            A = REGIMES[reg].amplitude(_design(reg).diameter)
+            hb = np.array([_db(abs(describing_function_start(reg, wi, law=s.law)[0]) / A) for wi in w])
+        curves[reg] = (w, np.array([r["gain_db"] for r in rr]), np.array([r["saturated_fraction"] for r in rr]), hb,
+                       np.array([r["phase_deg"] for r in rr]))
+    return curves
 
 
 def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequence[float],
@@ -582,30 +665,27 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
     """The loop's summary (cutoffs, gains at the grid's ends, error vs the linear model) and its files.
 
     ``rows``: :func:`run_case` rows (None for a failed case: reported, the rest still used).
+    Error below the cutoff: the largest |co-sim - linear| over w <= 0.8 x the linear cutoff; above
+    it the differences are listed beside the describing-function factor 20 log10(8/(3 pi)).
     """
     from vrtcosim.experiments.common import out_dir, write_rows
-    from vrtcosim.experiments.linear import cutoff, cutoff_from_samples
+    from vrtcosim.experiments.linear import cutoff_from_samples
 
     s = (settings or FreqSettings()).validate()
     grid = np.asarray(grid, dtype=float)
     table: List[Dict[str, Any]] = []
     res: Dict[str, Dict[str, Any]] = {k: {} for k in (
         "cutoff_rad_s", "gain_db_low_omega", "gain_db_high_omega", "max_abs_db_error_below_cutoff",
-        "linear_cutoff_rad_s", "linear_gain_db_low_omega", "linear_gain_db_high_omega",
-        "max_saturated_fraction", "cases_completed")}
+        "db_error_above_cutoff", "linear_cutoff_rad_s", "linear_gain_db_low_omega", "linear_gain_db_high_omega",
+        "max_saturated_fraction", "saturated_fraction_by_omega", "gain_db_by_omega", "cases_completed")}
     if loop == "open":
         res["harmonic_balance_max_abs_db_error"] = {}
-    curves = {}
+    curves = curves_from_rows(loop, rows, regimes, s)
     for reg in regimes:
-        rr = sorted((r for r in rows if r is not None and r["regime"] == reg and r["loop"] == loop),
-                    key=lambda r: r["omega_rad_s"])
-        w = np.array([r["omega_rad_s"] for r in rr])
-        g = np.array([r["gain_db"] for r in rr])
-        lin_g, lin_p = _linear_columns(loop, reg, w) if w.size else (np.array([]), np.array([]))
-        hb = None
-        if loop == "open" and w.size:
-            A = REGIMES[reg].amplitude(_design(reg).diameter)
-            hb = np.array([_db(abs(describing_function_start(reg, wi, law=s.law)[0]) / A) for wi in w])
+        rr = _regime_rows(loop, rows, reg)
+        w, g, _sat, hb, _ph = curves[reg]
+        lin_g, lin_p = (_linear_columns(loop, reg, w, s.law, s.pd_scaling) if w.size
+                        else (np.array([]), np.array([])))
         for i, r in enumerate(rr):
             row = {"regime": reg, "A_star": r["A_star"], "omega_rad_s": r["omega_rad_s"],
                    "gain_db": r["gain_db"], "gain_db_linear": float(lin_g[i]),
@@ -618,27 +698,27 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
                         "x0_m": r.get("x0_m"), "v0_m_s": r.get("v0_m_s")})
             table.append(row)
         cut = cutoff_from_samples(w, g) if w.size >= 2 else math.nan
-        m = linear_model(reg)
-        lsys = m.open_loop() if loop == "open" else m.closed_loop()
-        lin_cut = cutoff(lsys, -3.0, float(grid[0]) / 10.0, 0.5 * 2 * math.pi * m.f0)
-        if math.isfinite(cut):
-            below = w <= cut
-        else:  # no crossing: the whole grid is below the cutoff, unless the gain starts below -3 dB
-            below = np.full(w.shape, bool(w.size) and float(g[np.argmin(w)]) >= -3.0)
+        lin_cut = linear_cutoff(loop, reg, law=s.law, pd_scaling=s.pd_scaling, omega_lo=float(grid[0]) / 10.0)
+        lin_lo = float(_db(linear_response(loop, reg, grid[0], law=s.law, pd_scaling=s.pd_scaling))[0])
+        below = below_linear_cutoff(w, lin_cut, lin_lo)
         res["cutoff_rad_s"][reg] = cut
         res["linear_cutoff_rad_s"][reg] = lin_cut
         res["gain_db_low_omega"][reg] = float(g[0]) if w.size and math.isclose(w[0], grid[0]) else math.nan
         res["gain_db_high_omega"][reg] = float(g[-1]) if w.size and math.isclose(w[-1], grid[-1]) else math.nan
-        res["linear_gain_db_low_omega"][reg] = float(_db(linear_response(loop, reg, grid[0]))[0])
-        res["linear_gain_db_high_omega"][reg] = float(_db(linear_response(loop, reg, grid[-1]))[0])
+        res["linear_gain_db_low_omega"][reg] = lin_lo
+        res["linear_gain_db_high_omega"][reg] = float(_db(linear_response(loop, reg, grid[-1], law=s.law,
+                                                                          pd_scaling=s.pd_scaling))[0])
         res["max_abs_db_error_below_cutoff"][reg] = (float(np.max(np.abs(g[below] - lin_g[below])))
                                                      if np.any(below) else math.nan)
+        res["db_error_above_cutoff"][reg] = [[float(wi), float(e)] for wi, e in zip(w[~below], (g - lin_g)[~below])]
+        res["saturated_fraction_by_omega"][reg] = [[r["omega_rad_s"], r["saturated_fraction"]] for r in rr]
+        res["gain_db_by_omega"][reg] = [[r["omega_rad_s"], r["gain_db"]] for r in rr]
         res["max_saturated_fraction"][reg] = float(max((r["saturated_fraction"] for r in rr), default=math.nan))
         res["cases_completed"][reg] = len(rr)
-        if hb is not None:
-            res["harmonic_balance_max_abs_db_error"][reg] = float(np.max(np.abs(g - hb))) if w.size else math.nan
-        curves[reg] = (w, g, np.array([r["saturated_fraction"] for r in rr]), hb,
-                       np.array([r["phase_deg"] for r in rr]))
+        if loop == "open":
+            res["harmonic_balance_max_abs_db_error"][reg] = (float(np.max(np.abs(g - hb))) if hb is not None
+                                                             else math.nan)
+    res["describing_function_factor_db"] = DESCRIBING_FUNCTION_DB
     res["settings"] = {
         "loop": loop,
         "grid_rad_s": [float(x) for x in grid],
@@ -647,87 +727,133 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         "regimes": {r: {"A_star": REGIMES[r].A_star, "f0_Hz": REGIMES[r].f0,
                         "amplitude_m": REGIMES[r].amplitude(_design(r).diameter)} for r in regimes},
         "run": asdict(s),
-        "gain": "20 log10 of the fundamental's amplitude |x|/A (least squares over whole periods)",
+        "gain": "20 log10 of the fundamental's amplitude |x|/A (least squares over whole periods with offset and drift)",
         "cutoff": "first downward crossing of -3 dB of the co-simulated gains, linear in log w",
-        "below_cutoff": "grid points with w <= the co-simulated cutoff (all points if the gain never falls below -3 dB on the grid, none if it starts below)",
-        "linear_model": "vrtcosim.experiments.linear (scaled space, secant gains, pulsation term, ideal PD)",
+        "below_cutoff": (f"grid points with w <= {BELOW_CUTOFF_FRACTION} x the linear model's cutoff (all if the linear "
+                         "gain never crosses -3 dB, none if it starts below); above them 'db_error_above_cutoff' "
+                         "lists co-sim - linear beside 'describing_function_factor_db' = 20 log10(8/(3 pi))"),
+        "saturated": "fraction of the fit window with |voltage| >= V_max (or the thruster's flag set), per frequency",
         "steps_total": int(sum(r["steps"] for r in rows if r is not None and r["loop"] == loop)),
         "h_range_s": [float(min((r["h_s"] for r in rows if r is not None), default=math.nan)),
                       float(max((r["h_s"] for r in rows if r is not None), default=math.nan))],
     }
     if loop == "open":
         m0 = linear_model(regimes[0], space="physical")
-        res["settings"]["command"] = (
-            f"law '{s.law}' of linear.open_loop_voltage: V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC, clipped at "
-            f"+-V_max (C = the secant linear drag C_d v_trim(f0) of the regime), sampled at each step's midpoint "
-            f"and held over the step" if s.law == "thrust" else
-            f"law '{s.law}': V = k_ff x'_d (k_ff = {m0.feedforward_gain:.6g} V s/m), clipped at +-V_max")
+        res["settings"]["linear_model"] = (
+            "(V_trim/A) K_MC G_VRT(s) G_sub(s), eqs. 8 (with the pulsation term) and 10, physical space "
+            "(A = A* d0), secant gains at the regime's f0" if s.law == "trim" else
+            "drag feed-forward [G_VRT(s)/G_VRT(0)] C/(m s + C) (ours, not the paper's), scaled space")
+        res["settings"]["command"] = {
+            "trim": "the paper's open loop (our reading of Sec. VI-A): V = V_trim x_d/A, V_trim = f0/K_MC0 "
+                    "(the simulated thruster's K_MC), clipped at +-V_max, sampled at each step's midpoint and "
+                    "held over the step",
+            "thrust": "ours, feed-forward: V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC, clipped at +-V_max (C = the "
+                      "secant linear drag C_d v_trim(f0) of the regime)",
+            "velocity": f"ours, feed-forward: V = k_ff x'_d (k_ff = {m0.feedforward_gain:.6g} V s/m), clipped at "
+                        "+-V_max"}[s.law]
+        res["settings"]["V_trim_V"] = {r: linear_model(r).V_trim for r in regimes}
     else:
         d = _design(regimes[0]).resolved()
+        res["settings"]["linear_model"] = "D(s) K_MC G_VRT G_sub in feedback, ideal PD, scaled space"
         res["settings"]["controller"] = {
             "law": "PD (controller law 0) with filtered derivative K (1 + T_D s/(1 + T_f s))",
-            "K_paper": d.K_paper, "K_V_m": {r: _design(r).resolved().K for r in regimes},
+            "pd_scaling": s.pd_scaling,
+            "convention": ("V = K (e + T_D e')/A: K per unit of normalised error (Sec. V-B)" if s.pd_scaling == "unit"
+                           else "V = V_trim K (e + T_D e')/A: the open loop's trim drive per unit error"),
+            "K_paper": d.K_paper,
+            "K_V_m": {r: linear_model(r, space="physical", pd_scaling=s.pd_scaling).physical_pd_gain
+                      for r in regimes},
             "T_D_s": d.T_D, "derivative_filter_s": d.derivative_filter, "V_max_V": d.V_max,
             "reference": "controller's built-in x_d = A sin(w t)"}
-        res["settings"]["saturated"] = ("fraction of the fit window with |voltage| >= V_max (the controller "
-                                        "clips, so the thruster's own 'saturated' flag, |V| > V_max, stays 0)")
     if out is not None:
         d = out_dir(out)
-        name = f"{loop}_loop"
+        name = case_name(loop, s)
         files = []
         if table:
             files.append(write_rows(d / f"{name}.csv", table))
-        files += _plot_loop(d, loop, curves, grid, regimes)
+        files += _plot_loop(d, loop, curves, grid, regimes, s)
         res["files"] = [str(f) for f in files]
     return res
 
 
-def _plot_loop(d: Path, loop: str, curves, grid, regimes) -> List[Path]:
-    """Figs. 12/14 (all regimes in one plot) and, for the open loop, Fig. 11 (cruising alone)."""
-    from vrtcosim.experiments.common import pyplot, save_figure
+def figure_data(loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None, n_dense: int = 300
+                ) -> Dict[str, Dict[str, Any]]:
+    """What the frequency-response figure draws, per regime: the linear curve, the co-simulated points,
+    the harmonic-balance points (open loop) and the -3 dB line (plotted as is; tests check it)."""
+    s = settings or FreqSettings()
+    dense = np.logspace(math.log10(grid[0]), math.log10(grid[-1]), n_dense)
+    out: Dict[str, Dict[str, Any]] = {}
+    for reg in regimes:
+        w, g, sat, hb, ph = curves[reg]
+        lg, lp = _linear_columns(loop, reg, dense, s.law, s.pd_scaling)
+        lp = lp - 360.0 * np.round(lp[0] / 360.0)
+        pu = np.degrees(np.unwrap(np.radians(ph))) if len(w) else np.array([])
+        if len(w):
+            pu = pu - 360.0 * np.round(pu[0] / 360.0)
+        out[reg] = {"linear_omega": dense, "linear_gain_db": lg, "linear_phase_deg": lp,
+                    "cosim_omega": np.asarray(w), "cosim_gain_db": np.asarray(g), "cosim_phase_deg": pu,
+                    "harmonic_balance_db": hb, "saturated_fraction": np.asarray(sat)}
+    return out
 
+
+def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None, title: str = ""):
+    """The matplotlib figure of one loop (gain, phase and, closed loop, the time at V_max)."""
+    from vrtcosim.experiments.common import pyplot
+
+    s = settings or FreqSettings()
     plt = pyplot()
-    dense = np.logspace(math.log10(grid[0]), math.log10(grid[-1]), 300)
-    title = {"open": "Open-loop frequency response (cf. Figs. 11-12)",
-             "closed": "Closed-loop frequency response, PD K = 4, $T_D$ = 0.75 s (cf. Fig. 14)"}[loop]
+    data = figure_data(loop, curves, grid, regimes, s)
+    nrow = 3 if loop == "closed" else 2
+    fig, axs = plt.subplots(nrow, 1, figsize=(7.0, 2.6 + 1.9 * nrow), sharex=True,
+                            gridspec_kw={"height_ratios": [3, 2, 1.3][:nrow]})
+    for reg in regimes:
+        c = REGIME_COLORS[reg]
+        lab = REGIMES[reg].label
+        dd = data[reg]
+        axs[0].semilogx(dd["linear_omega"], dd["linear_gain_db"], "-", color=c, lw=1.2,
+                        label=f"{lab}: linear model, $f_0$ = {REGIMES[reg].f0:g} Hz")
+        axs[1].semilogx(dd["linear_omega"], dd["linear_phase_deg"], "-", color=c, lw=1.0)
+        if dd["cosim_omega"].size:
+            axs[0].semilogx(dd["cosim_omega"], dd["cosim_gain_db"], "o", color=c, ms=4.5, mfc="white", mew=1.3,
+                            label=f"{lab}: co-simulation (FMUs)")
+            if dd["harmonic_balance_db"] is not None:
+                axs[0].semilogx(dd["cosim_omega"], dd["harmonic_balance_db"], ":", color=c, lw=1.0)
+            axs[1].semilogx(dd["cosim_omega"], dd["cosim_phase_deg"], "o", color=c, ms=4.0, mfc="white", mew=1.2)
+            if loop == "closed":
+                axs[2].semilogx(dd["cosim_omega"], 100 * dd["saturated_fraction"], "s-", color=c, ms=3.5, lw=1.0)
+    axs[0].axhline(-3.0, color="0.4", lw=0.8, ls="--", label="-3 dB")
+    axs[0].set_ylabel("gain $|x|/A$ [dB]")
+    axs[0].set_title(title, fontsize=10)
+    if loop == "open":
+        axs[0].plot([], [], ":", color="0.3", label="harmonic balance (describing function of the drag)")
+    axs[0].legend(fontsize=7, loc="lower left")
+    axs[1].set_ylabel("phase of $x$ vs $x_d$ [deg]")
+    if loop == "closed":
+        axs[2].set_ylabel("at $V_{max}$ [% of time]")
+        axs[2].set_ylim(-5, 105)
+    axs[-1].set_xlabel("maneuver frequency $\\omega$ [rad/s]")
+    return fig
+
+
+def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None) -> List[Path]:
+    """Figs. 12/14 (all regimes in one plot) and, for the paper's open loop, Fig. 11 (cruising alone);
+    a feed-forward law or the trim PD scaling in figures of their own."""
+    from vrtcosim.experiments.common import save_figure
+
+    s = settings or FreqSettings()
+    name = case_name(loop, s)
+    if loop == "open":
+        title = ("Open loop, V = $V_{trim}\\,x_d/A$ (cf. Figs. 11-12)" if s.law == "trim" else
+                 f"Open loop, our feed-forward law '{s.law}' (not the paper's experiment)")
+    else:
+        title = ("Closed loop, PD K = 4 per unit error, $T_D$ = 0.75 s (cf. Fig. 14)" if s.pd_scaling == "unit" else
+                 "Closed loop, PD $V_{trim}$ K per unit error, $T_D$ = 0.75 s")
     files = []
-    sets = [(f"{loop}_loop.png", list(regimes), title)]
-    if loop == "open" and "cruising" in regimes:
+    sets = [(f"{name}.png", list(regimes), title)]
+    if loop == "open" and s.law == "trim" and "cruising" in regimes:
         sets.append(("open_loop_cruising.png", ["cruising"],
-                     "Open-loop frequency response, cruising regime $A^*$ = 3 (cf. Fig. 11)"))
+                     "Open loop, cruising regime $A^*$ = 3, V = $V_{trim}\\,x_d/A$ (cf. Fig. 11)"))
     for fname, regs, ttl in sets:
-        nrow = 3 if loop == "closed" else 2
-        fig, axs = plt.subplots(nrow, 1, figsize=(7.0, 2.6 + 1.9 * nrow), sharex=True,
-                                gridspec_kw={"height_ratios": [3, 2, 1.3][:nrow]})
-        for reg in regs:
-            c = REGIME_COLORS[reg]
-            lab = REGIMES[reg].label
-            w, g, sat, hb, ph = curves[reg]
-            lg, lp = _linear_columns(loop, reg, dense)
-            lp = lp - 360.0 * np.round(lp[0] / 360.0)
-            axs[0].semilogx(dense, lg, "-", color=c, lw=1.2, label=f"{lab}: linear model, $f_0$ = {REGIMES[reg].f0:g} Hz")
-            axs[1].semilogx(dense, lp, "-", color=c, lw=1.0)
-            if w.size:
-                axs[0].semilogx(w, g, "o", color=c, ms=4.5, mfc="white", mew=1.3,
-                                label=f"{lab}: co-simulation (FMUs)")
-                if hb is not None:
-                    axs[0].semilogx(w, hb, ":", color=c, lw=1.0)
-                pu = np.degrees(np.unwrap(np.radians(ph)))
-                pu = pu - 360.0 * np.round(pu[0] / 360.0)
-                axs[1].semilogx(w, pu, "o", color=c, ms=4.0, mfc="white", mew=1.2)
-                if loop == "closed":
-                    axs[2].semilogx(w, 100 * sat, "s-", color=c, ms=3.5, lw=1.0)
-        axs[0].axhline(-3.0, color="0.4", lw=0.8, ls="--")
-        axs[0].text(grid[0], -3.0, " -3 dB", va="bottom", ha="left", fontsize=8, color="0.3")
-        axs[0].set_ylabel("gain $|x|/|x_d|$ [dB]")
-        axs[0].set_title(ttl, fontsize=10)
-        if loop == "open":
-            axs[0].plot([], [], ":", color="0.3", label="harmonic balance (describing function of the drag)")
-        axs[0].legend(fontsize=7, loc="lower left")
-        axs[1].set_ylabel("phase of $x$ vs $x_d$ [deg]")
-        if loop == "closed":
-            axs[2].set_ylabel("at $V_{max}$ [% of time]")
-            axs[2].set_ylim(-5, 105)
-        axs[-1].set_xlabel("maneuver frequency $\\omega$ [rad/s]")
+        fig = loop_figure(loop, curves, grid, regs, s, ttl)
         files.append(save_figure(fig, d / fname))
     return files

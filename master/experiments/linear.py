@@ -21,8 +21,20 @@ secant of C_d v|v|; the tangent is 2 C_d |x'_trim| (:func:`linear_drag`).
 
 Vehicle, eq. 10: G_sub(s) = 1/(m s^2 + C s) (thrust -> position).
 
-Open loop: how the command is formed from x_d (our choice; the paper does
-not say).  The linear model's open loop is the drag feed-forward: the thrust
+Open loop, the paper's (Sec. VI-A, our reading; the default): the Bode plot
+of G(s) = K_MC G_VRT(s) G_sub(s) (voltage -> position, eqs. 8, 10) driven
+by V = V_trim x_d/A (V_trim = f0/K_MC0, clipped at V_max), gain |x|/A:
+
+    X/X_d = (V_trim/A) K_MC G_VRT(s) G_sub(s)      (``RegimeModel.open_loop_trim``)
+
+in the physical space (A = A* d0).  At low frequency it rises as 1/w (the
+free integrator of G_sub); the cutoff is its first downward -3 dB crossing.
+Quasi-statically the nonlinear plant matches it exactly: C_v f0^2 sin|sin|
+against C_d v|v| gives v = v_trim sin wt, the linear v of the secant trim.
+
+Open loop, our feed-forward alternatives (``law='thrust'|'velocity'``, options
+of ``vrtcosim freqresp`` only): how a command could be formed from x_d when
+the loop is asked to reach the amplitude (the paper does not do this).  The linear model's open loop is the drag feed-forward: the thrust
 demand T_cmd = C x'_d (the thrust that holds the linear vehicle at x'_d), i.e.
 the frequency input f = T_cmd / G_VRT(0) = k_ff K_MC x'_d, so
 
@@ -68,6 +80,12 @@ from vrtcosim.experiments.common import PAPER, as_physical_design
 from vrtcosim.experiments.scaling import ScaledSystem, scaled_system, terminal_velocity
 
 TWO_PI = 2.0 * math.pi
+#: open-loop command laws: the paper's trim drive (default) and our two feed-forward laws
+OPEN_LOOP_LAWS = ("trim", "thrust", "velocity")
+#: closed-loop PD conventions: K per unit normalised error (default) or V_trim K
+PD_SCALINGS = ("unit", "trim")
+#: first-harmonic gain of f|f| against the secant at the same amplitude, 20 log10(8/(3 pi)) [dB]
+DESCRIBING_FUNCTION_DB = 20.0 * math.log10(8.0 / (3.0 * math.pi))
 
 
 def _tf():
@@ -207,10 +225,13 @@ class RegimeModel:
     gain: str = "secant"
     K: float = PAPER["pd_gain"]
     T_D: float = PAPER["pd_derivative_time"]
+    pd_scaling: str = "unit"  # V = K (e + T_D e')/A ('unit') or V_trim K (e + T_D e')/A ('trim')
 
     def __post_init__(self):
         if self.space not in ("scaled", "physical"):
             raise ValueError(f"'space' = {self.space!r} must be 'scaled' or 'physical'")
+        if self.pd_scaling not in PD_SCALINGS:
+            raise ValueError(f"'pd_scaling' = {self.pd_scaling!r} must be one of {', '.join(PD_SCALINGS)}")
 
     # ---------------------------------------------------------------- parameters in the chosen space
     @property
@@ -238,6 +259,11 @@ class RegimeModel:
         """The maneuver amplitude in this space [m]."""
         return self.system.unit_amplitude if self.space == "scaled" else self.system.amplitude
 
+    @property
+    def V_trim(self) -> float:
+        """Trim voltage f0/K_MC0 [V] (the same in both spaces)."""
+        return self.system.V_trim
+
     # ---------------------------------------------------------------- transfer functions
     def G_VRT(self):
         return g_vrt(self.C_v, self.f0, self.tau_star, self.eta, self.pulsation, self.gain)
@@ -260,20 +286,37 @@ class RegimeModel:
         ct = _tf()
         return self.feedforward_gain * self.K_MC * self.G_VRT() * ct.tf([1.0], [self.m, self.C])
 
-    def open_loop_voltage(self, t, omega: float, law: str = "thrust", phase: float = 0.0) -> np.ndarray:
+    def open_loop_trim(self):
+        """The paper's open loop, X/X_d = (V_trim/A) K_MC G_VRT G_sub, for V = V_trim x_d/A (module doc)."""
+        return (self.V_trim / self.amplitude) * self.plant()
+
+    def open_loop_law(self, law: str = "trim"):
+        """X/X_d of the linear open loop under a command law: 'trim' (the paper's) or a feed-forward law."""
+        if law == "trim":
+            return self.open_loop_trim()
+        if law in ("thrust", "velocity"):
+            return self.open_loop()
+        raise ValueError(f"open-loop 'law' = {law!r} must be one of {', '.join(OPEN_LOOP_LAWS)}")
+
+    def open_loop_voltage(self, t, omega: float, law: str = "trim", phase: float = 0.0) -> np.ndarray:
         """The open-loop command for x_d = A sin(w t + phase) in this space's units (physical: A = A* d0) [V]."""
         return open_loop_voltage(t, self.amplitude, omega, self.feedforward_gain, self.system.physical.V_max, law,
-                                 C=self.C, C_v=self.C_v, K_MC=self.K_MC, phase=phase)
+                                 C=self.C, C_v=self.C_v, K_MC=self.K_MC, phase=phase, V_trim=self.V_trim)
 
     def D(self):
         """PD law acting on the error in this space's metres (scaled: units of the amplitude)."""
-        K = self.K if self.space == "scaled" else self.physical_pd_gain
+        K = self.K_scaled if self.space == "scaled" else self.physical_pd_gain
         return pd_controller(K, self.T_D)
 
     @property
+    def K_scaled(self) -> float:
+        """The PD gain per unit normalised error [V]: K ('unit') or V_trim K ('trim' pd_scaling)."""
+        return self.K * (self.V_trim if self.pd_scaling == "trim" else 1.0)
+
+    @property
     def physical_pd_gain(self) -> float:
-        """K / A [V/m]: the scaled space's K (volts per unit normalized error) on the physical vehicle."""
-        return self.K * self.system.unit_amplitude / self.system.amplitude
+        """K / A [V/m] (or V_trim K / A with ``pd_scaling='trim'``) on the physical vehicle."""
+        return self.K_scaled * self.system.unit_amplitude / self.system.amplitude
 
     def loop(self):
         return self.D() * self.plant()
@@ -298,6 +341,7 @@ class RegimeModel:
             "f0_Hz": self.f0,
             "feedforward_gain_V_s_m": self.feedforward_gain,
             "open_loop_cutoff_rad_s": cutoff(ol, -3.0, omega_lo, hi),
+            "open_loop_trim_cutoff_rad_s": cutoff(self.open_loop_trim(), -3.0, omega_lo, hi),
             "closed_loop_cutoff_rad_s": cutoff(cl, -3.0, omega_lo, hi),
             "linear_corner_C_over_m_rad_s": self.C / self.m,
             "closed_loop_stable": bool(np.all(np.real(poles) < 0)),
@@ -319,26 +363,31 @@ def regime_model(regime: str, design: Any = None, space: str = "scaled", **kw) -
 # --------------------------------------------------------------------------- the command for co-simulation
 
 
-def open_loop_voltage(t, amplitude: float, omega: float, k_ff: float, V_max: float, law: str = "thrust",
+def open_loop_voltage(t, amplitude: float, omega: float, k_ff: float, V_max: float, law: str = "trim",
                       C: Optional[float] = None, C_v: Optional[float] = None, K_MC: Optional[float] = None,
-                      phase: float = 0.0) -> np.ndarray:
+                      phase: float = 0.0, V_trim: Optional[float] = None) -> np.ndarray:
     """Open-loop voltage for x_d = A sin(w t + phase), saturated at +-V_max [V].
 
-    ``law='thrust'`` (default): the linear thrust demand C x'_d through the inverse
-    steady map, V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC (needs C, C_v, K_MC).
+    ``law='trim'`` (default, the paper's open loop): V = V_trim x_d/A (needs V_trim).
+    ``law='thrust'``: the linear thrust demand C x'_d through the inverse steady
+    map, V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC (needs C, C_v, K_MC).
     ``law='velocity'``: V = k_ff x'_d (see the module doc).
     Use :meth:`RegimeModel.open_loop_voltage` for a regime's physical vehicle.
     """
     t = np.asarray(t, dtype=float)
     xd_dot = amplitude * omega * np.cos(omega * t + phase)
-    if law == "velocity":
+    if law == "trim":
+        if V_trim is None:
+            raise ValueError("law='trim' needs V_trim")
+        V = V_trim * np.sin(omega * t + phase)
+    elif law == "velocity":
         V = k_ff * xd_dot
     elif law == "thrust":
         if None in (C, C_v, K_MC):
             raise ValueError("law='thrust' needs C, C_v and K_MC")
         V = np.sign(xd_dot) * np.sqrt(C * np.abs(xd_dot) / C_v) / K_MC
     else:
-        raise ValueError(f"'law' = {law!r} must be 'velocity' or 'thrust'")
+        raise ValueError(f"open-loop 'law' = {law!r} must be one of {', '.join(OPEN_LOOP_LAWS)}")
     return np.clip(V, -V_max, V_max)
 
 
@@ -351,5 +400,5 @@ def quasi_steady_velocity(xd_dot, C_d: float, C_v: float, K_MC: float, k_ff: flo
 __all__ = [
     "g_vrt", "g_sub", "pd_controller", "linear_drag", "describing_gain_square_law", "freqresp", "gain_db",
     "phase_deg", "cutoff", "cutoff_from_samples", "RegimeModel", "regime_model", "open_loop_voltage",
-    "quasi_steady_velocity", "terminal_velocity",
+    "quasi_steady_velocity", "terminal_velocity", "OPEN_LOOP_LAWS", "PD_SCALINGS", "DESCRIBING_FUNCTION_DB",
 ]
