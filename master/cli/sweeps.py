@@ -63,9 +63,9 @@ def _setup_reproduce(p: argparse.ArgumentParser):
 
         s = reproduce(args.out, workers=args.workers, scheduler=args.scheduler, quick=args.quick,
                       fmu_dir=args.fmu_dir, progress=not args.no_progress, log=_say)
+        print(f"wrote {args.out}/summary.json, claims.json, claims.md and the figures and tables beside them")
         for line in headline(s):
             print(line)
-        print(f"wrote {args.out}/summary.json and the figures and tables beside it")
         if s["failures"]:
             print(f"{len(s['failures'])} task(s) failed (listed above and in summary.json 'failures')",
                   file=sys.stderr)
@@ -88,8 +88,13 @@ def _setup_freqresp(p: argparse.ArgumentParser):
     p.add_argument("--omega-min", type=_positive, default=None, help="lowest frequency [rad/s] (default 0.05)")
     p.add_argument("--omega-max", type=_positive, default=None, help="highest frequency [rad/s] (default 5)")
     p.add_argument("--points", type=int, default=None, help="grid points, log-spaced (default 16)")
-    p.add_argument("--law", choices=["thrust", "velocity"], default="thrust",
-                   help="open-loop command law of experiments.linear (default thrust)")
+    p.add_argument("--law", choices=["trim", "thrust", "velocity"], default="trim",
+                   help="open-loop command: trim (default, the paper's open loop as we read Sec. VI-A: "
+                        "V = V_trim x_d/A, V_trim = f0/K_MC) or one of our feed-forward laws, thrust or velocity "
+                        "(not the paper's experiment)")
+    p.add_argument("--pd-scaling", choices=["unit", "trim"], default="unit",
+                   help="closed-loop PD convention: unit (default, V = K (e + T_D e')/A, K = 4 per unit of "
+                        "normalised error) or trim (V = V_trim K (e + T_D e')/A)")
     p.add_argument("--quick", action="store_true", help="reduced grid (5 points) and shorter runs")
     _add_dask(p)
 
@@ -110,7 +115,12 @@ def _setup_freqresp(p: argparse.ArgumentParser):
             raise UserError(f"--points {n} must be >= 2")
         grid = fr.frequency_grid(lo, hi, n)
         regimes = args.regime or list(REGIME_ORDER)
-        s = fr.FreqSettings(law=args.law, **({"settle_s": 8.0, "fit_s": 10.0} if args.quick else {}))
+        if args.loop == "open" and args.pd_scaling != "unit":
+            raise UserError("--pd-scaling applies to the closed loop only (--loop closed)")
+        if args.loop == "closed" and args.law != "trim":
+            raise UserError("--law applies to the open loop only (--loop open)")
+        s = fr.FreqSettings(law=args.law, pd_scaling=args.pd_scaling,
+                            **({"settle_s": 8.0, "fit_s": 10.0} if args.quick else {}))
         d = out_dir(args.out)  # before the sweep: an unwritable folder must not cost the whole run
         ensure_fmus(args.fmu_dir, log=_say)
         tasks = fr.sweep_tasks(args.loop, grid, s, regimes)
@@ -119,12 +129,18 @@ def _setup_freqresp(p: argparse.ArgumentParser):
         summ = fr.summarize(args.loop, res.rows, grid, s, out=d, regimes=regimes)
         summ["failures"] = [{"task": f["key"], "params": f["params"], "error": f["error"]} for f in res.failures]
         summ["timing"] = {"wall_s": res.wall_s, "mode": res.mode, "workers": res.workers}
-        write_json(d / f"{args.loop}_loop.json", summ)
+        name = fr.case_name(args.loop, s)
+        write_json(d / f"{name}.json", summ)
         for r in regimes:
+            sat = max((p[1] for p in summ["saturated_fraction_by_omega"][r]), default=float("nan"))
             print(f"{r}: cutoff {summ['cutoff_rad_s'][r]:.3g} rad/s (linear {summ['linear_cutoff_rad_s'][r]:.3g}), "
                   f"gain {summ['gain_db_low_omega'][r]:.2f} dB at {grid[0]:.3g} rad/s, "
-                  f"{summ['gain_db_high_omega'][r]:.2f} dB at {grid[-1]:.3g} rad/s")
-        print(f"wrote {d}/{args.loop}_loop.csv, .png, .json ({res.wall_s:.1f} s, {res.mode})")
+                  f"{summ['gain_db_high_omega'][r]:.2f} dB at {grid[-1]:.3g} rad/s, max |co-sim - linear| "
+                  f"{summ['max_abs_db_error_below_cutoff'][r]:.2f} dB for w <= 0.8 x linear cutoff, "
+                  f"at V_max up to {100 * sat:.0f} % of the time")
+        if args.loop == "open" and args.law != "trim":
+            print(f"note: '--law {args.law}' is our feed-forward experiment, not the paper's open loop (--law trim)")
+        print(f"wrote {d}/{name}.csv, .png, .json ({res.wall_s:.1f} s, {res.mode})")
         return 1 if res.failures else 0
 
     return run

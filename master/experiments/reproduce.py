@@ -18,7 +18,8 @@ one; the figures, tables and summary are written here.  A task that fails is
 listed (with its parameters) in ``summary.json["failures"]`` and on stderr; the
 rest is still written.
 
-Output folder: ``summary.json``; ``open_loop.{csv,png}``, ``open_loop_cruising.png``,
+Output folder: ``summary.json``, ``claims.json`` and ``claims.md`` (the paper's
+claims scored from the summary, :mod:`.claims`); ``open_loop.{csv,png}``, ``open_loop_cruising.png``,
 ``closed_loop.{csv,png}``, ``disturbance.png``, ``disturbance_timeseries.csv``;
 ``transient/`` and ``filter_design/`` (the F1 experiments' own files).
 """
@@ -113,6 +114,29 @@ def machine() -> Dict[str, Any]:
     return {"node": platform.node(), "system": platform.system(), "release": platform.release(),
             "machine": platform.machine(), "processor": platform.processor() or None,
             "cpu_count": os.cpu_count(), "python": platform.python_version()}
+
+
+def model_numbers(design=None) -> Dict[str, Any]:
+    """The model-side numbers the claims table quotes (Sec. V scaling, the linear closed loop's poles)."""
+    import numpy as np
+
+    from vrtcosim.experiments import freqresp as fr
+    from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
+
+    out: Dict[str, Any] = {"omega0_rad_s": natural_maneuver_frequency(design)}
+    keys = ("K_MC_eq13_Hz_V", "C_over_M_rad_s", "C_s_over_M_s_rad_s", "scaled_diameter_m",
+            "closed_loop_max_pole_real", "open_loop_trim_linear_cutoff_rad_s")
+    for k in keys:
+        out[k] = {}
+    for r in REGIME_ORDER:
+        ss = scaled_system(design, regime=r)
+        out["K_MC_eq13_Hz_V"][r] = ss.K_MC_s
+        out["C_over_M_rad_s"][r] = ss.C / ss.physical.M
+        out["C_s_over_M_s_rad_s"][r] = ss.C_s / ss.M_s
+        out["scaled_diameter_m"][r] = ss.d_s
+        out["closed_loop_max_pole_real"][r] = float(np.max(np.real(fr.linear_model(r).closed_loop_poles())))
+        out["open_loop_trim_linear_cutoff_rad_s"][r] = fr.linear_cutoff("open", r, law="trim")
+    return out
 
 
 def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: bool = False, fmu_dir=None,
@@ -212,10 +236,16 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
                          "schedule": [{"task": res.tasks[i].label(i), "cost": res.tasks[i].cost,
                                        "wall_s": res.task_wall_s[i], "cpu_s": res.task_cpu_s[i],
                                        "pid": res.task_pid[i]} for i in range(len(res.tasks))]}
+    summary["model"] = model_numbers()
     summary["versions"] = versions()
     summary["date"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     summary["machine"] = machine()
     write_json(d / "summary.json", summary)
+    from vrtcosim.experiments.claims import counts, scoreboard_line, write_claims
+
+    rows = write_claims(d, jsonable(summary))
+    summary["claims"] = {"scoreboard": scoreboard_line(rows), "counts": counts(rows),
+                         "files": [str(d / "claims.json"), str(d / "claims.md")]}
     for line in res.failure_lines():
         say(line)
     return summary
@@ -273,6 +303,8 @@ def headline(summary: Dict[str, Any]) -> List[str]:
     st = summary.get("settings", {})
     lines.append(f"{st.get('tasks')} tasks, {st.get('mode')} with {st.get('workers')} worker(s): "
                  f"{f(tm.get('wall_s'), '{:.1f}')} s wall")
+    if summary.get("claims"):
+        lines.append(summary["claims"]["scoreboard"])  # last: the line a user reads
     return lines
 
 
