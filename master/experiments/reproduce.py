@@ -251,7 +251,25 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
     return summary
 
 
-#: the summary.json keys the issue asks for (tests check them)
+def portable_summary(summary: Dict[str, Any], out) -> Dict[str, Any]:
+    """A copy of a summary with this machine's paths removed (for committing it): files under ``out`` become
+    ``results/...``, other absolute paths (a worker's scratch copy of an FMU) their file name."""
+    root = str(Path(out).resolve())
+
+    def fix(v):
+        if isinstance(v, dict):
+            return {k: fix(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [fix(x) for x in v]
+        if isinstance(v, str) and v.startswith("/"):
+            r = str(Path(v).resolve())
+            return "results/" + str(Path(r).relative_to(root)) if r.startswith(root + "/") else Path(v).name
+        return v
+
+    return fix(jsonable(summary))
+
+
+#: the summary.json keys the summary must have (tests check them)
 REQUIRED_KEYS = (
     [f"{loop}.{k}.{r}" for loop in ("open_loop", "closed_loop")
      for k in ("cutoff_rad_s", "gain_db_low_omega", "gain_db_high_omega", "max_abs_db_error_below_cutoff")
@@ -308,4 +326,5 @@ def headline(summary: Dict[str, Any]) -> List[str]:
     return lines
 
 
-__all__ = ["reproduce", "plan", "experiment_task", "REQUIRED_KEYS", "missing_keys", "headline", "machine"]
+__all__ = ["reproduce", "plan", "experiment_task", "REQUIRED_KEYS", "missing_keys", "headline", "machine",
+           "model_numbers", "portable_summary"]
