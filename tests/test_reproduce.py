@@ -67,6 +67,7 @@ def test_figures_and_tables_exist_with_the_grid(quick_run):
     rc, out = quick_run
     for name in ("open_loop.png", "open_loop_cruising.png", "closed_loop.png", "disturbance.png",
                  "transient/transient_fig6.png", "filter_design/filter_design.png"):
+    assert not list(out.glob("open_loop_feedforward*"))  # the feed-forward experiment is not the main job's
         assert (out / name).stat().st_size > 10_000, name
     grid = list(frequency_grid(*QUICK_GRID))
     for name in ("open_loop.csv", "closed_loop.csv"):
@@ -87,3 +88,48 @@ def test_experiments_do_not_import_the_cli():
             "bad = [m for m in sys.modules if m.startswith('vrtcosim.cli')]; assert not bad, bad")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
+
+
+#: a quick run against the committed quick summary (tests/data/quick_summary.json).  On one machine the runs
+#: are bit-identical (serial or Dask); the tolerances leave room for another CPU, BLAS or numpy, and are far
+#: inside every claim's tolerance, so the verdicts must be equal.
+QUICK_TOL = {"gain_db": 0.02, "cutoff_rel": 0.005, "saturated": 0.02, "tau_rel": 0.002, "rms_rel": 0.01}
+
+
+def test_quick_run_matches_the_committed_quick_summary(quick_run):
+    from pathlib import Path
+
+    _rc, out = quick_run
+    s = json.loads((out / "summary.json").read_text())
+    ref = json.loads((Path(__file__).parent / "data" / "quick_summary.json").read_text())
+    for loop in ("open_loop", "closed_loop"):
+        for r in ("cruising", "transition", "docking"):
+            for k in ("cutoff_rad_s", "linear_cutoff_rad_s"):
+                assert s[loop][k][r] == pytest.approx(ref[loop][k][r], rel=QUICK_TOL["cutoff_rel"]), (loop, k, r)
+            got, exp = s[loop]["gain_db_by_omega"][r], ref[loop]["gain_db_by_omega"][r]
+            assert [p[0] for p in got] == pytest.approx([p[0] for p in exp])
+            assert [p[1] for p in got] == pytest.approx([p[1] for p in exp], abs=QUICK_TOL["gain_db"]), (loop, r)
+            assert s[loop]["max_abs_db_error_below_cutoff"][r] == pytest.approx(
+                ref[loop]["max_abs_db_error_below_cutoff"][r], abs=QUICK_TOL["gain_db"], nan_ok=True)
+            assert [p[1] for p in s[loop]["saturated_fraction_by_omega"][r]] == pytest.approx(
+                [p[1] for p in ref[loop]["saturated_fraction_by_omega"][r]], abs=QUICK_TOL["saturated"])
+    assert s["transient"]["tau_star_fit"] == pytest.approx(ref["transient"]["tau_star_fit"], rel=QUICK_TOL["tau_rel"])
+    for k in ("rms_error_pd_m", "rms_error_observer_m"):
+        assert s["disturbance"][k] == pytest.approx(ref["disturbance"][k], rel=QUICK_TOL["rms_rel"]), k
+    from vrtcosim.experiments.claims import evaluate
+
+    assert [r["verdict"] for r in evaluate(s)] == [r["verdict"] for r in evaluate(ref)]
+
+
+def test_reproduce_writes_the_scoreboard_and_ends_with_it(quick_run):
+    from vrtcosim.experiments.claims import CLAIMS
+    from vrtcosim.experiments.reproduce import headline
+
+    _rc, out = quick_run
+    j = json.loads((out / "claims.json").read_text())
+    assert len(j["claims"]) == len(CLAIMS)
+    assert j["scoreboard"].startswith("paper claims reproduced: ")
+    assert j["scoreboard"] in (out / "claims.md").read_text()
+    s = json.loads((out / "summary.json").read_text())
+    s["claims"] = {"scoreboard": j["scoreboard"]}
+    assert headline(s)[-1] == j["scoreboard"]
