@@ -9,8 +9,11 @@ FMU shipping and extraction, all experiments, figures and summary.json
 included: what a user waits for).  Runs alternate between the worker counts
 so a change in the machine's load hits both alike; the 1-minute load average
 before each run is printed beside it (on a shared machine it explains much of
-the spread).  Target (issue 4): under 3 minutes on a 2-core machine, speedup
->= 1.7 with 2 workers.  Writes a JSON record with ``--json``.
+the spread).  Target: under 3 minutes on a 2-core machine, speedup >= 1.7
+with 2 workers.  Workload (printed): 100 tasks -- the transient, the filter
+design, 48 open-loop cases (the paper's trim drive), 48 closed-loop cases, 2
+disturbance runs -- plus the claims scoreboard.  Writes a JSON record with
+``--json``.
 """
 from __future__ import annotations
 
@@ -46,6 +49,8 @@ def run_once(workers: int, out: Path, fmu_dir: Path, quick: bool) -> dict:
     tm = s["timing"]
     return {"workers": workers, "wall_s": wall, "load_before": load, "load_after": _load(),
             "inner_wall_s": tm["wall_s"], "sweep_wall_s": tm["sweep_wall_s"],
+            "tasks": s["settings"]["tasks"], "open_loop_law": s["open_loop"]["settings"]["run"]["law"],
+            "scoreboard": (p.stdout.strip().splitlines() or [""])[-1],
             "task_seconds": sum(tm["task_seconds"].values()),
             "task_cpu_seconds": sum(tm.get("task_cpu_seconds", {}).values()),
             "schedule": tm.get("schedule", [])}
@@ -94,6 +99,8 @@ def main(argv=None) -> int:
                       f"{m['load_after']:.2f} after)", flush=True)
     med = {w: statistics.median(m["wall_s"] for m in runs if m["workers"] == w) for w in counts}
     print()
+    print(f"workload: {runs[0]['tasks']} tasks, open loop law '{runs[0]['open_loop_law']}', then the scoreboard: "
+          f"{runs[0]['scoreboard']}")
     print(f"machine: {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs, python "
           f"{platform.python_version()}; {'quick' if args.quick else 'full'} reproduction, "
           f"median of {args.repeat}")

@@ -248,3 +248,17 @@ def test_closed_loop_pd_scalings_report_saturation_at_every_frequency():
     # V_trim K = 20 V per unit error saturates cruising at 1.2 rad/s far more than K = 4 does
     assert out["trim"]["saturated_fraction_by_omega"]["cruising"][1][1] > \
         out["unit"]["saturated_fraction_by_omega"]["cruising"][1][1] + 0.3
+
+
+def test_frequency_response_of_another_design_follows_its_own_linear_model():
+    """The per-design entry point: a heavier vehicle (15 kg) moves both the co-simulation and its linear model."""
+    grid = [0.1, 0.2]
+    s = fr.FreqSettings(engine="physics")
+    base = fr.frequency_response("open", "transition", grid, settings=s)
+    heavy = fr.frequency_response("open", "transition", grid, design={"mass": 15.0}, settings=s)
+    assert heavy["settings"]["design"] == {"mass": 15.0} and base["settings"]["design"] is None
+    assert heavy["linear_cutoff_rad_s"]["transition"] < base["linear_cutoff_rad_s"]["transition"] - 0.02
+    assert heavy["gain_db_by_omega"]["transition"][1][1] < base["gain_db_by_omega"]["transition"][1][1] - 0.5
+    assert heavy["max_abs_db_error_below_cutoff"]["transition"] < 0.5
+    tasks = fr.sweep_tasks("open", grid, s, ["docking"], design={"mass": 15.0})
+    assert all(t.params["design"] == {"mass": 15.0} for t in tasks)

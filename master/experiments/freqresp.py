@@ -185,13 +185,33 @@ def frequency_grid(lo: float = DEFAULT_GRID[0], hi: float = DEFAULT_GRID[1], n: 
 # --------------------------------------------------------------------------- linear side
 
 
-def _design(regime: str, design=None, **values):
-    """The project's physical Design for a regime (A* = the regime's, every other value the default's)."""
+def as_design(design=None):
+    """A ``vrtcosim.design.Design``: given, the default (None), or built from a dict of its values
+    (what travels with a sweep task)."""
     from vrtcosim.design import Design
 
+    if design is None:
+        return Design()
+    if isinstance(design, Mapping):
+        return Design().replace(**dict(design))
+    return design
+
+
+def design_values(design=None) -> Optional[Dict[str, Any]]:
+    """The values of a design that differ from the default's (None for the default): a task's ``design``."""
+    import dataclasses
+
+    if design is None:
+        return None
+    d, base = as_design(design), as_design(None)
+    out = {f.name: getattr(d, f.name) for f in dataclasses.fields(d) if getattr(d, f.name) != getattr(base, f.name)}
+    return out or None
+
+
+def _design(regime: str, design=None, **values):
+    """The project's physical Design for a regime (A* = the regime's, every other value the design's)."""
     r = get_regime(regime)
-    base = design if design is not None else Design()
-    return base.replace(maneuver_scale=r.A_star, **values)
+    return as_design(design).replace(maneuver_scale=r.A_star, **values)
 
 
 def linear_model(regime: str, design=None, space: str = "scaled", pd_scaling: str = "unit"):
@@ -422,7 +442,8 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     if fmu_dir is None and s.engine == "fmu":
         raise ValueError("run_case: give fmu_dir (the folder with the built FMUs)")
     wall0 = time.perf_counter()
-    sysm, man, h_ns, info = build_case(loop, regime, omega, s, fmu_dir or ".", prepared=case.get("prepared"))
+    sysm, man, h_ns, info = build_case(loop, regime, omega, s, fmu_dir or ".", case.get("design"),
+                                       prepared=case.get("prepared"))
     if s.engine == "physics":
         from vrtcosim.units.python import physics_system
 
@@ -500,6 +521,7 @@ def reference_response(case: Mapping[str, Any], rtol: float = 1e-8, design=None)
 
     loop, regime, omega = str(case["loop"]), str(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
+    design = design if design is not None else case.get("design")
     sysm, _man, h_ns, info = build_case(loop, regime, omega, s, ".", design)
     base = _design(regime, design).resolved()
     from vrtcosim_fmus.common.formulas import drag_constant
@@ -593,8 +615,9 @@ STEP_COST_S = {"open": 2.0e-4, "closed": 2.6e-4}
 
 
 def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSettings] = None,
-                regimes: Sequence[str] = REGIME_ORDER):
-    """The sweep's tasks (one co-simulation each), with their expected cost [s]."""
+                regimes: Sequence[str] = REGIME_ORDER, design=None):
+    """The sweep's tasks (one co-simulation each), with their expected cost [s]; ``design``: a Design or a
+    dict of its values (the default's when None)."""
     from vrtcosim.experiments.sweep import Task
 
     s = (settings or FreqSettings()).validate()
@@ -604,16 +627,18 @@ def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSetting
         get_regime(reg)
         for w in grid:
             w = float(w)
-            out.append(Task(fn="vrtcosim.experiments.freqresp:run_case",
-                            params={"loop": loop, "regime": reg, "omega": w, "settings": sd,
-                                    "prepared": prepare_case(loop, reg, w, s)},
+            params = {"loop": loop, "regime": reg, "omega": w, "settings": sd,
+                      "prepared": prepare_case(loop, reg, w, s, design)}
+            if design_values(design):
+                params["design"] = design_values(design)
+            out.append(Task(fn="vrtcosim.experiments.freqresp:run_case", params=params,
                             cost=expected_steps(loop, w, s) * STEP_COST_S[loop], key=f"{loop}-{reg}-w{w:.4g}"))
     return out
 
 
-def _linear_columns(loop: str, regime: str, omega, law: str = "trim", pd_scaling: str = "unit"
+def _linear_columns(loop: str, regime: str, omega, law: str = "trim", pd_scaling: str = "unit", design=None
                     ) -> Tuple[np.ndarray, np.ndarray]:
-    h = linear_response(loop, regime, omega, law=law, pd_scaling=pd_scaling)
+    h = linear_response(loop, regime, omega, design, law=law, pd_scaling=pd_scaling)
     return _db(h), np.degrees(np.unwrap(np.angle(h)))
 
 
@@ -643,7 +668,7 @@ def _regime_rows(loop: str, rows, regime: str) -> List[Dict[str, Any]]:
 
 
 def curves_from_rows(loop: str, rows: Sequence[Optional[Dict[str, Any]]], regimes: Sequence[str] = REGIME_ORDER,
-                     settings: Optional[FreqSettings] = None) -> Dict[str, Tuple]:
+                     settings: Optional[FreqSettings] = None, design=None) -> Dict[str, Tuple]:
     """Per regime (w, gain dB, saturated fraction, harmonic-balance dB or None, phase deg) of the co-simulated rows."""
     s = settings or FreqSettings()
     curves = {}
@@ -652,23 +677,23 @@ def curves_from_rows(loop: str, rows: Sequence[Optional[Dict[str, Any]]], regime
         w = np.array([r["omega_rad_s"] for r in rr])
         hb = None
         if loop == "open" and w.size:
-            A = REGIMES[reg].amplitude(_design(reg).diameter)
-            hb = np.array([_db(abs(describing_function_start(reg, wi, law=s.law)[0]) / A) for wi in w])
+            A = REGIMES[reg].amplitude(_design(reg, design).diameter)
+            hb = np.array([_db(abs(describing_function_start(reg, wi, design, law=s.law)[0]) / A) for wi in w])
         curves[reg] = (w, np.array([r["gain_db"] for r in rr]), np.array([r["saturated_fraction"] for r in rr]), hb,
                        np.array([r["phase_deg"] for r in rr]))
     return curves
 
 
 def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequence[float],
-              settings: Optional[FreqSettings] = None, out=None, regimes: Sequence[str] = REGIME_ORDER
-              ) -> Dict[str, Any]:
+              settings: Optional[FreqSettings] = None, out=None, regimes: Sequence[str] = REGIME_ORDER,
+              design=None) -> Dict[str, Any]:
     """The loop's summary (cutoffs, gains at the grid's ends, error vs the linear model) and its files.
 
     ``rows``: :func:`run_case` rows (None for a failed case: reported, the rest still used).
     Error below the cutoff: the largest |co-sim - linear| over w <= 0.8 x the linear cutoff; above
     it the differences are listed beside the describing-function factor 20 log10(8/(3 pi)).
     """
-    from vrtcosim.experiments.common import out_dir, write_rows
+    from vrtcosim.experiments.common import jsonable, out_dir, write_rows
     from vrtcosim.experiments.linear import cutoff_from_samples
 
     s = (settings or FreqSettings()).validate()
@@ -680,11 +705,11 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         "max_saturated_fraction", "saturated_fraction_by_omega", "gain_db_by_omega", "cases_completed")}
     if loop == "open":
         res["harmonic_balance_max_abs_db_error"] = {}
-    curves = curves_from_rows(loop, rows, regimes, s)
+    curves = curves_from_rows(loop, rows, regimes, s, design)
     for reg in regimes:
         rr = _regime_rows(loop, rows, reg)
         w, g, _sat, hb, _ph = curves[reg]
-        lin_g, lin_p = (_linear_columns(loop, reg, w, s.law, s.pd_scaling) if w.size
+        lin_g, lin_p = (_linear_columns(loop, reg, w, s.law, s.pd_scaling, design) if w.size
                         else (np.array([]), np.array([])))
         for i, r in enumerate(rr):
             row = {"regime": reg, "A_star": r["A_star"], "omega_rad_s": r["omega_rad_s"],
@@ -698,15 +723,15 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
                         "x0_m": r.get("x0_m"), "v0_m_s": r.get("v0_m_s")})
             table.append(row)
         cut = cutoff_from_samples(w, g) if w.size >= 2 else math.nan
-        lin_cut = linear_cutoff(loop, reg, law=s.law, pd_scaling=s.pd_scaling, omega_lo=float(grid[0]) / 10.0)
-        lin_lo = float(_db(linear_response(loop, reg, grid[0], law=s.law, pd_scaling=s.pd_scaling))[0])
+        lin_cut = linear_cutoff(loop, reg, design, law=s.law, pd_scaling=s.pd_scaling, omega_lo=float(grid[0]) / 10.0)
+        lin_lo = float(_db(linear_response(loop, reg, grid[0], design, law=s.law, pd_scaling=s.pd_scaling))[0])
         below = below_linear_cutoff(w, lin_cut, lin_lo)
         res["cutoff_rad_s"][reg] = cut
         res["linear_cutoff_rad_s"][reg] = lin_cut
         res["gain_db_low_omega"][reg] = float(g[0]) if w.size and math.isclose(w[0], grid[0]) else math.nan
         res["gain_db_high_omega"][reg] = float(g[-1]) if w.size and math.isclose(w[-1], grid[-1]) else math.nan
         res["linear_gain_db_low_omega"][reg] = lin_lo
-        res["linear_gain_db_high_omega"][reg] = float(_db(linear_response(loop, reg, grid[-1], law=s.law,
+        res["linear_gain_db_high_omega"][reg] = float(_db(linear_response(loop, reg, grid[-1], design, law=s.law,
                                                                           pd_scaling=s.pd_scaling))[0])
         res["max_abs_db_error_below_cutoff"][reg] = (float(np.max(np.abs(g[below] - lin_g[below])))
                                                      if np.any(below) else math.nan)
@@ -725,7 +750,8 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         "grid": {"lo_rad_s": float(grid[0]), "hi_rad_s": float(grid[-1]), "points": int(grid.size),
                  "spacing": "logarithmic"},
         "regimes": {r: {"A_star": REGIMES[r].A_star, "f0_Hz": REGIMES[r].f0,
-                        "amplitude_m": REGIMES[r].amplitude(_design(r).diameter)} for r in regimes},
+                        "amplitude_m": REGIMES[r].amplitude(_design(r, design).diameter)} for r in regimes},
+        "design": jsonable(design_values(design)),
         "run": asdict(s),
         "gain": "20 log10 of the fundamental's amplitude |x|/A (least squares over whole periods with offset and drift)",
         "cutoff": "first downward crossing of -3 dB of the co-simulated gains, linear in log w",
@@ -738,7 +764,7 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
                       float(max((r["h_s"] for r in rows if r is not None), default=math.nan))],
     }
     if loop == "open":
-        m0 = linear_model(regimes[0], space="physical")
+        m0 = linear_model(regimes[0], design, space="physical")
         res["settings"]["linear_model"] = (
             "(V_trim/A) K_MC G_VRT(s) G_sub(s), eqs. 8 (with the pulsation term) and 10, physical space "
             "(A = A* d0), secant gains at the regime's f0" if s.law == "trim" else
@@ -751,9 +777,9 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
                       "secant linear drag C_d v_trim(f0) of the regime)",
             "velocity": f"ours, feed-forward: V = k_ff x'_d (k_ff = {m0.feedforward_gain:.6g} V s/m), clipped at "
                         "+-V_max"}[s.law]
-        res["settings"]["V_trim_V"] = {r: linear_model(r).V_trim for r in regimes}
+        res["settings"]["V_trim_V"] = {r: linear_model(r, design).V_trim for r in regimes}
     else:
-        d = _design(regimes[0]).resolved()
+        d = _design(regimes[0], design).resolved()
         res["settings"]["linear_model"] = "D(s) K_MC G_VRT G_sub in feedback, ideal PD, scaled space"
         res["settings"]["controller"] = {
             "law": "PD (controller law 0) with filtered derivative K (1 + T_D s/(1 + T_f s))",
@@ -761,7 +787,7 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
             "convention": ("V = K (e + T_D e')/A: K per unit of normalised error (Sec. V-B)" if s.pd_scaling == "unit"
                            else "V = V_trim K (e + T_D e')/A: the open loop's trim drive per unit error"),
             "K_paper": d.K_paper,
-            "K_V_m": {r: linear_model(r, space="physical", pd_scaling=s.pd_scaling).physical_pd_gain
+            "K_V_m": {r: linear_model(r, design, space="physical", pd_scaling=s.pd_scaling).physical_pd_gain
                       for r in regimes},
             "T_D_s": d.T_D, "derivative_filter_s": d.derivative_filter, "V_max_V": d.V_max,
             "reference": "controller's built-in x_d = A sin(w t)"}
@@ -771,13 +797,13 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         files = []
         if table:
             files.append(write_rows(d / f"{name}.csv", table))
-        files += _plot_loop(d, loop, curves, grid, regimes, s)
+        files += _plot_loop(d, loop, curves, grid, regimes, s, design)
         res["files"] = [str(f) for f in files]
     return res
 
 
-def figure_data(loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None, n_dense: int = 300
-                ) -> Dict[str, Dict[str, Any]]:
+def figure_data(loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None, n_dense: int = 300,
+                design=None) -> Dict[str, Dict[str, Any]]:
     """What the frequency-response figure draws, per regime: the linear curve, the co-simulated points,
     the harmonic-balance points (open loop) and the -3 dB line (plotted as is; tests check it)."""
     s = settings or FreqSettings()
@@ -785,7 +811,7 @@ def figure_data(loop: str, curves, grid, regimes, settings: Optional[FreqSetting
     out: Dict[str, Dict[str, Any]] = {}
     for reg in regimes:
         w, g, sat, hb, ph = curves[reg]
-        lg, lp = _linear_columns(loop, reg, dense, s.law, s.pd_scaling)
+        lg, lp = _linear_columns(loop, reg, dense, s.law, s.pd_scaling, design)
         lp = lp - 360.0 * np.round(lp[0] / 360.0)
         pu = np.degrees(np.unwrap(np.radians(ph))) if len(w) else np.array([])
         if len(w):
@@ -796,13 +822,14 @@ def figure_data(loop: str, curves, grid, regimes, settings: Optional[FreqSetting
     return out
 
 
-def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None, title: str = ""):
+def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None, title: str = "",
+                design=None):
     """The matplotlib figure of one loop (gain, phase and, closed loop, the time at V_max)."""
     from vrtcosim.experiments.common import pyplot
 
     s = settings or FreqSettings()
     plt = pyplot()
-    data = figure_data(loop, curves, grid, regimes, s)
+    data = figure_data(loop, curves, grid, regimes, s, design=design)
     nrow = 3 if loop == "closed" else 2
     fig, axs = plt.subplots(nrow, 1, figsize=(7.0, 2.6 + 1.9 * nrow), sharex=True,
                             gridspec_kw={"height_ratios": [3, 2, 1.3][:nrow]})
@@ -835,7 +862,8 @@ def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSetting
     return fig
 
 
-def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None) -> List[Path]:
+def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None,
+               design=None) -> List[Path]:
     """Figs. 12/14 (all regimes in one plot) and, for the paper's open loop, Fig. 11 (cruising alone);
     a feed-forward law or the trim PD scaling in figures of their own."""
     from vrtcosim.experiments.common import save_figure
@@ -854,6 +882,21 @@ def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[Fre
         sets.append(("open_loop_cruising.png", ["cruising"],
                      "Open loop, cruising regime $A^*$ = 3, V = $V_{trim}\\,x_d/A$ (cf. Fig. 11)"))
     for fname, regs, ttl in sets:
-        fig = loop_figure(loop, curves, grid, regs, s, ttl)
+        fig = loop_figure(loop, curves, grid, regs, s, ttl, design)
         files.append(save_figure(fig, d / fname))
     return files
+
+
+def frequency_response(loop: str, regime: str, grid: Sequence[float], design=None,
+                       settings: Optional[FreqSettings] = None, fmu_dir=None) -> Dict[str, Any]:
+    """One design and regime, serially: the cases of ``grid`` -> their rows -> :func:`summarize` (no files).
+
+    ``design``: a ``vrtcosim.design.Design`` or a dict of its values; ``settings.engine='physics'`` needs no
+    FMUs.  The summary has the same keys as a ``summary.json`` loop section, for
+    :func:`vrtcosim.experiments.claims.evaluate` (``{"open_loop": ..., "closed_loop": ...}``).
+    """
+    s = (settings or FreqSettings()).validate()
+    sd = asdict(s)
+    rows = [run_case({"loop": loop, "regime": regime, "omega": float(w), "settings": sd,
+                      "design": design_values(design)}, fmu_dir) for w in grid]
+    return summarize(loop, rows, grid, s, regimes=[regime], design=design)
