@@ -34,7 +34,8 @@ against C_d v|v| gives v = v_trim sin wt, the linear v of the secant trim.
 
 Open loop, our feed-forward alternatives (``law='thrust'|'velocity'``, options
 of ``vrtcosim freqresp`` only): how a command could be formed from x_d when
-the loop is asked to reach the amplitude (the paper does not do this).  The linear model's open loop is the drag feed-forward: the thrust
+the loop is asked to reach the amplitude (the paper does not do this).  Their
+linear open loop (``RegimeModel.open_loop``) is the drag feed-forward: the thrust
 demand T_cmd = C x'_d (the thrust that holds the linear vehicle at x'_d), i.e.
 the frequency input f = T_cmd / G_VRT(0) = k_ff K_MC x'_d, so
 
@@ -44,7 +45,7 @@ the frequency input f = T_cmd / G_VRT(0) = k_ff K_MC x'_d, so
 near C/m (k_ff = C / (K_MC G_VRT(0)) [V s/m]).  On the nonlinear thruster the
 same demand can be formed in two ways (:func:`open_loop_voltage`):
 
-* ``law='thrust'`` (default): the demand C x'_d through the inverse of the
+* ``law='thrust'``: the demand C x'_d through the inverse of the
   thruster's steady map, V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC (saturated
   at V_max).  The co-simulated vehicle then receives the thrust the linear
   model assumes (up to the thruster's lag and pulsation), so the comparison
