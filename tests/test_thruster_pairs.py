@@ -102,3 +102,11 @@ def test_cli_thruster_pairs_and_a_pair_by_name(built_fmus, fmu_dir, tmp_path):
     assert bad.returncode != 0 and "unknown unit 'thruster3'" in bad.stderr and "did you mean" in bad.stderr
     zero = _cli("run", "--fmu-dir", str(fmu_dir), "--thruster-pairs", "0", cwd=tmp_path)
     assert zero.returncode == 2 and "--thruster-pairs" in zero.stderr
+
+
+def test_ssp_export_refuses_a_summing_connection(built_fmus, fmu_dir, tmp_path):
+    from vrtcosim.ssp import SspError, export_ssp
+
+    with pytest.raises(SspError, match="'vehicle.thrust' sums several connections"):
+        export_ssp(default_system(fmu_dir, thruster_pairs=2), tmp_path / "two.ssp")
+    assert not (tmp_path / "two.ssp").exists()
