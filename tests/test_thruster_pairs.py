@@ -107,6 +107,6 @@ def test_cli_thruster_pairs_and_a_pair_by_name(built_fmus, fmu_dir, tmp_path):
 def test_ssp_export_refuses_a_summing_connection(built_fmus, fmu_dir, tmp_path):
     from vrtcosim.ssp import SspError, export_ssp
 
-    with pytest.raises(SspError, match="'vehicle.thrust' sums several connections"):
+    with pytest.raises(SspError, match="'controller.thrust' sums several connections; SSP 1.0 has no connection functions"):
         export_ssp(default_system(fmu_dir, thruster_pairs=2), tmp_path / "two.ssp")
     assert not (tmp_path / "two.ssp").exists()
