@@ -28,6 +28,7 @@ def import_table():
 
 
 LAZY_OK = {x.strip() for x in _between("lazy-imports").replace("\n", " ").split(",") if x.strip()}
+LAZY_EXEMPT = {x.strip() for x in _between("lazy-exempt").replace("\n", " ").split(",") if x.strip()}
 ROOT_MODULES = {"__init__", "__main__", "_compat"}
 
 
@@ -97,7 +98,8 @@ def test_every_import_is_allowed_by_the_table():
                 version_only = dst == "vrtcosim" and names == ("__version__",)
                 if not version_only and dst not in table[src]:
                     bad.append(f"{where}: {src} imports {mod} ({dst} is not in its row)")
-            if lazy and src != "cli" and mod.split(".")[0] not in LAZY_OK:
+            exempt = str(path.relative_to(ROOT)) in LAZY_EXEMPT
+            if lazy and src != "cli" and not exempt and mod.split(".")[0] not in LAZY_OK:
                 bad.append(f"{where}: import of {mod} inside a function (outside cli/: only the optional packages listed)")
     assert not bad, "\n".join(bad)
 
@@ -135,13 +137,13 @@ def test_docstrings_are_short_and_name_no_issue():
     long, issues = [], []
     for path in SOURCES:
         tree = ast.parse(path.read_text())
-        for node in [tree, *ast.walk(tree)]:
+        for node in ast.walk(tree):
             if isinstance(node, (ast.Module, ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef)):
                 doc = ast.get_docstring(node, clean=False)
-                if doc and len(doc.strip().splitlines()) > 40:
+                if doc and len(doc.strip().splitlines()) > 15:
                     long.append(f"{path.relative_to(ROOT)}:{getattr(node, 'name', '<module>')} "
                                 f"({len(doc.splitlines())} lines)")
         if re.search(r"\bissue\s+#?\d+", path.read_text(), re.I):
             issues.append(str(path.relative_to(ROOT)))
     assert not issues, f"references to issue numbers: {issues}"
-    assert not long, "docstrings over 40 lines (derivations belong in the unit's README.md): " + ", ".join(long)
+    assert not long, "docstrings over 15 lines (derivations belong in fmus/<unit>/README.md, the rest in docs/internals.md): " + ", ".join(long)

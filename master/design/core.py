@@ -1,32 +1,6 @@
 """One physical design, defined once.
 
-A :class:`Design` holds every physical quantity of the system exactly once, with
-its unit and description: the water, the vortex-ring thruster, the vehicle, the
-controller, the ocean and the setpoint.  From it
-
-* :meth:`Design.derived` computes the derived values once (C_v of eq. 1, the
-  drag constant C_d, the capacity T_max, the terminal velocity, the trim point
-  and the linearised drag C2 of eqs. 10/15, the paper's scaled space of
-  Sec. V-B, the current's standard deviation, ...);
-* :meth:`Design.bindings` maps each quantity to every unit variable that needs
-  it (the controller needs the thruster's and the vehicle's values too), so one
-  change reaches every unit -- in a :class:`~vrtcosim.system.System` these are
-  the system-level ``parameters`` and ``bindings``, written to SSP as one
-  system-level parameter set plus a parameter mapping (see ``vrtcosim.ssp``);
-* :meth:`Design.check` warns before a run when the design cannot do its job
-  (the thruster's capacity against the drag at the current's 3-sigma relative
-  velocity, PD saturation, step size against the pulsation period, ...);
-* :func:`default_system` builds the default system: the docking-regime vehicle
-  holding station in a Pierson-Moskowitz current under PD control.
-
-Optional quantities (``None``) take the paper's rule: ``mass`` = rho pi d^3
-(Sec. V-B), ``K`` = the paper's K = 4 (scaled space) divided by the maneuver
-amplitude A = A* d, ``trim_voltage`` = V_max/2 (eq. 15: "in the middle of the
-range"), ``trim_velocity`` and ``K_force`` from the trim point.  The defaults
-and their justification are in docs/design.md.
-
-Sign convention: x, thrust and current positive along +x, the current u_c is the
-water velocity (inertial); v_r = x' - u_c (see README).
+More: docs/internals.md, section ``vrtcosim.design.core``.
 """
 from __future__ import annotations
 
@@ -40,6 +14,12 @@ from vrtcosim_fmus.common.formulas import drag_constant, slug_cv
 
 from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
+from vrtcosim_fmus.ocean import physics as op
+from vrtcosim.ssp import read_ssv
+from vrtcosim.units.python import spec_variables
+from fmpy import read_model_description
+from vrtcosim.ssp import write_ssv
+from vrtcosim_fmus.controller.physics import equivalent_force_gain
 
 G = 9.81  # m/s2 (the ocean unit's value)
 
@@ -187,7 +167,6 @@ class Design:
     @classmethod
     def from_ssv(cls, path) -> "Design":
         """A design from an .ssv parameter set of design quantities (unknown names are errors)."""
-        from vrtcosim.ssp import read_ssv
 
         values = read_ssv(path)
         bad = [n for n in values if n not in cls.names()]
@@ -197,7 +176,6 @@ class Design:
 
     def to_ssv(self, path, resolved: bool = False, name: str = "design") -> Path:
         """Write the design as an .ssv (``resolved``: defaults of optional quantities filled in)."""
-        from vrtcosim.ssp import write_ssv
 
         d = self.resolved() if resolved else self
         values = {n: (getattr(d, n), self.unit_of(n)) for n in self.names() if getattr(d, n) is not None}
@@ -314,7 +292,6 @@ class Design:
             v_trim = self.K_MC * V_trim * math.sqrt(C_v / C_d) if C_d > 0 else math.inf
         K_force = self.K_force
         if K_force is None:  # the PD law's small-signal gain at the trim (the controller unit's own rule)
-            from vrtcosim_fmus.controller.physics import equivalent_force_gain
 
             K_force = equivalent_force_gain(K, C_v, self.K_MC, C_d, v_trim)
         ref_amplitude = self.ref_amplitude if self.ref_amplitude is not None else A
@@ -407,7 +384,6 @@ class Design:
             "steady PD position error that balances drag_3sigma (voltage_3sigma / K)")
         if r.mode == 0:
             try:
-                from vrtcosim_fmus.ocean import physics as op
 
                 put("wave_peak_omega", op.pm_peak(r.wind_speed), "rad/s", "peak of the PM elevation spectrum")
                 put("velocity_peak_omega", op.velocity_peak(r.wind_speed, r.depth), "rad/s",
@@ -557,13 +533,11 @@ def current_std(design: Design) -> float:
         return 0.0
     if design.mode == 2:
         return design.sine_amplitude / math.sqrt(2.0)
-    from vrtcosim_fmus.ocean import physics as op
 
     return math.sqrt(op.velocity_variance(design.wind_speed, design.depth, design.omega_min, design.omega_max))
 
 
 def band_energy_fraction(design: Design) -> float:
-    from vrtcosim_fmus.ocean import physics as op
 
     total = op.velocity_variance(design.wind_speed, design.depth)
     if total <= 0:
@@ -689,7 +663,6 @@ def load_params(path) -> Dict[str, Any]:
     A value's ``unit`` must be the quantity's (or the unit variable's) unit, as SSP import requires:
     no silent reinterpretation (12000 g is not 12000 kg).
     """
-    from vrtcosim.ssp import read_ssv
 
     out = {}
     for name, (value, unit) in read_ssv(path, with_units=True).items():
@@ -710,7 +683,6 @@ def _expected_unit(name: str) -> Optional[str]:
         return Design.unit_of(name)
     unit, _, var = name.partition(".")
     try:
-        from vrtcosim.hil.unit import spec_variables
 
         v = spec_variables(unit).get(var)
     except (ValueError, ImportError):
@@ -783,7 +755,6 @@ def default_system(fmu_dir="build/fmus", design: Optional[Design] = None, *, sto
 
 def fmu_variables(path) -> Dict[str, Any]:
     """name -> fmpy ScalarVariable of an FMU's modelDescription."""
-    from fmpy import read_model_description
 
     md = read_model_description(str(path), validate=False)
     return {v.name: v for v in md.modelVariables}

@@ -1,58 +1,6 @@
 """The master algorithm: step the units of a :class:`~vrtcosim.system.System` together.
 
-    from vrtcosim.engine.execution import simulate
-    res = simulate(system, stop=10.0, step=1e-3, output="results.csv")
-    res["time"], res["vehicle.position"]
-
-**Time** is integer nanoseconds: ``t_k = start_ns + k * h_ns``, never an
-accumulated float; a unit converts to seconds at its boundary (FMI wants
-doubles), always as ``t_ns / 1e9`` (correctly rounded).
-
-**Algorithms** (fixed base step ``h``; registered in :mod:`vrtcosim.engine.algorithms`):
-
-* ``gauss-seidel`` (default): the units step one after another; each unit's
-  inputs are sampled just before it steps, so a unit sees the outputs at
-  ``t + h`` of the units before it in the order and at ``t`` of those after
-  it.  The order is the *dependency order*: a topological order of the
-  unit-level connection graph, each feedback cycle cut at its first unit in
-  declaration order (recursively, inside strongly connected components).
-  The default system, declared ocean, thruster, vehicle, controller, so runs
-  in that order: the thruster steps ``[t, t+h]`` with the controller's voltage
-  from ``t`` (a zero-order hold), the vehicle with the thruster's thrust
-  averaged over the same step, the controller then sees ``position(t+h)``.
-  ``Experiment.order`` overrides the order.
-* ``jacobi``: every unit's inputs are sampled at ``t``, then all units step,
-  then all outputs are read: results do not depend on the order.
-
-**Multi-rate**: a unit with ``step_multiple = m`` steps at every ``m``-th base
-step with ``h_u = m h``; its inputs are sampled at its own communication
-points, and its outputs become visible at the end of its step (time
-``t + m h``), where the algorithm would show a single-rate unit's outputs at
-``t + h``.  If the run's length is not a multiple of ``m h``, the unit's last
-step is shortened to end at the stop time.
-
-**Initialization**: after setup, initial outputs are propagated in
-direct-feedthrough dependency order (a variable-level graph: connections,
-and each output's declared ``dependencies``, none declared = depends on all
-inputs), once in initialization mode and once more right after
-``exit_initialization`` (the project's FMUs compute their outputs only
-then).  A cycle in that graph is an *algebraic loop* and is reported by name
-before anything runs.
-
-**Hot path**: the algorithm (:mod:`vrtcosim.engine.algorithms`) turns a step plan prepared
-once per run (:mod:`vrtcosim.engine.plan`) into a plain loop (:mod:`vrtcosim.engine.loops`):
-per step and unit one batched set, one step, one get (FMU units: the FMU's C functions on
-preallocated ctypes arrays), connections as index copies, no dicts, no name look-ups, no
-allocation; recording only at the record interval.
-
-**Failures**: a unit failing mid-run stops the run at once: the rows so far
-are written, the sidecar JSON says ``failed`` with the message, every unit is
-freed (except those that failed fatally, which are not called again), and
-the :class:`~vrtcosim.units.api.UnitError` (one line naming the unit, the
-call, the simulation time and the FMU's logged text) reaches the caller,
-with ``.result`` holding the rows so far.  Ctrl-C (SIGINT) stops at the end
-of the current step, writes everything and raises :class:`Interrupted` (a
-``KeyboardInterrupt``; the CLI exits 130).
+More: docs/internals.md, section ``vrtcosim.engine.execution``.
 """
 from __future__ import annotations
 
@@ -75,6 +23,7 @@ from vrtcosim import __version__
 from vrtcosim.units.fmu import check_settable, convert
 from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, algorithm as make_algorithm
 from vrtcosim.engine.graph import dependency_order, find_cycle, tarjan, topological_order
+from vrtcosim.engine.pacing import Pacer
 from vrtcosim.engine.plan import Rate, StepPlan, UnitStep, make_recorder
 from vrtcosim.engine.provenance import cleanup_error
 from vrtcosim.engine.recording import CsvWriter, Sidecar, check_output, git_revision, sidecar_path, to_structured
@@ -694,10 +643,6 @@ class Execution:
             return None
         if self.pacer is not None:
             return self.pacer
-        try:
-            from vrtcosim.engine.pacing import Pacer
-        except ImportError as e:  # pragma: no cover - part of the package
-            raise SystemError_(f"real-time runs need vrtcosim.engine.pacing ({e})") from None
         return Pacer(rtf=self.rtf)
 
     def run(self) -> np.ndarray:

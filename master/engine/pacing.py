@@ -1,62 +1,6 @@
 """Wall-clock pacing for real-time (hardware-in-the-loop) runs.
 
-The API the execution engine uses (duck-typed; anything with these methods
-can pace a run)::
-
-    pacer = Pacer(rtf=1.0, spin_s=2e-4, overrun_policy="warn", overrun_s=2e-3,
-                  gc_off=True, cpu=None, priority=None)
-    pacer.start(t0_ns)             # once, just before the first step; t0_ns = simulation start time [ns]
-    for each step k (t_k = t0 + k h):
-        late_s = pacer.wait(t_k)   # returns at wall time origin + (t_k - t0)/rtf; lateness [s]
-        ... step every unit from t_k to t_k + h ...
-    pacer.stop()                   # re-enables the GC, restores CPU affinity and scheduling (idempotent)
-    pacer.summary()                # dict: steps, p50/p99/max lateness [s], overruns, overrun events,
-                                   #       slip, load average, ...
-    pacer.lateness                 # numpy array: every step's lateness [s]
-
-``Pacer`` is also a context manager (``with pacer: ...`` calls ``stop`` on
-exit, also on an exception).  ``wait(t_stop)`` once more after the last step
-holds the run until the final step's wall time has elapsed, so a run of
-``T`` seconds takes ``T/rtf`` seconds of wall time.
-
-Timing rules
-------------
-* Every target is computed **from the start**: ``origin_ns + (t_sim - t0)/rtf``
-  (integer nanoseconds); the pacer never "sleeps the rest of the step", so
-  neither the step's own compute time nor sleep overshoot accumulates.
-* ``wait`` sleeps (``time.sleep``) until ``spin_s`` before the target, then
-  spins on ``time.perf_counter_ns`` for the last ``spin_s`` (Linux's sleep
-  overshoots by ~50-100 us; the spin removes that).  ``start`` lowers the
-  thread's timer slack to 1 us (``prctl(PR_SET_TIMERSLACK)``) where Linux
-  allows it, which makes the coarse sleep itself accurate to ~50 us.
-* **Lateness** of a step = wall time at which ``wait`` returns minus the
-  step's target.  ~0 (the spin's resolution, a few us) when the master keeps
-  up; positive when the previous step's work ran past this step's target.
-  Every step's lateness is recorded (``pacer.lateness``, a numpy array).
-* An **overrun** is a step whose lateness exceeds ``overrun_s``; a run of
-  consecutive overrun steps (one stall, then catching up) is one **overrun
-  event** (``summary()["overrun_events"]``).  Policies:
-
-  - ``"warn"`` (default): count it, warn once (``RuntimeWarning``, with a
-    count in the summary) and keep the schedule: the following steps run back
-    to back without sleeping until the run is on time again (simulation time
-    catches up with the wall clock; no time is lost).
-  - ``"skip"``: resynchronise: count it and move the origin forward by the
-    lateness, so the schedule restarts from *now* and no burst of catch-up
-    steps follows.  Simulation time then lags the wall clock by the total
-    slip (``summary()["slip_s"]``); each step keeps its full wall-clock
-    duration ``h/rtf``, which is what hardware with its own dynamics needs.
-  - ``"abort"``: raise :class:`RealTimeOverrun` (a ``RuntimeError`` naming
-    the step, its simulation time and the lateness).
-* ``gc_off``: ``start`` runs a full collection, freezes the surviving objects
-  (``gc.freeze``) and disables the collector, so no GC pause lands inside the
-  loop; ``stop`` unfreezes and re-enables it.
-* ``cpu``: pin the process to that CPU (or set of CPUs) with
-  ``os.sched_setaffinity`` for the run, restored by ``stop``.
-* ``priority``: run the loop under ``SCHED_FIFO`` at that priority (1-99;
-  needs root or CAP_SYS_NICE), restored by ``stop``.  On a shared machine
-  this is what removes the scheduler's ~1-10 ms preemptions by other
-  processes; Linux's RT throttling still leaves 5 % of each second to them.
+More: docs/internals.md, section ``vrtcosim.engine.pacing``.
 """
 from __future__ import annotations
 
@@ -67,6 +11,7 @@ import warnings
 from typing import Any, Dict, Iterable, Optional, Union
 
 import numpy as np
+import ctypes
 
 POLICIES = ("warn", "skip", "abort")
 _clock = time.perf_counter_ns  # CLOCK_MONOTONIC on Linux, ns resolution
@@ -106,7 +51,6 @@ class Series:
 def _set_timer_slack(ns: int) -> Optional[int]:
     """Set this thread's timer slack; returns the previous value (None where unsupported)."""
     try:
-        import ctypes
 
         libc = ctypes.CDLL(None, use_errno=True)
         PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Dict, Optional
 
 import numpy as np
+from collections.abc import Mapping
 
 #: every outcome a run's sidecar can carry (``running`` while it goes)
 OUTCOMES = ("completed", "failed", "interrupted", "terminated", "stopped")
@@ -59,7 +60,6 @@ def jsonable(x: Any) -> Any:
     if isinstance(x, Path):
         return str(x)
     try:
-        from collections.abc import Mapping
 
         if isinstance(x, Mapping):
             return {str(k): jsonable(v) for k, v in x.items()}

@@ -1,20 +1,6 @@
 """Results: a numpy structured array, a CSV written as the run goes, a provenance sidecar.
 
-CSV format: a header ``time,unit.variable,...`` and one row per record
-interval, every value written with Python's shortest round-trip ``repr``
-(reading the CSV back gives the same doubles).  Rows are written in batches
-and flushed at least every ``flush_s`` seconds of wall time (and every
-``flush_rows`` rows), so a crash or Ctrl-C leaves the rows so far on disk.
-
-The sidecar ``<csv>.json`` holds the provenance (package and FMU versions,
-GUIDs and file hashes, git revision, every parameter of every unit, seeds,
-algorithm, step, start/stop, wall time) and the outcome: ``running`` while
-the run goes, then ``completed``, ``failed`` (with the message) or
-``interrupted``/``terminated``/``stopped`` (see :mod:`vrtcosim.engine.provenance`).  It is created at a
-reserved size before the first step and rewritten in place, so finishing it needs no new disk space.
-
-The CSV is held under an exclusive non-blocking ``flock`` while it is written: a second run on the
-same path is refused.  Replace-at-end files (exports, summaries) go through :func:`replace_at_end`.
+More: docs/internals.md, section ``vrtcosim.engine.recording``.
 """
 from __future__ import annotations
 

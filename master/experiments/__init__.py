@@ -1,1 +1,1 @@
-"""The paper's experiments reproduced with the co-simulation (issue 4)."""
+"""The paper's experiments reproduced with the co-simulation."""

@@ -1,22 +1,6 @@
 """The paper's claims, scored from a reproduction's ``summary.json`` (Krieg & Mohseni 2010).
 
-Every row of docs/reproduction.md's claims table is a :class:`Claim` here.
-Its class is one of
-
-* ``scored``: a criterion written from the paper's wording (a number with a
-  tolerance, or an ordering) decides *reproduced* / *not reproduced*;
-* ``paper inconsistent``: the paper contradicts itself or physics (eq. 12,
-  eq. 20, the PM numbers...); our number is shown, nothing is scored;
-* ``interpretation``: a choice we had to make where the paper is silent or
-  ambiguous; not scored.
-
-Tolerances (ours; the paper states none) are the constants below, one per
-kind of wording, used alike by every row that shares the wording.  The table
-in docs/reproduction.md is generated from a committed summary::
-
-    python -m vrtcosim.experiments.claims --summary docs/data/summary.json --docs docs/reproduction.md
-
-and ``--check`` exits 1 if the docs differ from what the summary gives.
+More: docs/internals.md, section ``vrtcosim.experiments.claims``.
 """
 from __future__ import annotations
 

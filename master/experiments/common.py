@@ -1,4 +1,4 @@
-"""Helpers shared by the experiments of issue 4: regimes, defaults, figure style, tables, provenance.
+"""Helpers shared by the experiments: regimes, defaults, figure style, tables, provenance.
 
 Every experiment is a function that returns a dict of numbers *beside the
 settings that produced them* and writes its PNG figures and CSV tables into an
@@ -8,7 +8,7 @@ output folder.  This module holds what they share:
   14): scale factor A* = A/d and the trim pulsation frequency f0 the paper's
   linear models assume;
 * :class:`PhysicalDesign`: the physical vehicle-thruster design the
-  experiments start from (the project's default design of issue 3; a
+  experiments start from (the project's default design; a
   ``vrtcosim.design.Design`` is accepted wherever a design is, see
   :func:`as_physical_design`);
 * figure style (matplotlib with the Agg backend, one colour per regime);
@@ -94,7 +94,7 @@ def nozzle_diameter_for(C_v: float, rho: float, stroke_ratio: float) -> float:
 
 @dataclass(frozen=True)
 class PhysicalDesign:
-    """A physical vehicle + thruster design (the project's default design, issue 3).
+    """A physical vehicle + thruster design (the project's default design).
 
     Vehicle: a cylinder in cross flow, diameter ``diameter`` (d0), aspect ratio
     sigma, drag coefficient C_D, mass M (default rho pi d0^3, Sec. V-B).

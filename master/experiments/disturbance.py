@@ -1,25 +1,6 @@
 """Disturbance rejection (Krieg & Mohseni 2010, Sec. VII): holding station in a Pierson-Moskowitz current.
 
-The project's default system (``vrtcosim.design.default_system``: Ocean,
-Thruster, Vehicle and Controller FMUs through the master) with the vehicle
-told to stay at x_d = 0 while the Ocean unit's PM orbital current acts on it
-through the drag, once under the PD law alone (controller ``law`` = 0,
-eq. 16) and once under the observer law (``law`` = 1, eq. 18: the current
-estimated by the fluid-velocity observer, eqs. 17 and 20, is compensated).
-Same sea (wind speed, depth, seed, band, components), same vehicle, same
-gains (the PD's K = 4/A in the docking regime's A = 0.5 d, the observer
-law's force gain the PD's small-signal equivalent at the trim: see the
-controller unit), so the comparison isolates the current compensation.
-
-Reported: the RMS position error of each law after a settling time, their
-ratio, the peak error, the fraction of time at the voltage limit, the RMS of
-the current and how well the observer's estimate follows it (RMS error and
-correlation), with every setting beside them.  Figure: the current and its
-estimate, the position error of both laws, the voltages.
-
-Step: the master runs at ``step_s`` = 5 ms (the thruster's pulsation at
-up to 24 Hz is not resolved, but the vehicle gets each step's exact
-impulse).  tests/test_disturbance.py checks 5 ms against 1 ms.
+More: docs/internals.md, section ``vrtcosim.experiments.disturbance``.
 """
 from __future__ import annotations
 
@@ -31,6 +12,10 @@ from typing import Any, Dict, List, Mapping, Optional
 import numpy as np
 
 from vrtcosim.experiments.common import out_dir, pyplot, save_figure, write_table
+from vrtcosim.design import Design, default_system
+from vrtcosim.engine.execution import Execution
+from vrtcosim.units.python import physics_system
+from vrtcosim.experiments.common import get_regime
 
 LAWS = {0: "PD (eq. 16)", 1: "observer law (eq. 18)"}
 
@@ -63,7 +48,6 @@ class DisturbanceSettings:
         return self
 
     def design_values(self) -> Dict[str, Any]:
-        from vrtcosim.experiments.common import get_regime
 
         out: Dict[str, Any] = {"maneuver_scale": get_regime(self.regime).A_star, "mode": 0,
                                "position_setpoint": 0.0, "use_reference": False}
@@ -80,8 +64,6 @@ def expected_steps(settings: DisturbanceSettings) -> int:
 
 def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     """One station-keeping run (a sweep task): ``params`` = {"law": 0|1, "settings": {...}}."""
-    from vrtcosim.design import Design, default_system
-    from vrtcosim.engine.execution import Execution
 
     law = int(params["law"])
     if law not in LAWS:
@@ -96,7 +78,6 @@ def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     sysm = default_system(fmu_dir or ".", design, stop=n * s.step_s, step=s.step_s, verify=False)
     sysm.name = f"station_keeping_law{law}"
     if s.engine == "physics":
-        from vrtcosim.units.python import physics_system
 
         sysm = physics_system(sysm)
     record = ["vehicle.position", "vehicle.velocity", "ocean.current_velocity", "controller.current_estimate",

@@ -1,26 +1,6 @@
 """Observer filter design (Krieg & Mohseni 2010, Sec. VII, Fig. 16, eqs. 19-21).
 
-How much of the wave energy does the fluid-velocity observer keep behind its
-low-pass filter L, as a function of the filter's cutoff w_c?
-
-* Eq. 21 as the paper computes it: a *sharp* cutoff, E(w_c)/E0 =
-  integral_0^w_c S / integral_0^inf S, of the PM *elevation* spectrum (eq. 19);
-  closed form exp(-B/w_c^4).  This is what Fig. 16 and the paper's "95 % at
-  about 8 rad/s" refer to: the first-order filter of eq. 20 is described, but
-  the energy is computed with the sharp cutoff of eq. 21.
-* The same for the spectrum the observer actually has to follow: the
-  horizontal orbital velocity at the Ocean unit's depth,
-  S_u = w^2 exp(-2 w^2 z/g) S (what the Ocean FMU synthesises).
-* The first-order filter's captured fraction,
-  integral |L(i w)|^2 S dw / integral S with L = 1/(1 + s/w_c) (w_c its true
-  -3 dB point), for both spectra; and with the paper's eq. 20 time constant
-  tau = 0.4125/w_c, whose -3 dB point is w_c/0.4125 = 2.42 w_c (not w_c).
-
-The PM constants are the Ocean unit's (standard: A = alpha g^2, B =
-beta (g/U)^4, alpha = 8.1e-3, beta = 0.74).  With them the sharp-cutoff
-fraction is a function of w_c/w_p only (w_p the peak), so no wind speed gives
-the paper's pair (corner 0.75 rad/s, 95 % at 8 rad/s): the 95 % cutoff is
-always 2.22 w_p.  See docs/reproduction.md.
+More: docs/internals.md, section ``vrtcosim.experiments.filter_design``.
 """
 from __future__ import annotations
 
@@ -30,12 +10,13 @@ from typing import Any, Callable, Dict, Optional
 import numpy as np
 
 from vrtcosim.experiments.common import PAPER, log_grid, out_dir, pyplot, save_figure, versions, write_json, write_table
+from vrtcosim_fmus.ocean import physics as oc
+from scipy.optimize import brentq
 
 PAPER_EQ20_TAU_FACTOR = 0.4125  # tau = 0.4125 / w_c (eq. 20 as printed)
 
 
 def _ocean():
-    from vrtcosim_fmus.ocean import physics as oc
 
     return oc
 
@@ -92,7 +73,6 @@ def first_order_fraction(omega_c, kind: str = "elevation", U: float = 5.0, depth
 def cutoff_for_fraction(fraction: float, method: str = "sharp", kind: str = "elevation", U: float = 5.0,
                         depth: float = 0.0, tau_factor: float = 1.0) -> float:
     """The cutoff w_c [rad/s] at which the filter keeps ``fraction`` of the energy."""
-    from scipy.optimize import brentq
 
     if not 0.0 < fraction < 1.0:
         raise ValueError(f"'fraction' = {fraction!r} must be in (0, 1)")

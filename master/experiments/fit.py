@@ -1,63 +1,6 @@
 """Thruster characterisation from a load-cell record (Krieg & Mohseni 2010, Sec. III-IV, eqs. 1, 3, 5; Figs. 6-9).
 
-``vrtcosim fit-thruster LOADCELL.csv`` fits the slug-model constant C_v
-(eq. 1), the normalized lag tau* (eq. 3) and the pulsation ratio eta (eq. 5)
-to a measured thrust record with its command, the way the paper did for its
-rig, and writes a parameter file (.ssv) the Thruster FMU (and a design,
-``--params``) takes, plus a JSON report.
-
-Input format (CSV)
-------------------
-Optional comment lines first, ``# key = value`` for metadata (``K_MC`` [Hz/V],
-``V_max`` [V], ``rho`` [kg/m3], ``stroke_ratio`` [1]; command-line options
-override them), then a header row and one row per sample:
-
-=============  =====  ===============================================================
-column         unit   meaning
-=============  =====  ===============================================================
-``time``       s      sample time, strictly increasing (any rate; the paper's 10 kHz)
-``thrust``     N      measured (instantaneous) thrust, positive along +x
-``voltage``    V      motor-controller command from this sample on (zero-order hold)
-``frequency``  Hz     or: the commanded pulsation frequency (sign = direction)
-=============  =====  ===============================================================
-
-At least one of ``voltage`` / ``frequency``; with only ``voltage`` the
-motor-controller gain ``K_MC`` must be given (file or ``--K-MC``); with both,
-K_MC is fitted as frequency/|voltage|.  A unit in the header (``thrust [N]``)
-is accepted and ignored; names are case-insensitive.
-
-Method (per step-command segment, as the paper fit its data sets)
-------------------------------------------------------------------
-The record is cut where the command steps.  Every *rising* segment (the
-frequency steps up from rest or from a lower level, same direction) at least
-``min_periods`` pulsation periods long is fitted, by least squares on the
-*instantaneous* thrust, with the model the Thruster FMU uses (waveform
-``slug``, its default, or ``paper`` = eq. 5 as printed)::
-
-    Tbar(t) = Tss + (T0 - Tss) exp(-f (t - t0) / tau*)           (eq. 2/3, tau = tau*/f)
-    slug:   T(t) = Tbar(t) w(phi0 + 2 pi f (t - t0); eta) + drift
-    paper:  T(t) = Tbar(t) + eta Tss sin(phi0 + 2 pi f (t - t0)) + drift
-    none:   T(t) = Tbar(t) + drift slope
-
-with w the non-negative slug waveform (mean 1, peak eta) and drift = c0 + c1 t
-(load-cell offset and drift).  Tss, T0, c0, c1 enter linearly and are
-eliminated (variable projection); tau*, eta, phi0 are fitted by nonlinear
-least squares from a grid start (phi0 and eta from the steady part's
-fundamental).  Then
-
-* C_v: least squares of the segments' Tss against f^2 through the origin (eq. 1);
-* tau*: the mean of the segments' tau* (the paper's 0.38 is "the average of all
-  the datasets"), with its standard deviation;
-* eta: the mean of the segments' eta *of the chosen waveform*.  For the slug
-  waveform eta is the peak-to-mean ratio; the amplitude of the thrust's
-  fundamental relative to the mean (what eq. 4's a / T_ss measures on a
-  sinusoid) is reported beside it as ``fundamental_ratio`` (1.70 for eta = 4,
-  computed from the fitted waveform; ``fundamental_ratio_raw`` is the data's own
-  late-segment ratio, biased by the load-cell offset and the remaining transient).
-
-The FMU is parametrised by the nozzle, so the .ssv carries the nozzle diameter
-that gives the fitted C_v at the given rho and stroke ratio (the C_v itself is
-in the report).
+More: docs/internals.md, section ``vrtcosim.experiments.fit``.
 """
 from __future__ import annotations
 
@@ -71,6 +14,12 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from vrtcosim.experiments.common import nozzle_diameter_for, versions, write_json
+from vrtcosim_fmus.thruster.physics import slug_waveform
+from scipy.optimize import brentq
+from scipy.optimize import least_squares
+from vrtcosim.ssp import write_ssv as _write_ssv
+from vrtcosim.experiments.common import pyplot, save_figure
+from vrtcosim_fmus.thruster.physics import ThrusterParams, thrust_series
 
 TWO_PI = 2.0 * math.pi
 WAVEFORMS = {"slug": 0, "paper": 1, "none": None}
@@ -280,7 +229,6 @@ def find_segments(t: np.ndarray, f: np.ndarray, direction: np.ndarray, rel_tol: 
 
 
 def _slug_w(phase, eta):
-    from vrtcosim_fmus.thruster.physics import slug_waveform
 
     return slug_waveform(phase, eta)
 
@@ -297,7 +245,6 @@ def _invert_slug_ratio(ratio: float) -> float:
         return 2.0
     if ratio >= 1.995:
         return 40.0
-    from scipy.optimize import brentq
 
     return float(brentq(lambda e: slug_fundamental_ratio(e, 1024) - ratio, 2.0, 60.0, xtol=1e-6))
 
@@ -340,7 +287,6 @@ class _SegmentModel:
 def fit_segment(tt: np.ndarray, T: np.ndarray, f: float, waveform: str = "slug", drift: str = "linear",
                 tau_grid: Sequence[float] = tuple(np.geomspace(0.02, 5.0, 28))) -> Dict[str, Any]:
     """Fit one rising segment (time from the step ``tt`` [s], thrust ``T`` [N] sign-corrected, frequency f [Hz])."""
-    from scipy.optimize import least_squares
 
     if waveform not in WAVEFORMS:
         raise ValueError(f"'waveform' = {waveform!r} must be one of {', '.join(WAVEFORMS)}")
@@ -553,7 +499,6 @@ def thruster_parameters(report: Dict[str, Any], rho: float = 1000.0, stroke_rati
 
 def write_ssv(path, values: Dict[str, Tuple], name: str = "thruster_fit", description: str = "") -> Path:
     """Write an SSP 1.0 parameter set (.ssv) of {name: (value, unit)} with the project's SSP writer."""
-    from vrtcosim.ssp import write_ssv as _write_ssv
 
     return Path(_write_ssv(path, values, name=name, description=description) or path)
 
@@ -584,7 +529,6 @@ def fit_thruster_file(csv_path, out_ssv=None, report_path=None, waveform: str = 
 
 def plot_fit(path, record: LoadCellRecord, report: Dict[str, Any]) -> Path:
     """Measured thrust with the fitted model of every fitted segment (like the paper's Fig. 6)."""
-    from vrtcosim.experiments.common import pyplot, save_figure
 
     plt = pyplot()
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7.0, 5.5))
@@ -623,7 +567,6 @@ def synthetic_record(voltage_steps: Sequence[Tuple[float, float]], rate: float =
     Thrust = the unit's instantaneous thrust + white noise (std ``noise_std`` [N]) + slow drift
     (offset + drift_rate t + drift_amplitude sin(2 pi t / drift_period)).
     """
-    from vrtcosim_fmus.thruster.physics import ThrusterParams, thrust_series
 
     p = params if params is not None else ThrusterParams()
     if isinstance(p, dict):

@@ -1,73 +1,6 @@
 """Linear models of the thruster-vehicle system (Krieg & Mohseni 2010, eqs. 7, 8, 10, 16) with python-control.
 
-Thruster, eq. 8 (input: pulsation frequency f [Hz], output: thrust [N])::
-
-    G_VRT(s) = C_v ( f0^2 / (tau* s + f0)  +  eta 2 pi f0^2 s / (s^2 + 4 pi^2 f0^2) )
-
-Secant, not tangent.  Eq. 8 is the Laplace transform of the response to a
-*step* of f from 0 to f0 (eq. 7) divided by the step's transform f0/s: a
-large-signal (secant) description.  Its static gain is G_VRT(0) = C_v f0 =
-T_ss(f0)/f0, the slope of the chord of T_ss = C_v f^2 from 0 to f0, whereas
-the small-signal (tangent) gain about f0 is dT_ss/df = 2 C_v f0.  The secant
-is the right choice for a command that swings through zero (a bidirectional
-thruster following a sinusoidal maneuver: the first-harmonic gain of
-C_v f|f| for an amplitude a is (8/3pi) C_v a = 0.85 C_v a, near the secant at
-f0 = a and far from the tangent 2 C_v a); the tangent describes small
-deviations about a biased trim (e.g. holding against a mean current).  Both
-are offered (``gain='secant'|'tangent'``); the tangent's lag is the same
-pole f0/tau* (linearising dT/dt = (C_v f^2 - T) f/tau* about T = C_v f0^2).
-The same holds for the drag of eq. 10: the paper's C = C_d x'_trim is the
-secant of C_d v|v|; the tangent is 2 C_d |x'_trim| (:func:`linear_drag`).
-
-Vehicle, eq. 10: G_sub(s) = 1/(m s^2 + C s) (thrust -> position).
-
-Open loop, the paper's (Sec. VI-A, our reading; the default): the Bode plot
-of G(s) = K_MC G_VRT(s) G_sub(s) (voltage -> position, eqs. 8, 10) driven
-by V = V_trim x_d/A (V_trim = f0/K_MC0, clipped at V_max), gain |x|/A:
-
-    X/X_d = (V_trim/A) K_MC G_VRT(s) G_sub(s)      (``RegimeModel.open_loop_trim``)
-
-in the physical space (A = A* d0).  At low frequency it rises as 1/w (the
-free integrator of G_sub); the cutoff is its first downward -3 dB crossing.
-Quasi-statically the nonlinear plant matches it exactly: C_v f0^2 sin|sin|
-against C_d v|v| gives v = v_trim sin wt, the linear v of the secant trim.
-
-Open loop, our feed-forward alternatives (``law='thrust'|'velocity'``, options
-of ``vrtcosim freqresp`` only): how a command could be formed from x_d when
-the loop is asked to reach the amplitude (the paper does not do this).  Their
-linear open loop (``RegimeModel.open_loop``) is the drag feed-forward: the thrust
-demand T_cmd = C x'_d (the thrust that holds the linear vehicle at x'_d), i.e.
-the frequency input f = T_cmd / G_VRT(0) = k_ff K_MC x'_d, so
-
-    X/X_d = k_ff s K_MC G_VRT(s) G_sub(s) = [G_VRT(s)/G_VRT(0)] C/(m s + C),
-
-0 dB at low frequency (the maneuver amplitude is reached) and a -3 dB cutoff
-near C/m (k_ff = C / (K_MC G_VRT(0)) [V s/m]).  On the nonlinear thruster the
-same demand can be formed in two ways (:func:`open_loop_voltage`):
-
-* ``law='thrust'``: the demand C x'_d through the inverse of the
-  thruster's steady map, V = sign(x'_d) sqrt(C |x'_d| / C_v) / K_MC (saturated
-  at V_max).  The co-simulated vehicle then receives the thrust the linear
-  model assumes (up to the thruster's lag and pulsation), so the comparison
-  isolates the drag linearisation -- the effect the paper discusses (Sec.
-  VI-B: the single trim "predicts a drag which is too large in the low
-  frequency maneuvers and too low for high frequency maneuvers").
-* ``law='velocity'``: the linear model's frequency input fed literally,
-  V = k_ff x'_d.  The thrust is then C_v (K_MC k_ff x'_d)^2 and, with the
-  paper's terminal-velocity trim (eq. 15: C = sqrt(C_d C_v) f0, so k_ff =
-  sqrt(C_d/C_v)/K_MC for every f0) exactly C_d x'_d|x'_d|: the steady inverse
-  of the quadratic drag.  Square-law thrust against quadratic drag makes the
-  nonlinear response independent of w (substitute t' = w t: w drops out of
-  M x'' + C_d x'|x'| = C_d x'_d|x'_d|); the gain is a plateau set by
-  M/(C_d A) alone (-0.9, -4.5, -9.8 dB for A* = 3, 1, 0.5 with the default
-  design) until the thruster saturates, so no -3 dB cutoff exists for the
-  transition and docking regimes.  Kept as an option; see docs/reproduction.md.
-
-Closed loop (Fig. 13): D(s) = K (T_D s + 1) (eq. 16) acting on the error,
-L = D K_MC G_VRT G_sub, X/X_d = L/(1 + L).  In the scaled space (unit
-amplitude) the error is in units of the maneuver amplitude, so on the
-physical vehicle the same K means K/A volts per metre: see
-:meth:`RegimeModel.physical_pd_gain`.
+More: docs/internals.md, section ``vrtcosim.experiments.linear``.
 """
 from __future__ import annotations
 
@@ -79,6 +12,7 @@ import numpy as np
 
 from vrtcosim.experiments.common import PAPER, as_physical_design
 from vrtcosim.experiments.scaling import ScaledSystem, scaled_system, terminal_velocity
+from scipy.optimize import brentq
 
 TWO_PI = 2.0 * math.pi
 #: open-loop command laws: the paper's trim drive (default) and our two feed-forward laws
@@ -179,7 +113,6 @@ def phase_deg(sys, omega):
 
 def cutoff(sys, level_db: float = -3.0, omega_lo: float = 1e-4, omega_hi: float = 1e3, n: int = 4000) -> float:
     """Lowest w in [omega_lo, omega_hi] where the gain crosses ``level_db`` downwards [rad/s]; nan if none."""
-    from scipy.optimize import brentq
 
     w = np.logspace(math.log10(omega_lo), math.log10(omega_hi), n)
     g = gain_db(sys, w) - level_db

@@ -8,6 +8,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from vrtcosim.system import suggest
+from vrtcosim.engine.recording import read_csv, read_sidecar
 
 
 def select(columns: Sequence[str], wanted: Optional[Sequence[str]]) -> List[str]:
@@ -79,7 +80,6 @@ def plot_results(data: np.ndarray, out, variables: Optional[Sequence[str]] = Non
 def plot_csv(csv_path, out=None, variables: Optional[Sequence[str]] = None, per: str = "unit",
              title: Optional[str] = None) -> Path:
     """Plot a results CSV; units come from its sidecar JSON when there is one."""
-    from vrtcosim.engine.recording import read_csv, read_sidecar
 
     data = read_csv(csv_path)
     side = read_sidecar(csv_path) or {}

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 from typing import Any, Callable, Dict
+from vrtcosim.experiments.transient import DEFAULT_LEVELS_N, transient
+from vrtcosim.experiments.filter_design import filter_design
 
 #: experiments that ``vrtcosim reproduce`` runs as single tasks: name -> runner(out_dir, args) -> summary dict
 EXPERIMENTS: Dict[str, Callable[[Path, Any], Dict[str, Any]]] = {}
@@ -33,7 +35,6 @@ def _fmu_or_none(fmu_dir, name: str):
 @experiment("transient")
 def run_transient(out: Path, args) -> Dict[str, Any]:
     """Figs. 6-9 through the Thruster FMU (settings: fmu_dir, levels, rate, seed, noise)."""
-    from vrtcosim.experiments.transient import DEFAULT_LEVELS_N, transient
 
     fmu = _fmu_or_none(getattr(args, "fmu_dir", Path("build/fmus")), "Thruster.fmu")
     return transient(out, fmu=fmu, levels_N=getattr(args, "levels", None) or DEFAULT_LEVELS_N,
@@ -44,7 +45,6 @@ def run_transient(out: Path, args) -> Dict[str, Any]:
 @experiment("filter_design")
 def run_filter_design(out: Path, args) -> Dict[str, Any]:
     """Fig. 16 (settings: wind_speed, depth, fraction)."""
-    from vrtcosim.experiments.filter_design import filter_design
 
     return filter_design(out, wind_speed=getattr(args, "wind_speed", None), depth=getattr(args, "depth", None),
                          fraction=getattr(args, "fraction", 0.95))

@@ -1,27 +1,6 @@
 """``vrtcosim reproduce``: all five experiments of the paper, one Dask sweep, one summary.json.
 
-    from vrtcosim.experiments.reproduce import reproduce
-    summary = reproduce("results", workers=2)          # or workers=0: serial, no Dask
-
-What runs (every piece is an independent task of ONE sweep, scheduled
-longest first over the workers, :mod:`.sweep`):
-
-1. the thrust transient (Figs. 6-9, :mod:`.transient`, through the Thruster FMU);
-2. the observer filter design (Fig. 16, :mod:`.filter_design`);
-3. the open-loop frequency responses (Figs. 11-12): 3 regimes x the shared grid;
-4. the closed-loop frequency responses (Fig. 14): the same;
-5. disturbance rejection (Sec. VII, :mod:`.disturbance`): PD alone and the observer law.
-
-Tasks return data (the transient and filter-design tasks also the bytes of the
-files they wrote in a scratch folder), so a remote cluster works like a local
-one; the figures, tables and summary are written here.  A task that fails is
-listed (with its parameters) in ``summary.json["failures"]`` and on stderr; the
-rest is still written.
-
-Output folder: ``summary.json``, ``claims.json`` and ``claims.md`` (the paper's
-claims scored from the summary, :mod:`.claims`); ``open_loop.{csv,png}``, ``open_loop_cruising.png``,
-``closed_loop.{csv,png}``, ``disturbance.png``, ``disturbance_timeseries.csv``;
-``transient/`` and ``filter_design/`` (the F1 experiments' own files).
+More: docs/internals.md, section ``vrtcosim.experiments.reproduce``.
 """
 from __future__ import annotations
 
@@ -40,6 +19,16 @@ from types import SimpleNamespace
 from typing import Any, Callable, Dict, List, Optional
 
 from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, versions, write_json
+from vrtcosim.experiments.registry import EXPERIMENTS
+from vrtcosim.experiments import disturbance as dist
+from vrtcosim.experiments import freqresp as fr
+from vrtcosim.experiments.sweep import Task
+import numpy as np
+from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
+from vrtcosim.fmu_build.build import ensure_fmus
+from vrtcosim.experiments.sweep import run_sweep
+from vrtcosim.experiments.claims import counts, scoreboard_line, write_claims
+from vrtcosim.experiments.sweep import local_cluster
 
 #: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
 EXPERIMENT_COST_S = {"transient": 14.0, "filter_design": 3.0}
@@ -51,7 +40,6 @@ def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
 
     Returns ``{"summary": ..., "files": {name: bytes}}``; the caller writes the files.
     """
-    from vrtcosim.experiments.registry import EXPERIMENTS
 
     name = str(params["name"])
     if name not in EXPERIMENTS:
@@ -73,9 +61,6 @@ def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
 
 def plan(quick: bool = False, grid=None):
     """(tasks, parts): every task of the reproduction and, per part, the task indices."""
-    from vrtcosim.experiments import disturbance as dist
-    from vrtcosim.experiments import freqresp as fr
-    from vrtcosim.experiments.sweep import Task
 
     g = fr.frequency_grid(*(fr.QUICK_GRID if quick else fr.DEFAULT_GRID)) if grid is None else grid
     fs = fr.FreqSettings(settle_s=8.0, fit_s=10.0) if quick else fr.FreqSettings()
@@ -118,10 +103,7 @@ def machine() -> Dict[str, Any]:
 
 def model_numbers(design=None) -> Dict[str, Any]:
     """The model-side numbers the claims table quotes (Sec. V scaling, the linear closed loop's poles)."""
-    import numpy as np
 
-    from vrtcosim.experiments import freqresp as fr
-    from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
 
     out: Dict[str, Any] = {"omega0_rad_s": natural_maneuver_frequency(design)}
     keys = ("K_MC_eq13_Hz_V", "C_over_M_rad_s", "C_s_over_M_s_rad_s", "scaled_diameter_m",
@@ -143,11 +125,7 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
               progress: bool = True, client=None, log: Optional[Callable[[str], None]] = None,
               grid=None) -> Dict[str, Any]:
     """Run the five experiments and write figures, tables and ``summary.json`` into ``out``."""
-    from vrtcosim.fmu_build.build import ensure_fmus
 
-    from vrtcosim.experiments import disturbance as dist
-    from vrtcosim.experiments import freqresp as fr
-    from vrtcosim.experiments.sweep import run_sweep
 
     say = log or (lambda m: print(m, file=sys.stderr))
     t0 = time.perf_counter()
@@ -163,7 +141,6 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
             if local:
                 from distributed import Client
 
-                from vrtcosim.experiments.sweep import local_cluster
 
                 t_c = time.perf_counter()
                 cluster = local_cluster(int(workers))
@@ -241,7 +218,6 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
     summary["date"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     summary["machine"] = machine()
     write_json(d / "summary.json", summary)
-    from vrtcosim.experiments.claims import counts, scoreboard_line, write_claims
 
     rows = write_claims(d, jsonable(summary))
     summary["claims"] = {"scoreboard": scoreboard_line(rows), "counts": counts(rows),

@@ -1,66 +1,6 @@
 """Maneuver scaling (Krieg & Mohseni 2010, Sec. V-A/B, eqs. 12-15), derived consistently.
 
-The paper analyses a maneuver x_d = A sin(w t) of a vehicle of size d0 "in a
-scaled space with unitary amplitude": a geometrically similar vehicle of
-diameter d = 1/A* (A* = A/d0) performing a maneuver of amplitude 1.  Written
-with the unit amplitude ``ell`` (1 m) explicit, the scaled vehicle is the
-physical one shrunk by the length ratio
-
-    lam = ell / A,        A = A* d0 the physical amplitude.
-
-Dynamic similarity (derived here, tested in tests/test_scaling.py)
-------------------------------------------------------------------
-Physical system, eq. 9 in still water:  M x'' = T - C_d x'|x'|.
-Put x = A xi (xi in units of the amplitude) and keep the time:
-M A xi'' = T - C_d A^2 xi'|xi'|.  A vehicle with every length multiplied by
-lam (same density, same shape) has mass lam^3 M and drag constant lam^2 C_d;
-with the same time axis its accelerations scale by lam, so every force must
-scale by lam^4.  Hence the scaled-equivalent system
-
-    d_s = lam d0 = ell/A*,   M_s = lam^3 M (= rho pi d_s^3 for M = rho pi d0^3, Sec. V-B),
-    C_d,s = lam^2 C_d,       T_s(t) = lam^4 T(t),       t_s = t,  w_s = w,
-
-obeys x_s(t) = lam x(t) exactly (no time or frequency scaling), so the
-normalized response |x|/A -- the gain in dB of the frequency-response
-figures -- is the same in both spaces.  The thruster's steady map
-T_ss = C_v (K_MC V)^2 scales by lam^4 either by the paper's eq. 13,
-K_MC(A*) = lam^2 K_MC0, or by C_v,s = lam^4 C_v with K_MC kept.  Only the
-second keeps the thruster's own time scales (lag tau = tau*/f and pulsation
-2 pi f) unchanged, so only it is exactly similar (it is the geometrically
-scaled nozzle, D_s = lam D, since C_v ~ D^4 at fixed L/D); eq. 13 gives the same
-voltage-to-thrust map but runs the scaled thruster lam^2 times faster.  We
-therefore simulate physically (A = A* d0 on the physical vehicle, as the
-paper's rig did) and build the linear model in the scaled space with
-C_v,s = lam^4 C_v and the *physical* pulsation frequency f0.
-
-Eq. 12 (natural maneuver frequency)
------------------------------------
-The design criterion (Sec. V-B): the largest acceleration of vehicle plus
-thruster, T_max/M(d0), equals the largest acceleration of the maneuver at
-A* = 1, i.e. of amplitude A = d0: A w0^2.  So
-
-    w0 = sqrt(T_max / (M d0)) = sqrt(C_v / (rho pi)) K_MC0 V_max / d0^2    (M = rho pi d0^3)
-
-[1/s: C_v/rho is m^4, K V is Hz].  Eq. 12 as printed,
-w0 = (C_v/(rho pi))^(1/4) (K_MC0 V_max .../w0)^(1/2), has w0 on both sides
-and, read as (C_v/rho pi)^(1/4) (K_MC0 V_max/d0)^(1/2), the dimension
-m^(1/2) s^(-1/2): it is not a frequency.  Our w0 is invariant under the
-scaling (T_s/(M_s d_s) = T/(M d0)).
-
-Eqs. 13-15 checked
-------------------
-* Eq. 13, K_MC(A*) = K_MC0 / (A*^2 d0^2), is exactly lam^2 K_MC0 with d0 in
-  units of ell (lam = ell/(A* d0)); it follows from requiring the scaled
-  system's capacity relative to its unit maneuver at w0 to equal the physical
-  one's, T_max,s/(M_s ell w0^2) = T_max/(M A w0^2) = 1/A* -- the paper's
-  "x''_d,max = A* x''_max".  Dimensionally it needs ell: K_MC0 (ell/(A* d0))^2.
-* Eq. 14 is eq. 13 with A0* = ell/d0 (printed as 1/d0: the same ell is missing).
-* Eq. 15, C = K_MC V_trim / A* sqrt(rho C_D C_v sigma / 2), is the secant
-  linear drag C_d,s v_trim of eq. 10 at the terminal velocity v_trim =
-  sqrt(T_trim/C_d,s) of the trim thrust T_trim = C_v (K_MC V_trim)^2, in the
-  scaled space (d_s = ell/A*): consistent, [kg/s], and equal to
-  lam^3 sqrt(C_d C_v) K_MC0 V_trim, so C_s/M_s = C/M: the linear model's
-  corner is invariant too.
+More: docs/internals.md, section ``vrtcosim.experiments.scaling``.
 """
 from __future__ import annotations
 
@@ -71,6 +11,7 @@ from typing import Any, Dict, Mapping, Optional
 import numpy as np
 
 from vrtcosim.experiments.common import PhysicalDesign, as_physical_design, get_regime
+from vrtcosim_fmus.vehicle.physics import drag_step
 
 UNIT_AMPLITUDE = 1.0  # m: the scaled space's maneuver amplitude ("A = 1")
 
@@ -347,7 +288,6 @@ def scaled_system(design: Any = None, A_star: Optional[float] = None, f0: Option
 
 def simulate_vehicle(mass: float, C_d: float, thrust, t: np.ndarray) -> Dict[str, np.ndarray]:
     """Integrate eq. 9 (still water) with the vehicle unit's exact drag step, thrust held per interval."""
-    from vrtcosim_fmus.vehicle.physics import drag_step
 
     t = np.asarray(t, dtype=float)
     T = np.broadcast_to(np.asarray(thrust, dtype=float), t.shape)

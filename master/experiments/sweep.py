@@ -1,39 +1,6 @@
 """Sweeps of independent co-simulations on Dask (``dask.distributed``), or serially.
 
-    from vrtcosim.experiments.sweep import Task, run_sweep
-    tasks = [Task(fn="vrtcosim.experiments.freqresp:run_case", params={...}, cost=1200.0), ...]
-    res = run_sweep(tasks, fmu_dir="build/fmus", workers=2)
-    res.rows          # one dict per task, in task order (None where a task failed)
-    res.failures      # [{"index", "key", "params", "error"}, ...]
-
-A task is a function ``fn(params, fmu_dir) -> dict`` named as
-``"module:function"`` (so a worker imports it itself), its JSON-able
-parameters and an expected cost (seconds, or any consistent unit).  The
-*same* wrapper :func:`execute` runs a task in every mode, so a serial run and
-a Dask run give identical rows.
-
-Modes
------
-* ``workers=0``: serial, in this process, no Dask.
-* ``workers=N`` (default 2): a ``LocalCluster`` of N single-threaded worker
-  *processes* (``n_workers=N, threads_per_worker=1, processes=True``), closed
-  at the end.
-* ``scheduler="tcp://HOST:PORT"``: an existing cluster (its workers need this
-  package installed; the FMUs travel with the plugin below).
-* ``client=``: a ready ``distributed.Client`` (tests share one per module).
-
-FMUs once per worker: a :class:`FmuCachePlugin` (a ``WorkerPlugin``) carries
-the FMU files' bytes to every worker when registered, writes them into the
-worker's local directory and extracts each once (``vrtcosim.units.fmu``
-caches extractions per process by SHA-256); the module-level
-:data:`_WORKER_FMUS` maps the plugin's token to that folder, and every task
-on that worker gets it as its ``fmu_dir``.  Nothing is extracted per task.
-
-Scheduling: tasks are submitted longest first and with Dask ``priority`` =
-expected cost (higher runs first), so the long cases do not end up last on
-one worker.  Progress: a tqdm bar over ``as_completed``.  A failing task
-(an exception in it, or a worker dying under it) is reported with its
-parameters in ``failures`` while the others complete.
+More: docs/internals.md, section ``vrtcosim.experiments.sweep``.
 """
 from __future__ import annotations
 
@@ -48,6 +15,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Union
+from vrtcosim.units.fmu import extracted
 
 #: plugin token -> folder holding this worker's copy of the FMUs (filled by FmuCachePlugin.setup)
 _WORKER_FMUS: Dict[str, str] = {}
@@ -170,7 +138,6 @@ class FmuCachePlugin(_WorkerPluginBase):
         base = Path(getattr(worker, "local_directory", None) or os.environ.get("TMPDIR", "/tmp"))
         d = base / f"vrtcosim_fmus_{self.token}"
         d.mkdir(parents=True, exist_ok=True)
-        from vrtcosim.units.fmu import extracted
 
         for name, data in self.files.items():
             p = d / name

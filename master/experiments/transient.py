@@ -1,21 +1,6 @@
 """Thrust transient (Krieg & Mohseni 2010, Sec. IV, Figs. 6-9), through the Thruster FMU.
 
-For each of several steady thrust levels the Thruster FMU is driven from rest
-by a voltage step (V = sqrt(T_ss/C_v)/K_MC) and its *instantaneous* thrust is
-sampled at a load-cell rate (the paper's load cell: 10 kHz), one FMU
-communication step per sample.  Load-cell-like noise is added (white noise
-plus, per run, a random offset and a slow linear drift, from a seed), and
-tau* is fitted to every run by :func:`vrtcosim.experiments.fit.fit_record`
-(least squares on the pulsating thrust with the FMU's waveform, as the paper
-fit its measured data sets; not to ``mean_thrust``).  The fit is compared with
-the FMU's own tau*; the settling time (95 %, = 3 tau = 3 tau*/f) is compared
-with the actuation period 1/f (Fig. 7).
-
-Figures: transient_fig6.png (thrust vs time with the fitted first-order rise),
-transient_fig7.png (settling time and actuation period vs steady thrust),
-transient_fig8.png (normalized mean thrust vs normalized time t* = t f, with
-1 - exp(-t*/tau*)), transient_fig9.png (fitted tau* per level, mean, model).
-Table: transient.csv (one row per level).
+More: docs/internals.md, section ``vrtcosim.experiments.transient``.
 """
 from __future__ import annotations
 
@@ -28,6 +13,10 @@ import numpy as np
 
 from vrtcosim.experiments.common import out_dir, pyplot, save_figure, versions, write_json, write_rows
 from vrtcosim.experiments.fit import LoadCellRecord, fit_record, segment_model_thrust
+from vrtcosim.fmu_build.build import ensure_fmus
+import tempfile
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 
 DEFAULT_LEVELS_N = (0.1, 0.2, 0.4, 0.6, 0.9, 1.2)  # steady thrust levels [N] (the default design: up to 1.41 N)
 WAVEFORM_NAMES = {0: "slug", 1: "paper"}
@@ -37,7 +26,6 @@ class ThrusterFMU:
     """The Thruster FMU through fmpy's FMU2Slave: extracted once, one fresh instance per run."""
 
     def __init__(self, path, params: Optional[Dict[str, Any]] = None):
-        from fmpy import extract, read_model_description
 
         self.path = Path(path)
         if not self.path.is_file():
@@ -83,7 +71,6 @@ class ThrusterFMU:
     def run(self, voltage: np.ndarray, h: float, outputs: Sequence[str] = ("thrust", "mean_thrust"),
             calculated: Sequence[str] = ("C_v",)) -> Dict[str, Any]:
         """Sample the outputs at t_i = i h (i = 0..n), with voltage[i] held over [t_i, t_i + h]."""
-        from fmpy.fmi2 import FMU2Slave
 
         vr_in = [self.vars["voltage"].valueReference]
         vr_out = [self.vars[o].valueReference for o in outputs]
@@ -137,8 +124,6 @@ def transient(out=None, fmu=None, levels_N: Sequence[float] = DEFAULT_LEVELS_N, 
         raise ValueError(f"'sample_rate' = {sample_rate!r} must be > 0 Hz")
     tmp = None
     if fmu is None:
-        from vrtcosim.fmu_build.build import ensure_fmus
-        import tempfile
 
         if fmu_dir is None:
             tmp = tempfile.mkdtemp(prefix="vrt_transient_")

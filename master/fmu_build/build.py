@@ -1,21 +1,6 @@
 """``vrtcosim build``: package the four units as validated FMI 2.0 CS FMUs.
 
-pythonfmu writes a bare modelDescription.xml; this step completes it:
-UnitDefinitions and a unit on every Real, ``initial="calculated"`` (and no
-start) on outputs and calculated parameters, ModelStructure with the outputs'
-direct-feedthrough ``dependencies`` and the InitialUnknowns FMI 2.0 requires,
-and the DefaultExperiment.  Each FMU is then checked with ``fmpy validate``.
-
-The Linux binary pythonfmu ships is patched (``vrtcosim.fmu_build.pythonfmu_patch``): it
-destroys its global Python state twice at process exit, which corrupted the
-heap and aborted some ``fmpy simulate`` runs after the results were written.  For C/C++
-hosts its unused DT_SONAME becomes DT_AUXILIARY naming the shared libpython (an optional
-dependency), and the entry module first makes that libpython RTLD_GLOBAL (``fmu_prelude``).
-The FMU declares what a target needs in ``documentation/`` (``fmu_docs``); no win64 binary.
-
-Each FMU carries its own copy of the unit's code under a unique top-level
-package (``vrtcosim_<unit>_fmu_<source hash>``): pythonfmu FMUs in one process share one
-interpreter and module cache, so module names must not collide.
+More: docs/internals.md, section ``vrtcosim.fmu_build.build``.
 """
 from __future__ import annotations
 
@@ -31,6 +16,15 @@ from pathlib import Path
 from typing import Dict, Iterable, List, Optional
 
 from vrtcosim.units.models import MODELS, slave_class
+import vrtcosim_fmus
+from vrtcosim_fmus.common.units import UNITS
+from vrtcosim.fmu_build.pythonfmu_patch import patch_members
+from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython
+from vrtcosim import __version__
+from vrtcosim.fmu_build import fmu_docs
+from vrtcosim.fmu_build.pythonfmu_patch import requirements
+from fmpy.validation import validate_fmu as _validate
+from pythonfmu import FmuBuilder
 
 FMUS_DIR = Path(__file__).resolve().parents[2] / "fmus"
 
@@ -87,7 +81,6 @@ DISCRETE_OUTPUTS = {"Thruster": ("saturated", "direction")}
 
 def _fmus_source() -> Path:
     """The fmus/ source folder (works for an editable or a regular install)."""
-    import vrtcosim_fmus
 
     return Path(vrtcosim_fmus.__file__).resolve().parent
 
@@ -152,7 +145,6 @@ def _copy_py(src: Path, dst: Path):
 
 
 def _unit_definitions(used: Iterable[str]) -> ET.Element:
-    from vrtcosim_fmus.common.units import UNITS
 
     node = ET.Element("UnitDefinitions")
     for name in sorted(set(used)):
@@ -244,7 +236,6 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
 def _rewrite_zip(fmu: Path, replace: Dict[str, bytes], libpython: Optional[str] = None,
                  add: Optional[Dict[str, bytes]] = None):
     """Replace members, patch the Linux binary (exit crash; DT_AUXILIARY), drop binaries/win64, add members."""
-    from vrtcosim.fmu_build.pythonfmu_patch import patch_members
 
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
@@ -262,7 +253,6 @@ def _rewrite_zip(fmu: Path, replace: Dict[str, bytes], libpython: Optional[str] 
 
 def resolve_libpython(libpython: Optional[str]) -> Optional[str]:
     """The libpython name to record: DEFAULT -> libpython3.<minor>.so.1.0; None -> none; else checked."""
-    from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython
 
     if libpython is None:
         return None
@@ -280,9 +270,7 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     ``libpython``: the shared libpython recorded as DT_AUXILIARY (DEFAULT: this interpreter's minor;
     None: the FMU as before the C-host step, without the record or the entry's prelude).
     """
-    from pythonfmu import FmuBuilder
 
-    from vrtcosim import __version__
 
     if unit not in FMU_NAMES:
         raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(FMU_NAMES)})")
@@ -325,8 +313,6 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     with zipfile.ZipFile(dest) as z:
         md = z.read("modelDescription.xml")
         so = z.read(f"binaries/linux64/{model_id}.so")
-    from vrtcosim.fmu_build import fmu_docs
-    from vrtcosim.fmu_build.pythonfmu_patch import requirements
 
     info = {"unit": unit, "vrtcosim_version": __version__, "source_sha256": source_hash(unit),
             "libpython": libpython, "build_python": sys.version.split()[0]}
@@ -341,7 +327,6 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
 
 
 def validate_fmu(path: Path) -> List[str]:
-    from fmpy.validation import validate_fmu as _validate
 
     return list(_validate(str(path)))
 

@@ -10,8 +10,13 @@ import ast
 import html
 import io
 import sys
+from importlib.metadata import PackageNotFoundError, distribution
 from pathlib import Path
 from typing import Dict
+
+import vrtcosim_fmus
+from vrtcosim.fmu_build.docs_gen import ORDER, _fmt_start
+from vrtcosim.units.models import MODELS as FMU_NAMES
 
 # Interpreters and numpy versions the C-host tests have run the FMUs with (tests/test_c_hosts.py);
 # the numpy floor is the project's own (pyproject.toml).
@@ -74,9 +79,8 @@ Failures and what they mean
 
 
 def _notes(unit: str) -> str:
-    from vrtcosim.fmu_build.build import _fmus_source
 
-    src = _fmus_source() / unit
+    src = Path(vrtcosim_fmus.__file__).resolve().parent / unit
     out = []
     try:
         doc = ast.get_docstring(ast.parse((src / "physics.py").read_text()))
@@ -91,8 +95,6 @@ def _notes(unit: str) -> str:
 
 
 def index_html(unit: str, cls, libpython: str, ext_deps: str) -> str:
-    from vrtcosim.fmu_build.build import FMU_NAMES
-    from vrtcosim.fmu_build.docs_gen import ORDER, _fmt_start
 
     model_id = FMU_NAMES[unit]
     rows = []
@@ -152,7 +154,6 @@ def model_png(cls, model_id: str) -> bytes:
 
 
 def _pythonfmu_licence() -> bytes:
-    from importlib.metadata import PackageNotFoundError, distribution
 
     try:
         dist = distribution("pythonfmu")
@@ -166,7 +167,6 @@ def _pythonfmu_licence() -> bytes:
 
 def documentation(unit: str, cls, libpython: str, reqs: Dict[str, str], info: dict) -> Dict[str, bytes]:
     """FMU members: documentation/{index.html, externalDependencies.txt, licenses/*}, model.png."""
-    from vrtcosim.fmu_build.build import FMU_NAMES
 
     model_id = FMU_NAMES[unit]
     deps = external_dependencies(model_id, libpython, reqs)

@@ -1,20 +1,6 @@
 """Build-time fix for pythonfmu 0.7.0's binary: neutralise its double destruction of its global PyState at process exit.
 
-libpythonfmu-export.so (copied into every FMU as binaries/linux64/<id>.so) holds a global
-std::shared_ptr<PyState> `pyState` and ALSO an __attribute__((destructor)) function
-`finalizePythonInterpreter` that resets it.  When the library is still loaded at exit (fmpy never
-unloads it), the C++ static destructor of `pyState` runs first (atexit, frees the control block),
-then _dl_fini calls finalizePythonInterpreter, which decrements the use count inside the freed
-block (valgrind: "Invalid read of size 4 at finalizePythonInterpreter ... inside a block of size 128
-free'd").  Depending on the heap layout this corrupts malloc's lists: "corrupted double-linked list",
-SIGABRT, exit code 134, after the results were written.  Making finalizePythonInterpreter a plain
-`ret` leaves the static destructor as the one owner (the PyState is still destroyed exactly once,
-Py_Finalize still runs for non-Python hosts that had it initialise the interpreter).
-
-Second edit, for C/C++ hosts (docs/interop.md): the binary is not linked against libpython.  Its
-unused DT_SONAME entry is retagged in place as DT_AUXILIARY naming the shared libpython: glibc then
-loads that library with the FMU if it exists and ignores it if not, so Python hosts work on
-machines without it.  ``verify_auxiliary`` checks the edit byte for byte.
+More: docs/internals.md, section ``vrtcosim.fmu_build.pythonfmu_patch``.
 """
 import re
 import struct
@@ -22,6 +8,7 @@ import sys
 import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
+import sysconfig
 
 SYMBOL = b"finalizePythonInterpreter"
 ENDBR64 = bytes.fromhex("f30f1efa")
@@ -304,7 +291,6 @@ def verify_auxiliary(before: bytes, after: bytes, name: str, libpython: Optional
 
 
 def _own_libpython() -> Optional[str]:
-    import sysconfig
 
     libdir, so = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
     if sysconfig.get_config_var("Py_ENABLE_SHARED") and libdir and so and (Path(libdir) / so).is_file():

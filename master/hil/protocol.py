@@ -1,34 +1,6 @@
 """The vrtcosim hardware-in-the-loop wire protocol (version 2).
 
-One frame, all fields little-endian (full description in docs/hil.md; version 1 had no ``token``
-and no tag, and is decoded only to refuse it by name)::
-
-    offset size field
-     0     2    magic      b"\\xA5\\x5A"  (sync bytes; a stream reader scans for them)
-     2     1    version    1
-     3     1    type       1 HELLO, 2 HELLO_ACK, 3 COMMAND, 4 MEASUREMENT, 5 SAFE, 6 STOP, 7 ERROR
-     4     1    format     payload format: 0 = UTF-8 JSON, 4 = float32 values, 8 = float64 values
-     5     1    flags      bit 0 WATCHDOG (the rig's watchdog has tripped), bit 1 SAFE (rig in safe state),
-                           bit 2 SATURATED (a channel hit its limit)
-     6     2    length     payload length in bytes (0..65535)
-     8     4    seq        sequence number (COMMAND: step counter from 0; MEASUREMENT echoes the COMMAND's)
-    12     8    t_ns       master simulation time [ns, int64]: COMMAND = start of the step it commands;
-                           MEASUREMENT = start of the interval it measured
-    20     8    h_ns       COMMAND = the step's length; MEASUREMENT = length of the measured interval [ns]
-    28     8    clock_ns   sender's monotonic clock at sending [ns] (master: perf_counter; rig: its own clock)
-    36     8    token      the session token (the rig's random choice, sent in HELLO_ACK; 0 in HELLO)
-    44     L    payload    values in the channel order declared in HELLO (or JSON for HELLO/ACK/ERROR)
-    44+L   16   tag        only with flag bit 7 (TAG): HMAC-SHA256 (shared key) of bytes 0 .. 44+L-1, truncated
-    ...    4    crc32      zlib.crc32 of every byte before it (magic and header included)
-
-A datagram transport (UDP) carries exactly one frame per datagram; a stream
-transport (serial, TCP) carries frames back to back, and
-:class:`FrameDecoder` finds them again after garbage or a lost byte by
-scanning for the magic and validating the length and the CRC.
-
-The channel map (:class:`ChannelMap`) says which unit variable sits at which
-position of a COMMAND / MEASUREMENT payload; it travels in the HELLO and is
-checked in the HELLO_ACK, so nothing about the unit is hard-coded here.
+More: docs/internals.md, section ``vrtcosim.hil.protocol``.
 """
 from __future__ import annotations
 

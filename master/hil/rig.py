@@ -1,47 +1,6 @@
 """Rig emulator: serves a unit's physics over the HIL protocol, as a stand-in for a test stand.
 
-``vrtcosim rig --unit thruster --listen udp://127.0.0.1:5555`` runs
-:class:`RigServer` in its own process.  What it does, per frame (see
-docs/hil.md for the protocol):
-
-* **Sessions** (protocol 2): HELLO_ACK carries a random session token (``secrets``); the rig
-  accepts a COMMAND/SAFE/STOP only from the session's peer, with that token, a sequence number at
-  most ``window`` ahead of the last, and (with a shared ``key``) a valid HMAC tag.  A session ends
-  on STOP, on the watchdog, or on a HELLO carrying its token; other HELLOs are refused and logged
-  with their peer.  Rejects are counted per reason (``stats["rejected"]``), logged at most once
-  per second.  A v1 peer gets an ERROR (in v1 framing) naming both versions.
-* **HELLO**: checks the master's channel map against the unit's variables
-  (names, causality, units), builds the unit's physics with the parameters
-  the master sent (the same code as the FMU: ``vrtcosim_fmus.<unit>``),
-  answers HELLO_ACK with its own map, the initial readings, the watchdog
-  time, the sample rate.  Inputs are at their safe values until the first COMMAND.
-* **COMMAND k**: measures the interval since COMMAND k-1 with the inputs of
-  COMMAND k-1 applied, answers MEASUREMENT k, then applies COMMAND k's
-  inputs.  Interval ends come from the frames' simulation timestamps
-  (``timebase="sim"``, default: deterministic, comparable with an all-FMU run)
-  or from the rig's own clock at arrival (``timebase="wall"``: what a real rig
-  sees, master jitter included).
-* **SAFE**: applies the safe inputs and confirms with a MEASUREMENT flagged
-  SAFE.  **STOP**: safe state, end of the session.
-* **Watchdog**: armed by the first COMMAND; when no valid COMMAND arrives for
-  ``watchdog_s``, the rig applies the safe inputs (zero voltage: the thrust
-  decays), reports it at once with an unsolicited MEASUREMENT flagged
-  WATCHDOG|SAFE and flags every later answer so; it stays latched until a new HELLO.
-
-The thruster is measured like the paper's PCB 1102 load cell: the thrust is
-sampled at ``sample_rate`` (10 kHz) on a fixed grid from the session's start
-time; for each frame the samples inside its interval are computed at once
-(``vrtcosim_fmus.thruster.physics.thrust_series``, exact closed form,
-vectorized), each reading = thrust + white noise (``noise`` N rms per
-sample) + drift (``drift`` N/s linear, plus a random walk of ``walk``
-N/sqrt(s)); ``thrust_step_average`` is their mean, ``thrust`` the last
-reading.  No busy 10 kHz loop: the rig sleeps in ``select`` between frames.
-The other units (vehicle, controller, ocean) are served from their physics
-stepped over each interval; their readings get the same noise/drift.
-
-Fault injection (seeded, ``seed``): ``latency`` + uniform ``[0, jitter]``
-delay of each MEASUREMENT, ``drop`` probability of not sending it,
-``corrupt`` probability of flipping a byte after the CRC was computed.
+More: docs/internals.md, section ``vrtcosim.hil.rig``.
 """
 from __future__ import annotations
 
@@ -62,6 +21,16 @@ from vrtcosim.hil.protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_SATURATED, FL
                            SAFE, STOP, VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
 from urllib.parse import urlsplit
 from vrtcosim.hil.transport import LinkError, TcpServer, listen_link
+from vrtcosim.hil.unit import spec_variables
+from vrtcosim.system import suggest
+from vrtcosim.hil.unit import slave_class
+from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, command, thrust_series
+from vrtcosim.hil.unit import KNOWN_MODELS
+from vrtcosim.engine.pacing import set_fifo_priority
+import re
+import select as _select
+import subprocess
+import tempfile
 
 _clock = time.perf_counter_ns
 TIMEBASES = ("sim", "wall")
@@ -119,7 +88,6 @@ class ModelRig:
 
     def __init__(self, model: str, cmap: ChannelMap, params: Dict[str, Any], sensor: Sensor,
                  rng: np.random.Generator, t0_ns: int, sample_rate: float):
-        from vrtcosim.hil.unit import slave_class
 
         cls = slave_class(model)
         self.spec = cls.SPEC
@@ -219,7 +187,6 @@ class ThrusterRig(ModelRig):
     measured = ("thrust", "thrust_step_average")
 
     def _make(self, cls, pv):
-        from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, command, thrust_series
 
         self._series, self._command = thrust_series, command
         self.p = ThrusterParams.from_dict(pv)
@@ -301,8 +268,6 @@ def make_rig_model(model: str, cmap: ChannelMap, params, sensor, rng, t0_ns, sam
 
 def check_map(model: str, cmap: ChannelMap) -> ChannelMap:
     """The rig's view of the master's map (its own units), or ValueError naming the bad channel."""
-    from vrtcosim.hil.unit import spec_variables
-    from vrtcosim.system import suggest
 
     if cmap.model != model:
         raise ValueError(f"this rig serves '{model}', the master asked for '{cmap.model}'")
@@ -375,7 +340,6 @@ class RigServer:
                  sample_rate: float = 10_000.0, timebase: str = "sim", once: bool = False,
                  idle_exit: float = 0.0, quiet: bool = False, log=None, priority: Optional[int] = None,
                  key: Optional[bytes] = None, window: int = SEQ_WINDOW):
-        from vrtcosim.hil.unit import KNOWN_MODELS
 
         if model not in KNOWN_MODELS:
             raise ValueError(f"--unit {model!r} must be one of {', '.join(KNOWN_MODELS)}")
@@ -392,7 +356,6 @@ class RigServer:
         if timebase not in TIMEBASES:
             raise ValueError(f"--timebase {timebase!r} must be one of {', '.join(TIMEBASES)}")
         if priority is not None:
-            from vrtcosim.engine.pacing import set_fifo_priority
 
             try:
                 set_fifo_priority(int(priority))
@@ -769,10 +732,6 @@ class RigProcess:
     """
 
     def __init__(self, *args: str, timeout: float = 20.0):
-        import re
-        import select as _select
-        import subprocess
-        import tempfile
 
         argv = [str(a) for a in args]
         if "--listen" not in argv:
@@ -810,7 +769,6 @@ class RigProcess:
             self.proc.wait(5)
 
     def stop(self, timeout: float = 5.0) -> str:
-        import subprocess
 
         if self.proc.poll() is None:
             self.proc.terminate()

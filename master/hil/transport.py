@@ -1,26 +1,6 @@
 """Links to a rig, chosen by URL.  Every wait has a timeout.
 
-Master side (:func:`open_link`):
-
-* ``udp://HOST:PORT`` -- the rig's address; one frame per datagram.  The
-  socket is ``connect``-ed, so on a local link a vanished rig shows up as
-  "connection refused" (ICMP port unreachable) at once.
-* ``serial:///dev/ttyUSB0?baudrate=115200[&parity=N&stopbits=1&bytesize=8&rtscts=0]``
-  -- a serial port through pyserial.
-* any pyserial URL: ``socket://HOST:PORT`` (raw TCP), ``loop://`` (loopback,
-  what is written is read back), ``rfc2217://``, ``spy://``, ...
-  (``serial.serial_for_url``).
-
-Rig side (:func:`listen_link`, used by the emulator ``vrtcosim rig``):
-``udp://HOST:PORT`` (bind; reply to whoever sent the last HELLO),
-``tcp://HOST:PORT`` (accept one client at a time; the master connects with
-``socket://HOST:PORT``) and ``pty://`` (a pseudo-terminal: the emulator
-prints ``serial:///dev/pts/N``, which the master opens like a real serial port).
-Port 0 picks a free port; :attr:`Link.url` is the address actually bound.
-
-A link moves whole frames: ``send(bytes)``, ``recv(timeout_s) -> Frame | None``.
-Corrupted frames never come out of ``recv``; they are counted in
-``link.corrupted``.  A dead link raises :class:`LinkError`.
+More: docs/internals.md, section ``vrtcosim.hil.transport``.
 """
 from __future__ import annotations
 

@@ -1,44 +1,6 @@
 """A unit whose values come from real hardware over a link (hardware in the loop).
 
-:class:`HardwareUnit` implements :class:`vrtcosim.units.api.Unit`, so the
-master's algorithms treat it like an FMU; it only sets ``real_time = True``,
-which makes the master pace the run to the wall clock.
-
-Per step ``k`` (simulation interval ``[t_k, t_k + h]``), ``step`` sends one
-COMMAND frame (seq ``k``, ``t_ns = t_k``, the inputs set for this step) and
-waits for the MEASUREMENT answering it (same seq) until the deadline
-(``deadline_s``, default ``h/2`` after sending).
-
-**Transport delay (one step).**  The rig answers COMMAND ``k`` with what it
-measured since COMMAND ``k-1``, i.e. while the inputs of step ``k-1`` were
-applied.  So the outputs the master sees after step ``k`` (and hands to the
-units after this one in Gauss-Seidel order) are the rig's response over
-``[t_{k-1}, t_k]``, i.e. what the replaced FMU would have output after step
-``k-1``.  After step 0 the outputs are the rig's
-reading at rest (the interval is empty).  An all-FMU run reproduces this
-exactly when the unit that consumes the hardware's outputs is stepped
-*before* the unit it replaces (e.g. Gauss-Seidel order ocean -> vehicle ->
-thruster -> controller instead of ocean -> thruster -> vehicle -> controller).
-
-**Sessions** (protocol 2): the HELLO_ACK's token rides in every frame after it; frames from the
-rig without it (or without a valid HMAC tag when a shared key is set: ``key_file=`` in the URL)
-are refused and counted (``rejected``).  A reading that is not finite or outside its channel's
-``range`` sends SAFE and raises UnitError naming the hardware channel.
-
-**Faults.**  A MEASUREMENT that is lost, late past its deadline, or corrupted
-(bad CRC: rejected and counted) leaves the outputs at their last value; after
-``hold_steps`` consecutive steps without a valid measurement the unit sends
-the safe-state command (SAFE frame: every input at its channel's safe value,
-zero voltage for the thruster) and raises :class:`UnitError` (``fatal``).  A
-link that breaks (refused, closed) and a rig that never answers the HELLO
-(``hello_timeout_s``) raise ``UnitError`` at once; a MEASUREMENT flagged
-WATCHDOG (the rig's own watchdog went off) too.  Every wait has a timeout.
-:meth:`safe_state`, :meth:`terminate` and :meth:`free` send SAFE (then STOP);
-they never raise.
-
-:func:`swap` replaces a unit of a :class:`~vrtcosim.system.System` by a
-hardware unit keeping its connections, with the channel map inferred from the
-replaced unit's connected variables and their units.
+More: docs/internals.md, section ``vrtcosim.hil.unit``.
 """
 from __future__ import annotations
 
@@ -58,6 +20,12 @@ from vrtcosim.engine.provenance import jsonable
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 from vrtcosim.units.models import MODELS, slave_class
 from vrtcosim.units.registry import register_kind
+from vrtcosim.system import suggest
+from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams
+from vrtcosim.units.fmu import extracted, variables_of
+from vrtcosim.units.python import as_varinfo, spec_variables
+import secrets
+from vrtcosim.units.python import PythonUnit
 
 _clock = time.perf_counter_ns
 
@@ -89,7 +57,6 @@ def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
         elif parts.scheme.lower() in _TRANSPORT_QUERY:
             keep.append((k, v))
         else:
-            from vrtcosim.system import suggest
 
             raise ValueError(f"rig URL {url!r}: unknown option {k!r}{suggest(k, URL_OPTIONS)} "
                              f"(known: {', '.join(URL_OPTIONS)})")
@@ -229,7 +196,6 @@ class HardwareUnit(Unit):
         self._hello(start_ns, stop_ns)
 
     def _hello(self, start_ns: int, stop_ns: Optional[int]) -> None:
-        import secrets
 
         self._session = secrets.randbelow((1 << 31) - 1) + 1
         hello = {"protocol": VERSION, "master": f"vrtcosim {__version__}", "unit": self.name,
@@ -554,7 +520,6 @@ def default_ranges(model: str, params: Optional[Dict[str, Any]] = None) -> Dict[
     """
     if model != "thruster":
         return {}
-    from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams
 
     known = {k: v for k, v in (params or {}).items() if k in ThrusterParams.__dataclass_fields__}
     try:
@@ -571,20 +536,11 @@ def unit_variables(decl) -> Tuple[str, Dict[str, VarInfo]]:
     """(model name, VarInfo per variable) of a declared unit: from its FMU, else from the physics' SPEC."""
     model = decl.options.get("model") if decl.options else None
     if decl.kind == "fmu" and decl.source and Path(decl.source).exists():
-        from vrtcosim.units.fmu import extracted, variables_of
 
         _, md, _ = extracted(decl.source)
         return (model or md.modelName.lower()), variables_of(md)
     model = model or decl.name
     return model, spec_variables(model)
-
-
-def spec_variables(model: str) -> Dict[str, VarInfo]:
-    """VarInfo of one of the project's units from its slave's SPEC (no FMU needed)."""
-    from vrtcosim.units.python import as_varinfo
-
-    cls = slave_class(model)
-    return {v.name: as_varinfo(v) for v in cls.SPEC}
 
 
 KNOWN_MODELS = tuple(MODELS)
@@ -607,7 +563,6 @@ def infer_channels(system, unit_name: str, *, model: Optional[str] = None, input
     for n, causality in [(n, "input") for n in want_in] + [(n, "output") for n in want_out]:
         v = variables.get(n)
         if v is None:
-            from vrtcosim.system import suggest
 
             raise ValueError(f"unit '{unit_name}' has no variable '{n}'{suggest(n, variables)}")
         if v.causality != causality:
@@ -715,7 +670,6 @@ class TransportDelayFactory:
         self.channels = list(channels)  # (name, unit)
 
     def __call__(self, name: str = "transport_delay"):
-        from vrtcosim.units.python import PythonUnit
 
         names = [n for n, _ in self.channels]
         vs = [VarInfo(f"in_{n}", "Real", "input", u, f"{n} before the delay", 0.0) for n, u in self.channels]

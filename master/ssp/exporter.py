@@ -15,6 +15,9 @@ from vrtcosim.ssp.xml import *  # noqa: F401,F403
 from vrtcosim.ssp.xml import _checked, _local, _q, _xml_bytes  # noqa: F401
 from vrtcosim.ssp.values import _ssc_type, _ssv_element, _text, _type_of_value, _units_element  # noqa: F401
 from vrtcosim.ssp.importer import _read_fmu  # noqa: F401
+from vrtcosim.engine.recording import replace_at_end
+import re
+from vrtcosim import __version__
 
 
 def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = None, *,
@@ -26,7 +29,6 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
     records connectors only).  Deterministic: the same system gives the same
     bytes.  The archive replaces ``path`` only when complete (mkstemp + rename).
     """
-    from vrtcosim.engine.recording import replace_at_end
 
     path = Path(path)
     x = _Export(system, dict(fmu_paths or {}))
@@ -122,7 +124,6 @@ class _Export:
 
     def ssd(self) -> bytes:
         """The SystemStructure.ssd (and, into ``files``, the parameter sets and mapping)."""
-        from vrtcosim import __version__
 
         system = self.system
         nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "vrt")}
@@ -262,7 +263,6 @@ class _Export:
 
 def _check_component_name(name: str) -> None:
     """Refuse a unit name that would make a hostile archive member (``resources/<name>.ssv``)."""
-    import re
 
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", name or "") or ".." in name:
         raise SspError(f"component name {name!r} cannot be exported: use letters, digits, '_', '-', '.' "

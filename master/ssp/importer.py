@@ -1,45 +1,6 @@
 """SSP 1.0 import and export of a :class:`~vrtcosim.system.System`.
 
-Layout of an exported ``.ssp`` (a zip archive)::
-
-    SystemStructure.ssd        the system: components, connectors, connections,
-                               units, default experiment
-    resources/Thruster.fmu ... the FMUs
-    resources/design.ssv       the physical design: each quantity once
-    resources/design.ssm       ... mapped to every unit variable that needs it
-    resources/<unit>.ssv       each component's resolved parameter values
-
-Why both a system-level design and per-component parameter sets: the SSP
-standard's way to define a value once and bind it to several components is a
-system-level ParameterBinding whose ParameterMapping maps one source name to
-several hierarchical targets ("rho" -> "thruster.rho", "vehicle.rho",
-"controller.rho"); bindings at the system level take precedence over those of
-the components.  The peers read only component-level bindings: libcosim
-(ssp_parser.cpp) reads a component's ParameterBindings with the set inline or
-by ``source`` and applies the first set by default; ecos groups every
-component's sets by the ParameterSet ``name`` and applies one only when named at
-initialisation (all sets here are named :data:`PARAMETER_SET`); fmpy's SSP
-runner parses (and schema-validates) every binding but applies none.  So the
-design lives once at the system level (what :func:`load_ssp` applies last), and
-its resolved values are repeated per component (what the peers apply); both are
-written from the same System, so they agree.
-
-The step size, which SSP 1.0 has no attribute for, is written twice: as the OSP
-annotation libcosim reads (``osp:Algorithm/osp:FixedStepAlgorithm
-baseStepSize``; without it libcosim has no algorithm and crashes unless one is
-passed) and in a ``vrtcosim`` annotation together with the algorithm,
-Gauss-Seidel order, multi-rate factors and seeds.  A unit's ``step_multiple``
-also becomes the OSP ``StepSizeHint`` of its component.
-
-Only connected inputs get an input connector: fmpy's SSP runner fails on an
-input connector without a connection.  Unconnected inputs' start values go into
-the component's parameter set (SSP allows start values of inputs there;
-libcosim and ecos apply them).
-
-Every problem of a malformed SSP -- not a zip, no SystemStructure.ssd, an XML
-syntax error, a schema violation, an unknown component or connector, a missing
-FMU, a bad value -- raises :class:`SspError` with one line naming the file, the
-element and its line, before anything runs.
+More: docs/internals.md, section ``vrtcosim.ssp.importer``.
 """
 from __future__ import annotations
 
@@ -58,10 +19,10 @@ from vrtcosim.ssp.xml import *  # noqa: F401,F403
 from vrtcosim.ssp.xml import _SCHEMAS, _local, _parse_xml, _q, _schema, _short, _validate  # noqa: F401
 from vrtcosim.ssp.values import _parse_value, _read_parameter_set, _ssc_type, _type_of_value  # noqa: F401
 from vrtcosim.ssp.archive import _CLEANUP, _Source, _resolve_uri  # noqa: F401
+from fmpy import read_model_description
 
 
 def _read_fmu(path: Path, unit: str) -> Tuple[Dict[str, Any], Dict[str, Dict[str, float]]]:
-    from fmpy import read_model_description
 
     try:
         md = read_model_description(str(path), validate=False)

@@ -9,6 +9,7 @@ from lxml import etree
 
 from vrtcosim.ssp.xml import *  # noqa: F401,F403
 from vrtcosim.ssp.xml import _checked, _local, _parse_xml, _q, _validate, _xml_bytes  # noqa: F401
+from vrtcosim_fmus.common.units import UNITS
 
 
 # ============================================================================ values
@@ -158,7 +159,6 @@ def _ssc_type(fmi_type: str) -> str:
 
 
 def _units_element(parent, names: Iterable[str], tag: str, table: Optional[Mapping[str, Any]] = None):
-    from vrtcosim_fmus.common.units import UNITS
 
     node = etree.SubElement(parent, tag)
     for name in sorted(set(names)):

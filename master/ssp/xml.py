@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import List
 
 from lxml import etree
+import fmpy.ssp
 
 
 NS = {
@@ -39,7 +40,6 @@ def _q(prefix: str, tag: str) -> str:
 
 # ============================================================================ schemas
 def schema_dir() -> Path:
-    import fmpy.ssp
 
     return Path(fmpy.ssp.__file__).resolve().parent / "schema"
 

@@ -17,6 +17,7 @@ import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Tuple
+import copy
 
 
 
@@ -173,7 +174,6 @@ class System:
         return new
 
     def copy(self) -> "System":
-        import copy
 
         return copy.deepcopy(self)
 

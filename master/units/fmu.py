@@ -1,25 +1,6 @@
 """An FMI 2.0 co-simulation FMU as a :class:`~vrtcosim.units.api.Unit`.
 
-Built on fmpy's low level: the modelDescription is read once, the archive
-extracted once per process (cached by the file's SHA-256), the instance is an
-:class:`fmpy.fmi2.FMU2Slave`.  In the per-step path the master does not use
-fmpy's Python wrappers (they convert lists to ctypes arrays and check the
-status in Python on every call, ~10-25 us): it calls the FMU's C functions
-directly on ctypes arrays allocated once at :meth:`FmuUnit.bind`
-(:meth:`FmuUnit.c_api`).  One ``fmi2SetReal``, one ``fmi2DoStep`` and one
-``fmi2GetReal`` per step; Integer/Boolean values only when such variables are
-bound (a slower, list-based path).
-
-Logging is always on, with a logger callback that keeps the instance's last
-messages: when a call fails, the FMU's own words go into the
-:class:`~vrtcosim.units.api.UnitError`.  Status handling (FMI 2.0 sec. 2.1.3):
-fmi2OK (0) and fmi2Warning (1) are fine; fmi2Discard (2) and fmi2Error (3)
-raise ``UnitError``; fmi2Fatal (4) raises ``UnitError(fatal=True)`` and the
-instance is never called again (not even ``fmi2FreeInstance``).  A call that
-returns fmi2OK while the FMU logged a message with status Error or Fatal is
-treated as fmi2Error during setup/initialization (pythonfmu's
-``exit_initialization_mode`` cannot return an error status, so the glue can
-only log it); in the stepping path only the returned status is checked.
+More: docs/internals.md, section ``vrtcosim.units.fmu``.
 """
 from __future__ import annotations
 
@@ -40,6 +21,15 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from vrtcosim.system import suggest
 from vrtcosim.units.api import CApi, NS, Unit, UnitError, VarInfo
+from fmpy.fmi1 import calloc, free
+from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.logging import addLoggerProxy
+import fmpy
+from vrtcosim.archive import SafeArchive, safe_extract
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi2 import fmi2FMUstate
+from ctypes import c_size_t, create_string_buffer
+from ctypes import create_string_buffer
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)
@@ -83,9 +73,6 @@ def _dispatch(env, instance, status, category, message):
 
 def _callbacks_for(unit):
     global _logger_c
-    from fmpy.fmi1 import calloc, free
-    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                           fmi2CallbackLoggerTYPE)
 
     with _lock:
         if _logger_c is None:
@@ -98,7 +85,6 @@ def _callbacks_for(unit):
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
     cb.componentEnvironment = env
     try:  # formats printf-style messages in C (fmpy's variadic proxy)
-        from fmpy.logging import addLoggerProxy
 
         addLoggerProxy(byref(cb))
     except Exception:  # noqa: BLE001
@@ -135,7 +121,6 @@ _owner_pid = os.getpid()
 def extracted(path) -> Tuple[str, Any, str]:
     """(unzip dir, model description, sha256) of an FMU: extracted once per process."""
     global _extract_root, _owner_pid
-    import fmpy
 
     path = str(path)
     if not os.path.isfile(path):
@@ -148,7 +133,6 @@ def extracted(path) -> Tuple[str, Any, str]:
             _extract_root = tempfile.mkdtemp(prefix="vrtcosim_fmus_")
             _owner_pid = os.getpid()
             atexit.register(_cleanup)
-        from vrtcosim.ssp.archive import SafeArchive, safe_extract
 
         SafeArchive(path).close()  # member names and declared sizes checked before fmpy reads it
         try:
@@ -323,7 +307,6 @@ class FmuUnit(Unit):
         try:
             return self._fmu._functions[name]
         except (AttributeError, KeyError):
-            import fmpy
 
             raise UnitError(self.name, "load", None,
                             f"fmpy {getattr(fmpy, '__version__', '?')} does not expose the FMU's C function "
@@ -340,7 +323,6 @@ class FmuUnit(Unit):
 
     # -------------------------------------------------------------- lifecycle
     def setup(self, params: Dict[str, Any], start_ns: int, stop_ns: Optional[int]) -> None:
-        from fmpy.fmi2 import FMU2Slave
 
         # validate names and values before anything is instantiated
         conv = {}
@@ -530,7 +512,6 @@ class FmuUnit(Unit):
     def get_state(self) -> "FmuState":
         if not self.md.coSimulation.canGetAndSetFMUstate:
             raise NotImplementedError(f"unit '{self.name}': the FMU cannot get/set its state")
-        from fmpy.fmi2 import fmi2FMUstate
 
         st = fmi2FMUstate()
         self._call("fmi2GetFMUstate", byref(st), t_ns=self._t, strict=False)
@@ -545,7 +526,6 @@ class FmuUnit(Unit):
         self._t = state.t_ns
 
     def serialize_state(self, state: "FmuState") -> bytes:
-        from ctypes import c_size_t, create_string_buffer
 
         size = c_size_t()
         self._call("fmi2SerializedFMUstateSize", state.handle, byref(size), strict=False)
@@ -554,8 +534,6 @@ class FmuUnit(Unit):
         return buf.raw
 
     def deserialize_state(self, data: bytes) -> "FmuState":
-        from ctypes import create_string_buffer
-        from fmpy.fmi2 import fmi2FMUstate
 
         st = fmi2FMUstate()
         buf = create_string_buffer(data, size=len(data))

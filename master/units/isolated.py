@@ -1,20 +1,6 @@
 """Per-unit process isolation: a unit running in a child process, behind the same interface.
 
-:class:`IsolatedUnit` starts a child process (``multiprocessing``, ``fork``
-where the platform has it, else ``spawn``), builds the real unit there from a
-factory, and forwards every call over a pipe.  Values cross the pipe as
-Python floats (pickled exactly), so an isolated run is bit-identical to an
-in-process one.  Per step there is one round trip: the inputs travel with the
-``step`` request and the outputs come back with its answer.
-
-A child that dies (a segfault inside an FMU, ``os._exit``, the OOM killer)
-turns into ``UnitError(fatal=True)`` naming the unit and the signal; the
-master survives, writes the rows so far and frees the other units.  Every wait
-has a timeout (``timeout`` seconds per call, ``start_timeout`` for the child to
-come up): a hung child is killed and reported, never waited on forever.
-
-The child ignores SIGINT: Ctrl-C is the master's to handle (it stops at the
-end of the step and then shuts the children down).
+More: docs/internals.md, section ``vrtcosim.units.isolated``.
 """
 from __future__ import annotations
 

@@ -282,3 +282,9 @@ def physics_system(system, units: Optional[Iterable[str]] = None):
         new = sysm.replace_unit(name, kind="python", factory=functools.partial(PhysicsUnit, unit=which))
         new.isolated = decl.isolated
     return sysm
+
+
+def spec_variables(model: str) -> Dict[str, VarInfo]:
+    """VarInfo of one of the project's models from its slave's SPEC (no FMU needed)."""
+    cls = slave_class(model)
+    return {v.name: as_varinfo(v) for v in cls.SPEC}
