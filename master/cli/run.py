@@ -40,7 +40,7 @@ def _pairs(text: str) -> int:
     return n
 
 
-def ensure_fmus(fmu_dir: Path, quiet: bool = False) -> None:
+def ensure_fmus(fmu_dir: Path) -> None:
     """Build the four FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
     from vrtcosim.fmu_build.build import ensure_fmus as _ensure
 
@@ -52,10 +52,8 @@ def load_system(args) -> "System":  # noqa: F821
     limits = archive_limits(args)  # the options checked even when no archive is read
     values: Dict[str, object] = {}
     if args.params:
-        try:
-            from vrtcosim.design import load_params
-        except ImportError as e:
-            raise UserError(f"--params needs vrtcosim.design/vrtcosim.ssp ({e})") from None
+        from vrtcosim.design import load_params
+
         if not Path(args.params).is_file():
             raise UserError(f"--params: file '{args.params}' not found")
         values.update(load_params(args.params))
@@ -73,12 +71,8 @@ def load_system(args) -> "System":  # noqa: F821
         path = Path(args.system)
         if not path.exists():
             raise UserError(f"system file {str(path)!r} not found")
-        try:
-            from vrtcosim.ssp import load_ssp
-        except ModuleNotFoundError as e:
-            if e.name and e.name.endswith("ssp"):
-                raise UserError("loading an SSP needs vrtcosim.ssp, which is not installed") from None
-            raise
+        from vrtcosim.ssp import load_ssp
+
         system = load_ssp(path, allow_outside=getattr(args, "allow_outside_ssp", False),
                           limits=limits)
         if values:
@@ -89,16 +83,14 @@ def load_system(args) -> "System":  # noqa: F821
         from vrtcosim.design import configure
 
         fmu_dir = fmu_dir or DEFAULT_FMU_DIR
-        ensure_fmus(fmu_dir, args.quiet)
+        ensure_fmus(fmu_dir)
         system = configure(values, fmu_dir=str(fmu_dir), log=None if args.quiet else _err)
     for item in args.swap or ():
         if "=" not in item:
             raise UserError(f"--swap {item!r}: expected UNIT=URL (e.g. thruster=udp://127.0.0.1:5555)")
         unit, url = item.split("=", 1)
-        try:
-            from vrtcosim.hil.unit import swap
-        except ModuleNotFoundError:
-            raise UserError("--swap needs vrtcosim.hil.unit (hardware units), which is not installed") from None
+        from vrtcosim.hil.unit import swap
+
         swap(system, unit.strip(), url.strip())
     return system, fmu_dir
 
@@ -149,15 +141,12 @@ def _setup_run(p: argparse.ArgumentParser):
             raise UserError(f"--rtf {args.rtf} must be > 0")
         system, fmu_dir = load_system(args)
         if not args.quiet:
-            try:
-                from vrtcosim.design import check_system
+            from vrtcosim.design import check_system
 
-                for w in check_system(system, step=args.step, stop=args.stop):
-                    w = str(w)
-                    w = w if w.startswith("warning") else f"warning: {w}"
-                    print(f"vrtcosim run: {w}", file=sys.stderr)
-            except ImportError:
-                pass
+            for w in check_system(system, step=args.step, stop=args.stop):
+                w = str(w)
+                w = w if w.startswith(("warning", "note")) else f"warning: {w}"
+                print(f"vrtcosim run: {w}", file=sys.stderr)
         pacer = None
         if args.real_time and (args.overrun_policy != "warn" or args.cpu or args.priority is not None
                                or args.overrun_limit != 2e-3):

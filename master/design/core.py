@@ -383,18 +383,14 @@ class Design:
         put("error_3sigma", math.sqrt(C_d * v3 * v3 / C_v) / r.K_MC / r.K, "m",
             "steady PD position error that balances drag_3sigma (voltage_3sigma / K)")
         if r.mode == 0:
-            try:
-
-                put("wave_peak_omega", op.pm_peak(r.wind_speed), "rad/s", "peak of the PM elevation spectrum")
-                put("velocity_peak_omega", op.velocity_peak(r.wind_speed, r.depth), "rad/s",
-                    "peak of the orbital-velocity spectrum at the depth")
-                put("band_energy_fraction", band_energy_fraction(r), "1",
-                    "fraction of the velocity variance inside [omega_min, omega_max]")
-                put("observer_energy_fraction",
-                    op.velocity_energy_fraction(r.filter_cutoff, r.wind_speed, r.depth), "1",
-                    "fraction of the current's velocity energy below the observer cutoff (eq. 21)")
-            except ImportError:  # pragma: no cover - the ocean unit ships with the package
-                pass
+            put("wave_peak_omega", op.pm_peak(r.wind_speed), "rad/s", "peak of the PM elevation spectrum")
+            put("velocity_peak_omega", op.velocity_peak(r.wind_speed, r.depth), "rad/s",
+                "peak of the orbital-velocity spectrum at the depth")
+            put("band_energy_fraction", band_energy_fraction(r), "1",
+                "fraction of the velocity variance inside [omega_min, omega_max]")
+            put("observer_energy_fraction",
+                op.velocity_energy_fraction(r.filter_cutoff, r.wind_speed, r.depth), "1",
+                "fraction of the current's velocity energy below the observer cutoff (eq. 21)")
         return out
 
     # ================================================================== bindings

@@ -890,7 +890,7 @@ class Execution:
                 if readable and self._initialized:
                     try:
                         val = p.unit.get_value(v.name)
-                    except Exception:  # noqa: BLE001
+                    except (UnitError, ValueError, TypeError):  # the declared value stands in the provenance
                         pass
                 vals[v.name] = val
             out[n] = vals

@@ -717,7 +717,7 @@ class RigServer:
             if obj is not None:
                 try:
                     obj.close()
-                except Exception:  # noqa: BLE001
+                except OSError:  # already closed
                     pass
         self._link = self._server = None
 

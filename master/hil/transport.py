@@ -248,7 +248,7 @@ class StreamLink(Link):
             if closer:
                 try:
                     closer()
-                except Exception:  # noqa: BLE001
+                except OSError:  # already closed by the peer
                     pass
         if self._fd is not None:
             try:

@@ -468,7 +468,7 @@ class HardwareUnit(Unit):
         if self._link is not None:
             try:
                 self._link.close()
-            except Exception:  # noqa: BLE001
+            except OSError:  # already closed
                 pass
 
     def __del__(self):  # last resort: a unit dropped without free() still stops the rig

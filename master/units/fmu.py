@@ -87,7 +87,7 @@ def _callbacks_for(unit):
     try:  # formats printf-style messages in C (fmpy's variadic proxy)
 
         addLoggerProxy(byref(cb))
-    except Exception:  # noqa: BLE001
+    except (AttributeError, OSError, TypeError):  # an fmpy without the proxy: messages unformatted
         pass
     return cb, env
 
@@ -505,7 +505,7 @@ class FmuUnit(Unit):
             self._capi = None
             try:
                 self._fmu.freeLibrary()
-            except Exception:  # noqa: BLE001
+            except OSError:  # the library is being unloaded anyway
                 pass
 
     # ----------------------------------------------------------- FMU state
