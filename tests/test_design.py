@@ -277,3 +277,10 @@ def test_check_system_step_override(tmp_path):
     s = default_system(tmp_path)
     assert check_system(s) == []
     assert [w.topic for w in check_system(s, step=0.01)] == ["step"]
+
+
+def test_a_default_rule_out_of_range_names_what_the_user_gave():
+    """K_MC = 1e200 overflows the default K_force: the error names K_MC first, then the rule."""
+    with pytest.raises(DesignError, match=r"K_MC = 1e\+200: the default rule for 'K_force' gives inf"):
+        Design(K_MC=1e200).resolved()
+    assert Design(K_MC=1e200, K_force=10.0, trim_velocity=0.1).resolved().K_force == 10.0

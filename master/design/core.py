@@ -295,6 +295,14 @@ class Design:
 
             K_force = equivalent_force_gain(K, C_v, self.K_MC, C_d, v_trim)
         ref_amplitude = self.ref_amplitude if self.ref_amplitude is not None else A
+        rules = {"mass": mass, "K": K, "trim_voltage": V_trim, "trim_velocity": v_trim, "K_force": K_force,
+                 "ref_amplitude": ref_amplitude}
+        for name, v in rules.items():  # a default rule out of range: name what the user gave, then the rule
+            if getattr(self, name) is None and not (math.isfinite(v) and v > 0):
+                given = [f"{f.name} = {getattr(self, f.name)!r}" for f in fields(self)
+                         if f.name not in rules and getattr(self, f.name) != f.default]
+                raise DesignError(f"{', '.join(given) or 'the default design'}: the default rule for '{name}' "
+                                  f"gives {v!r}, out of range (give '{name}' explicitly or change those values)")
         return dataclasses.replace(self, mass=mass, K=K, trim_voltage=V_trim, trim_velocity=v_trim,
                                    K_force=K_force, ref_amplitude=ref_amplitude)
 
