@@ -125,6 +125,6 @@ def test_ocean_series_identical_for_any_step():
     m2.validate()
     m2.set_state(st)
     for k in range(500, 900):
-        m2.step(k * 1e-3, 1e-3)
+        m2.step(k * 1_000_000 / 1e9, 1e-3)
         o = m2.outputs()
         assert (o["current_velocity"], o["current_acceleration"], o["surface_elevation"]) == a[k * 1_000_000 / 1e9 + 1e-3]
