@@ -71,6 +71,7 @@ _OUTS = tuple(v.name for v in SPEC if v.causality == "output")
 
 class _Empty:
     OUTPUTS = _OUTS
+    NUMPY_FREE = True
 
     def validate(self):
         pass

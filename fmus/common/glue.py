@@ -31,13 +31,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Sequence, Tuple
 
-import numpy as _np
-
-# Floating-point trouble inside a model (overflow, invalid) must not print numpy
-# RuntimeWarnings on the host's stderr: the glue checks every output for NaN/inf
-# and reports it through the FMU logger instead.
-def _quiet():
-    return _np.errstate(all="ignore")
+from .runner import ModelRunner
 
 try:  # pythonfmu is needed only inside an FMU or at build time
     from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
@@ -148,7 +142,12 @@ def _finite(x) -> bool:
 
 
 class VrtSlave(Fmi2Slave):
-    """Base class for the vrtcosim slaves.  Subclasses set SPEC, make_model, metadata."""
+    """Base class for the vrtcosim slaves.  Subclasses set SPEC, make_model, metadata.
+
+    Inputs and outputs live in a :class:`~.runner.ModelRunner` (the same runner the master's
+    physics units use); get/set of them go straight to its buffers, everything else (parameters,
+    calculated parameters) through pythonfmu's registered attributes.
+    """
 
     SPEC: Tuple[Var, ...] = ()
     DESCRIPTION: str = ""
@@ -169,17 +168,18 @@ class VrtSlave(Fmi2Slave):
         self.description = self.DESCRIPTION
         start, stop, step = self.DEFAULT_EXPERIMENT
         self.default_experiment = DefaultExperiment(start_time=start, stop_time=stop, step_size=step)
-        self._model = None
         self._failure: Optional[str] = None
-        self._dirty = False
         self._time = 0.0
         self._inputs = [v for v in self.SPEC if v.causality == "input"]
         self._outputs = [v for v in self.SPEC if v.causality == "output"]
         self._params = [v for v in self.SPEC if v.causality == "parameter"]
         self._calc = [v for v in self.SPEC if v.causality == "calculatedParameter"]
-        self._feedthrough = any(v.depends for v in self._outputs)
+        self._run = ModelRunner([(v.name, v.type, v.start) for v in self._inputs],
+                                [(v.name, v.type) for v in self._outputs],
+                                any(v.depends for v in self._outputs))
+        self._real_in: Dict[int, str] = {}  # value reference -> name, Real inputs
+        self._real_out: Dict[int, int] = {}  # value reference -> index in the runner's outputs
         for v in self.SPEC:
-            setattr(self, v.name, v.start)
             self._register(v)
 
     # ----------------------------------------------------------- registration
@@ -190,41 +190,40 @@ class VrtSlave(Fmi2Slave):
         kwargs = dict(causality=causality, variability=variability, description=v.description)
         if v.causality in ("output", "calculatedParameter"):
             kwargs["initial"] = Fmi2Initial.calculated
-        self.register_variable(cls(v.name, **kwargs))
+        run, name = self._run, v.name
+        if v.causality == "input":
+            kwargs["getter"] = lambda: run.inputs[name]
+            kwargs["setter"] = lambda x: run.set_input(name, x)
+        elif v.causality == "output":
+            i = run.out_names.index(name)
+            kwargs["getter"] = lambda: run.values[i]
+            kwargs["setter"] = lambda x: run.values.__setitem__(i, x)
+        else:
+            setattr(self, name, v.start)
+        var = cls(name, **kwargs)
+        self.register_variable(var)
+        if v.type == "Real" and v.causality == "input":
+            self._real_in[var.value_reference] = name
+        elif v.type == "Real" and v.causality == "output":
+            self._real_out[var.value_reference] = run.out_names.index(name)
 
     # ------------------------------------------------------------------ helpers
+    @property
+    def _model(self):
+        return self._run.model
+
     def _fail(self, msg: str):
         """Record a failure: logged as fmi2Error, later steps return Discard."""
         if self._failure is None:
             self._failure = msg
         self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
 
-    def _input_values(self) -> Dict[str, float]:
-        return {v.name: getattr(self, v.name) for v in self._inputs}
-
-    def _publish(self):
-        """Write the model's outputs (and calculated parameters) to the attributes."""
-        inputs = self._input_values()
-        with _quiet():
-            values = self._model.outputs(inputs)
-        for v in self._outputs:
-            val = values[v.name]
-            if v.type == "Real" and not _finite(val):
-                raise FloatingPointError(f"output '{v.name}' became {val}")
-            setattr(self, v.name, val)
-        self._dirty = False
-
-    def _check_inputs(self) -> Optional[str]:
-        for v in self._inputs:
-            if v.type == "Real" and not _finite(getattr(self, v.name)):
-                return f"input '{v.name}' is {getattr(self, v.name)!r} (must be a finite number)"
-        return None
-
     # -------------------------------------------------------------- lifecycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._time = float(start_time or 0.0)
 
     def exit_initialization_mode(self):
+        run = self._run
         try:
             params = {v.name: getattr(self, v.name) for v in self._params}
             for v in self._params:
@@ -232,42 +231,40 @@ class VrtSlave(Fmi2Slave):
                     raise ValueError(f"parameter '{v.name}' is {params[v.name]!r} (must be a finite number)")
             model = self.make_model(params)
             model.validate()
-            bad = self._check_inputs()
+            bad = run.find_bad()
             if bad:
                 self._fail(f"bad input: {bad}")
                 return
-            model.initialize(self._time, self._input_values())
-            self._model = model
+            run.attach(model)
+            run.initialize(self._time)
             for name, val in model.derived().items():
                 setattr(self, name, val)
-            self._publish()
+            run.publish()
         except ValueError as e:
-            self._model = None
+            run.model = None
             self._fail(f"bad parameter: {e}")
         except Exception as e:  # noqa: BLE001 - never let an exception reach pythonfmu
-            self._model = None
+            run.model = None
             self._fail(f"initialization failed: {type(e).__name__}: {e}")
             self.log(traceback.format_exc(), Fmi2Status.error)
 
     def do_step(self, current_time, step_size):
         try:
+            run = self._run
             if self._failure is not None:
                 self.log(f"{self.instance_name}: cannot step, {self._failure}", Fmi2Status.discard)
                 return False
-            if self._model is None:
+            if run.model is None:
                 self._fail("do_step called before initialization")
                 return False
-            if not (_finite(step_size) and step_size > 0):
+            if not (step_size > 0.0 and step_size - step_size == 0.0):
                 self.log(f"{self.instance_name}: step size {step_size!r} must be > 0", Fmi2Status.discard)
                 return False
-            bad = self._check_inputs()
-            if bad:
-                self._fail(f"{bad} at t={current_time:.9g} s")
+            if run.bad is not None:
+                self._fail(f"{run.bad} at t={current_time:.9g} s")
                 return False
-            with _quiet():
-                self._model.step(float(current_time), float(step_size), self._input_values())
+            run.step(current_time, step_size)
             self._time = current_time + step_size
-            self._publish()
             return True
         except Exception as e:  # noqa: BLE001
             self._fail(f"step at t={current_time:.9g} s failed: {type(e).__name__}: {e}")
@@ -276,20 +273,33 @@ class VrtSlave(Fmi2Slave):
     # ----------------------------------------- lazy direct-feedthrough outputs
     def set_real(self, vrs, values):
         try:
-            super().set_real(vrs, values)
-            self._dirty = True
+            names = self._real_in
+            try:
+                self._run.set_reals([names[vr] for vr in vrs], values)
+            except KeyError:  # not only Real inputs: one by one, through pythonfmu
+                for vr, x in zip(vrs, values):
+                    n = names.get(vr)
+                    if n is None:
+                        super().set_real([vr], [x])
+                    else:
+                        self._run.set_reals((n,), (x,))
         except Exception as e:  # noqa: BLE001
             self._fail(f"set_real failed: {e}")
 
     def _refresh(self):
-        if self._dirty and self._feedthrough and self._model is not None and self._failure is None:
-            if self._check_inputs() is None:
-                self._publish()
+        if self._failure is None:
+            self._run.refresh()
 
     def get_real(self, vrs):
         try:
-            self._refresh()
-            return super().get_real(vrs)
+            run = self._run
+            if run.dirty and self._failure is None:
+                run.refresh()
+            vals, idx = run.values, self._real_out
+            try:
+                return [vals[idx[vr]] for vr in vrs]
+            except KeyError:  # not only Real outputs
+                return super().get_real(vrs)
         except Exception as e:  # noqa: BLE001
             self._fail(f"get_real failed: {e}")
             return [0.0 for _ in vrs]
@@ -313,22 +323,23 @@ class VrtSlave(Fmi2Slave):
     def set_integer(self, vrs, values):
         try:
             super().set_integer(vrs, values)
-            self._dirty = True
+            self._run.dirty = True
         except Exception as e:  # noqa: BLE001
             self._fail(f"set_integer failed: {e}")
 
     def set_boolean(self, vrs, values):
         try:
             super().set_boolean(vrs, values)
-            self._dirty = True
+            self._run.dirty = True
         except Exception as e:  # noqa: BLE001
             self._fail(f"set_boolean failed: {e}")
 
     # ------------------------------------------------------------ FMU state
     def _get_fmu_state(self) -> Dict[str, Any]:
         state = super()._get_fmu_state()
+        model = self._run.model
         state["__vrt_hidden__"] = {
-            "model": None if self._model is None else self._model.get_state(),
+            "model": None if model is None else model.get_state(),
             "failure": self._failure,
             "time": self._time,
         }
@@ -337,16 +348,17 @@ class VrtSlave(Fmi2Slave):
     def _set_fmu_state(self, state: Dict[str, Any]):
         state = dict(state)
         hidden = state.pop("__vrt_hidden__", None)
+        run = self._run
         super()._set_fmu_state(state)
         if hidden is not None:
             self._failure = hidden["failure"]
             self._time = hidden["time"]
             if hidden["model"] is not None:
                 try:
-                    if self._model is None:  # restored into an instance not yet initialized
+                    if run.model is None:  # restored into an instance not yet initialized
                         params = {v.name: getattr(self, v.name) for v in self._params}
-                        self._model = self.make_model(params)
-                    self._model.set_state(hidden["model"])
+                        run.attach(self.make_model(params))
+                    run.model.set_state(hidden["model"])
                 except Exception as e:  # noqa: BLE001
                     self._fail(f"could not restore FMU state: {type(e).__name__}: {e}")
-        self._dirty = False
+        run.dirty = False

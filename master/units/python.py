@@ -24,6 +24,7 @@ from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
 from vrtcosim.units.fmu import check_settable, convert
 from vrtcosim.engine.system import suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
+from vrtcosim_fmus.common.runner import ModelRunner
 
 
 def _finite(x) -> bool:
@@ -52,7 +53,8 @@ class PythonUnit(Unit):
     ``variables``: the unit's variables (glue ``Var`` or ``VarInfo``); an
     output's ``depends`` lists the inputs it depends on directly (``None`` =
     all inputs).  ``make_model(params) -> model`` is called at
-    :meth:`exit_initialization` with every parameter's value.
+    :meth:`exit_initialization` with every parameter's value.  The model runs
+    in the FMU glue's own runner (``vrtcosim_fmus.common.runner.ModelRunner``).
     """
 
     def __init__(self, name: str, variables: Iterable, make_model: Callable[[Dict[str, Any]], Any], *,
@@ -69,14 +71,24 @@ class PythonUnit(Unit):
         self._outputs_spec = [v for v in self._vars.values() if v.causality == "output"]
         self._param_spec = [v for v in self._vars.values() if v.causality == "parameter"]
         self._feedthrough = any(v.depends is None or v.depends for v in self._outputs_spec)
-        self._model = None
+        self._out_index = {v.name: i for i, v in enumerate(self._outputs_spec)}
         self._values: Dict[str, Any] = {}
-        self._inputs: Dict[str, Any] = {}
         self._in_names: List[str] = []
         self._out_names: List[str] = []
-        self._dirty = False
+        self._out_idx: List[int] = []
+        self._in_types: List[str] = []
+        self._all_real_in = False
         self._t0 = 0.0
         self._params: Dict[str, Any] = {}
+        self._run = self._new_runner({})
+
+    def _new_runner(self, values) -> ModelRunner:
+        return ModelRunner([(v.name, v.type, values.get(v.name, v.start)) for v in self._inputs_spec],
+                           [(v.name, v.type) for v in self._outputs_spec], self._feedthrough)
+
+    @property
+    def _model(self):
+        return self._run.model
 
     def variables(self) -> Dict[str, VarInfo]:
         return self._vars
@@ -95,14 +107,10 @@ class PythonUnit(Unit):
         self._init_values()
 
     def _init_values(self):
-        self._values = {n: v.start for n, v in self._vars.items()}
-        for v in self._outputs_spec:
-            if self._values[v.name] is None:
-                self._values[v.name] = 0.0
+        self._values = {n: v.start for n, v in self._vars.items() if v.causality != "output"}
         self._values.update(self._params)
-        self._inputs = {v.name: self._values[v.name] for v in self._inputs_spec}
-        self._model = None
-        self._dirty = False
+        self._run = self._new_runner(self._values)
+        self._bind_outputs()
 
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         for n in list(inputs) + list(outputs):
@@ -110,51 +118,69 @@ class PythonUnit(Unit):
                 raise ValueError(f"unit '{self.name}' has no variable '{n}'{suggest(n, self._vars)}")
         self._in_names, self._out_names = list(inputs), list(outputs)
         self._in_types = [self._vars[n].type for n in inputs]
+        self._all_real_in = all(t == "Real" for t in self._in_types) and all(
+            self._vars[n].causality == "input" for n in inputs)
+        self._bind_outputs()
+
+    def _bind_outputs(self):
+        idx = self._out_index
+        self._out_idx = [idx.get(n) for n in self._out_names]
 
     def set_value(self, name: str, value) -> None:
         var = check_settable(self.name, self._vars, name)
         value = convert(self.name, var, value)
-        self._values[name] = value
         if var.causality == "input":
-            self._inputs[name] = value
-            self._dirty = True
-        elif self._model is None:
-            self._params[name] = value
+            self._run.set_input(name, value)
+        else:
+            self._values[name] = value
+            if self._run.model is None:
+                self._params[name] = value
 
     def set_inputs(self, values: Sequence[float]) -> None:
-        inp = self._inputs
+        run = self._run
+        if self._all_real_in:
+            run.set_reals(self._in_names, values)
+            return
+        inp = run.inputs
         for n, t, v in zip(self._in_names, self._in_types, values):
             inp[n] = v if t == "Real" else (bool(v) if t == "Boolean" else int(v))
-        self._dirty = True
+        run.dirty = True
+        run.bad = run.find_bad()
 
     def _publish(self, call: str, t: Optional[float]):
-        vals = self._model.outputs(self._inputs)
-        for v in self._outputs_spec:
-            try:
-                x = vals[v.name]
-            except KeyError:
-                raise UnitError(self.name, call, t, f"the model returned no value for output '{v.name}'") from None
-            if v.type == "Real" and not _finite(x):
-                raise UnitError(self.name, call, t, f"output '{v.name}' became {x}")
-            self._values[v.name] = x
-        self._dirty = False
+        try:
+            self._run.publish()
+        except KeyError as e:
+            raise UnitError(self.name, call, t, f"the model returned no value for output '{e.args[0]}'") from None
+        except FloatingPointError as e:
+            raise UnitError(self.name, call, t, str(e)) from None
 
     def get_outputs(self) -> Sequence[float]:
-        if self._dirty and self._feedthrough and self._model is not None:
-            if self._bad_input() is None:
-                self._publish("get_outputs", None)
-        vals = self._values
-        return [vals[n] for n in self._out_names]
+        run = self._run
+        if run.dirty:
+            self._refresh("get_outputs")
+        vals = run.values
+        try:
+            return [vals[i] for i in self._out_idx]
+        except TypeError:  # a bound name that is not an output
+            return [self._get(n) for n in self._out_names]
 
-    def _bad_input(self) -> Optional[str]:
-        for v in self._inputs_spec:
-            x = self._inputs[v.name]
-            if v.type == "Real" and not _finite(x):
-                return f"input '{v.name}' is {x!r} (must be a finite number)"
-        return None
+    def _refresh(self, call: str):
+        run = self._run
+        if run.dirty and run.feedthrough and run.model is not None and run.bad is None:
+            self._publish(call, None)
+
+    def _get(self, name: str):
+        i = self._out_index.get(name)
+        if i is not None:
+            return self._run.values[i]
+        if self._vars[name].causality == "input":
+            return self._run.inputs[name]
+        return self._values[name]
 
     def exit_initialization(self) -> None:
         t0 = self._t0
+        run = self._run
         params = {v.name: self._values[v.name] for v in self._param_spec}
         for v in self._param_spec:
             if v.type == "Real" and not _finite(params[v.name]):
@@ -169,16 +195,16 @@ class PythonUnit(Unit):
         except Exception as e:  # noqa: BLE001
             raise UnitError(self.name, "exit_initialization", t0,
                             f"initialization failed: {type(e).__name__}: {e}") from None
-        bad = self._bad_input()
+        bad = run.find_bad()
         if bad:
             raise UnitError(self.name, "exit_initialization", t0, f"bad input: {bad}")
         try:
-            model.initialize(t0, self._inputs)
-            self._model = model
+            run.attach(model)
+            run.initialize(t0)
             if hasattr(model, "derived"):
                 self._values.update(model.derived())
         except Exception as e:  # noqa: BLE001
-            self._model = None
+            run.model = None
             raise UnitError(self.name, "exit_initialization", t0,
                             f"initialization failed: {type(e).__name__}: {e}") from None
         self._publish("exit_initialization", t0)
@@ -186,13 +212,13 @@ class PythonUnit(Unit):
     def step(self, t_ns: int, h_ns: int) -> None:
         t = t_ns / NS
         h = h_ns / NS
-        if self._model is None:
+        run = self._run
+        if run.model is None:
             raise UnitError(self.name, "step", t, "step called before initialization")
-        bad = self._bad_input()
-        if bad:
-            raise UnitError(self.name, "step", t, bad)
+        if run.bad is not None:
+            raise UnitError(self.name, "step", t, run.bad)
         try:
-            self._model.step(t, h, self._inputs)
+            run.advance(t, h)
         except UnitError:
             raise
         except Exception as e:  # noqa: BLE001
@@ -202,28 +228,35 @@ class PythonUnit(Unit):
     def get_value(self, name: str):
         if name not in self._vars:
             raise ValueError(f"unit '{self.name}' has no variable '{name}'{suggest(name, self._vars)}")
-        if self._dirty and self._model is not None and self._feedthrough:
+        run = self._run
+        if run.dirty and run.model is not None and run.feedthrough:
             self._publish("get_value", None)
-        return self._values[name]
+        return self._get(name)
 
     # ---------------------------------------------------------------- state
     def get_state(self) -> Any:
-        if self._model is not None and not hasattr(self._model, "get_state"):
+        run = self._run
+        if run.model is not None and not hasattr(run.model, "get_state"):
             raise NotImplementedError(f"unit '{self.name}': its model has no get_state()")
-        return {"model": None if self._model is None else copy.deepcopy(self._model.get_state()),
-                "values": copy.deepcopy(self._values), "inputs": dict(self._inputs), "dirty": self._dirty}
+        return {"model": None if run.model is None else copy.deepcopy(run.model.get_state()),
+                "values": copy.deepcopy(self._values), "outputs": list(run.values), "inputs": dict(run.inputs),
+                "dirty": run.dirty}
 
     def set_state(self, state: Any) -> None:
+        run = self._run
         if state["model"] is not None:
-            if self._model is None:
+            if run.model is None:
                 params = {v.name: self._values[v.name] for v in self._param_spec}
-                self._model = self._make_model(params)
-            self._model.set_state(copy.deepcopy(state["model"]))
+                run.attach(self._make_model(params))
+            run.model.set_state(copy.deepcopy(state["model"]))
         else:
-            self._model = None
+            run.model = None
         self._values = copy.deepcopy(state["values"])
-        self._inputs = dict(state["inputs"])
-        self._dirty = state["dirty"]
+        run.values = list(state["outputs"])
+        run.inputs.clear()
+        run.inputs.update(state["inputs"])
+        run.bad = run.find_bad()
+        run.dirty = state["dirty"]
 
     def reset(self) -> None:
         self._init_values()
