@@ -197,6 +197,27 @@ def lowpass_foh(h: float, tau: float) -> Tuple[float, float, float]:
     return a, one_minus_a - c, c
 
 
+def _linear_step(Phi: np.ndarray, G0: np.ndarray, G1: np.ndarray):
+    """xi(t+h) = Phi xi + G0 u0 + G1 u1 as generated scalar code (only the nonzero terms).
+
+    u = (position, setpoint, thrust); the thrust is held, so its two columns are one.  Returns
+    ``f(xi, x0, s0, T, x1, s1) -> list``: a few µs instead of numpy's per-call set-up.
+    """
+    n = Phi.shape[0]
+    rows = []
+    for i in range(n):
+        terms = [(float(Phi[i, j]), f"z{j}") for j in range(n)]
+        terms += [(float(G0[i, 0]), "x0"), (float(G0[i, 1]), "s0"), (float(G0[i, 2] + G1[i, 2]), "T"),
+                  (float(G1[i, 0]), "x1"), (float(G1[i, 1]), "s1")]
+        expr = " + ".join(f"{c!r} * {v}" for c, v in terms if c != 0.0)
+        rows.append(expr or "0.0")
+    src = (f"def _step(xi, x0, s0, T, x1, s1):\n    {', '.join(f'z{j}' for j in range(n))}, = xi\n"
+           f"    return [{', '.join(rows)}]\n")
+    env: Dict[str, object] = {}
+    exec(compile(src, "<controller linear step>", "exec"), env)  # noqa: S102 - our own generated code
+    return env["_step"]
+
+
 # ----------------------------------------------------------------------------- parameters
 
 _DEF_RHO = 1000.0
@@ -265,7 +286,7 @@ class ControllerModel:
         self.p = params
         self._ready = False
         self._cache: Dict[float, tuple] = {}
-        self.xi = np.zeros(_NS)
+        self.xi = [0.0] * _NS
         self.x_prev = 0.0
         self.sp_prev = 0.0
         self.t = 0.0
@@ -364,8 +385,9 @@ class ControllerModel:
         if d is None:
             if len(self._cache) > 64:  # a variable-step master: do not grow without bound
                 self._cache.clear()
-            Phi, G0, G1 = foh_discretization(self.A, self.B, h)
-            d = (Phi, G0, G1, lowpass_foh(h, self.tau))
+            with np.errstate(all="ignore"):
+                Phi, G0, G1 = foh_discretization(self.A, self.B, h)
+            d = (_linear_step(Phi, G0, G1), lowpass_foh(h, self.tau))
             self._cache[h] = d
         return d
 
@@ -403,7 +425,7 @@ class ControllerModel:
         p = self.p
         x = float(inputs["position"])
         sp = self._sp_channel(inputs)
-        xi = np.zeros(_NS)
+        xi = [0.0] * _NS
         xi[_P] = x
         xi[_R] = float(inputs["thrust"])
         xi[_W] = self.reference_at(t0, float(inputs["position_setpoint"])) - x
@@ -427,13 +449,13 @@ class ControllerModel:
         x1 = float(inputs["position"])
         T1 = float(inputs["thrust"])
         sp1 = self._sp_channel(inputs)
-        Phi, G0, G1, (a, b0, b1) = self._disc(h)
+        lin, (a, b0, b1) = self._disc(h)
         xi = self.xi
         if p.use_reference:  # exact phase at the step's start (no drift of the oscillator)
-            xi = xi.copy()
+            xi = list(xi)
             xi[_S1] = math.sin(p.ref_omega * t)
             xi[_S2] = math.cos(p.ref_omega * t)
-        new = Phi @ xi + G0 @ np.array([self.x_prev, self.sp_prev, T1]) + G1 @ np.array([x1, sp1, T1])
+        new = lin(xi, self.x_prev, self.sp_prev, T1, x1, sp1)
         if p.observer_form == 0:
             raw0 = self.raw_estimate(xi[_Q], self._accel(xi, self.x_prev), xi[_R])
             raw1 = self.raw_estimate(new[_Q], self._accel(new, x1), new[_R])
@@ -444,7 +466,12 @@ class ControllerModel:
         self.t = t + h
         self.started = True
 
-    def outputs(self, inputs) -> Dict[str, float]:
+    OUTPUTS = ("voltage", "current_estimate", "position_error", "force_demand", "velocity_estimate",
+               "acceleration_estimate", "reference", "current_compensation", "raw_current_estimate")
+    NUMPY_FREE = True  # the step is scalar code (numpy only once per step size, quieted there)
+
+    def output_list(self, inputs) -> list:
+        """The outputs in OUTPUTS order (the runner's fast path)."""
         self._ensure()
         p = self.p
         if not self.started:  # at rest consistent with the inputs as they are now (no kick at t0)
@@ -469,18 +496,10 @@ class ControllerModel:
         else:
             force = F_c + p.K_force * pd
             V = voltage_for_force(force, self.C_v, p.K_MC, p.V_max)
-        out = {
-            "voltage": V,
-            "current_estimate": u_hat,
-            "position_error": e,
-            "force_demand": force,
-            "velocity_estimate": v_hat,
-            "acceleration_estimate": a_hat,
-            "reference": x_d,
-            "current_compensation": F_c,
-            "raw_current_estimate": self.raw_estimate(v_hat, a_hat, float(xi[_R])),
-        }
-        return {k: float(v) for k, v in out.items()}
+        return [float(V), u_hat, e, force, v_hat, a_hat, x_d, F_c, self.raw_estimate(v_hat, a_hat, float(xi[_R]))]
+
+    def outputs(self, inputs) -> Dict[str, float]:
+        return dict(zip(self.OUTPUTS, self.output_list(inputs)))
 
     def derived(self) -> Dict[str, float]:
         self._ensure()
@@ -500,7 +519,10 @@ class ControllerModel:
 
     def set_state(self, state):
         self._ensure()
-        self.xi = np.array(state["xi"], dtype=float)
+        xi = [float(v) for v in state["xi"]]
+        if len(xi) != _NS:
+            raise ValueError(f"controller state: 'xi' has {len(xi)} entries, expected {_NS}")
+        self.xi = xi
         self.x_prev = float(state["x_prev"])
         self.sp_prev = float(state["sp_prev"])
         self.t = float(state["t"])

@@ -31,7 +31,7 @@ size: no sub-steps, no stiffness limit for small vehicles, no drift.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, asdict
+from dataclasses import dataclass
 from typing import Dict, Tuple
 
 def drag_step(v0: float, g: float, k: float, h: float) -> Tuple[float, float]:
@@ -112,6 +112,7 @@ class VehicleModel:
         self.p = params
         self.x = params.x0
         self.v = params.v0
+        self._k = None
 
     @classmethod
     def from_dict(cls, d: Dict[str, float]) -> "VehicleModel":
@@ -139,36 +140,50 @@ class VehicleModel:
     def initialize(self, t0: float, inputs: Dict[str, float]):
         self.x = self.p.x0
         self.v = self.p.v0
+        self._prepare()
 
     @property
     def displaced_volume(self) -> float:
         p = self.p
         return math.pi * p.diameter ** 2 / 4.0 * p.aspect_ratio * p.diameter
 
+    def _prepare(self):
+        """Constants of the hot path (from the parameters, once)."""
+        p = self.p
+        self._Cd = self.C_d
+        self._k = self._Cd / p.mass
+        self._M = p.mass
+        self._inertia = p.inertia_coefficient * p.rho * self.displaced_volume if p.inertia_coefficient else 0.0
+
     def _force(self, inputs: Dict[str, float]) -> float:
         """Thrust plus the current's inertia force (zero unless inertia_coefficient > 0)."""
         F = float(inputs["thrust"])
         if self.p.inertia_coefficient:
-            F += self.p.inertia_coefficient * self.p.rho * self.displaced_volume * float(inputs.get("current_acceleration", 0.0))
+            F += self._inertia * float(inputs.get("current_acceleration", 0.0))
         return F
 
     def step(self, t: float, h: float, inputs: Dict[str, float]):
+        if self._k is None:
+            self._prepare()
         uc = float(inputs["current_velocity"])
-        vr, dist_r = drag_step(self.v - uc, self._force(inputs) / self.p.mass, self.C_d / self.p.mass, h)
+        vr, dist_r = drag_step(self.v - uc, self._force(inputs) / self._M, self._k, h)
         self.x += dist_r + uc * h
         self.v = vr + uc
 
-    def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
+    OUTPUTS = ("position", "velocity", "acceleration", "relative_velocity", "drag_force")
+    NUMPY_FREE = True  # pure `math`: the runner need not quiet numpy
+
+    def output_list(self, inputs: Dict[str, float]) -> list:
+        """The outputs in OUTPUTS order (the runner's fast path)."""
+        if self._k is None:
+            self._prepare()
         T = self._force(inputs)
         vr = self.v - float(inputs["current_velocity"])
-        drag = -self.C_d * vr * abs(vr)
-        return {
-            "position": self.x,
-            "velocity": self.v,
-            "relative_velocity": vr,
-            "drag_force": drag,
-            "acceleration": (T + drag) / self.p.mass,
-        }
+        drag = -self._Cd * vr * abs(vr)
+        return [self.x, self.v, (T + drag) / self._M, vr, drag]
+
+    def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
+        return dict(zip(self.OUTPUTS, self.output_list(inputs)))
 
     def derived(self) -> Dict[str, float]:
         return {"drag_constant": self.C_d, "displaced_volume": self.displaced_volume}
@@ -185,4 +200,4 @@ class VehicleModel:
         return math.copysign(math.sqrt(abs(thrust) / self.C_d), thrust) if self.C_d > 0 else math.inf
 
 
-__all__ = ["VehicleParams", "VehicleModel", "drag_step", "drag_constant", "asdict"]
+__all__ = ["VehicleParams", "VehicleModel", "drag_step", "drag_constant"]
