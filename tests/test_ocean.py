@@ -228,7 +228,7 @@ def test_deterministic_and_independent_of_the_step():
     # the series is a function of absolute time: starting at t0 = 250 s gives the same values
     c = P.OceanModel(P.OceanParams(seed=11))
     c.initialize(250.0, {})
-    assert c.outputs({})["current_velocity"] == a.evaluate(250.0)["current_velocity"]
+    assert c.outputs({})["current_velocity"] == pytest.approx(a.evaluate(250.0)["current_velocity"], abs=1e-15)
 
 
 def test_velocity_and_elevation_are_one_wave_field():

@@ -312,13 +312,21 @@ class OceanParams:
     _INT = ("mode", "seed", "n_components")
 
 
+_TAYLOR_TERMS = 15  # terms of the per-interval Taylor series of the outputs (see OceanModel.output_list)
+_TAYLOR_SPAN = 1.2  # omega_max * interval length: |omega delta| <= 0.6, remainder 0.6^15/15! < 4e-16
+
+
 class OceanModel:
     """State: the time t; plus the component arrays drawn from the seed at initialization."""
+
+    OUTPUTS = ("current_velocity", "current_acceleration", "surface_elevation")
+    NUMPY_FREE = True  # the step is scalar code; numpy once per Taylor interval, quieted there
 
     def __init__(self, params: OceanParams):
         self.p = params
         self.t = 0.0
         self.omega = self.phase = self.amp_u = self.amp_eta = None
+        self._taylor = None
 
     @classmethod
     def from_dict(cls, d: Dict) -> "OceanModel":
@@ -362,6 +370,7 @@ class OceanModel:
             self.omega, self.phase, self.amp_u, self.amp_eta = c["omega"], c["phase"], c["amp_u"], c["amp_eta"]
         else:
             self.omega = self.phase = self.amp_u = self.amp_eta = np.zeros(0)
+        self._taylor = None
 
     def initialize(self, t0: float, inputs=None):
         self.t = float(t0)
@@ -371,7 +380,7 @@ class OceanModel:
         self.t = float(t) + float(h)
 
     def evaluate(self, t) -> Dict[str, np.ndarray]:
-        """current_velocity, current_acceleration, surface_elevation at time(s) t (closed form)."""
+        """current_velocity, current_acceleration, surface_elevation at time(s) t (the closed-form sum)."""
         p = self.p
         if self.omega is None:
             self._draw()
@@ -394,8 +403,68 @@ class OceanModel:
                     "surface_elevation": float(eta)}
         return {"current_velocity": u, "current_acceleration": a, "surface_elevation": eta}
 
+    # ------------------------------------------- the outputs: Taylor series per time interval
+    def _taylor_setup(self):
+        """Interval length [s] and the derivative weights amp_i omega_i^k."""
+        span = _TAYLOR_SPAN / float(np.max(self.omega))
+        k = np.arange(_TAYLOR_TERMS + 1, dtype=float)
+        fact = np.array([float(math.factorial(int(j))) for j in k])
+        powk = self.omega[None, :] ** k[:, None]
+        self._taylor = [span, None, 0, None, self.amp_u[None, :] * powk, self.amp_eta[None, :] * powk, fact]
+
+    def _taylor_interval(self, m: int):
+        """Taylor coefficients of u, a, eta about the middle of interval m (from cos and sin there)."""
+        span, _, _, _, Wu, We, fact = self._taylor
+        mid = (m + 0.5) * span
+        with np.errstate(all="ignore"):
+            th = self.omega * mid + self.phase
+            c, s = np.cos(th), np.sin(th)
+            K = _TAYLOR_TERMS
+            sgn = np.array([(1.0, -1.0, -1.0, 1.0)[j % 4] for j in range(K + 1)])
+            even = np.arange(K + 1) % 2 == 0
+            du = sgn * np.where(even, Wu @ c, Wu @ s)  # u^(k)(t_mid), k = 0..K
+            de = sgn * np.where(even, We @ c, We @ s)
+            cu = du[:K] / fact[:K]
+            ca = du[1:] / fact[:K]  # a^(k)/k! = u^(k+1)/k!
+            ce = de[:K] / fact[:K]
+        cu[0] += self.p.mean_current
+        self._taylor[1:4] = [m, mid, list(zip(cu[::-1].tolist(), ca[::-1].tolist(), ce[::-1].tolist()))]
+
+    def output_list(self, inputs=None) -> list:
+        """The outputs at the current time, in OUTPUTS order.
+
+        PM mode: the sum on fixed intervals of 1.2/omega_max (counted from t = 0, whatever the step)
+        by its Taylor expansion about the interval's middle, 15 terms (remainder < 4e-16 of the
+        summed amplitudes): one cos/sin per component per interval instead of per step, and a
+        function of t alone, so the same value at the same t for any communication step.
+        """
+        p = self.p
+        if p.mode == MODE_PM:
+            if self._taylor is None:
+                if self.omega is None:
+                    self._draw()
+                self._taylor_setup()
+            tay = self._taylor
+            t = self.t
+            m = math.floor(t / tay[0])
+            if m != tay[1]:
+                self._taylor_interval(m)
+            d = t - tay[2]
+            u = a = e = 0.0
+            for cu, ca, ce in tay[3]:
+                u = u * d + cu
+                a = a * d + ca
+                e = e * d + ce
+            return [u, a, e]
+        t = self.t
+        if p.mode == MODE_SINE:
+            wt = p.sine_omega * t
+            return [p.mean_current + p.sine_amplitude * math.sin(wt), p.sine_amplitude * p.sine_omega * math.cos(wt),
+                    0.0]
+        return [p.mean_current, 0.0, 0.0]
+
     def outputs(self, inputs=None) -> Dict[str, float]:
-        return self.evaluate(self.t)
+        return dict(zip(self.OUTPUTS, self.output_list(inputs)))
 
     def synthesized_variance(self) -> float:
         """sum a_i^2 / 2: the long-record variance of the synthesized velocity [m2/s2]."""
@@ -451,6 +520,7 @@ class OceanModel:
             raise ValueError("ocean state: component arrays of unequal length")
         self.t = float(state["t"])
         self.omega, self.phase, self.amp_u, self.amp_eta = arrays
+        self._taylor = None
 
 
 __all__ = [
