@@ -228,9 +228,13 @@ def slug_impulse(T0: float, x0: float, f: float, h: float, C_v: float, tau: floa
     """
     if h <= 0.0 or (T0 <= 0.0 and f <= 0.0):
         return 0.0
+    out = _slug_impulse_closed(T0, x0, f, h, C_v, tau, eta)
+    if out is not None:
+        return out
     out = _slug_impulse_short(T0, x0, f, h, C_v, tau, eta)
     if out is None:
-        out = _slug_impulse_arrays(T0, x0, f, h, C_v, tau, eta)
+        with np.errstate(all="ignore"):  # (the model is NUMPY_FREE: it quiets numpy itself)
+            out = _slug_impulse_arrays(T0, x0, f, h, C_v, tau, eta)
     return out
 
 
@@ -363,6 +367,75 @@ def _lag_time1(u: float, T0: float, f: float, C_v: float, tau: float) -> float:
     v = math.exp(u / (2.0 * tau))
     z = b * math.expm1(u / tau) / (v * math.sqrt(1.0 + b * b) + math.sqrt(1.0 + b * b * v * v))
     return (2.0 * tau / f) * math.asinh(z)
+
+
+_CLOSED_CYCLES = 8.0  # the closed form below takes steps that advance the phase by fewer cycles
+
+
+def _closed_form(c0, c1, k, x0, rate, S, r, eta):
+    """Integral over [0, S] of (c0 + c1 e^(-k s)) w(x0 + rate s), slug waveform, in closed form.
+
+    During expulsion j, w = eta sin^2(pi (x - j)/r) = eta (1 - cos th)/2 with th = b s + g_j,
+    b = 2 pi rate/r: integrals of exponentials times cosines, summed over the expulsions in
+    [0, S].  Where they cancel (a piece below 1/20 of the terms' sizes: near an expulsion's start
+    or end, a piece short against 1/b, early in a rise from rest) that piece takes the 10-node
+    Gauss-Legendre rule.
+    """
+    b = _TWO_PI * rate / r
+    kb2 = k * k + b * b
+    sin, cos, exp = math.sin, math.cos, math.exp
+    total = 0.0
+    for j in range(math.floor(x0), math.floor(x0 + rate * S) + 1):
+        sa = (j - x0) / rate
+        sb = (j + r - x0) / rate
+        if sa < 0.0:
+            sa = 0.0
+        if sb > S:
+            sb = S
+        if not sb > sa:
+            continue
+        g = _TWO_PI * (x0 - j) / r
+        tha, thb = b * sa + g, b * sb + g
+        L = sb - sa
+        # c0 * integral of (1 - cos th) = c0 (L - (sin thb - sin tha)/b)
+        part = c0 * (L - 2.0 * cos(0.5 * (tha + thb)) * sin(0.5 * (thb - tha)) / b)
+        mag = abs(c0) * L
+        if c1 != 0.0:
+            ea, eb = exp(-k * sa), exp(-k * sb)
+            E = -ea * math.expm1(-k * L) / k
+            C = (eb * (b * sin(thb) - k * cos(thb)) - ea * (b * sin(tha) - k * cos(tha))) / kb2
+            part += c1 * (E - C)
+            mag += abs(c1) * (E + (ea + eb) / math.sqrt(kb2))  # the size of the terms that may cancel
+        if abs(part) < 0.05 * mag:  # cancellation: quadrature on this smooth piece instead
+            half, mid = 0.5 * L, 0.5 * (sa + sb)
+            acc = 0.0
+            for X, W in _GL10:
+                t = mid + half * X
+                sn = sin(0.5 * (b * t + g))
+                acc += (c0 + c1 * exp(-k * t)) * (2.0 * (sn * sn)) * W
+            part = half * acc
+        total += part
+    return 0.5 * eta * total
+
+
+def _slug_impulse_closed(T0, x0, f, h, C_v, tau, eta):
+    """:func:`slug_impulse` in closed form where the lag allows it; None for a falling lag at f > 0.
+
+    Rising or steady (T0 <= Tss, f > 0): Tbar = Tss + (T0 - Tss) e^(-f t/tau), phase x0 + f t.
+    Stopped (f = 0): with s = log(1 + y0 t/(2 tau)), Tbar dt = (2 tau T0/y0) e^(-s) ds and the
+    phase is x0 + 2 tau s: the same form in s.
+    """
+    r = 2.0 / eta
+    Tss = C_v * f * f
+    if f > 0.0:
+        if T0 > Tss or not f * h < _CLOSED_CYCLES:
+            return None
+        return _closed_form(Tss, T0 - Tss, f / tau, x0, f, h, r, eta)
+    y0 = math.sqrt(T0 / C_v)
+    S = math.log1p(y0 * h / (2.0 * tau))
+    if not 2.0 * tau * S < _CLOSED_CYCLES:
+        return None
+    return _closed_form(0.0, 2.0 * tau * T0 / y0, 1.0, x0, 2.0 * tau, S, r, eta)
 
 
 def _slug_impulse_short(T0, x0, f, h, C_v, tau, eta):
@@ -517,6 +590,7 @@ class ThrusterModel:
 
     def __init__(self, params: ThrusterParams = None):
         self.p = params or ThrusterParams()
+        self._c = None
         self.Tbar = [0.0, 0.0]
         self.phase = [0.0, 0.0]
         self.impulse = 0.0
@@ -571,44 +645,61 @@ class ThrusterModel:
             self.Tbar = [self.C_v * fp * fp, self.C_v * fm * fm]
             self.step_average = self.Tbar[0] - self.Tbar[1]
 
+    def _prepare(self):
+        """Constants of the hot path (from the parameters, once)."""
+        p = self.p
+        self._c = (self.C_v, p.tau_star, p.eta, p.waveform, p.pulsation, p.K_MC, p.V_max)
+
     def step(self, t: float, h: float, inputs: Dict[str, float]):
-        if not (math.isfinite(h) and h > 0.0):
+        if not (h > 0.0 and h - h == 0.0):
             raise ValueError(f"step size {h!r} must be > 0")
-        fs = self.unit_frequencies(inputs["voltage"])[:2]
-        p, C_v = self.p, self.C_v
+        if self._c is None:
+            self._prepare()
+        C_v, tau, eta, kind, puls, K_MC, V_max = self._c
+        f, d, _ = command(inputs["voltage"], K_MC, V_max)
+        Tbar, phase = self.Tbar, self.phase
         net = 0.0
         for k in (0, 1):
-            T0, x0, f = self.Tbar[k], self.phase[k], fs[k]
-            if T0 <= 0.0 and f <= 0.0:  # at rest and off: nothing moves
-                self.Tbar[k] = 0.0
-                self.phase[k] = x0 % 1.0
+            fk = f if (d > 0 if k == 0 else d < 0) else 0.0
+            T0, x0 = Tbar[k], phase[k]
+            if T0 <= 0.0 and fk <= 0.0:  # at rest and off: nothing moves
+                Tbar[k] = 0.0
+                phase[k] = x0 % 1.0
                 continue
-            I = impulse(T0, x0, f, h, C_v, p.tau_star, p.eta, p.waveform, p.pulsation)
-            Tb, c = _advance1(T0, f, h, C_v, p.tau_star)
-            self.Tbar[k] = max(0.0, Tb)
-            self.phase[k] = (x0 + c) % 1.0
+            I = impulse(T0, x0, fk, h, C_v, tau, eta, kind, puls)
+            Tb, c = _advance1(T0, fk, h, C_v, tau)
+            Tbar[k] = max(0.0, Tb)
+            phase[k] = (x0 + c) % 1.0
             net += I if k == 0 else -I
         self.impulse += net
         self.step_average = net / h
 
-    def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
-        fp, fm, d, sat = self.unit_frequencies(inputs["voltage"])
-        p, C_v = self.p, self.C_v
+    OUTPUTS = ("thrust", "mean_thrust", "steady_thrust", "frequency", "thrust_step_average", "impulse",
+               "saturated", "direction")
+    NUMPY_FREE = True  # steps shorter than _SHORT_CYCLES are `math` code; longer ones quiet numpy themselves
+
+    def output_list(self, inputs: Dict[str, float]) -> list:
+        """The outputs in OUTPUTS order (the runner's fast path)."""
+        if self._c is None:
+            self._prepare()
+        C_v, tau, eta, kind, puls, K_MC, V_max = self._c
+        f, d, sat = command(inputs["voltage"], K_MC, V_max)
+        Tss = C_v * f * f
         thrust = 0.0
-        for k, f in ((0, fp), (1, fm)):
-            Tk = _thrust1(self.Tbar[k], C_v * f * f, self.phase[k], p.eta, p.waveform, p.pulsation)
-            thrust += Tk if k == 0 else -Tk
-        f = max(fp, fm)
-        return {
-            "thrust": thrust,
-            "mean_thrust": self.Tbar[0] - self.Tbar[1],
-            "steady_thrust": d * C_v * f * f,
-            "frequency": f,
-            "thrust_step_average": self.step_average,
-            "impulse": self.impulse,
-            "saturated": 1.0 if sat else 0.0,
-            "direction": float(d),
-        }
+        if d > 0:
+            thrust = _thrust1(self.Tbar[0], Tss, self.phase[0], eta, kind, puls)
+            thrust -= _thrust1(self.Tbar[1], 0.0, self.phase[1], eta, kind, puls)
+        elif d < 0:
+            thrust = _thrust1(self.Tbar[0], 0.0, self.phase[0], eta, kind, puls)
+            thrust -= _thrust1(self.Tbar[1], Tss, self.phase[1], eta, kind, puls)
+        else:
+            thrust = _thrust1(self.Tbar[0], 0.0, self.phase[0], eta, kind, puls)
+            thrust -= _thrust1(self.Tbar[1], 0.0, self.phase[1], eta, kind, puls)
+        return [thrust, self.Tbar[0] - self.Tbar[1], d * Tss, f, self.step_average, self.impulse,
+                1.0 if sat else 0.0, float(d)]
+
+    def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
+        return dict(zip(self.OUTPUTS, self.output_list(inputs)))
 
     def derived(self) -> Dict[str, float]:
         return {"C_v": self.C_v, "stroke_length": self.stroke_length, "max_thrust": self.max_thrust}
