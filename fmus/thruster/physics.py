@@ -383,6 +383,7 @@ def _closed_form(c0, c1, k, x0, rate, S, r, eta):
     """
     b = _TWO_PI * rate / r
     kb2 = k * k + b * b
+    rkb = 1.0 / math.sqrt(kb2)
     sin, cos, exp = math.sin, math.cos, math.exp
     total = 0.0
     for j in range(math.floor(x0), math.floor(x0 + rate * S) + 1):
@@ -395,17 +396,25 @@ def _closed_form(c0, c1, k, x0, rate, S, r, eta):
         if not sb > sa:
             continue
         g = _TWO_PI * (x0 - j) / r
-        tha, thb = b * sa + g, b * sb + g
         L = sb - sa
+        tha = b * sa + g
+        # sin/cos at both ends from the start and the half-width (no difference of nearby sines)
+        s_a, c_a = sin(tha), cos(tha)
+        sh, ch = sin(0.5 * b * L), cos(0.5 * b * L)
+        sd, cd1 = 2.0 * sh * ch, -2.0 * sh * sh  # sin(th_b - th_a), cos(th_b - th_a) - 1
+        dsin = s_a * cd1 + c_a * sd  # sin th_b - sin th_a
         # c0 * integral of (1 - cos th) = c0 (L - (sin thb - sin tha)/b)
-        part = c0 * (L - 2.0 * cos(0.5 * (tha + thb)) * sin(0.5 * (thb - tha)) / b)
+        part = c0 * (L - dsin / b)
         mag = abs(c0) * L
         if c1 != 0.0:
-            ea, eb = exp(-k * sa), exp(-k * sb)
-            E = -ea * math.expm1(-k * L) / k
-            C = (eb * (b * sin(thb) - k * cos(thb)) - ea * (b * sin(tha) - k * cos(tha))) / kb2
+            s_b, c_b = s_a + dsin, c_a + (c_a * cd1 - s_a * sd)
+            ea = exp(-k * sa)
+            em = math.expm1(-k * L)
+            eb = ea * (1.0 + em)
+            E = -ea * em / k
+            C = (eb * (b * s_b - k * c_b) - ea * (b * s_a - k * c_a)) / kb2
             part += c1 * (E - C)
-            mag += abs(c1) * (E + (ea + eb) / math.sqrt(kb2))  # the size of the terms that may cancel
+            mag += abs(c1) * (E + (ea + eb) * rkb)  # the size of the terms that may cancel
         if abs(part) < 0.05 * mag:  # cancellation: quadrature on this smooth piece instead
             half, mid = 0.5 * L, 0.5 * (sa + sb)
             acc = 0.0
@@ -418,8 +427,47 @@ def _closed_form(c0, c1, k, x0, rate, S, r, eta):
     return 0.5 * eta * total
 
 
+def _falling(T0, x0, f, h, C_v, tau, eta):
+    """:func:`slug_impulse` for a falling lag at f > 0 on the expulsion panels of :func:`_slug_quad`
+    (each expulsion in >= 2 panels, 10-node Gauss-Legendre; the ingestion, where w = 0, skipped);
+    None when the step needs the lag grid (more than tau/2 of the lag's normalized time)."""
+    if not _lag_u(T0, f, h, C_v, tau) < 0.5 * tau:
+        return None
+    Tss = C_v * f * f
+    D = T0 - Tss
+    y0 = math.sqrt(T0 / C_v)
+    q0 = (y0 - f) / (y0 + f)
+    r = 2.0 / eta
+    m = max(2, math.ceil(4.0 * r))
+    dr = r / m
+    pr = math.pi / r
+    kk = f / tau
+    sin, exp = math.sin, math.exp
+    total = 0.0
+    for j in range(math.floor(x0), math.floor(x0 + f * h) + 1):
+        for i in range(m):
+            ta = (j + dr * i - x0) / f
+            tb = (j + dr * (i + 1) - x0) / f
+            if ta < 0.0:
+                ta = 0.0
+            if tb > h:
+                tb = h
+            if not tb > ta:
+                continue
+            half, mid = 0.5 * (tb - ta), 0.5 * (ta + tb)
+            acc = 0.0
+            for X, W in _GL10:
+                t = mid + half * X
+                e = exp(-kk * t)
+                fac = (1.0 - q0) / (1.0 - q0 * e)
+                sn = sin(pr * (x0 + f * t - j))
+                acc += (Tss + D * e * fac * fac) * (sn * sn) * W
+            total += half * acc
+    return eta * total
+
+
 def _slug_impulse_closed(T0, x0, f, h, C_v, tau, eta):
-    """:func:`slug_impulse` in closed form where the lag allows it; None for a falling lag at f > 0.
+    """:func:`slug_impulse` in closed form where the lag allows it (a falling lag at f > 0: quadrature).
 
     Rising or steady (T0 <= Tss, f > 0): Tbar = Tss + (T0 - Tss) e^(-f t/tau), phase x0 + f t.
     Stopped (f = 0): with s = log(1 + y0 t/(2 tau)), Tbar dt = (2 tau T0/y0) e^(-s) ds and the
@@ -428,8 +476,10 @@ def _slug_impulse_closed(T0, x0, f, h, C_v, tau, eta):
     r = 2.0 / eta
     Tss = C_v * f * f
     if f > 0.0:
-        if T0 > Tss or not f * h < _CLOSED_CYCLES:
+        if not f * h < _CLOSED_CYCLES:
             return None
+        if T0 > Tss:
+            return _falling(T0, x0, f, h, C_v, tau, eta)
         return _closed_form(Tss, T0 - Tss, f / tau, x0, f, h, r, eta)
     y0 = math.sqrt(T0 / C_v)
     S = math.log1p(y0 * h / (2.0 * tau))
