@@ -372,14 +372,30 @@ def _lag_time1(u: float, T0: float, f: float, C_v: float, tau: float) -> float:
 _CLOSED_CYCLES = 8.0  # the closed form below takes steps that advance the phase by fewer cycles
 
 
+_GL_SHORT = {n: tuple(zip(*(a.tolist() for a in np.polynomial.legendre.leggauss(n)))) for n in (4, 5, 6)}
+
+
+def _gl_rule(z: float):
+    """Gauss-Legendre nodes for a piece on which the integrand (exponential type omega) has
+    z = omega L: the n-point error <= (n!)^4/((2n+1)(2n)!^3) z^(2n) of max|f| L is < 1e-20 with
+    n = 4 (z <= 0.05), 5 (<= 0.15), 6 (<= 0.3), else the 10 nodes of the panels."""
+    if z <= 0.05:
+        return _GL_SHORT[4]
+    if z <= 0.15:
+        return _GL_SHORT[5]
+    if z <= 0.3:
+        return _GL_SHORT[6]
+    return _GL10
+
+
 def _closed_form(c0, c1, k, x0, rate, S, r, eta):
     """Integral over [0, S] of (c0 + c1 e^(-k s)) w(x0 + rate s), slug waveform, in closed form.
 
     During expulsion j, w = eta sin^2(pi (x - j)/r) = eta (1 - cos th)/2 with th = b s + g_j,
     b = 2 pi rate/r: integrals of exponentials times cosines, summed over the expulsions in
     [0, S].  Where they cancel (a piece below 1/20 of the terms' sizes: near an expulsion's start
-    or end, a piece short against 1/b, early in a rise from rest) that piece takes the 10-node
-    Gauss-Legendre rule.
+    or end, a piece short against 1/b, early in a rise from rest) that piece takes Gauss-Legendre
+    (:func:`_gl_rule`: 4 to 10 nodes by the piece's length).
     """
     b = _TWO_PI * rate / r
     kb2 = k * k + b * b
@@ -418,7 +434,7 @@ def _closed_form(c0, c1, k, x0, rate, S, r, eta):
         if abs(part) < 0.05 * mag:  # cancellation: quadrature on this smooth piece instead
             half, mid = 0.5 * L, 0.5 * (sa + sb)
             acc = 0.0
-            for X, W in _GL10:
+            for X, W in _gl_rule((b + k) * L):
                 t = mid + half * X
                 sn = sin(0.5 * (b * t + g))
                 acc += (c0 + c1 * exp(-k * t)) * (2.0 * (sn * sn)) * W
