@@ -1,28 +1,10 @@
 """FMI glue shared by the four vrtcosim FMUs (written once, copied into each FMU).
 
-Each unit's slave is a thin subclass of :class:`VrtSlave` that declares
-
-* ``SPEC``: a tuple of :class:`Var` (name, type, causality, unit, description,
-  start, and for outputs the inputs they depend on directly), and
-* ``make_model(params)``: returns the unit's pure-numpy physics object.
-
-The physics object implements the small protocol documented in
-:class:`ModelProtocol`.  The glue does everything else:
-
-* registers the variables with pythonfmu (value references in SPEC order);
-* validates parameters at ``exit_initialization_mode`` (a ``ValueError`` from
-  the model becomes a logged fmi2Error message; every later ``do_step`` returns
-  fmi2Discard with the same message -- never fmi2Fatal, never a NaN output);
-* checks inputs for NaN/inf before each step and outputs after it;
-* recomputes direct-feedthrough outputs lazily after an input is set, so a
-  master that propagates values at one time instant sees consistent outputs;
-* saves *all* hidden state (integrators, filters, RNG position) in
-  get/set FMU state, not only the registered variables.
-
-pythonfmu turns any Python exception into fmi2Fatal, after which FMI 2.0 allows
-no further call, so every entry point here catches its own errors.
-
-This file must not import scipy (see README: exit-time heap corruption).
+A unit's slave subclasses :class:`VrtSlave` with ``SPEC`` (its :class:`Var` list) and
+``make_model(params)`` (its physics object, :class:`ModelProtocol`); the model runs in
+:class:`~.runner.ModelRunner`, the runner the master's physics units use too.  Bad parameters
+or inputs are logged as fmi2Error and later steps return fmi2Discard (never fmi2Fatal, never a
+NaN output); every entry point catches its own errors.  No scipy here.  Details: fmus/README.md.
 """
 from __future__ import annotations
 

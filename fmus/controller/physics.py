@@ -1,91 +1,12 @@
 """Position controller with a fluid-velocity observer (Krieg & Mohseni 2010, Sec. VI-B, VII) -- numpy only.
 
-Sign convention (shared by all units): x, thrust T and the current u_c are positive along +x, u_c is the
-water velocity in the inertial frame, the plant is M x'' = T - C_d v_r|v_r| with v_r = x' - u_c and
-C_d = 1/2 rho sigma d^2 C_D.  The voltage's sign selects the thrust direction (bidirectional pair), so the
-thruster's steady map is T = C_v (K_MC V)|K_MC V|.
-
-Control laws (parameter ``law``)
---------------------------------
-``law = 0``, PD (eq. 16, Fig. 13).  D(s) = K (1 + T_D s / (1 + T_f s)) acting on the error x~ = x_d - x,
-with the derivative filtered by the time constant T_f = ``derivative_filter`` (the printed ideal derivative
-K T_D s is improper and cannot be sampled).  V = clip(D(s) x~, -V_max, V_max).
-The paper's K = 4 lives in its scaled space of unit maneuver amplitude (Sec. V-B: 1 m there *is* the
-amplitude A); for a physical maneuver of amplitude A the same loop is K/A [V/m], which the master /
-experiments set.  Default T_f = 0.05 s: its pole (20 rad/s) is 15x the PD zero 1/T_D = 1.33 rad/s, so
-it costs < 6 deg of phase below ~2 rad/s (the closed-loop cutoffs of Fig. 14 are below that), and it
-attenuates the thruster's pulsation at 2 pi 20 Hz = 126 rad/s in the derivative path by ~6x; the
-high-frequency gain is K (1 + T_D/T_f) = 16 K.
-
-``law = 1``, observer law (eq. 18), computed as a force demand
-    F = F_c + K_F (x~ + T_D x~'_f),
-where x~'_f is the same filtered derivative and F_c the current compensation (below), then converted to a
-voltage by inverting the thruster's steady map: V = sign(F) sqrt(|F|/C_v) / K_MC, clipped at V_max
-(C_v = rho pi^3/16 L^2 D^2 with L = stroke_ratio * D, eq. 1).
-Default K_F = ``K_force``: the PD mode's small-signal loop gain at the trim point,
-    K_F = K dT/dV|trim = K * 2 K_MC sqrt(C_v C_d) v_trim     (T_trim = C_d v_trim^2 = C_v (K_MC V_trim)^2),
-so that both laws have the same linearised closed loop about the trim (the comparison of PD vs the
-observer law then isolates the current compensation).  For the default design and K = 4 V/m,
-v_trim = 0.08 m/s this is 0.932 N/m.  :func:`equivalent_force_gain` computes it for other designs.
-
-Current compensation.  With our sign convention the current acts on the vehicle through the drag
-difference  -C_d (v - u_c)|v - u_c| + C_d v|v|  relative to still water.  Cancelling it,
-    F_c = C_d [ (v^ - u^)|v^ - u^| - v^|v^| ]          (observer_form 0, quadratic),
-makes the vehicle under the PD part behave exactly as in still water (M x'' = F_PD - C_d x'|x'|) when
-the estimates are right.  Linearising the drag, C_d v_r|v_r| ~ C2 v_r, gives F_c = -C2 u^: the paper's
-"-C2 u_f" of eq. 18, whose sign is right in *our* convention (u_c > 0 pushes the vehicle to +x, the
-compensation pulls to -x).  Only the current's effect is cancelled, not the drag itself (the paper's
-linear C2 x' stays in the loop, as in its Fig. 14 closed loop).
-
-Observer (eq. 17, eq. 20), realisable form
-------------------------------------------
-The printed observer U_f = (M/C2 s^2 + s) X + T^/C2 is improper (s^2 on X), uses a linear drag C2 against
-the quadratic plant, and has a sign inconsistent with eq. 9.  We implement:
-
-1. A proper state-variable filter F(s) = w_v^2/(s + w_v)^2 (critically damped, w_v =
-   ``velocity_filter_bandwidth`` = 40 rad/s = 5x the default cutoff) gives the velocity v^ = s F x and the
-   acceleration a^ = s^2 F x from the measured position.  The *same* F filters the thrust, T^ = F T, so
-   that M a^ - T^ = F (M x'' - T) = -F(drag) exactly: the thruster's pulsation (which is in both the
-   thrust and the position's second derivative) cancels instead of leaking into the estimate.
-2. The drag estimate D^ = T^ - M a^ (= C_d v_r|v_r|) is inverted:
-     observer_form 0 (default): u^_raw = v^ - sign(D^) sqrt(|D^|/C_d)   (exact quadratic-drag inverse)
-     observer_form 1 (paper):   u^_raw = v^ - D^/C2 = v^ + (M a^ - T^)/C2
-   with C2 from ``trim_velocity`` (eq. 10/15): ``linearization`` 0 = secant C2 = C_d v_trim (the paper's
-   eq. 10 C = 1/2 rho S C_D x'_trim, equal to eq. 15; exact drag at |v_r| = v_trim, so it is the right
-   one for an *absolute* velocity estimate), 1 = tangent C2 = 2 C_d v_trim (the small-signal slope).
-   The quadratic inverse is exact at every relative velocity; the linear form is biased away from trim
-   by v_r - v_r|v_r|/v_trim (secant).  The quadratic inverse has an infinite slope at D^ = 0 (vehicle
-   drifting with the water), where measurement noise is amplified; the low-pass below smooths it.
-3. The first-order low-pass L(s) = 1/(1 + s tau) (eq. 20) gives u^ = L u^_raw.  Default tau = 1/w_c,
-   the true -3 dB point of a first-order filter at w_c = ``filter_cutoff`` = 8 rad/s; the Boolean
-   ``paper_time_constant`` uses the printed tau = 0.4125/w_c instead, whose -3 dB point is w_c/0.4125 =
-   2.42 w_c (19.4 rad/s at w_c = 8).
-
-Discretisation ("exact for the step it is given")
--------------------------------------------------
-All filters except the nonlinear inverse are one linear ODE system  xi' = A xi + B u  with
-u = (position, setpoint, thrust), and the built-in reference x_d = A_r sin(w_r t) + offset is generated by
-a harmonic oscillator inside the same system.  Over a communication step [t, t+h] the position and the
-setpoint are taken linear between their samples (first-order hold: exact for ramps), and the thrust is
-held constant at the value given with the step (the master connects the thruster's
-``thrust_step_average``, the exact average over [t, t+h], i.e. exactly the constant thrust the vehicle
-integrated).  The step is the exact matrix exponential of the augmented system (scaling-and-squaring with
-a [13/13] Pade approximant, :func:`expm`, no scipy), cached per distinct h.  With observer_form 1 the
-low-pass is part of that linear system (exact); with form 0 its input u^_raw is nonlinear and is taken
-linear between its samples (first-order hold, error O(h^2) of u^_raw'').
-
-Timing.  In the master's Gauss-Seidel order the controller steps [t, t+h] after the vehicle, so the
-inputs set before ``do_step(t, h)`` are treated as the samples at t+h, and the outputs after the step are
-the values at t+h (continuous-time output equation: the states at t+h plus the direct feedthrough of
-the current position / setpoint).  Before the first step the filters are at rest consistent with the
-current inputs (filtered position = position, zero velocity and derivative, filtered thrust = thrust):
-no derivative kick at t0.
-
-Direct dependencies (for the master's algebraic-loop check): ``voltage``, ``force_demand`` and
-``position_error`` depend directly on ``position`` and ``position_setpoint`` (the K x~ feedthrough),
-``reference`` on ``position_setpoint``, ``acceleration_estimate`` and ``raw_current_estimate`` on
-``position``; nothing depends directly on ``thrust`` (it enters only the filter F, a state), and
-``current_estimate``, ``velocity_estimate``, ``current_compensation`` are state-only.
+law 0: PD, D(s) = K (1 + T_D s/(1 + T_f s)) on x~ = x_d - x (eq. 16), V clipped at +-V_max.
+law 1: the observer law (eq. 18) as a force demand F = F_c + K_F (x~ + T_D x~'_f), inverted
+through the steady map T = C_v (K_MC V)|K_MC V| (eq. 1).  The observer (eqs. 17, 20) in a proper
+form: v^, a^ from F(s) = w_v^2/(s + w_v)^2, the same F on the thrust, the quadratic (or the
+paper's linear) drag inverse, the low-pass tau = 1/w_c.  All filters are discretised exactly per
+step (matrix exponential, first-order hold).  Derivations, the paper's inconsistencies and the
+direct dependencies: fmus/controller/README.md.
 """
 from __future__ import annotations
 

@@ -1,35 +1,10 @@
 """Ocean current from a Pierson-Moskowitz sea (Krieg & Mohseni 2010, Sec. VII, eqs. 19-21) -- numpy only.
 
-Elevation spectrum (eq. 19) with the standard PM constants [Pierson & Moskowitz 1964]::
-
-    S(w) = A w^-5 exp(-B / w^4),   A = alpha g^2,   B = beta (g/U)^4,
-    alpha = 8.1e-3,  beta = 0.74,  U = wind speed at 19.5 m above the surface.
-
-Current: the horizontal orbital velocity of linear deep-water waves travelling
-along +x, seen at a point a depth z below the mean surface (dispersion
-k = w^2/g; amplitude a_u = w a_eta e^(-kz), in phase with the elevation)::
-
-    S_u(w) = w^2 exp(-2 w^2 z / g) S(w),     u_c(t) = mean_current + u_waves(t).
-
-Synthesis (random-phase superposition, closed form in t, no time stepping):
-``n_components`` equal bins over [omega_min, omega_max]; component i sits at a
-frequency drawn uniformly inside its bin (the jitter breaks the periodicity an
-equally spaced comb would have), has a uniform random phase, and carries the
-energy of its bin::
-
-    u(t) = mean + sum_i a_i cos(w_i t + phi_i),   a_i = sqrt(2 * integral of S_u over bin i).
-
-Using the bin's integral rather than S_u(w_i) * dw makes the variance of the
-synthesized series, sum a_i^2 / 2, equal the integral of S_u over the band for
-every seed (to quadrature round-off), while the jitter still places the energy
-at the right frequency to within one bin.  The draws come from
-``numpy.random.Generator(PCG64(seed))`` in a fixed order (first the n jitters
-in [0, 1), then the n phases as 2 pi * [0, 1)), so a seed fixes the series
-whatever the communication step, and the same ``u(t)`` is returned for the same
-``t`` bit for bit.
-
-All functions take the wind speed ``U`` [m/s] and depth ``z`` [m, >= 0, positive
-down]; frequencies are angular [rad/s]; the spectra are one-sided per rad/s.
+S(w) = A w^-5 exp(-B/w^4), A = alpha g^2, B = beta (g/U)^4 (eq. 19); the current is the orbital
+velocity of linear deep-water waves at depth z, S_u(w) = w^2 exp(-2 w^2 z/g) S(w), synthesised
+as mean + sum_i a_i cos(w_i t + phi_i) with one jittered frequency per equal bin and the bin's
+energy (numpy PCG64(seed): first the jitters, then the phases).  Deterministic for a seed and a
+function of t alone.  Derivations and the outputs' Taylor evaluation: fmus/ocean/README.md.
 """
 from __future__ import annotations
 

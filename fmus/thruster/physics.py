@@ -1,79 +1,11 @@
 """Vortex-ring thruster (VRT) pair (Krieg & Mohseni 2010, Sec. II-IV) -- pure numpy/math.
 
-Command (Sec. IV-B): the motor controller maps the voltage to the pulsation
-frequency, ``f_cmd = K_MC * min(|V|, V_max)`` [Hz]; |V| saturates at V_max
-(Sec. V-B: the slug model holds up to C_v (K_MC V_max)^2).
-
-Bidirectional pair.  A VRT only pushes, so a thrust of either sign needs two
-opposed thrusters.  The unit models two identical VRTs, each with its own
-state (mean thrust Tbar_k >= 0 and pulsation phase phi_k): ``V > 0`` drives the
-unit that pushes towards +x (f+ = f_cmd, f- = 0), ``V < 0`` the one pushing
-towards -x (f+ = 0, f- = f_cmd), ``V = 0`` neither.  Every output is the net
-value along +x, (+x unit) - (-x unit).  A unit that is switched off keeps
-decaying on its own (see "Settling"), so a sign reversal of V is not an
-instantaneous reversal of the thrust.
-
-Steady thrust, eq. (1), slug model with a sinusoidal exit velocity:
-    Tss = C_v f^2,   C_v = rho pi^3/16 L^2 D^2,   D = nozzle_diameter, L = stroke_ratio * D.
-
-Settling, eqs. (2)-(3).  The paper's lag is self-similar in the normalized time
-t* = t f (Fig. 8: tau = tau*/f, tau* = 0.38), so with a frequency that changes
-the lag is written as
-    dTbar/dt = (Tss - Tbar) * f_rate / tau*,
-i.e. eq. (3), dTbar/dt* = (Tss - Tbar)/tau*, in the normalized clock
-dt* = f_rate dt.  Rising (Tbar <= Tss): f_rate = f_cmd, a linear ODE, solved
-exactly for a voltage held over the step (zero-order hold):
-    Tbar(t) = Tss + (Tbar0 - Tss) exp(-f t/tau*)                      (2)
-which from rest is Tss (1 - exp(-t f/tau*)) and reaches 95 % at t = 3 tau*/f.
-Falling (Tbar > Tss, including f_cmd -> 0): the literal tau = tau*/f would
-freeze a stopped thruster at its last thrust (tau -> infinity).  A thruster
-that is slowing down or stopped has no command period of its own, so the lag
-runs on the thruster's current pulsation frequency fbar = sqrt(Tbar/C_v)
-(the frequency whose steady thrust is Tbar): f_rate = max(f_cmd, fbar) = fbar.
-With y = sqrt(Tbar/C_v) this is the constant-coefficient Riccati equation
-    y' = -(y^2 - f^2)/(2 tau*),
-solved in closed form: with q = (y - f)/(y + f),
-    q(t) = q0 exp(-f t/tau*),  y = f (1 + q)/(1 - q)                   (f > 0)
-    y(t) = y0 / (1 + y0 t/(2 tau*))                                    (f = 0)
-so Tbar decays on the time scale of its own pulsation period.  At Tbar = Tss
-the two branches meet with the same (zero) rate; both are exact, so a step of
-any size gives the same state as many small ones (to round-off).
-
-Pulsation, eqs. (4)-(5).  The phase is phi = 2 pi * integral of f_phase dt
-(not 2 pi f t), with f_phase = f_cmd while the motor is commanded (f_cmd > 0),
-and f_phase = fbar = sqrt(Tbar/C_v) for a unit whose command is zero but whose
-thrust has not yet decayed (its residual thrust then arrives as pulses at its
-own, decreasing, pulsation frequency; with f_phase = f_cmd = 0 the phase would
-freeze and the waveform would deliver a constant 0..eta*Tbar instead of
-Tbar).  Both are integrated exactly: f t, or 2 tau* log(1 + y0 t/(2 tau*)).
-Integer parameter ``waveform``:
-
-* 0 = slug (default): T = Tbar w(phi) with the slug model's waveform for a
-  sinusoidal exit velocity during an expulsion occupying the fraction
-  r = 2/eta of the cycle,  w = eta sin^2(pi x/r) for x = (phi/2pi mod 1) < r,
-  else 0.  Mean 1, peak eta (eta = 4: half-sine expulsion of the sinusoidal
-  cam, ingestion the other half).  Non-negative, as the slug model's momentum
-  flux rho A U_j^2 >= 0 is: the slug model never pulls (requires eta >= 2).
-* 1 = paper: eq. (5) as printed, T = Tbar + eta Tss sin(phi).  Mean Tbar, but
-  with eta = 4 it swings to -3 Tss, i.e. it pulls on the vehicle for part of
-  each cycle, which no jet does; kept for comparison with the paper.
-
-Boolean ``pulsation`` false: T = Tbar (the dc model, eq. 3 only).
-
-Step-averaged thrust (the exact impulse of a communication step divided by
-the step).  Without pulsation and for the paper waveform the impulse is
-analytic.  For the slug waveform it is computed by composite Gauss-Legendre
-quadrature (10 nodes per panel) on panels whose ends lie on the waveform's
-kinks (expulsion start/end, each expulsion split into >= 2 panels) and on a
-grid of the lag's normalized time (every tau*/2), so every panel holds an
-entire, smooth (C-infinity) integrand; once the transient has decayed below
-e^-40 the integrand is periodic and whole cycles contribute Tss/f each
-exactly.  Relative error <= ~1e-13 (tests check it against scipy quad).
-A communication step that advances the phase by less than one cycle (1 ms at
-20 Hz: 1/50 of a cycle, one or two panels) runs the same panels and rule as
-scalar `math` code (numpy's per-call set-up would cost ~10x the arithmetic);
-longer steps run the array code.  The two agree to round-off (tests: 1e-12
-relative over random steps), so the choice is invisible in the results.
+f_cmd = K_MC min(|V|, V_max); Tss = C_v f^2, C_v = rho pi^3/16 L^2 D^2 (eq. 1); lag in normalized
+time t* = t f, solved exactly for a held voltage (eqs. 2-3; a falling lag on its own pulsation
+frequency, a Riccati closed form); pulsation with phase 2 pi * integral of f dt (eqs. 4-5; default
+the slug waveform, non-negative, peak/mean eta); the step's exact impulse (closed form where the
+lag allows it, else Gauss-Legendre on kink-aligned panels).  V > 0 drives the unit pushing +x,
+V < 0 the one pushing -x; outputs are net values along +x.  Derivations: fmus/thruster/README.md.
 """
 from __future__ import annotations
 

@@ -1,32 +1,10 @@
-"""1-DOF drag vehicle (Krieg & Mohseni 2010, Sec. V, eq. 9) -- pure numpy/math.
+"""1-DOF drag vehicle (Krieg & Mohseni 2010, Sec. V, eq. 9) -- pure math.
 
-    M x'' = T - C_d v_r |v_r|,     v_r = x' - u_c,     C_d = 1/2 rho S C_D,  S = sigma d^2
+    M x'' = T - C_d v_r |v_r| (+ C_m rho V a_c, option),   v_r = x' - u_c,   C_d = 1/2 rho sigma d^2 C_D
 
-Sign convention (shared by all four units, see README "Sign convention"):
-x, thrust T and the current u_c are all positive along +x; ``u_c`` is the water
-velocity in the inertial frame, so the vehicle's velocity relative to the water
-is v_r = x' - u_c.  The paper writes x'_r = x' + u_fluid (eq. 9), i.e. its
-u_fluid is -u_c; we depart from it so that "current = +0.1 m/s" means water
-flowing towards +x, as a current meter would report it.
-
-S is the projected (frontal) area of a cylinder in cross flow, length sigma*d
-times diameter d, which is what eq. 15 implies (C ~ sqrt(rho C_D sigma ...)).
-
-Inertia of an accelerating current (option, not in the paper).  Eq. 9 lets
-the current act only through drag.  A body in an accelerating flow also feels
-the Froude-Krylov and added-mass forces, F_I = C_m rho V a_c (Morison; C_m = 1
-+ C_a = 2 for a cylinder in cross flow, V = pi d^2/4 * sigma d).  In a wave
-field this force can exceed the drag by an order of magnitude, so the
-parameter ``inertia_coefficient`` (default 0 = eq. 9 as printed) and the input
-``current_acceleration`` let a user include it.
-
-Integration: over one communication step the inputs are held (thrust and
-current constant), and the velocity relative to the water then obeys the
-autonomous Riccati equation M v_r' = F - C_d v_r|v_r| with F = T.  It has a
-closed-form solution (tanh/coth for motion with the force, tan for motion
-against it, 1/(1+k v0 t) when coasting), and so has its integral, the
-position.  :func:`drag_step` evaluates it exactly (to round-off) for any step
-size: no sub-steps, no stiffness limit for small vehicles, no drift.
+u_c is the water velocity (inertial frame, +x), not the paper's u_fluid = -u_c.  With the inputs
+held over a step, v_r obeys an autonomous Riccati equation: :func:`drag_step` solves it and its
+integral exactly for any step size.  Derivation and the sign convention: fmus/vehicle/README.md.
 """
 from __future__ import annotations
 
