@@ -497,6 +497,57 @@ def test_short_step_path_against_quad():
                   for a, b in zip(edges[:-1], edges[1:]))
         got = P._slug_impulse_short(T0, x0, f, h, CV, tau, eta)
         assert got == pytest.approx(ref, rel=1e-11, abs=floor), (T0, x0, f, h, tau, eta)
+        # the step's own path: closed forms (rising, stopped) and the shorter rules (falling)
+        got = P.slug_impulse(T0, x0, f, h, CV, tau, eta)
+        assert got == pytest.approx(ref, rel=1e-11, abs=floor), ("slug_impulse", T0, x0, f, h, tau, eta)
+    # pieces where the closed form cancels: next to an expulsion's start or end, tiny steps,
+    # nearly decayed and nearly settled units, a rise from (almost) rest
+    cases = []
+    for _ in range(150):
+        eta = float(rng.choice([2.0, 4.0, 5.5]))
+        r = 2.0 / eta
+        tau = float(rng.uniform(0.1, 0.6))
+        f = float(rng.choice([0.0, rng.uniform(1.0, 24.0)]))
+        edge = float(rng.choice([0.0, r, 1.0])) + float(rng.choice([-1.0, 1.0])) * 10.0 ** rng.uniform(-7, -2)
+        x0 = edge % 1.0
+        h = 10.0 ** float(rng.uniform(-6.0, -2.0))
+        Tss = CV * f * f
+        T0 = float(rng.choice([1e-9, 1e-4, 0.3, 0.999999, 1.000001, 2.0])) * (Tss if f > 0 else CV * 400.0)
+        cases.append((T0, x0, f, h, tau, eta))
+    for T0, x0, f, h, tau, eta in cases:
+        ref = _quad_reference(T0, x0, f, h, tau, eta)
+        floor = 1e-15 * eta * max(T0, CV * f * f) * h
+        got = P.slug_impulse(T0, x0, f, h, CV, tau, eta)
+        assert got == pytest.approx(ref, rel=1e-11, abs=floor), ("edge", T0, x0, f, h, tau, eta)
+
+
+def _quad_reference(T0, x0, f, h, tau, eta):
+    """scipy quad of the independently written integrand, split at the kinks (as above)."""
+    y0 = math.sqrt(T0 / CV)
+    Tss = CV * f * f
+    if T0 <= Tss:
+        Tb = lambda t: Tss + (T0 - Tss) * math.exp(-f * t / tau)  # noqa: E731
+        xx = lambda t: x0 + f * t  # noqa: E731
+    elif f > 0:
+        Tb = lambda t: CV * (f / math.tanh(f * t / (2 * tau) + math.atanh(f / y0))) ** 2  # noqa: E731
+        xx = lambda t: x0 + f * t  # noqa: E731
+    else:
+        Tb = lambda t: CV * (y0 / (1 + y0 * t / (2 * tau))) ** 2  # noqa: E731
+        xx = lambda t: x0 + 2 * tau * math.log1p(y0 * t / (2 * tau))  # noqa: E731
+    r = 2.0 / eta
+    kinks = []
+    for k in (0.0, r, 1.0, 1.0 + r):
+        target = math.floor(x0) + k
+        if xx(0.0) < target < xx(h):
+            lo, hi = 0.0, h
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if xx(mid) < target else (lo, mid)
+            kinks.append(0.5 * (lo + hi))
+    floor = 1e-15 * eta * max(T0, Tss) * h
+    edges = [0.0] + sorted(kinks) + [h]
+    return sum(quad(lambda t: Tb(t) * ref_w(xx(t), eta), a, b, epsabs=0.1 * floor, epsrel=1e-13, limit=200)[0]
+               for a, b in zip(edges[:-1], edges[1:]))
 
 
 def _array_reference_step(m, h, V):

@@ -377,8 +377,10 @@ def _closed_form(c0, c1, k, x0, rate, S, r, eta):
 
 def _falling(T0, x0, f, h, C_v, tau, eta):
     """:func:`slug_impulse` for a falling lag at f > 0 on the expulsion panels of :func:`_slug_quad`
-    (each expulsion in >= 2 panels, 10-node Gauss-Legendre; the ingestion, where w = 0, skipped);
-    None when the step needs the lag grid (more than tau/2 of the lag's normalized time)."""
+    (each expulsion in >= 2 panels; the ingestion, where w = 0, skipped), Gauss-Legendre with 6
+    nodes where the panel is short against both the waveform (z <= 0.3, see :func:`_gl_rule`) and
+    the Riccati factor's pole (L/d <= 0.05: (L/4d)^12 < 2e-23), else 10; None when the step needs
+    the lag grid (more than tau/2 of the lag's normalized time)."""
     if not _lag_u(T0, f, h, C_v, tau) < 0.5 * tau:
         return None
     Tss = C_v * f * f
@@ -391,6 +393,10 @@ def _falling(T0, x0, f, h, C_v, tau, eta):
     pr = math.pi / r
     kk = f / tau
     sin, exp = math.sin, math.exp
+    # nodes: the waveform and e^(-kt) are entire, the Riccati factor has its nearest pole at a
+    # distance d = |ln q0|/k before t = 0; the n-point error then goes as (L/(4d))^(2n)
+    b2 = _TWO_PI * f / r
+    inv_d = kk / -math.log(q0) if 0.0 < q0 < 1.0 else math.inf
     total = 0.0
     for j in range(math.floor(x0), math.floor(x0 + f * h) + 1):
         for i in range(m):
@@ -403,8 +409,10 @@ def _falling(T0, x0, f, h, C_v, tau, eta):
             if not tb > ta:
                 continue
             half, mid = 0.5 * (tb - ta), 0.5 * (ta + tb)
+            L = tb - ta
+            rule = _GL_SHORT[6] if (b2 + kk) * L <= 0.3 and L * inv_d <= 0.05 else _GL10
             acc = 0.0
-            for X, W in _GL10:
+            for X, W in rule:
                 t = mid + half * X
                 e = exp(-kk * t)
                 fac = (1.0 - q0) / (1.0 - q0 * e)
@@ -664,7 +672,11 @@ class ThrusterModel:
                 Tbar[k] = 0.0
                 phase[k] = x0 % 1.0
                 continue
-            I = impulse(T0, x0, fk, h, C_v, tau, eta, kind, puls)
+            I = None
+            if puls and kind == SLUG:
+                I = _slug_impulse_closed(T0, x0, fk, h, C_v, tau, eta)
+            if I is None:
+                I = impulse(T0, x0, fk, h, C_v, tau, eta, kind, puls)
             Tb, c = _advance1(T0, fk, h, C_v, tau)
             Tbar[k] = max(0.0, Tb)
             phase[k] = (x0 + c) % 1.0
