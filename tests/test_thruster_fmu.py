@@ -176,3 +176,56 @@ def test_rollback_restores_hidden_state(thruster_fmu, tmp_path):
         fmu.terminate()
     finally:
         fmu.freeInstance()
+
+
+def test_several_thruster_instances_in_one_process(thruster_fmu):
+    """N thruster pairs in one system: four instances of the FMU in this process, each with its own
+    parameters and voltage, each equal bit for bit to its physics unit; one freed mid-run and a
+    state saved and restored on another leave the rest untouched."""
+    import numpy as np
+
+    from vrtcosim.units.fmu import FmuUnit
+    from vrtcosim.units.python import PhysicsUnit
+
+    outs = ["thrust", "thrust_step_average", "impulse", "mean_thrust"]
+    params = [{}, {"K_MC": 3.0}, {"eta": 5.0, "tau_star": 0.3}, {"start_steady": True}]
+    pairs = []
+    for i, p in enumerate(params):
+        fu, pu = FmuUnit(f"thr{i}", thruster_fmu), PhysicsUnit(f"thr{i}", "thruster")
+        for u in (fu, pu):
+            u.setup(p, 0, None)
+            u.bind(["voltage"], outs)
+            u.set_value("voltage", 1.0 + i)
+            u.exit_initialization()
+        pairs.append((fu, pu))
+    h = 1_000_000
+    saved = None
+    for k in range(400):
+        for i, (fu, pu) in enumerate(pairs):
+            if fu is None:
+                continue
+            v = (1.0 + i) * np.sin(0.01 * k + i)
+            for u in (fu, pu):
+                u.set_inputs([v])
+                u.step(k * h, h)
+            assert list(fu.get_outputs()) == list(pu.get_outputs()), (i, k)
+        if k == 150:
+            pairs[1][0].terminate()
+            pairs[1][0].free()
+            pairs[1] = (None, None)
+        if k == 200:
+            saved = (pairs[2][0].get_state(), pairs[2][1].get_state(), k)
+    fu, pu = pairs[2]
+    end = list(fu.get_outputs())
+    fu.set_state(saved[0])
+    pu.set_state(saved[1])
+    for k in range(saved[2] + 1, 400):
+        v = 3.0 * np.sin(0.01 * k + 2)
+        for u in (fu, pu):
+            u.set_inputs([v])
+            u.step(k * h, h)
+    assert list(fu.get_outputs()) == list(pu.get_outputs()) == end
+    for fu, _ in pairs:
+        if fu is not None:
+            fu.terminate()
+            fu.free()
