@@ -4,7 +4,7 @@ master's physics units, so that a physics unit equals its FMU bit for bit by con
 It holds the inputs (a dict the model reads), the outputs (a list in the unit's output order),
 the lazy direct-feedthrough flag and the first non-finite Real input; it calls the model and
 checks its outputs.  Errors are raised; each caller words and reports them its own way.
-No numpy here: a model whose ``NUMPY_FREE`` is true is called as is, others inside
+A model whose ``NUMPY_FREE`` is true is called as is, others inside
 ``numpy.errstate(all="ignore")`` (numpy warnings must not reach the host's stderr).
 """
 from __future__ import annotations
