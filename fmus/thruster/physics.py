@@ -557,6 +557,40 @@ def impulse(T0, x0, f, h, C_v, tau, eta, kind=SLUG, pulsation=True) -> float:
     return out
 
 
+def _slug_unit_step(T0, x0, f, h, C_v, tau, eta):
+    """(impulse, Tbar(h), phase advance) of ONE thruster with the slug waveform over a step:
+    :func:`slug_impulse` and :func:`_advance1` in one pass (the same formulas, each computed once).
+    Precondition: not (T0 <= 0 and f <= 0)."""
+    Tss = C_v * f * f
+    r = 2.0 / eta
+    I = None
+    if f > 0.0:
+        c = f * h
+        if T0 <= Tss:
+            if c < _CLOSED_CYCLES:
+                I = _closed_form(Tss, T0 - Tss, f / tau, x0, f, h, r, eta)
+            Tb = Tss + (T0 - Tss) * math.exp(-f * h / tau)
+        else:
+            if c < _CLOSED_CYCLES:
+                I = _falling(T0, x0, f, h, C_v, tau, eta)
+            y0 = math.sqrt(T0 / C_v)
+            q0 = (y0 - f) / (y0 + f)
+            e = math.exp(-f * h / tau)
+            fac = (1.0 - q0) / (1.0 - q0 * e)
+            Tb = Tss + (T0 - Tss) * e * fac * fac
+    else:  # stopped
+        y0 = math.sqrt(T0 / C_v)
+        a = y0 * h / (2.0 * tau)
+        S = math.log1p(a)
+        c = 2.0 * tau * S
+        if c < _CLOSED_CYCLES:
+            I = _closed_form(0.0, 2.0 * tau * T0 / y0, 1.0, x0, 2.0 * tau, S, r, eta)
+        Tb = T0 / ((1.0 + a) * (1.0 + a))
+    if I is None:
+        I = slug_impulse(T0, x0, f, h, C_v, tau, eta)
+    return I, Tb, c
+
+
 # ------------------------------------------------------------ the unit's model
 @dataclass
 class ThrusterParams:
@@ -662,22 +696,26 @@ class ThrusterModel:
         if self._c is None:
             self._prepare()
         C_v, tau, eta, kind, puls, K_MC, V_max = self._c
-        f, d, _ = command(inputs["voltage"], K_MC, V_max)
+        v = float(inputs["voltage"])
+        if v - v != 0.0:
+            command(v, K_MC, V_max)  # raises with the message
+        a = abs(v)
+        f = K_MC * min(a, V_max)  # as command()
+        slug = puls and kind == SLUG
         Tbar, phase = self.Tbar, self.phase
         net = 0.0
         for k in (0, 1):
-            fk = f if (d > 0 if k == 0 else d < 0) else 0.0
+            fk = f if ((v > 0.0) if k == 0 else (v < 0.0)) else 0.0
             T0, x0 = Tbar[k], phase[k]
             if T0 <= 0.0 and fk <= 0.0:  # at rest and off: nothing moves
                 Tbar[k] = 0.0
                 phase[k] = x0 % 1.0
                 continue
-            I = None
-            if puls and kind == SLUG:
-                I = _slug_impulse_closed(T0, x0, fk, h, C_v, tau, eta)
-            if I is None:
+            if slug:
+                I, Tb, c = _slug_unit_step(T0, x0, fk, h, C_v, tau, eta)
+            else:
                 I = impulse(T0, x0, fk, h, C_v, tau, eta, kind, puls)
-            Tb, c = _advance1(T0, fk, h, C_v, tau)
+                Tb, c = _advance1(T0, fk, h, C_v, tau)
             Tbar[k] = max(0.0, Tb)
             phase[k] = (x0 + c) % 1.0
             net += I if k == 0 else -I
@@ -693,7 +731,13 @@ class ThrusterModel:
         if self._c is None:
             self._prepare()
         C_v, tau, eta, kind, puls, K_MC, V_max = self._c
-        f, d, sat = command(inputs["voltage"], K_MC, V_max)
+        v = float(inputs["voltage"])
+        if v - v != 0.0:
+            command(v, K_MC, V_max)  # raises with the message
+        a = abs(v)
+        sat = a >= V_max
+        f = K_MC * min(a, V_max)
+        d = 1 if v > 0 else (-1 if v < 0 else 0)
         Tss = C_v * f * f
         thrust = 0.0
         if d > 0:
