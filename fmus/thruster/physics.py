@@ -308,9 +308,10 @@ _GL_SHORT = {n: tuple(zip(*(a.tolist() for a in np.polynomial.legendre.leggauss(
 
 
 def _gl_rule(z: float):
-    """Gauss-Legendre nodes for a piece on which the integrand (exponential type omega) has
-    z = omega L: the n-point error <= (n!)^4/((2n+1)(2n)!^3) z^(2n) of max|f| L is < 1e-20 with
-    n = 4 (z <= 0.05), 5 (<= 0.15), 6 (<= 0.3), else the 10 nodes of the panels."""
+    """Gauss-Legendre nodes for a panel on which the integrand (exponential type omega, |f^(m)|
+    <= 2 (|c0| + |c1|) omega^m) has z = omega L: the n-point error <= (n!)^4/((2n+1)(2n)!^3)
+    z^(2n) of that bound times L is < 1e-20 with n = 4 (z <= 0.05), 5 (<= 0.15), 6 (<= 0.3),
+    and with 10 nodes up to z = pi (5e-21)."""
     if z <= 0.05:
         return _GL_SHORT[4]
     if z <= 0.15:
@@ -325,9 +326,9 @@ def _closed_form(c0, c1, k, x0, rate, S, r, eta):
 
     During expulsion j, w = eta sin^2(pi (x - j)/r) = eta (1 - cos th)/2 with th = b s + g_j,
     b = 2 pi rate/r: integrals of exponentials times cosines, summed over the expulsions in
-    [0, S].  Where they cancel (a piece below 1/20 of the terms' sizes: near an expulsion's start
-    or end, a piece short against 1/b, early in a rise from rest) that piece takes Gauss-Legendre
-    (:func:`_gl_rule`: 4 to 10 nodes by the piece's length).
+    [0, S].  A short piece (z = (b + k) L <= 0.3) and a piece where those cancel (below 1/20 of
+    the terms' sizes: near an expulsion's start or end, early in a rise from rest) take
+    Gauss-Legendre instead (:func:`_gl_piece`).
     """
     b = _TWO_PI * rate / r
     kb2 = k * k + b * b
@@ -345,6 +346,10 @@ def _closed_form(c0, c1, k, x0, rate, S, r, eta):
             continue
         g = _TWO_PI * (x0 - j) / r
         L = sb - sa
+        z = (b + k) * L
+        if z <= 0.3:  # a short piece: 4-6 Gauss-Legendre nodes are exact to < 1e-20, and cheaper
+            total += _gl_piece(c0, c1, k, b, g, sa, sb, z)
+            continue
         tha = b * sa + g
         # sin/cos at both ends from the start and the half-width (no difference of nearby sines)
         s_a, c_a = sin(tha), cos(tha)
@@ -364,15 +369,29 @@ def _closed_form(c0, c1, k, x0, rate, S, r, eta):
             part += c1 * (E - C)
             mag += abs(c1) * (E + (ea + eb) * rkb)  # the size of the terms that may cancel
         if abs(part) < 0.05 * mag:  # cancellation: quadrature on this smooth piece instead
-            half, mid = 0.5 * L, 0.5 * (sa + sb)
-            acc = 0.0
-            for X, W in _gl_rule((b + k) * L):
-                t = mid + half * X
-                sn = sin(0.5 * (b * t + g))
-                acc += (c0 + c1 * exp(-k * t)) * (2.0 * (sn * sn)) * W
-            part = half * acc
+            part = _gl_piece(c0, c1, k, b, g, sa, sb, z)
         total += part
     return 0.5 * eta * total
+
+
+def _gl_piece(c0, c1, k, b, g, sa, sb, z):
+    """Integral over [sa, sb] of (c0 + c1 e^(-k s)) (1 - cos(b s + g)) by Gauss-Legendre, on
+    ceil(z/pi) equal panels (z = (b + k)(sb - sa)), each with :func:`_gl_rule`'s nodes."""
+    n = max(1, math.ceil(z / math.pi))
+    rule = _gl_rule(z / n)
+    sin, exp = math.sin, math.exp
+    w = (sb - sa) / n
+    total = 0.0
+    for i in range(n):
+        a = sa + i * w
+        half, mid = 0.5 * w, a + 0.5 * w
+        acc = 0.0
+        for X, W in rule:
+            t = mid + half * X
+            sn = sin(0.5 * (b * t + g))
+            acc += (c0 + c1 * exp(-k * t)) * (2.0 * (sn * sn)) * W
+        total += half * acc
+    return total
 
 
 def _falling(T0, x0, f, h, C_v, tau, eta):
@@ -716,7 +735,7 @@ class ThrusterModel:
             else:
                 I = impulse(T0, x0, fk, h, C_v, tau, eta, kind, puls)
                 Tb, c = _advance1(T0, fk, h, C_v, tau)
-            Tbar[k] = max(0.0, Tb)
+            Tbar[k] = Tb if Tb > 0.0 else 0.0
             phase[k] = (x0 + c) % 1.0
             net += I if k == 0 else -I
         self.impulse += net
