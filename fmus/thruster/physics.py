@@ -1,79 +1,11 @@
 """Vortex-ring thruster (VRT) pair (Krieg & Mohseni 2010, Sec. II-IV) -- pure numpy/math.
 
-Command (Sec. IV-B): the motor controller maps the voltage to the pulsation
-frequency, ``f_cmd = K_MC * min(|V|, V_max)`` [Hz]; |V| saturates at V_max
-(Sec. V-B: the slug model holds up to C_v (K_MC V_max)^2).
-
-Bidirectional pair.  A VRT only pushes, so a thrust of either sign needs two
-opposed thrusters.  The unit models two identical VRTs, each with its own
-state (mean thrust Tbar_k >= 0 and pulsation phase phi_k): ``V > 0`` drives the
-unit that pushes towards +x (f+ = f_cmd, f- = 0), ``V < 0`` the one pushing
-towards -x (f+ = 0, f- = f_cmd), ``V = 0`` neither.  Every output is the net
-value along +x, (+x unit) - (-x unit).  A unit that is switched off keeps
-decaying on its own (see "Settling"), so a sign reversal of V is not an
-instantaneous reversal of the thrust.
-
-Steady thrust, eq. (1), slug model with a sinusoidal exit velocity:
-    Tss = C_v f^2,   C_v = rho pi^3/16 L^2 D^2,   D = nozzle_diameter, L = stroke_ratio * D.
-
-Settling, eqs. (2)-(3).  The paper's lag is self-similar in the normalized time
-t* = t f (Fig. 8: tau = tau*/f, tau* = 0.38), so with a frequency that changes
-the lag is written as
-    dTbar/dt = (Tss - Tbar) * f_rate / tau*,
-i.e. eq. (3), dTbar/dt* = (Tss - Tbar)/tau*, in the normalized clock
-dt* = f_rate dt.  Rising (Tbar <= Tss): f_rate = f_cmd, a linear ODE, solved
-exactly for a voltage held over the step (zero-order hold):
-    Tbar(t) = Tss + (Tbar0 - Tss) exp(-f t/tau*)                      (2)
-which from rest is Tss (1 - exp(-t f/tau*)) and reaches 95 % at t = 3 tau*/f.
-Falling (Tbar > Tss, including f_cmd -> 0): the literal tau = tau*/f would
-freeze a stopped thruster at its last thrust (tau -> infinity).  A thruster
-that is slowing down or stopped has no command period of its own, so the lag
-runs on the thruster's current pulsation frequency fbar = sqrt(Tbar/C_v)
-(the frequency whose steady thrust is Tbar): f_rate = max(f_cmd, fbar) = fbar.
-With y = sqrt(Tbar/C_v) this is the constant-coefficient Riccati equation
-    y' = -(y^2 - f^2)/(2 tau*),
-solved in closed form: with q = (y - f)/(y + f),
-    q(t) = q0 exp(-f t/tau*),  y = f (1 + q)/(1 - q)                   (f > 0)
-    y(t) = y0 / (1 + y0 t/(2 tau*))                                    (f = 0)
-so Tbar decays on the time scale of its own pulsation period.  At Tbar = Tss
-the two branches meet with the same (zero) rate; both are exact, so a step of
-any size gives the same state as many small ones (to round-off).
-
-Pulsation, eqs. (4)-(5).  The phase is phi = 2 pi * integral of f_phase dt
-(not 2 pi f t), with f_phase = f_cmd while the motor is commanded (f_cmd > 0),
-and f_phase = fbar = sqrt(Tbar/C_v) for a unit whose command is zero but whose
-thrust has not yet decayed (its residual thrust then arrives as pulses at its
-own, decreasing, pulsation frequency; with f_phase = f_cmd = 0 the phase would
-freeze and the waveform would deliver a constant 0..eta*Tbar instead of
-Tbar).  Both are integrated exactly: f t, or 2 tau* log(1 + y0 t/(2 tau*)).
-Integer parameter ``waveform``:
-
-* 0 = slug (default): T = Tbar w(phi) with the slug model's waveform for a
-  sinusoidal exit velocity during an expulsion occupying the fraction
-  r = 2/eta of the cycle,  w = eta sin^2(pi x/r) for x = (phi/2pi mod 1) < r,
-  else 0.  Mean 1, peak eta (eta = 4: half-sine expulsion of the sinusoidal
-  cam, ingestion the other half).  Non-negative, as the slug model's momentum
-  flux rho A U_j^2 >= 0 is: the slug model never pulls (requires eta >= 2).
-* 1 = paper: eq. (5) as printed, T = Tbar + eta Tss sin(phi).  Mean Tbar, but
-  with eta = 4 it swings to -3 Tss, i.e. it pulls on the vehicle for part of
-  each cycle, which no jet does; kept for comparison with the paper.
-
-Boolean ``pulsation`` false: T = Tbar (the dc model, eq. 3 only).
-
-Step-averaged thrust (the exact impulse of a communication step divided by
-the step).  Without pulsation and for the paper waveform the impulse is
-analytic.  For the slug waveform it is computed by composite Gauss-Legendre
-quadrature (10 nodes per panel) on panels whose ends lie on the waveform's
-kinks (expulsion start/end, each expulsion split into >= 2 panels) and on a
-grid of the lag's normalized time (every tau*/2), so every panel holds an
-entire, smooth (C-infinity) integrand; once the transient has decayed below
-e^-40 the integrand is periodic and whole cycles contribute Tss/f each
-exactly.  Relative error <= ~1e-13 (tests check it against scipy quad).
-A communication step that advances the phase by less than one cycle (1 ms at
-20 Hz: 1/50 of a cycle, one or two panels) runs the same panels and rule as
-scalar `math` code (numpy's per-call set-up would cost ~10x the arithmetic);
-longer steps run the array code.  The two agree to round-off (tests: 1e-12
-relative over random steps), so the choice is invisible in the results.
+f_cmd = K_MC min(|V|, V_max); Tss = C_v f^2, C_v = rho pi^3/16 L^2 D^2 (eq. 1); lag in normalized
+time t* = t f, solved exactly for a held voltage (eqs. 2-3; a falling lag on its own pulsation
+frequency, a Riccati closed form); pulsation with phase 2 pi * integral of f dt (eqs. 4-5; default
+the slug waveform, non-negative, peak/mean eta); the step's exact impulse (closed form where the
+lag allows it, else Gauss-Legendre on kink-aligned panels).  V > 0 drives the unit pushing +x,
+V < 0 the one pushing -x; outputs are net values along +x.  Derivations: fmus/thruster/README.md.
 """
 from __future__ import annotations
 
@@ -228,9 +160,13 @@ def slug_impulse(T0: float, x0: float, f: float, h: float, C_v: float, tau: floa
     """
     if h <= 0.0 or (T0 <= 0.0 and f <= 0.0):
         return 0.0
+    out = _slug_impulse_closed(T0, x0, f, h, C_v, tau, eta)
+    if out is not None:
+        return out
     out = _slug_impulse_short(T0, x0, f, h, C_v, tau, eta)
     if out is None:
-        out = _slug_impulse_arrays(T0, x0, f, h, C_v, tau, eta)
+        with np.errstate(all="ignore"):  # (the model is NUMPY_FREE: it quiets numpy itself)
+            out = _slug_impulse_arrays(T0, x0, f, h, C_v, tau, eta)
     return out
 
 
@@ -365,6 +301,168 @@ def _lag_time1(u: float, T0: float, f: float, C_v: float, tau: float) -> float:
     return (2.0 * tau / f) * math.asinh(z)
 
 
+_CLOSED_CYCLES = 8.0  # the closed form below takes steps that advance the phase by fewer cycles
+
+
+_GL_SHORT = {n: tuple(zip(*(a.tolist() for a in np.polynomial.legendre.leggauss(n)))) for n in (4, 5, 6)}
+
+
+def _gl_rule(z: float):
+    """Gauss-Legendre nodes for a panel on which the integrand (exponential type omega, |f^(m)|
+    <= 2 (|c0| + |c1|) omega^m) has z = omega L: the n-point error <= (n!)^4/((2n+1)(2n)!^3)
+    z^(2n) of that bound times L is < 1e-20 with n = 4 (z <= 0.05), 5 (<= 0.15), 6 (<= 0.3),
+    and with 10 nodes up to z = pi (5e-21)."""
+    if z <= 0.05:
+        return _GL_SHORT[4]
+    if z <= 0.15:
+        return _GL_SHORT[5]
+    if z <= 0.3:
+        return _GL_SHORT[6]
+    return _GL10
+
+
+def _closed_form(c0, c1, k, x0, rate, S, r, eta):
+    """Integral over [0, S] of (c0 + c1 e^(-k s)) w(x0 + rate s), slug waveform, in closed form.
+
+    During expulsion j, w = eta sin^2(pi (x - j)/r) = eta (1 - cos th)/2 with th = b s + g_j,
+    b = 2 pi rate/r: integrals of exponentials times cosines, summed over the expulsions in
+    [0, S].  A short piece (z = (b + k) L <= 0.3) and a piece where those cancel (below 1/20 of
+    the terms' sizes: near an expulsion's start or end, early in a rise from rest) take
+    Gauss-Legendre instead (:func:`_gl_piece`).
+    """
+    b = _TWO_PI * rate / r
+    kb2 = k * k + b * b
+    rkb = 1.0 / math.sqrt(kb2)
+    sin, cos, exp = math.sin, math.cos, math.exp
+    total = 0.0
+    for j in range(math.floor(x0), math.floor(x0 + rate * S) + 1):
+        sa = (j - x0) / rate
+        sb = (j + r - x0) / rate
+        if sa < 0.0:
+            sa = 0.0
+        if sb > S:
+            sb = S
+        if not sb > sa:
+            continue
+        g = _TWO_PI * (x0 - j) / r
+        L = sb - sa
+        z = (b + k) * L
+        if z <= 0.3:  # a short piece: 4-6 Gauss-Legendre nodes are exact to < 1e-20, and cheaper
+            total += _gl_piece(c0, c1, k, b, g, sa, sb, z)
+            continue
+        tha = b * sa + g
+        # sin/cos at both ends from the start and the half-width (no difference of nearby sines)
+        s_a, c_a = sin(tha), cos(tha)
+        sh, ch = sin(0.5 * b * L), cos(0.5 * b * L)
+        sd, cd1 = 2.0 * sh * ch, -2.0 * sh * sh  # sin(th_b - th_a), cos(th_b - th_a) - 1
+        dsin = s_a * cd1 + c_a * sd  # sin th_b - sin th_a
+        # c0 * integral of (1 - cos th) = c0 (L - (sin thb - sin tha)/b)
+        part = c0 * (L - dsin / b)
+        mag = abs(c0) * L
+        if c1 != 0.0:
+            s_b, c_b = s_a + dsin, c_a + (c_a * cd1 - s_a * sd)
+            ea = exp(-k * sa)
+            em = math.expm1(-k * L)
+            eb = ea * (1.0 + em)
+            E = -ea * em / k
+            C = (eb * (b * s_b - k * c_b) - ea * (b * s_a - k * c_a)) / kb2
+            part += c1 * (E - C)
+            mag += abs(c1) * (E + (ea + eb) * rkb)  # the size of the terms that may cancel
+        if abs(part) < 0.05 * mag:  # cancellation: quadrature on this smooth piece instead
+            part = _gl_piece(c0, c1, k, b, g, sa, sb, z)
+        total += part
+    return 0.5 * eta * total
+
+
+def _gl_piece(c0, c1, k, b, g, sa, sb, z):
+    """Integral over [sa, sb] of (c0 + c1 e^(-k s)) (1 - cos(b s + g)) by Gauss-Legendre, on
+    ceil(z/pi) equal panels (z = (b + k)(sb - sa)), each with :func:`_gl_rule`'s nodes."""
+    n = max(1, math.ceil(z / math.pi))
+    rule = _gl_rule(z / n)
+    sin, exp = math.sin, math.exp
+    w = (sb - sa) / n
+    total = 0.0
+    for i in range(n):
+        a = sa + i * w
+        half, mid = 0.5 * w, a + 0.5 * w
+        acc = 0.0
+        for X, W in rule:
+            t = mid + half * X
+            sn = sin(0.5 * (b * t + g))
+            acc += (c0 + c1 * exp(-k * t)) * (2.0 * (sn * sn)) * W
+        total += half * acc
+    return total
+
+
+def _falling(T0, x0, f, h, C_v, tau, eta):
+    """:func:`slug_impulse` for a falling lag at f > 0 on the expulsion panels of :func:`_slug_quad`
+    (each expulsion in >= 2 panels; the ingestion, where w = 0, skipped), Gauss-Legendre with 6
+    nodes where the panel is short against both the waveform (z <= 0.3, see :func:`_gl_rule`) and
+    the Riccati factor's pole (L/d <= 0.05: (L/4d)^12 < 2e-23), else 10; None when the step needs
+    the lag grid (more than tau/2 of the lag's normalized time)."""
+    if not _lag_u(T0, f, h, C_v, tau) < 0.5 * tau:
+        return None
+    Tss = C_v * f * f
+    D = T0 - Tss
+    y0 = math.sqrt(T0 / C_v)
+    q0 = (y0 - f) / (y0 + f)
+    r = 2.0 / eta
+    m = max(2, math.ceil(4.0 * r))
+    dr = r / m
+    pr = math.pi / r
+    kk = f / tau
+    sin, exp = math.sin, math.exp
+    # nodes: the waveform and e^(-kt) are entire, the Riccati factor has its nearest pole at a
+    # distance d = |ln q0|/k before t = 0; the n-point error then goes as (L/(4d))^(2n)
+    b2 = _TWO_PI * f / r
+    inv_d = kk / -math.log(q0) if 0.0 < q0 < 1.0 else math.inf
+    total = 0.0
+    for j in range(math.floor(x0), math.floor(x0 + f * h) + 1):
+        for i in range(m):
+            ta = (j + dr * i - x0) / f
+            tb = (j + dr * (i + 1) - x0) / f
+            if ta < 0.0:
+                ta = 0.0
+            if tb > h:
+                tb = h
+            if not tb > ta:
+                continue
+            half, mid = 0.5 * (tb - ta), 0.5 * (ta + tb)
+            L = tb - ta
+            rule = _GL_SHORT[6] if (b2 + kk) * L <= 0.3 and L * inv_d <= 0.05 else _GL10
+            acc = 0.0
+            for X, W in rule:
+                t = mid + half * X
+                e = exp(-kk * t)
+                fac = (1.0 - q0) / (1.0 - q0 * e)
+                sn = sin(pr * (x0 + f * t - j))
+                acc += (Tss + D * e * fac * fac) * (sn * sn) * W
+            total += half * acc
+    return eta * total
+
+
+def _slug_impulse_closed(T0, x0, f, h, C_v, tau, eta):
+    """:func:`slug_impulse` in closed form where the lag allows it (a falling lag at f > 0: quadrature).
+
+    Rising or steady (T0 <= Tss, f > 0): Tbar = Tss + (T0 - Tss) e^(-f t/tau), phase x0 + f t.
+    Stopped (f = 0): with s = log(1 + y0 t/(2 tau)), Tbar dt = (2 tau T0/y0) e^(-s) ds and the
+    phase is x0 + 2 tau s: the same form in s.
+    """
+    r = 2.0 / eta
+    Tss = C_v * f * f
+    if f > 0.0:
+        if not f * h < _CLOSED_CYCLES:
+            return None
+        if T0 > Tss:
+            return _falling(T0, x0, f, h, C_v, tau, eta)
+        return _closed_form(Tss, T0 - Tss, f / tau, x0, f, h, r, eta)
+    y0 = math.sqrt(T0 / C_v)
+    S = math.log1p(y0 * h / (2.0 * tau))
+    if not 2.0 * tau * S < _CLOSED_CYCLES:
+        return None
+    return _closed_form(0.0, 2.0 * tau * T0 / y0, 1.0, x0, 2.0 * tau, S, r, eta)
+
+
 def _slug_impulse_short(T0, x0, f, h, C_v, tau, eta):
     """:func:`slug_impulse` over [0, h] for a step shorter than one cycle of the phase
     clock, scalar code; None when the step is longer (the caller takes the array path).
@@ -478,6 +576,40 @@ def impulse(T0, x0, f, h, C_v, tau, eta, kind=SLUG, pulsation=True) -> float:
     return out
 
 
+def _slug_unit_step(T0, x0, f, h, C_v, tau, eta):
+    """(impulse, Tbar(h), phase advance) of ONE thruster with the slug waveform over a step:
+    :func:`slug_impulse` and :func:`_advance1` in one pass (the same formulas, each computed once).
+    Precondition: not (T0 <= 0 and f <= 0)."""
+    Tss = C_v * f * f
+    r = 2.0 / eta
+    I = None
+    if f > 0.0:
+        c = f * h
+        if T0 <= Tss:
+            if c < _CLOSED_CYCLES:
+                I = _closed_form(Tss, T0 - Tss, f / tau, x0, f, h, r, eta)
+            Tb = Tss + (T0 - Tss) * math.exp(-f * h / tau)
+        else:
+            if c < _CLOSED_CYCLES:
+                I = _falling(T0, x0, f, h, C_v, tau, eta)
+            y0 = math.sqrt(T0 / C_v)
+            q0 = (y0 - f) / (y0 + f)
+            e = math.exp(-f * h / tau)
+            fac = (1.0 - q0) / (1.0 - q0 * e)
+            Tb = Tss + (T0 - Tss) * e * fac * fac
+    else:  # stopped
+        y0 = math.sqrt(T0 / C_v)
+        a = y0 * h / (2.0 * tau)
+        S = math.log1p(a)
+        c = 2.0 * tau * S
+        if c < _CLOSED_CYCLES:
+            I = _closed_form(0.0, 2.0 * tau * T0 / y0, 1.0, x0, 2.0 * tau, S, r, eta)
+        Tb = T0 / ((1.0 + a) * (1.0 + a))
+    if I is None:
+        I = slug_impulse(T0, x0, f, h, C_v, tau, eta)
+    return I, Tb, c
+
+
 # ------------------------------------------------------------ the unit's model
 @dataclass
 class ThrusterParams:
@@ -517,6 +649,7 @@ class ThrusterModel:
 
     def __init__(self, params: ThrusterParams = None):
         self.p = params or ThrusterParams()
+        self._c = None
         self.Tbar = [0.0, 0.0]
         self.phase = [0.0, 0.0]
         self.impulse = 0.0
@@ -571,44 +704,75 @@ class ThrusterModel:
             self.Tbar = [self.C_v * fp * fp, self.C_v * fm * fm]
             self.step_average = self.Tbar[0] - self.Tbar[1]
 
+    def _prepare(self):
+        """Constants of the hot path (from the parameters, once)."""
+        p = self.p
+        self._c = (self.C_v, p.tau_star, p.eta, p.waveform, p.pulsation, p.K_MC, p.V_max)
+
     def step(self, t: float, h: float, inputs: Dict[str, float]):
-        if not (math.isfinite(h) and h > 0.0):
+        if not (h > 0.0 and h - h == 0.0):
             raise ValueError(f"step size {h!r} must be > 0")
-        fs = self.unit_frequencies(inputs["voltage"])[:2]
-        p, C_v = self.p, self.C_v
+        if self._c is None:
+            self._prepare()
+        C_v, tau, eta, kind, puls, K_MC, V_max = self._c
+        v = float(inputs["voltage"])
+        if v - v != 0.0:
+            command(v, K_MC, V_max)  # raises with the message
+        a = abs(v)
+        f = K_MC * min(a, V_max)  # as command()
+        slug = puls and kind == SLUG
+        Tbar, phase = self.Tbar, self.phase
         net = 0.0
         for k in (0, 1):
-            T0, x0, f = self.Tbar[k], self.phase[k], fs[k]
-            if T0 <= 0.0 and f <= 0.0:  # at rest and off: nothing moves
-                self.Tbar[k] = 0.0
-                self.phase[k] = x0 % 1.0
+            fk = f if ((v > 0.0) if k == 0 else (v < 0.0)) else 0.0
+            T0, x0 = Tbar[k], phase[k]
+            if T0 <= 0.0 and fk <= 0.0:  # at rest and off: nothing moves
+                Tbar[k] = 0.0
+                phase[k] = x0 % 1.0
                 continue
-            I = impulse(T0, x0, f, h, C_v, p.tau_star, p.eta, p.waveform, p.pulsation)
-            Tb, c = _advance1(T0, f, h, C_v, p.tau_star)
-            self.Tbar[k] = max(0.0, Tb)
-            self.phase[k] = (x0 + c) % 1.0
+            if slug:
+                I, Tb, c = _slug_unit_step(T0, x0, fk, h, C_v, tau, eta)
+            else:
+                I = impulse(T0, x0, fk, h, C_v, tau, eta, kind, puls)
+                Tb, c = _advance1(T0, fk, h, C_v, tau)
+            Tbar[k] = Tb if Tb > 0.0 else 0.0
+            phase[k] = (x0 + c) % 1.0
             net += I if k == 0 else -I
         self.impulse += net
         self.step_average = net / h
 
-    def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
-        fp, fm, d, sat = self.unit_frequencies(inputs["voltage"])
-        p, C_v = self.p, self.C_v
+    OUTPUTS = ("thrust", "mean_thrust", "steady_thrust", "frequency", "thrust_step_average", "impulse",
+               "saturated", "direction")
+    NUMPY_FREE = True  # steps shorter than _SHORT_CYCLES are `math` code; longer ones quiet numpy themselves
+
+    def output_list(self, inputs: Dict[str, float]) -> list:
+        """The outputs in OUTPUTS order (the runner's fast path)."""
+        if self._c is None:
+            self._prepare()
+        C_v, tau, eta, kind, puls, K_MC, V_max = self._c
+        v = float(inputs["voltage"])
+        if v - v != 0.0:
+            command(v, K_MC, V_max)  # raises with the message
+        a = abs(v)
+        sat = a >= V_max
+        f = K_MC * min(a, V_max)
+        d = 1 if v > 0 else (-1 if v < 0 else 0)
+        Tss = C_v * f * f
         thrust = 0.0
-        for k, f in ((0, fp), (1, fm)):
-            Tk = _thrust1(self.Tbar[k], C_v * f * f, self.phase[k], p.eta, p.waveform, p.pulsation)
-            thrust += Tk if k == 0 else -Tk
-        f = max(fp, fm)
-        return {
-            "thrust": thrust,
-            "mean_thrust": self.Tbar[0] - self.Tbar[1],
-            "steady_thrust": d * C_v * f * f,
-            "frequency": f,
-            "thrust_step_average": self.step_average,
-            "impulse": self.impulse,
-            "saturated": 1.0 if sat else 0.0,
-            "direction": float(d),
-        }
+        if d > 0:
+            thrust = _thrust1(self.Tbar[0], Tss, self.phase[0], eta, kind, puls)
+            thrust -= _thrust1(self.Tbar[1], 0.0, self.phase[1], eta, kind, puls)
+        elif d < 0:
+            thrust = _thrust1(self.Tbar[0], 0.0, self.phase[0], eta, kind, puls)
+            thrust -= _thrust1(self.Tbar[1], Tss, self.phase[1], eta, kind, puls)
+        else:
+            thrust = _thrust1(self.Tbar[0], 0.0, self.phase[0], eta, kind, puls)
+            thrust -= _thrust1(self.Tbar[1], 0.0, self.phase[1], eta, kind, puls)
+        return [thrust, self.Tbar[0] - self.Tbar[1], d * Tss, f, self.step_average, self.impulse,
+                1.0 if sat else 0.0, float(d)]
+
+    def outputs(self, inputs: Dict[str, float]) -> Dict[str, float]:
+        return dict(zip(self.OUTPUTS, self.output_list(inputs)))
 
     def derived(self) -> Dict[str, float]:
         return {"C_v": self.C_v, "stroke_length": self.stroke_length, "max_thrust": self.max_thrust}
