@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 from .runner import ModelRunner
+import os
+import sys
 
 try:  # pythonfmu is needed only inside an FMU or at build time
     from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
@@ -99,8 +101,6 @@ def pin_entry_module(resources) -> None:
     dict per instantiation (see vrtcosim.build.ENTRY_TEMPLATE).
     """
     try:
-        import os
-        import sys
 
         if not resources:
             return

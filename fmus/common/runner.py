@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+import numpy
 
 
 class ModelRunner:
@@ -149,7 +150,6 @@ class ModelRunner:
 
 
 def _errstate():
-    import numpy
 
     return numpy.errstate(all="ignore")
 

@@ -1,18 +1,6 @@
 """Plain-Python units: a model object behind the :class:`~vrtcosim.units.api.Unit` interface.
 
-:class:`PythonUnit` wraps any object that follows the FMU glue's model
-protocol (``vrtcosim_fmus.common.glue.ModelProtocol``: ``initialize(t0,
-inputs)``, ``step(t, h, inputs)``, ``outputs(inputs)``, and optionally
-``validate()``, ``derived()``, ``get_state()``, ``set_state()``), described by
-a list of variables (the glue's ``Var`` or :class:`~vrtcosim.units.api.VarInfo`).
-
-:class:`PhysicsUnit` is the same for one of the project's units, taking the
-slave's ``SPEC`` and ``make_model``: it runs *the same physics code* as the
-FMU, with the same call sequence as the glue (parameters checked and the
-model built at exit-initialization, lazy re-evaluation of direct-feedthrough
-outputs after inputs change, inputs/outputs checked for NaN), but without
-FMI.  It is the fast reference for tests and fine-step convergence studies,
-and gives bit-identical results to the FMU.
+More: docs/internals.md, section ``vrtcosim.units.python``.
 """
 from __future__ import annotations
 
@@ -26,6 +14,7 @@ from vrtcosim.system import suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 from vrtcosim.units.models import model_of, slave_class
 from vrtcosim_fmus.common.runner import ModelRunner
+import functools
 
 
 def _finite(x) -> bool:
@@ -301,7 +290,6 @@ def physics_system(system, units: Optional[Iterable[str]] = None):
     process without FMI (bit-identical to the FMUs, much faster: the fast
     reference for fine-step studies).
     """
-    import functools
 
     sysm = system.copy()
     for name, decl in list(sysm.units.items()):
