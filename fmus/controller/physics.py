@@ -16,15 +16,9 @@ from typing import Dict, Tuple
 
 import numpy as np
 
+from ..common.formulas import drag_constant, linear_drag, steady_thrust_coefficient
+
 # ----------------------------------------------------------------------------- design helpers
-
-
-from ..common.formulas import drag_constant, slug_cv  # noqa: E402  (shared with thruster and vehicle)
-
-
-def steady_thrust_coefficient(rho: float, nozzle_diameter: float, stroke_ratio: float) -> float:
-    """C_v of eq. 1 from the nozzle diameter D and stroke ratio L/D [N/Hz^2]."""
-    return slug_cv(rho, nozzle_diameter, stroke_ratio * nozzle_diameter)
 
 
 def thrust_of_voltage(V: float, C_v: float, K_MC: float) -> float:
@@ -37,11 +31,6 @@ def voltage_for_force(F: float, C_v: float, K_MC: float, V_max: float) -> float:
     """Inverse steady map V = sign(F) sqrt(|F|/C_v)/K_MC, clipped to [-V_max, V_max]."""
     V = math.copysign(math.sqrt(abs(F) / C_v) / K_MC, F)
     return min(V_max, max(-V_max, V))
-
-
-def linear_drag(C_d: float, trim_velocity: float, linearization: int = 0) -> float:
-    """C2 of the linear observer [kg/s]: 0 = secant C_d v_trim (eq. 10/15), 1 = tangent 2 C_d v_trim."""
-    return (2.0 if linearization == 1 else 1.0) * C_d * abs(trim_velocity)
 
 
 def equivalent_force_gain(K: float, C_v: float, K_MC: float, C_d: float, trim_velocity: float) -> float:

@@ -15,6 +15,8 @@ from typing import Dict, Tuple
 
 import numpy as np
 
+from ..common.formulas import slug_cv
+
 SLUG = 0
 PAPER = 1
 WAVEFORMS = {SLUG: "slug", PAPER: "paper eq. 5"}
@@ -24,7 +26,6 @@ _TWO_PI = 2.0 * math.pi
 
 
 # --------------------------------------------------------------------- basics
-from ..common.formulas import slug_cv  # noqa: E402  (eq. 1's C_v, shared with the controller)
 
 
 def command(voltage: float, K_MC: float, V_max: float) -> Tuple[float, int, bool]:

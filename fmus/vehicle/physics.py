@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Dict, Tuple
+from ..common.formulas import drag_constant
 
 def drag_step(v0: float, g: float, k: float, h: float) -> Tuple[float, float]:
     """Exact solution of v' = g - k v|v| over a time h.
@@ -78,9 +79,6 @@ class VehicleParams:
     x0: float = 0.0  # m
     v0: float = 0.0  # m/s
     inertia_coefficient: float = 0.0  # 1, C_m of the current's inertia force (0 = eq. 9 as printed)
-
-
-from ..common.formulas import drag_constant  # noqa: E402  (shared with the controller)
 
 
 class VehicleModel:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
 
-from vrtcosim_fmus.common.formulas import drag_constant, slug_cv
+from vrtcosim_fmus.common.formulas import drag_constant, steady_thrust_coefficient
 
 from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
@@ -526,10 +526,6 @@ class DesignWarning:
 
 
 # ---------------------------------------------------------------------- physics helpers
-def steady_thrust_coefficient(rho: float, nozzle_diameter: float, stroke_ratio: float) -> float:
-    """C_v = rho pi^3/16 L^2 D^2 with L = (L/D) D [N/Hz^2] (eq. 1; the units' shared formula)."""
-    return slug_cv(rho, nozzle_diameter, stroke_ratio * nozzle_diameter)
-
 
 def current_std(design: Design) -> float:
     """Standard deviation of the ocean current about its mean, as the ocean unit synthesises it [m/s]."""

@@ -11,6 +11,7 @@ from typing import Any, Dict, Optional, Sequence
 import numpy as np
 
 from vrtcosim.experiments.common import PAPER, as_physical_design
+from vrtcosim_fmus.common.formulas import linear_drag
 from vrtcosim.experiments.scaling import ScaledSystem, scaled_system, terminal_velocity
 from scipy.optimize import brentq
 
@@ -69,14 +70,6 @@ def pd_controller(K: float = PAPER["pd_gain"], T_D: float = PAPER["pd_derivative
     ct = _tf()
     return ct.tf([K * T_D, K], [1.0])
 
-
-def linear_drag(C_d: float, v_trim: float, kind: str = "secant") -> float:
-    """Linear drag constant of C_d v|v| at a trim velocity: secant C_d |v| (eq. 10) or tangent 2 C_d |v| [kg/s]."""
-    if kind == "secant":
-        return C_d * abs(v_trim)
-    if kind == "tangent":
-        return 2.0 * C_d * abs(v_trim)
-    raise ValueError(f"'kind' = {kind!r} must be 'secant' or 'tangent'")
 
 
 def describing_gain_square_law(amplitude: float) -> float:
