@@ -17,6 +17,8 @@ RunSteps = Callable[[int, int], int]
 
 def gauss_seidel_fast(plan: StepPlan) -> RunSteps:
     """Units one after another, each sampling its inputs just before it steps."""
+    if all(s.capi is not None and not s.sums for s in plan.steps):
+        return _gauss_seidel_fmus(plan)
     units = [s.fast_tuple() for s in plan.steps]
     S0, H, FLAG = plan.start_ns, plan.h_ns, plan.flag
 
@@ -47,6 +49,33 @@ def gauss_seidel_fast(plan: StepPlan) -> RunSteps:
                     s = GR(C, VO, no, O)
                     if s > 1:
                         raise E("fmi2GetReal", s, t_ns + H)
+            if FLAG[0]:
+                return k + 1
+        return k1
+
+    return run_steps
+
+
+def _gauss_seidel_fmus(plan: StepPlan) -> RunSteps:
+    """:func:`gauss_seidel_fast` when every unit is an FMU (C calls) and no input sums: the leanest loop."""
+    units = [(tuple(s.copies), s.ibuf, s.obuf, s.ni, s.no, s.capi.component, s.capi.set_real, s.capi.do_step,
+              s.capi.get_real, s.capi.in_vr, s.capi.out_vr, s.capi.error) for s in plan.steps]
+    S0, H, FLAG = plan.start_ns, plan.h_ns, plan.flag
+    hs = H / NS
+
+    def run_steps(k0: int, k1: int) -> int:
+        for k in range(k0, k1):
+            t_ns = S0 + k * H
+            t = t_ns / NS
+            for copies, I, O, ni, no, C, SR, DS, GR, VI, VO, E in units:
+                for j, src, si in copies:
+                    I[j] = src[si]
+                if ni and (s := SR(C, VI, ni, I)) > 1:
+                    raise E("fmi2SetReal", s, t_ns)
+                if (s := DS(C, t, hs, 0)) > 1:
+                    raise E("fmi2DoStep", s, t_ns)
+                if no and (s := GR(C, VO, no, O)) > 1:
+                    raise E("fmi2GetReal", s, t_ns + H)
             if FLAG[0]:
                 return k + 1
         return k1
@@ -104,67 +133,33 @@ def jacobi_fast(plan: StepPlan) -> RunSteps:
 
 
 # ------------------------------------------------------------------ general loops
-def _set(u, k: int, t: float, t_ns: int) -> None:
-    """Feed one unit's inputs (copies, manipulators) and hand them to the unit."""
-    I = u.ibuf
-    for j, src, si in u.copies:
-        I[j] = src[si]
-    for j, terms in u.sums:
+def _hooks(plan: StepPlan):
+    return plan.start_ns, plan.h_ns, plan.K, plan.flag, tuple(plan.callbacks), plan.execution, plan.pace
+
+
+def _feed(sums, man_in, I, t):
+    """Inputs beyond plain copies: sums, then the manipulators (an unconnected input keeps its start value)."""
+    for j, terms in sums:
         I[j] = sum([b[i] for b, i in terms])
-    for j, src, si, fns in u.man_in:
-        v = src[si] if src is not None else si  # an unconnected input keeps its start value under the override
+    for j, src, si, fns in man_in:
+        v = src[si] if src is not None else si
         for fn in fns:
             v = fn(t, v)
         I[j] = v
-    if u.ni:
-        a = u.capi
-        if a is None:
-            u.unit.set_inputs(I)
-        else:
-            s = a.set_real(a.component, a.in_vr, u.ni, I)
-            if s > 1:
-                raise a.error("fmi2SetReal", s, t_ns)
 
 
-def _step(u, k: int, t: float, t_ns: int) -> None:
-    h = u.rate.step_ns(k)
-    a = u.capi
-    if a is None:
-        u.unit.step(t_ns, h)
-    else:
-        s = a.do_step(a.component, t, h / NS, 0)
-        if s > 1:
-            raise a.error("fmi2DoStep", s, t_ns)
-
-
-def _get(u, t_end_ns: int) -> None:
-    O = u.obuf
-    if u.no:
-        a = u.capi
-        if a is None:
-            O[:] = u.unit.get_outputs()
-        else:
-            s = a.get_real(a.component, a.out_vr, u.no, O)
-            if s > 1:
-                raise a.error("fmi2GetReal", s, t_end_ns)
-    t_end = t_end_ns / NS
-    for j, fns in u.man_out:
+def _override(man_out, O, t_end):
+    for j, fns in man_out:
         v = O[j]
         for fn in fns:
             v = fn(t_end, v)
         O[j] = v
 
 
-def _hooks(plan: StepPlan):
-    S0, H, FLAG = plan.start_ns, plan.h_ns, plan.flag
-    cbs, ex, pace = tuple(plan.callbacks), plan.execution, plan.pace
-    return S0, H, FLAG, cbs, ex, pace
-
-
 def gauss_seidel_general(plan: StepPlan) -> RunSteps:
     """Gauss-Seidel with multi-rate schedules, manipulators, callbacks and pacing."""
-    steps = list(plan.steps)
-    S0, H, FLAG, cbs, ex, pace = _hooks(plan)
+    units = [s.general_tuple() for s in plan.steps]
+    S0, H, K, FLAG, cbs, ex, pace = _hooks(plan)
 
     def run_steps(k0: int, k1: int) -> int:
         for k in range(k0, k1):
@@ -172,13 +167,32 @@ def gauss_seidel_general(plan: StepPlan) -> RunSteps:
             t = t_ns / NS
             if pace is not None:
                 pace(t_ns)
-            for u in steps:
-                r = u.rate
-                if r.m == 1 or r.due(k):
-                    _set(u, k, t, t_ns)
-                    _step(u, k, t, t_ns)
-                if r.m == 1 or r.ends(k):
-                    _get(u, t_ns + H)
+            for (copies, sums, man_in, man_out, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, m, trunc, k_last,
+                 hs, hn, hls, hln) in units:
+                if m == 1 or k % m == 0:
+                    for j, src, si in copies:
+                        I[j] = src[si]
+                    if sums or man_in:
+                        _feed(sums, man_in, I, t)
+                    if trunc and k == k_last:
+                        hs, hn = hls, hln
+                    if DS is None:
+                        if ni:
+                            U.set_inputs(I)
+                        U.step(t_ns, hn)
+                    else:
+                        if ni and (s := SR(C, VI, ni, I)) > 1:
+                            raise E("fmi2SetReal", s, t_ns)
+                        if (s := DS(C, t, hs, 0)) > 1:
+                            raise E("fmi2DoStep", s, t_ns)
+                if m == 1 or (k + 1) % m == 0 or (trunc and k + 1 == K):
+                    if no:
+                        if GR is None:
+                            O[:] = U.get_outputs()
+                        elif (s := GR(C, VO, no, O)) > 1:
+                            raise E("fmi2GetReal", s, t_ns + H)
+                    if man_out:
+                        _override(man_out, O, (t_ns + H) / NS)
             for cb in cbs:
                 if cb(ex, t_ns + H):
                     FLAG[0] = 2
@@ -191,10 +205,9 @@ def gauss_seidel_general(plan: StepPlan) -> RunSteps:
 
 def jacobi_general(plan: StepPlan) -> RunSteps:
     """Jacobi with multi-rate schedules, manipulators, callbacks and pacing."""
-    steps = list(plan.steps)
-    begun = [u for u in steps if u.split]
-    inproc = [u for u in steps if not u.split]
-    S0, H, FLAG, cbs, ex, pace = _hooks(plan)
+    units = [s.general_tuple() for s in plan.steps]
+    split = [s.split for s in plan.steps]
+    S0, H, K, FLAG, cbs, ex, pace = _hooks(plan)
 
     def run_steps(k0: int, k1: int) -> int:
         for k in range(k0, k1):
@@ -202,21 +215,44 @@ def jacobi_general(plan: StepPlan) -> RunSteps:
             t = t_ns / NS
             if pace is not None:
                 pace(t_ns)
-            due = [u for u in steps if u.rate.m == 1 or u.rate.due(k)]
-            for u in due:
-                _set(u, k, t, t_ns)
-            for u in begun:
-                if u in due:
-                    u.unit.step_begin(t_ns, u.rate.step_ns(k))
-            for u in inproc:
-                if u in due:
-                    _step(u, k, t, t_ns)
-            for u in begun:
-                if u in due:
-                    u.unit.step_end()
-            for u in steps:
-                if u.rate.m == 1 or u.rate.ends(k):
-                    _get(u, t_ns + H)
+            due = [m == 1 or k % m == 0 for (*_, m, trunc, k_last, hs, hn, hls, hln) in units]
+            for (copies, sums, man_in, man_out, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, *_), d in zip(units, due):
+                if d:
+                    for j, src, si in copies:
+                        I[j] = src[si]
+                    if sums or man_in:
+                        _feed(sums, man_in, I, t)
+                    if ni:
+                        if SR is None:
+                            U.set_inputs(I)
+                        elif (s := SR(C, VI, ni, I)) > 1:
+                            raise E("fmi2SetReal", s, t_ns)
+            for phase in (True, False):  # isolated units start first, compute while the others step here
+                for u, d, sp in zip(units, due, split):
+                    if not d or sp != phase:
+                        continue
+                    (C, DS, E, U, m, trunc, k_last, hs, hn, hls, hln) = (u[8], u[10], u[14], u[15], *u[16:])
+                    if trunc and k == k_last:
+                        hs, hn = hls, hln
+                    if sp:
+                        U.step_begin(t_ns, hn)
+                    elif DS is None:
+                        U.step(t_ns, hn)
+                    elif (s := DS(C, t, hs, 0)) > 1:
+                        raise E("fmi2DoStep", s, t_ns)
+            for u, d, sp in zip(units, due, split):
+                if d and sp:
+                    u[15].step_end()
+            for (copies, sums, man_in, man_out, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, m, trunc, k_last,
+                 *_) in units:
+                if m == 1 or (k + 1) % m == 0 or (trunc and k + 1 == K):
+                    if no:
+                        if GR is None:
+                            O[:] = U.get_outputs()
+                        elif (s := GR(C, VO, no, O)) > 1:
+                            raise E("fmi2GetReal", s, t_ns + H)
+                    if man_out:
+                        _override(man_out, O, (t_ns + H) / NS)
             for cb in cbs:
                 if cb(ex, t_ns + H):
                     FLAG[0] = 2

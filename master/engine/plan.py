@@ -85,6 +85,16 @@ class UnitStep:
         return (self.copies, self.sums, self.ibuf, self.obuf, self.ni, self.no, a.component, a.set_real,
                 a.do_step, a.get_real, a.in_vr, a.out_vr, a.error, self.unit, h / NS, h)
 
+    def general_tuple(self):
+        """The fields the general loops unpack: the fast ones plus manipulators and the rate's schedule."""
+        r, a = self.rate, self.capi
+        h = r.m * r.h_ns
+        hl = r.step_ns(r.k_last) if r.truncated else h
+        c = (None,) * 7 if a is None else (a.component, a.set_real, a.do_step, a.get_real, a.in_vr, a.out_vr,
+                                           a.error)
+        return (self.copies, self.sums, self.man_in, self.man_out, self.ibuf, self.obuf, self.ni, self.no, *c,
+                self.unit, r.m, r.truncated, r.k_last, h / NS, h, hl / NS, hl)
+
 
 @dataclass
 class StepPlan:
