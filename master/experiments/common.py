@@ -64,11 +64,29 @@ PAPER = {
 }
 
 
-def get_regime(name: str) -> Regime:
+def get_regime(name) -> Regime:
+    """A regime by name, a :class:`Regime` itself, or a mapping ``{"name": ..., "f0": ...}``: the named
+    regime with its fields overridden (a design's own trim frequency; what a sweep task carries)."""
+    if isinstance(name, Regime):
+        return name
+    if isinstance(name, Mapping):
+        base = get_regime(str(name.get("name")))
+        kw = {k: name[k] for k in ("A_star", "f0", "label") if name.get(k) is not None}
+        for k in ("A_star", "f0"):
+            v = kw.get(k, getattr(base, k))
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"regime {base.name!r}: '{k}' = {v!r} must be a finite number > 0")
+        return Regime(base.name, float(kw.get("A_star", base.A_star)), float(kw.get("f0", base.f0)),
+                      str(kw.get("label", base.label)))
     try:
         return REGIMES[name]
-    except KeyError:
+    except (KeyError, TypeError):
         raise ValueError(f"unknown regime {name!r}: choose one of {', '.join(REGIME_ORDER)}") from None
+
+
+def regime_name(regime) -> str:
+    """The name of a regime given as :func:`get_regime` takes it."""
+    return get_regime(regime).name
 
 
 # --------------------------------------------------------------------------- physical design
@@ -309,7 +327,7 @@ def log_grid(lo: float, hi: float, n: int) -> np.ndarray:
 
 
 __all__ = [
-    "Regime", "REGIMES", "REGIME_ORDER", "REGIME_COLORS", "PAPER", "get_regime", "slug_cv", "nozzle_diameter_for", "PhysicalDesign",
+    "Regime", "REGIMES", "REGIME_ORDER", "REGIME_COLORS", "PAPER", "get_regime", "regime_name", "slug_cv", "nozzle_diameter_for", "PhysicalDesign",
     "as_physical_design", "out_dir", "write_table", "write_rows", "write_json", "jsonable", "versions", "pyplot",
     "save_figure", "log_grid",
 ]

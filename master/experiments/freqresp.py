@@ -91,7 +91,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from vrtcosim.experiments.common import REGIME_COLORS, REGIME_ORDER, REGIMES, get_regime, log_grid
+from vrtcosim.experiments.common import REGIME_COLORS, REGIME_ORDER, REGIMES, get_regime, log_grid, regime_name
 from vrtcosim.experiments.linear import DESCRIBING_FUNCTION_DB, OPEN_LOOP_LAWS, PD_SCALINGS
 
 LOOPS = ("open", "closed")
@@ -400,7 +400,7 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
         d = d.replace(K=float(prep["K_V_m"]))
     h_ns, N, K = settings.schedule(loop, omega)
     sysm = default_system(fmu_dir, d, stop=K * h_ns / NS, step=h_ns / NS, verify=False)
-    sysm.name = f"{loop}_loop_{regime}_w{omega:.6g}"
+    sysm.name = f"{loop}_loop_{regime_name(regime)}_w{omega:.6g}"
     if not settings.ocean:
         _drop_unit(sysm, "ocean")  # calm water (the ocean in mode 1 with zero current gives exactly 0)
     man = []
@@ -437,7 +437,7 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     """
     from vrtcosim.engine.execution import Execution
 
-    loop, regime, omega = str(case["loop"]), str(case["regime"]), float(case["omega"])
+    loop, regime, omega = str(case["loop"]), _case_regime(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
     if fmu_dir is None and s.engine == "fmu":
         raise ValueError("run_case: give fmu_dir (the folder with the built FMUs)")
@@ -457,6 +457,11 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     return _row(loop, regime, omega, s, info, res, time.perf_counter() - wall0)
 
 
+def _case_regime(regime):
+    """A task's regime: its name (the paper's f0), or a mapping / Regime with its own f0 (``get_regime``)."""
+    return regime if isinstance(regime, str) else get_regime(regime)
+
+
 def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any]:
     t = np.asarray(res["time"], dtype=float)
     x = np.asarray(res["vehicle.position"], dtype=float)
@@ -466,7 +471,7 @@ def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any
     n_fit = s.fit_periods(omega)
     M = n_fit * N
     if t.size != K + 1:
-        raise RuntimeError(f"case {loop} {regime} w={omega}: {t.size} samples, expected {K + 1}")
+        raise RuntimeError(f"case {loop} {regime_name(regime)} w={omega}: {t.size} samples, expected {K + 1}")
     fit = fit_sinusoid(t[K - M + 1:], x[K - M + 1:], omega)
     # diagnostic: the same fit over the window half a period earlier (a periodic response gives the same)
     sh = N // 2
@@ -479,7 +484,7 @@ def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any
     held = V[K - M:K]
     saturated = float(np.mean((np.abs(held) >= V_max * (1 - 1e-12)) | (sat[K - M:K] > 0.5)))
     row = {
-        "loop": loop, "regime": regime, "A_star": REGIMES[regime].A_star, "omega_rad_s": omega,
+        "loop": loop, "regime": regime_name(regime), "A_star": get_regime(regime).A_star, "omega_rad_s": omega,
         "gain_db": 20.0 * math.log10(gain) if gain > 0 else -math.inf,
         "phase_deg": math.degrees(fit["phase"]),  # (-180, 180]; negative = x lags x_d
         "amplitude_m": A, "response_amplitude_m": fit["amplitude"],
@@ -519,7 +524,7 @@ def reference_response(case: Mapping[str, Any], rtol: float = 1e-8, design=None)
     """
     from scipy.integrate import solve_ivp
 
-    loop, regime, omega = str(case["loop"]), str(case["regime"]), float(case["omega"])
+    loop, regime, omega = str(case["loop"]), _case_regime(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
     design = design if design is not None else case.get("design")
     sysm, _man, h_ns, info = build_case(loop, regime, omega, s, ".", design)
@@ -627,12 +632,14 @@ def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSetting
         get_regime(reg)
         for w in grid:
             w = float(w)
-            params = {"loop": loop, "regime": reg, "omega": w, "settings": sd,
+            params = {"loop": loop, "regime": reg if isinstance(reg, str) else asdict(get_regime(reg)),
+                      "omega": w, "settings": sd,
                       "prepared": prepare_case(loop, reg, w, s, design)}
             if design_values(design):
                 params["design"] = design_values(design)
             out.append(Task(fn="vrtcosim.experiments.freqresp:run_case", params=params,
-                            cost=expected_steps(loop, w, s) * STEP_COST_S[loop], key=f"{loop}-{reg}-w{w:.4g}"))
+                            cost=expected_steps(loop, w, s) * STEP_COST_S[loop],
+                            key=f"{loop}-{regime_name(reg)}-w{w:.4g}"))
     return out
 
 
@@ -663,7 +670,8 @@ def below_linear_cutoff(w, lin_cut: float, lin_gain_lo: float) -> np.ndarray:
 
 
 def _regime_rows(loop: str, rows, regime: str) -> List[Dict[str, Any]]:
-    return sorted((r for r in rows if r is not None and r["regime"] == regime and r["loop"] == loop),
+    name = regime_name(regime)
+    return sorted((r for r in rows if r is not None and r["regime"] == name and r["loop"] == loop),
                   key=lambda r: r["omega_rad_s"])
 
 
@@ -677,7 +685,7 @@ def curves_from_rows(loop: str, rows: Sequence[Optional[Dict[str, Any]]], regime
         w = np.array([r["omega_rad_s"] for r in rr])
         hb = None
         if loop == "open" and w.size:
-            A = REGIMES[reg].amplitude(_design(reg, design).diameter)
+            A = get_regime(reg).amplitude(_design(reg, design).diameter)
             hb = np.array([_db(abs(describing_function_start(reg, wi, design, law=s.law)[0]) / A) for wi in w])
         curves[reg] = (w, np.array([r["gain_db"] for r in rr]), np.array([r["saturated_fraction"] for r in rr]), hb,
                        np.array([r["phase_deg"] for r in rr]))
@@ -706,10 +714,11 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
     if loop == "open":
         res["harmonic_balance_max_abs_db_error"] = {}
     curves = curves_from_rows(loop, rows, regimes, s, design)
-    for reg in regimes:
+    for reg_ in regimes:
+        reg = regime_name(reg_)
         rr = _regime_rows(loop, rows, reg)
-        w, g, _sat, hb, _ph = curves[reg]
-        lin_g, lin_p = (_linear_columns(loop, reg, w, s.law, s.pd_scaling, design) if w.size
+        w, g, _sat, hb, _ph = curves[reg_]
+        lin_g, lin_p = (_linear_columns(loop, reg_, w, s.law, s.pd_scaling, design) if w.size
                         else (np.array([]), np.array([])))
         for i, r in enumerate(rr):
             row = {"regime": reg, "A_star": r["A_star"], "omega_rad_s": r["omega_rad_s"],
@@ -723,15 +732,15 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
                         "x0_m": r.get("x0_m"), "v0_m_s": r.get("v0_m_s")})
             table.append(row)
         cut = cutoff_from_samples(w, g) if w.size >= 2 else math.nan
-        lin_cut = linear_cutoff(loop, reg, design, law=s.law, pd_scaling=s.pd_scaling, omega_lo=float(grid[0]) / 10.0)
-        lin_lo = float(_db(linear_response(loop, reg, grid[0], design, law=s.law, pd_scaling=s.pd_scaling))[0])
+        lin_cut = linear_cutoff(loop, reg_, design, law=s.law, pd_scaling=s.pd_scaling, omega_lo=float(grid[0]) / 10.0)
+        lin_lo = float(_db(linear_response(loop, reg_, grid[0], design, law=s.law, pd_scaling=s.pd_scaling))[0])
         below = below_linear_cutoff(w, lin_cut, lin_lo)
         res["cutoff_rad_s"][reg] = cut
         res["linear_cutoff_rad_s"][reg] = lin_cut
         res["gain_db_low_omega"][reg] = float(g[0]) if w.size and math.isclose(w[0], grid[0]) else math.nan
         res["gain_db_high_omega"][reg] = float(g[-1]) if w.size and math.isclose(w[-1], grid[-1]) else math.nan
         res["linear_gain_db_low_omega"][reg] = lin_lo
-        res["linear_gain_db_high_omega"][reg] = float(_db(linear_response(loop, reg, grid[-1], design, law=s.law,
+        res["linear_gain_db_high_omega"][reg] = float(_db(linear_response(loop, reg_, grid[-1], design, law=s.law,
                                                                           pd_scaling=s.pd_scaling))[0])
         res["max_abs_db_error_below_cutoff"][reg] = (float(np.max(np.abs(g[below] - lin_g[below])))
                                                      if np.any(below) else math.nan)
@@ -749,8 +758,9 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         "grid_rad_s": [float(x) for x in grid],
         "grid": {"lo_rad_s": float(grid[0]), "hi_rad_s": float(grid[-1]), "points": int(grid.size),
                  "spacing": "logarithmic"},
-        "regimes": {r: {"A_star": REGIMES[r].A_star, "f0_Hz": REGIMES[r].f0,
-                        "amplitude_m": REGIMES[r].amplitude(_design(r, design).diameter)} for r in regimes},
+        "regimes": {regime_name(r): {"A_star": get_regime(r).A_star, "f0_Hz": get_regime(r).f0,
+                                     "amplitude_m": get_regime(r).amplitude(_design(r, design).diameter)}
+                    for r in regimes},
         "design": jsonable(design_values(design)),
         "run": asdict(s),
         "gain": "20 log10 of the fundamental's amplitude |x|/A (least squares over whole periods with offset and drift)",
@@ -777,7 +787,7 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
                       "secant linear drag C_d v_trim(f0) of the regime)",
             "velocity": f"ours, feed-forward: V = k_ff x'_d (k_ff = {m0.feedforward_gain:.6g} V s/m), clipped at "
                         "+-V_max"}[s.law]
-        res["settings"]["V_trim_V"] = {r: linear_model(r, design).V_trim for r in regimes}
+        res["settings"]["V_trim_V"] = {regime_name(r): linear_model(r, design).V_trim for r in regimes}
     else:
         d = _design(regimes[0], design).resolved()
         res["settings"]["linear_model"] = "D(s) K_MC G_VRT G_sub in feedback, ideal PD, scaled space"
@@ -787,7 +797,8 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
             "convention": ("V = K (e + T_D e')/A: K per unit of normalised error (Sec. V-B)" if s.pd_scaling == "unit"
                            else "V = V_trim K (e + T_D e')/A: the open loop's trim drive per unit error"),
             "K_paper": d.K_paper,
-            "K_V_m": {r: linear_model(r, design, space="physical", pd_scaling=s.pd_scaling).physical_pd_gain
+            "K_V_m": {regime_name(r): linear_model(r, design, space="physical",
+                                                   pd_scaling=s.pd_scaling).physical_pd_gain
                       for r in regimes},
             "T_D_s": d.T_D, "derivative_filter_s": d.derivative_filter, "V_max_V": d.V_max,
             "reference": "controller's built-in x_d = A sin(w t)"}
@@ -834,11 +845,11 @@ def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSetting
     fig, axs = plt.subplots(nrow, 1, figsize=(7.0, 2.6 + 1.9 * nrow), sharex=True,
                             gridspec_kw={"height_ratios": [3, 2, 1.3][:nrow]})
     for reg in regimes:
-        c = REGIME_COLORS[reg]
-        lab = REGIMES[reg].label
+        c = REGIME_COLORS.get(regime_name(reg), "0.3")
+        lab = get_regime(reg).label
         dd = data[reg]
         axs[0].semilogx(dd["linear_omega"], dd["linear_gain_db"], "-", color=c, lw=1.2,
-                        label=f"{lab}: linear model, $f_0$ = {REGIMES[reg].f0:g} Hz")
+                        label=f"{lab}: linear model, $f_0$ = {get_regime(reg).f0:.3g} Hz")
         axs[1].semilogx(dd["linear_omega"], dd["linear_phase_deg"], "-", color=c, lw=1.0)
         if dd["cosim_omega"].size:
             axs[0].semilogx(dd["cosim_omega"], dd["cosim_gain_db"], "o", color=c, ms=4.5, mfc="white", mew=1.3,
@@ -878,8 +889,9 @@ def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[Fre
                  "Closed loop, PD $V_{trim}$ K per unit error, $T_D$ = 0.75 s")
     files = []
     sets = [(f"{name}.png", list(regimes), title)]
-    if loop == "open" and s.law == "trim" and "cruising" in regimes:
-        sets.append(("open_loop_cruising.png", ["cruising"],
+    cruising = [r for r in regimes if regime_name(r) == "cruising"]
+    if loop == "open" and s.law == "trim" and cruising:
+        sets.append(("open_loop_cruising.png", cruising,
                      "Open loop, cruising regime $A^*$ = 3, V = $V_{trim}\\,x_d/A$ (cf. Fig. 11)"))
     for fname, regs, ttl in sets:
         fig = loop_figure(loop, curves, grid, regs, s, ttl, design)
