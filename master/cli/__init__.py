@@ -73,7 +73,7 @@ def _setup_build(p: argparse.ArgumentParser):
     return run
 
 
-SUBCOMMAND_MODULES = ("run", "ssp", "reproduce", "sweeps", "hil")
+SUBCOMMAND_MODULES = ("run", "ssp", "reproduce", "sweeps", "hil", "explore")
 
 
 def _register_subcommands():

@@ -1,6 +1,5 @@
 """``vrtcosim explore``: the paper's frequency-response conclusions mapped over thruster and vehicle designs.
 
-    from vrtcosim.experiments.explore import explore
     result = explore("results/explore", quick=True, workers=2)   # 12 designs x 6 frequencies
 
 For every design (a point of :data:`FACTORS`: nozzle diameter, stroke ratio,
@@ -32,7 +31,14 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
-from vrtcosim.experiments.common import REGIME_ORDER, get_regime, jsonable, out_dir, versions, write_json, write_rows
+from vrtcosim.design import Design
+from vrtcosim.experiments import claims as cl
+from vrtcosim.experiments import freqresp as fr
+from vrtcosim.experiments.common import (REGIME_COLORS, REGIME_ORDER, get_regime, out_dir, pyplot, save_figure,
+                                         versions, write_json, write_rows)
+from vrtcosim.experiments.scaling import natural_maneuver_frequency
+from vrtcosim.experiments.sweep import Task, run_sweep
+from vrtcosim.fmu_build.build import ensure_fmus
 
 #: the design space: factor -> default grid's levels (each holds the prototype's value; docs/explore.md says why)
 FACTORS: Dict[str, tuple] = {
@@ -91,7 +97,6 @@ def quick_designs() -> List[Dict[str, float]]:
 
 def prototype() -> Dict[str, float]:
     """The paper's prototype (the project's default design) in the factors."""
-    from vrtcosim.design import Design
 
     d = Design()
     return {n: float(getattr(d, n)) for n in FACTORS}
@@ -155,18 +160,15 @@ def load_designs(path) -> List[Dict[str, float]]:
 
 def trim_regimes(design) -> Dict[str, Dict[str, Any]]:
     """Per regime, the mapping :func:`.common.get_regime` takes: the paper's A*, f0 = r f_max."""
-    from vrtcosim.experiments.freqresp import as_design
 
-    f_max = float(as_design(design).f_max)
+    f_max = float(fr.as_design(design).f_max)
     return {r: {"name": r, "f0": f_max * TRIM_RATIOS[r] / TRIM_DENOMINATOR} for r in REGIME_ORDER}
 
 
 def design_grid(design, base_grid: Sequence[float]) -> np.ndarray:
     """The base grid scaled by this design's w0 over the prototype's (the prototype's: the base grid itself)."""
-    from vrtcosim.experiments.freqresp import as_design
-    from vrtcosim.experiments.scaling import natural_maneuver_frequency
 
-    k = natural_maneuver_frequency(as_design(design)) / natural_maneuver_frequency(as_design(None))
+    k = natural_maneuver_frequency(fr.as_design(design)) / natural_maneuver_frequency(fr.as_design(None))
     g = np.asarray(base_grid, dtype=float)
     return g if k == 1.0 else g * k
 
@@ -191,8 +193,6 @@ class Plan:
 
 def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[float]) -> Plan:
     """Every case of every design (a design the model rejects is listed in ``failed``, the rest planned)."""
-    from vrtcosim.experiments import freqresp as fr
-    from vrtcosim.experiments.sweep import Task
 
     sd = asdict(settings)
     tasks, owner, grids, failed = [], [], {}, {}
@@ -226,7 +226,6 @@ def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[f
 
 def measure_step_cost(settings, fmu_dir, omega: Optional[float] = None) -> Dict[str, float]:
     """CPU seconds per communication step of one open and one closed case of the prototype (this process)."""
-    from vrtcosim.experiments import freqresp as fr
 
     sd = asdict(settings)
     w = float(omega if omega is not None else 1.0)
@@ -242,7 +241,6 @@ def measure_step_cost(settings, fmu_dir, omega: Optional[float] = None) -> Dict[
 
 def estimate_cpu_s(p: Plan, step_cost: Mapping[str, float]) -> float:
     """Estimated CPU time of the plan's cases [s] from the measured cost per step."""
-    from vrtcosim.experiments import freqresp as fr
 
     return float(sum(fr.expected_steps(t.params["loop"], t.params["omega"], p.settings) * step_cost[t.params["loop"]]
                      for t in p.tasks))
@@ -266,9 +264,6 @@ def _interp_log(pairs: Sequence[Sequence[float]], omega: float) -> float:
 def design_result(index: int, values: Mapping[str, float], rows: Sequence[Optional[Dict[str, Any]]], p: Plan,
                   failures: Sequence[Mapping[str, Any]] = ()) -> Dict[str, Any]:
     """One design's numbers: both loops' summaries reduced to the map's questions, and the claims' verdicts."""
-    from vrtcosim.experiments import claims as cl
-    from vrtcosim.experiments import freqresp as fr
-    from vrtcosim.experiments.scaling import natural_maneuver_frequency
 
     design = fr.as_design(dict(values))
     regs = trim_regimes(design)
@@ -316,9 +311,9 @@ def design_result(index: int, values: Mapping[str, float], rows: Sequence[Option
 
 def settings_for(quick: bool, engine: str = "fmu"):
     """The FreqSettings of a map: reproduce's (quick: reproduce --quick's)."""
-    from vrtcosim.experiments.freqresp import FreqSettings
 
-    return (FreqSettings(settle_s=8.0, fit_s=10.0, engine=engine) if quick else FreqSettings(engine=engine)).validate()
+    return (fr.FreqSettings(settle_s=8.0, fit_s=10.0, engine=engine) if quick
+            else fr.FreqSettings(engine=engine)).validate()
 
 
 def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir=None, *, workers: int = 2,
@@ -326,13 +321,11 @@ def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir
             log: Optional[Callable[[str], None]] = None, step_cost: Optional[Mapping[str, float]] = None
             ) -> Dict[str, Any]:
     """Plan, (announce,) sweep and reduce: ``{"designs": [...], "failures": [...], ...}`` (no files)."""
-    from vrtcosim.experiments.sweep import run_sweep
 
     say = log or (lambda m: None)
     t0 = time.perf_counter()
     p = plan(designs, settings, base_grid)
     steps = {loop: 0 for loop, _ in LOOPS}
-    from vrtcosim.experiments import freqresp as fr
 
     for t in p.tasks:
         steps[t.params["loop"]] += fr.expected_steps(t.params["loop"], t.params["omega"], settings)
@@ -387,9 +380,8 @@ def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir
 
 def claim_fractions(results: Sequence[Mapping[str, Any]]) -> Dict[str, Dict[str, Any]]:
     """Per claim: how many designs it holds for, fails for, cannot be decided for, and the fraction that holds."""
-    from vrtcosim.experiments.claims import CLAIMS
 
-    text = {c.id: c.claim for c in CLAIMS}
+    text = {c.id: c.claim for c in cl.CLAIMS}
     out = {}
     for cid in FREQ_CLAIM_IDS:
         v = [r["claims"][str(cid)] for r in results]
@@ -433,7 +425,6 @@ def explore(out, quick: bool = False, designs: Optional[Sequence[Mapping[str, fl
             log: Optional[Callable[[str], None]] = None, grid=None, engine: str = "fmu",
             measure: bool = True) -> Dict[str, Any]:
     """The map: designs (default grid, :func:`quick_designs`, or given) -> explore.{csv,json} and PNGs in ``out``."""
-    from vrtcosim.fmu_build.build import ensure_fmus
 
     say = log or (lambda m: print(m, file=sys.stderr))
     d = out_dir(out)
@@ -485,9 +476,8 @@ def explore(out, quick: bool = False, designs: Optional[Sequence[Mapping[str, fl
 
 
 def _grid(spec) -> np.ndarray:
-    from vrtcosim.experiments.freqresp import frequency_grid
 
-    return frequency_grid(*spec)
+    return fr.frequency_grid(*spec)
 
 
 def _flat_case(c: Mapping[str, Any]) -> Dict[str, Any]:
@@ -501,7 +491,6 @@ def _flat_case(c: Mapping[str, Any]) -> Dict[str, Any]:
 
 def plot_map(d: Path, results: Sequence[Mapping[str, Any]]) -> List[Path]:
     """explore_open_cutoffs.png, explore_closed_cutoffs.png, explore_spread_saturation.png, explore_claims.png."""
-    from vrtcosim.experiments.common import REGIME_COLORS, pyplot, save_figure
 
     plt = pyplot()
     files = []
