@@ -53,8 +53,9 @@ UNITS = {"nozzle_diameter": "m", "stroke_ratio": "1", "diameter": "m", "aspect_r
          "drag_coefficient": "1", "V_max": "V", "K_MC": "Hz/V"}
 #: what a design file may set (besides the factors: the motor-controller gain)
 DESIGN_KEYS = tuple(FACTORS) + ("K_MC",)
-#: --quick: 2 x 2 x 3 designs (nozzle, vehicle diameter, V_max), the prototype among them
-QUICK_FACTORS = {"nozzle_diameter": (0.015, 0.025), "diameter": (0.15, 0.25), "V_max": (4.0, 6.0, 9.0)}
+#: --quick: 2 x 2 x 3 designs, the prototype among them, no two geometrically similar (nozzle and hull
+#: diameter together would be: only D/d enters, docs/explore.md); one factor per dimensionless group
+QUICK_FACTORS = {"nozzle_diameter": (0.015, 0.025), "aspect_ratio": (4.0, 8.0), "V_max": (4.0, 6.0, 9.0)}
 #: f0 = r f_max: the paper's 20 / 9 / 5 Hz on the prototype's 24 Hz thruster, as numerator over 24
 TRIM_RATIOS = {"cruising": 20, "transition": 9, "docking": 5}
 TRIM_DENOMINATOR = 24
@@ -225,17 +226,19 @@ def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[f
 
 
 def measure_step_cost(settings, fmu_dir, omega: Optional[float] = None) -> Dict[str, float]:
-    """CPU seconds per communication step of one open and one closed case of the prototype (this process)."""
+    """CPU seconds per communication step of one open and one closed case of the prototype (this process,
+    after a warm-up pass)."""
 
     sd = asdict(settings)
     w = float(omega if omega is not None else 1.0)
     out = {}
-    for loop, _ in LOOPS:
-        case = {"loop": loop, "regime": "transition", "omega": w, "settings": sd,
-                "prepared": fr.prepare_case(loop, "transition", w, settings)}
-        c0 = time.process_time()
-        row = fr.run_case(case, fmu_dir)
-        out[loop] = (time.process_time() - c0) / max(1, row["steps"])
+    for rep in range(2):  # the first pass loads the FMUs and warms up; the second is measured
+        for loop, _ in LOOPS:
+            case = {"loop": loop, "regime": "transition", "omega": w, "settings": sd,
+                    "prepared": fr.prepare_case(loop, "transition", w, settings)}
+            c0 = time.process_time()
+            row = fr.run_case(case, fmu_dir)
+            out[loop] = (time.process_time() - c0) / max(1, row["steps"])
     return out
 
 
