@@ -130,6 +130,7 @@ def test_a_failing_design_is_reported_with_its_parameters_while_the_rest_complet
     lines = []
     m = _physics_map([ex.prototype(), bad_plan, bad_run], workers=0, log=lines.append)
     assert [f["index"] for f in m["failed_designs"]] == [1]
+    assert m["run"]["cosimulations"] == len(m["plan"].tasks) == 24 and m["run"]["designs_planned"] == 2
     assert m["failed_designs"][0]["design"]["V_max"] == -1.0 and "V_max" in m["failed_designs"][0]["error"]
     assert len(m["case_failures"]) == 6 and {f["design_index"] for f in m["case_failures"]} == {2}
     assert any("design 1 (" in ln and "V_max=-1" in ln for ln in lines)
@@ -153,7 +154,9 @@ def test_design_files(tmp_path):
     for name, text, what in (("u.csv", "V_maxx\n9\n", "unknown quantity 'V_maxx'"),
                              ("n.csv", "V_max\nnan\n", "not a finite number"),
                              ("t.csv", "V_max\nnine\n", "line 2, V_max: 'nine' is not a number"),
-                             ("e.json", "[", "not valid JSON"), ("x.txt", "V_max\n9\n", ".csv or .json")):
+                             ("e.json", "[", "not valid JSON"), ("x.txt", "V_max\n9\n", ".csv or .json"),
+                             ("d.csv", "V_max,V_max\n9,6\n", "'V_max' appears more than once"),
+                             ("r.csv", "V_max,diameter\n9\n", "line 2: 1 fields")):
         f = tmp_path / name
         f.write_text(text)
         with pytest.raises(ex.DesignFileError, match=None) as e:

@@ -1,20 +1,11 @@
 """``vrtcosim explore``: the paper's frequency-response conclusions mapped over thruster and vehicle designs.
 
-    result = explore("results/explore", quick=True, workers=2)   # 12 designs x 6 frequencies
-
-For every design (a point of :data:`FACTORS`: nozzle diameter, stroke ratio,
-vehicle diameter and aspect ratio, drag coefficient, V_max), the paper's open
-loop (``law='trim'``) and closed loop (PD, ``pd_scaling='unit'``) are
-co-simulated through the FMUs in the three regimes, on one Dask sweep
-(:mod:`.sweep`).  Each regime keeps the paper's ratio of its trim frequency to
-the thruster's capacity, f0 = r f_max with r = 20/24, 9/24, 5/24
-(:data:`TRIM_RATIOS`); the frequency grid is reproduce's scaled by the
-design's w0 = sqrt(T_max/(M d0)) over the default design's, so the default
-design runs exactly reproduce's cases.  Per design: the cutoffs (co-sim and
-linear, and over w0), whether the open-loop cutoffs stay within 30 % of each
-other, the cruising closed loop's time at V_max at its cutoff, and the
-verdict of every frequency-response claim of :mod:`.claims`.  Findings and the
-choice of the grid: docs/explore.md.
+Per design (:data:`FACTORS`), the paper's open loop (``law='trim'``) and PD closed loop in the three
+regimes, co-simulated through the FMUs on one Dask sweep (:mod:`.sweep`); each regime keeps f0 =
+r f_max (:data:`TRIM_RATIOS`), the grid is reproduce's times w0(design)/w0(prototype), w0 =
+sqrt(T_max/(M d0)), so the prototype runs exactly reproduce's cases.  Reduced per design to the
+cutoffs, the open-loop spread (within 30 %?), cruising's time at V_max at its closed-loop cutoff and
+the verdicts of the frequency-response claims of :mod:`.claims`.  Grid and findings: docs/explore.md.
 """
 from __future__ import annotations
 
@@ -138,6 +129,9 @@ def load_designs(path) -> List[Dict[str, float]]:
         if not rows:
             raise DesignFileError(f"design file '{p}' is empty")
         head = [h.strip() for h in rows[0]]
+        dup = sorted({h for h in head if head.count(h) > 1})
+        if dup:
+            raise DesignFileError(f"design file '{p}', line 1: column {dup[0]!r} appears more than once")
         raw = []
         for i, r in enumerate(rows[1:], start=2):
             if len(r) != len(head):
@@ -242,11 +236,19 @@ def measure_step_cost(settings, fmu_dir, omega: Optional[float] = None) -> Dict[
     return out
 
 
-def estimate_cpu_s(p: Plan, step_cost: Mapping[str, float]) -> float:
-    """Estimated CPU time of the plan's cases [s] from the measured cost per step."""
-
-    return float(sum(fr.expected_steps(t.params["loop"], t.params["omega"], p.settings) * step_cost[t.params["loop"]]
-                     for t in p.tasks))
+def count_steps(designs: Sequence[Mapping[str, float]], settings, base_grid) -> Dict[str, int]:
+    """Co-simulations (``cases``) and communication steps per loop of the designs the model accepts
+    (no linear models: what :func:`run_map` announces before planning)."""
+    out = {"cases": 0, **{loop: 0 for loop, _ in LOOPS}}
+    for values in designs:
+        try:
+            g = design_grid(fr.as_design(dict(values)), base_grid)
+        except Exception:  # noqa: BLE001 - planning reports it with the design's values
+            continue
+        for loop, _ in LOOPS:
+            out["cases"] += len(REGIME_ORDER) * len(g)
+            out[loop] += len(REGIME_ORDER) * sum(fr.expected_steps(loop, float(w), settings) for w in g)
+    return out
 
 
 # --------------------------------------------------------------------------- per design
@@ -327,22 +329,20 @@ def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir
 
     say = log or (lambda m: None)
     t0 = time.perf_counter()
-    p = plan(designs, settings, base_grid)
-    steps = {loop: 0 for loop, _ in LOOPS}
-
-    for t in p.tasks:
-        steps[t.params["loop"]] += fr.expected_steps(t.params["loop"], t.params["omega"], settings)
-    info: Dict[str, Any] = {"designs": len(p.designs), "designs_planned": len(p.grids),
-                            "cosimulations": len(p.tasks), "steps": steps}
+    steps = count_steps(designs, settings, base_grid)  # cheap: announced before the (slower) planning
+    info: Dict[str, Any] = {"designs": len(designs), "cosimulations": steps.pop("cases"), "steps": steps}
     if step_cost is not None:
-        cpu = estimate_cpu_s(p, step_cost)
+        cpu = sum(steps[loop] * step_cost[loop] for loop in steps)
         info.update(step_cost_cpu_s=dict(step_cost), estimated_cpu_s=cpu)
         n = 1 if (workers == 0 and not scheduler and client is None) else (workers if not scheduler else None)
-        say(f"explore: {len(p.designs)} designs, {len(p.tasks)} co-simulations ({sum(steps.values()):,} steps); "
-            f"measured {1e6 * step_cost['open']:.0f} / {1e6 * step_cost['closed']:.0f} us CPU per open/closed-loop "
-            f"step -> estimated {cpu:,.0f} s of CPU ({cpu / 3600:.2f} h)"
+        say(f"explore: {len(designs)} designs, {info['cosimulations']} co-simulations ({sum(steps.values()):,} "
+            f"steps); measured {1e6 * step_cost['open']:.0f} / {1e6 * step_cost['closed']:.0f} us CPU per "
+            f"open/closed-loop step -> estimated {cpu:,.0f} s of CPU ({cpu / 3600:.2f} h)"
             + (f", ~{cpu / n:,.0f} s wall on {n} worker(s)" if n else "")
             + ("" if cpu < 3600 else "; for the full grid consider --scheduler tcp://HOST:PORT"))
+    p = plan(designs, settings, base_grid)
+    info["designs_planned"] = len(p.grids)
+    info["plan_s"] = time.perf_counter() - t0
     failed_designs = [{"index": i, "design": p.designs[i], "error": e} for i, e in sorted(p.failed.items())]
     for f in failed_designs:
         say(f"explore: design {f['index']} ({_fmt_design(f['design'])}) not run: {f['error']}")
@@ -557,4 +557,5 @@ def headline(summary: Mapping[str, Any]) -> List[str]:
 
 __all__ = ["FACTORS", "QUICK_FACTORS", "TRIM_RATIOS", "FREQ_CLAIM_IDS", "default_designs", "quick_designs",
            "prototype", "load_designs", "trim_regimes", "design_grid", "plan", "run_map", "design_result",
-           "claim_fractions", "table_rows", "explore", "measure_step_cost", "headline", "DesignFileError"]
+           "claim_fractions", "table_rows", "explore", "measure_step_cost", "count_steps", "headline",
+           "DesignFileError"]
