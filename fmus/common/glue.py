@@ -9,18 +9,18 @@ NaN output); every entry point catches its own errors.  No scipy here.  Details:
 from __future__ import annotations
 
 import math
+import os
+import sys
 import traceback
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 from .runner import ModelRunner
-import os
-import sys
 
 try:  # pythonfmu is needed only inside an FMU or at build time
-    from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
-    from pythonfmu.enums import Fmi2Status, Fmi2Initial
+    from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
     from pythonfmu.default_experiment import DefaultExperiment
+    from pythonfmu.enums import Fmi2Initial, Fmi2Status
     _HAVE_PYTHONFMU = True
 except ImportError:  # pragma: no cover - physics can be used without it
     _HAVE_PYTHONFMU = False

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
 import numpy
 
 

@@ -1,5 +1,5 @@
 """pythonfmu slave of the controller unit (thin: the physics is in physics.py)."""
-from ..common.glue import VrtSlave, real_param, int_param, bool_param, real_input, real_output, calc_param
+from ..common.glue import VrtSlave, bool_param, calc_param, int_param, real_input, real_output, real_param
 from .physics import ControllerModel, ControllerParams
 
 _P = ControllerParams()

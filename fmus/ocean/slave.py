@@ -1,5 +1,5 @@
 """pythonfmu slave of the ocean unit (thin: the physics is in physics.py)."""
-from ..common.glue import VrtSlave, real_param, int_param, real_output, calc_param
+from ..common.glue import VrtSlave, calc_param, int_param, real_output, real_param
 from .physics import OceanModel, OceanParams
 
 _P = OceanParams()

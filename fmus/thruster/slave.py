@@ -4,7 +4,7 @@ The default input ``voltage`` = 5 V (20 Hz, Tss = 0.98 N) so that a bare
 ``fmpy simulate Thruster.fmu`` shows the settling from rest (95 % after
 3 tau*/f = 57 ms) and the slug pulsation; examples/thruster_input.csv steps it.
 """
-from ..common.glue import VrtSlave, real_param, int_param, bool_param, real_input, real_output, calc_param
+from ..common.glue import VrtSlave, bool_param, calc_param, int_param, real_input, real_output, real_param
 from .physics import ThrusterModel, ThrusterParams
 
 _P = ThrusterParams()

@@ -11,7 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Dict, Tuple
+
 from ..common.formulas import drag_constant
+
 
 def drag_step(v0: float, g: float, k: float, h: float) -> Tuple[float, float]:
     """Exact solution of v' = g - k v|v| over a time h.

@@ -1,5 +1,5 @@
 """pythonfmu slave of the vehicle unit (thin: the physics is in physics.py)."""
-from ..common.glue import VrtSlave, real_param, real_input, real_output, calc_param
+from ..common.glue import VrtSlave, calc_param, real_input, real_output, real_param
 from .physics import VehicleModel, VehicleParams
 
 _P = VehicleParams()

@@ -7,8 +7,8 @@ import signal
 import sys
 
 from vrtcosim.cli import UserError, command
-from vrtcosim.units.models import MODELS
 from vrtcosim.cli.run import positive_opt
+from vrtcosim.units.models import MODELS
 
 
 def read_key(path):
@@ -104,9 +104,9 @@ def _setup_ping(p: argparse.ArgumentParser):
     p.add_argument("--key-file", default=None, help="the rig's shared key (a file), if it has one")
 
     def run(args) -> int:
-        from vrtcosim.hil.protocol import ChannelMap, Channel
-        from vrtcosim.hil.unit import SAFE_INPUTS, HardwareUnit, spec_variables
         from vrtcosim.engine.pacing import Pacer
+        from vrtcosim.hil.protocol import Channel, ChannelMap
+        from vrtcosim.hil.unit import SAFE_INPUTS, HardwareUnit, spec_variables
         from vrtcosim.units.api import UnitError, to_ns
 
         if args.count < 1:

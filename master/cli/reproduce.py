@@ -15,7 +15,9 @@ import argparse
 import math
 from pathlib import Path
 
-from vrtcosim.cli import UserError, command, nonnegative as _nonneg, positive as _positive
+from vrtcosim.cli import UserError, command
+from vrtcosim.cli import nonnegative as _nonneg
+from vrtcosim.cli import positive as _positive
 from vrtcosim.cli.run import locked_out
 from vrtcosim.experiments.registry import EXPERIMENTS, run_filter_design, run_transient  # noqa: F401
 

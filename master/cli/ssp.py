@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command
-from vrtcosim.engine.algorithms import ALGORITHMS
 from vrtcosim.cli.run import positive_opt, time_opt
+from vrtcosim.engine.algorithms import ALGORITHMS
 
 
 def _add_design_args(p: argparse.ArgumentParser):
@@ -75,10 +75,9 @@ def _setup_export(p: argparse.ArgumentParser):
 
     def run(args) -> int:
         from vrtcosim.design import check_system, configure
-        from vrtcosim.ssp import export_ssp
-
         from vrtcosim.engine.execution import Execution
         from vrtcosim.engine.recording import check_output
+        from vrtcosim.ssp import export_ssp
 
         check_output(args.out, [args.params])
         values = _values(args)

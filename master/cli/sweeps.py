@@ -12,7 +12,8 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from vrtcosim.cli import UserError, command, positive as _positive
+from vrtcosim.cli import UserError, command
+from vrtcosim.cli import positive as _positive
 from vrtcosim.cli.run import locked_out
 
 
@@ -100,11 +101,10 @@ def _setup_freqresp(p: argparse.ArgumentParser):
     _add_dask(p)
 
     def run(args) -> int:
-        from vrtcosim.fmu_build.build import ensure_fmus
-
         from vrtcosim.experiments import freqresp as fr
         from vrtcosim.experiments.common import REGIME_ORDER, out_dir, write_json
         from vrtcosim.experiments.sweep import run_sweep
+        from vrtcosim.fmu_build.build import ensure_fmus
 
         lo, hi, n = fr.QUICK_GRID if args.quick else fr.DEFAULT_GRID
         lo = args.omega_min if args.omega_min is not None else lo
@@ -164,11 +164,10 @@ def _setup_disturbance(p: argparse.ArgumentParser):
     _add_dask(p)
 
     def run(args) -> int:
-        from vrtcosim.fmu_build.build import ensure_fmus
-
         from vrtcosim.experiments import disturbance as dist
         from vrtcosim.experiments.common import out_dir, write_json
         from vrtcosim.experiments.sweep import Task, run_sweep
+        from vrtcosim.fmu_build.build import ensure_fmus
 
         if args.depth is not None and not args.depth >= 0:
             raise UserError(f"--depth {args.depth} must be >= 0")

@@ -10,16 +10,15 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
 
-from vrtcosim_fmus.common.formulas import drag_constant, steady_thrust_coefficient
+from fmpy import read_model_description
 
+from vrtcosim.ssp import read_ssv, write_ssv
 from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
-from vrtcosim_fmus.ocean import physics as op
-from vrtcosim.ssp import read_ssv
 from vrtcosim.units.python import spec_variables
-from fmpy import read_model_description
-from vrtcosim.ssp import write_ssv
+from vrtcosim_fmus.common.formulas import drag_constant, steady_thrust_coefficient
 from vrtcosim_fmus.controller.physics import equivalent_force_gain
+from vrtcosim_fmus.ocean import physics as op
 
 G = 9.81  # m/s2 (the ocean unit's value)
 

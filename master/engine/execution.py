@@ -20,8 +20,8 @@ from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tupl
 import numpy as np
 
 from vrtcosim import __version__
-from vrtcosim.units.fmu import check_settable, convert
-from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, algorithm as make_algorithm
+from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM
+from vrtcosim.engine.algorithms import algorithm as make_algorithm
 from vrtcosim.engine.graph import dependency_order, find_cycle, tarjan, topological_order
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.engine.plan import Rate, StepPlan, UnitStep, make_recorder
@@ -29,6 +29,7 @@ from vrtcosim.engine.provenance import cleanup_error
 from vrtcosim.engine.recording import CsvWriter, Sidecar, check_output, git_revision, sidecar_path, to_structured
 from vrtcosim.system import Connection, Experiment, System, SystemError_, suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo, to_ns
+from vrtcosim.units.fmu import check_settable, convert
 from vrtcosim.units.registry import make_unit
 
 #: default record interval [s] (rounded to a multiple of the step; at least one step)

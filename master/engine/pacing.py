@@ -4,6 +4,7 @@ More: docs/internals.md, section ``vrtcosim.engine.pacing``.
 """
 from __future__ import annotations
 
+import ctypes
 import gc
 import os
 import time
@@ -11,7 +12,6 @@ import warnings
 from typing import Any, Dict, Iterable, Optional, Union
 
 import numpy as np
-import ctypes
 
 POLICIES = ("warn", "skip", "abort")
 _clock = time.perf_counter_ns  # CLOCK_MONOTONIC on Linux, ns resolution

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import math
 import subprocess
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Dict, Optional
 
 import numpy as np
-from collections.abc import Mapping
 
 #: every outcome a run's sidecar can carry (``running`` while it goes)
 OUTCOMES = ("completed", "failed", "interrupted", "terminated", "stopped")

@@ -1,18 +1,6 @@
 """Helpers shared by the experiments: regimes, defaults, figure style, tables, provenance.
 
-Every experiment is a function that returns a dict of numbers *beside the
-settings that produced them* and writes its PNG figures and CSV tables into an
-output folder.  This module holds what they share:
-
-* :data:`REGIMES`: the paper's three maneuver regimes (Sec. VI-A, Figs. 12 and
-  14): scale factor A* = A/d and the trim pulsation frequency f0 the paper's
-  linear models assume;
-* :class:`PhysicalDesign`: the physical vehicle-thruster design the
-  experiments start from (the project's default design; a
-  ``vrtcosim.design.Design`` is accepted wherever a design is, see
-  :func:`as_physical_design`);
-* figure style (matplotlib with the Agg backend, one colour per regime);
-* CSV table writing and provenance (package versions, git revision).
+More: docs/internals.md, section ``vrtcosim.experiments.common``.
 """
 from __future__ import annotations
 
@@ -21,11 +9,16 @@ import json
 import math
 import platform
 import subprocess
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Sequence
 
 import numpy as np
+
+from vrtcosim import __version__
+from vrtcosim.design import Design
+from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - jsonable: the one conversion
+from vrtcosim_fmus.common.formulas import drag_constant, steady_thrust_coefficient
 
 # --------------------------------------------------------------------------- regimes
 
@@ -92,15 +85,8 @@ def regime_name(regime) -> str:
 # --------------------------------------------------------------------------- physical design
 
 
-def slug_cv(rho: float, nozzle_diameter: float, stroke_ratio: float) -> float:
-    """C_v = rho pi^3/16 L^2 D^2 (eq. 1) [N/Hz2], L = stroke_ratio * D.
-
-    Evaluated by the units' own formula (vrtcosim_fmus.common.formulas), so the
-    experiments and the FMUs can never disagree on eq. 1.
-    """
-    from vrtcosim_fmus.common.formulas import slug_cv as _slug_cv
-
-    return float(_slug_cv(rho, nozzle_diameter, stroke_ratio * nozzle_diameter))
+#: C_v of eq. 1 from the nozzle and the stroke ratio: the units' own formula (one for the whole project)
+slug_cv = steady_thrust_coefficient
 
 
 def nozzle_diameter_for(C_v: float, rho: float, stroke_ratio: float) -> float:
@@ -110,104 +96,20 @@ def nozzle_diameter_for(C_v: float, rho: float, stroke_ratio: float) -> float:
     return (16.0 * C_v / (rho * math.pi ** 3 * stroke_ratio ** 2)) ** 0.25
 
 
-@dataclass(frozen=True)
-class PhysicalDesign:
-    """A physical vehicle + thruster design (the project's default design).
-
-    Vehicle: a cylinder in cross flow, diameter ``diameter`` (d0), aspect ratio
-    sigma, drag coefficient C_D, mass M (default rho pi d0^3, Sec. V-B).
-    Thruster: slug-model constant C_v (eq. 1, from the nozzle), motor-controller
-    gain K_MC [Hz/V] and saturation V_max [V].
-    """
-
-    rho: float = 1000.0  # kg/m3
-    diameter: float = 0.15  # m, d0
-    aspect_ratio: float = 4.0  # sigma
-    drag_coefficient: float = 1.2  # C_D
-    nozzle_diameter: float = 0.015  # m
-    stroke_ratio: float = 5.0  # L/D
-    K_MC: float = 4.0  # Hz/V
-    V_max: float = 6.0  # V
-    tau_star: float = 0.38
-    eta: float = 4.0
-    mass: Optional[float] = None  # kg; None -> rho pi d0^3
-
-    def validate(self) -> "PhysicalDesign":
-        for name in ("rho", "diameter", "aspect_ratio", "nozzle_diameter", "stroke_ratio", "K_MC", "V_max",
-                     "tau_star"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"design '{name}' = {v!r} must be a finite number > 0")
-        for name in ("drag_coefficient", "eta"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"design '{name}' = {v!r} must be a finite number >= 0")
-        if self.mass is not None and not (math.isfinite(self.mass) and self.mass > 0):
-            raise ValueError(f"design 'mass' = {self.mass!r} must be a finite number > 0")
-        return self
-
-    @property
-    def M(self) -> float:
-        """Vehicle mass [kg] (rho pi d0^3 unless given)."""
-        return self.mass if self.mass is not None else self.rho * math.pi * self.diameter ** 3
-
-    @property
-    def C_d(self) -> float:
-        """Quadratic drag constant 1/2 rho sigma d^2 C_D [kg/m] (the units' formula)."""
-        from vrtcosim_fmus.common.formulas import drag_constant
-
-        return float(drag_constant(self.rho, self.diameter, self.aspect_ratio, self.drag_coefficient))
-
-    @property
-    def C_v(self) -> float:
-        return slug_cv(self.rho, self.nozzle_diameter, self.stroke_ratio)
-
-    @property
-    def f_max(self) -> float:
-        return self.K_MC * self.V_max
-
-    @property
-    def T_max(self) -> float:
-        """Largest mean thrust C_v (K_MC V_max)^2 [N]."""
-        return self.C_v * self.f_max ** 2
-
-    def to_dict(self) -> Dict[str, Any]:
-        d = asdict(self)
-        d.update(M=self.M, C_d=self.C_d, C_v=self.C_v, f_max=self.f_max, T_max=self.T_max)
-        return d
+#: the experiments' name for the project's one design type (M, C_d, C_v, f_max, T_max are its properties)
+PhysicalDesign = Design
 
 
-_DESIGN_ALIASES = {
-    # PhysicalDesign field -> names a vrtcosim.design.Design may use for it
-    "rho": ("rho", "water_density"),
-    "diameter": ("diameter", "vehicle_diameter", "d0"),
-    "aspect_ratio": ("aspect_ratio", "sigma"),
-    "drag_coefficient": ("drag_coefficient", "C_D"),
-    "nozzle_diameter": ("nozzle_diameter",),
-    "stroke_ratio": ("stroke_ratio",),
-    "K_MC": ("K_MC",),
-    "V_max": ("V_max",),
-    "tau_star": ("tau_star",),
-    "eta": ("eta",),
-    "mass": ("mass", "vehicle_mass", "M"),
-}
-
-
-def as_physical_design(design: Any = None) -> PhysicalDesign:
-    """A :class:`PhysicalDesign` from None (the default), itself, a mapping, or any object with the attributes."""
+def as_physical_design(design: Any = None) -> Design:
+    """The design an experiment starts from: None (the default), a :class:`Design`, or a mapping of its quantities."""
     if design is None:
-        return PhysicalDesign().validate()
-    if isinstance(design, PhysicalDesign):
-        return design.validate()
-    get = (lambda k: design.get(k)) if isinstance(design, Mapping) else (lambda k: getattr(design, k, None))
-    kw = {}
-    for fname, aliases in _DESIGN_ALIASES.items():
-        for a in aliases:
-            v = get(a)
-            if v is not None and not callable(v):
-                kw[fname] = float(v)
-                break
-    return PhysicalDesign(**kw).validate()
+        return Design()
+    if isinstance(design, Design):
+        return design
+    if isinstance(design, Mapping):
+        return Design().update(dict(design))
+    raise TypeError(f"a design must be a vrtcosim.design.Design or a mapping of its quantities, not "
+                    f"{type(design).__name__}")
 
 
 # --------------------------------------------------------------------------- output folder, tables
@@ -246,7 +148,6 @@ def write_rows(path, rows: Sequence[Mapping[str, Any]], fmt: str = "%.10g") -> P
     return write_table(path, {k: [r[k] for r in rows] for k in names}, fmt)
 
 
-from vrtcosim.engine.provenance import jsonable  # noqa: E402,F401 - the one conversion of master/
 
 
 def write_json(path, data) -> Path:
@@ -261,7 +162,6 @@ def write_json(path, data) -> Path:
 
 
 def _git_revision() -> Optional[str]:
-    from vrtcosim.engine.provenance import git_revision
 
     return git_revision()
 
@@ -270,9 +170,8 @@ def versions() -> Dict[str, Optional[str]]:
     """Versions of the packages an experiment's numbers depend on, and the git revision."""
     out: Dict[str, Optional[str]] = {"python": platform.python_version()}
     try:
-        from vrtcosim import __version__ as v
 
-        out["vrtcosim"] = v
+        out["vrtcosim"] = __version__
     except ImportError:  # pragma: no cover
         out["vrtcosim"] = None
     for mod in ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib"):

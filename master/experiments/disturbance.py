@@ -11,11 +11,10 @@ from typing import Any, Dict, List, Mapping, Optional
 
 import numpy as np
 
-from vrtcosim.experiments.common import out_dir, pyplot, save_figure, write_table
 from vrtcosim.design import Design, default_system
 from vrtcosim.engine.execution import Execution
+from vrtcosim.experiments.common import get_regime, out_dir, pyplot, save_figure, write_table
 from vrtcosim.units.python import physics_system
-from vrtcosim.experiments.common import get_regime
 
 LAWS = {0: "PD (eq. 16)", 1: "observer law (eq. 18)"}
 

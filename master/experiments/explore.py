@@ -25,8 +25,17 @@ import numpy as np
 from vrtcosim.design import Design
 from vrtcosim.experiments import claims as cl
 from vrtcosim.experiments import freqresp as fr
-from vrtcosim.experiments.common import (REGIME_COLORS, REGIME_ORDER, get_regime, out_dir, pyplot, save_figure,
-                                         versions, write_json, write_rows)
+from vrtcosim.experiments.common import (
+    REGIME_COLORS,
+    REGIME_ORDER,
+    get_regime,
+    out_dir,
+    pyplot,
+    save_figure,
+    versions,
+    write_json,
+    write_rows,
+)
 from vrtcosim.experiments.scaling import natural_maneuver_frequency
 from vrtcosim.experiments.sweep import Task, run_sweep
 from vrtcosim.fmu_build.build import ensure_fmus

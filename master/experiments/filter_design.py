@@ -8,10 +8,10 @@ import math
 from typing import Any, Callable, Dict, Optional
 
 import numpy as np
+from scipy.optimize import brentq
 
 from vrtcosim.experiments.common import PAPER, log_grid, out_dir, pyplot, save_figure, versions, write_json, write_table
 from vrtcosim_fmus.ocean import physics as oc
-from scipy.optimize import brentq
 
 PAPER_EQ20_TAU_FACTOR = 0.4125  # tau = 0.4125 / w_c (eq. 20 as printed)
 

@@ -12,14 +12,11 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from scipy.optimize import brentq, least_squares
 
-from vrtcosim.experiments.common import nozzle_diameter_for, versions, write_json
-from vrtcosim_fmus.thruster.physics import slug_waveform
-from scipy.optimize import brentq
-from scipy.optimize import least_squares
+from vrtcosim.experiments.common import nozzle_diameter_for, pyplot, save_figure, versions, write_json
 from vrtcosim.ssp import write_ssv as _write_ssv
-from vrtcosim.experiments.common import pyplot, save_figure
-from vrtcosim_fmus.thruster.physics import ThrusterParams, thrust_series
+from vrtcosim_fmus.thruster.physics import ThrusterParams, slug_waveform, thrust_series
 
 TWO_PI = 2.0 * math.pi
 WAVEFORMS = {"slug": 0, "paper": 1, "none": None}

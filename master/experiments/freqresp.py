@@ -1,88 +1,10 @@
 """Frequency responses of the thruster-vehicle system (Krieg & Mohseni 2010, Sec. VI, Figs. 11, 12, 14).
 
-Sinusoidal maneuvers x_d = A sin(w t) (eq. 11) in the paper's three regimes
-(``common.REGIMES``: cruising A* = 3, transition A* = 1, docking A* = 0.5),
-co-simulated on the *physical* vehicle (A = A* d0, as the paper's rig
-"adjusted the amplitude of the maneuver") through the master and the FMUs,
-beside the linear models of :mod:`.linear` (built in the scaled space of unit
-amplitude, :mod:`.scaling`; the normalised response X/X_d is the same in both
-spaces).
-
-Gain = the steady-state amplitude ratio |x|/|x_d| in dB (0 dB: the maneuver
-amplitude is reached); phase = the lag of x behind x_d; cutoff = the first
-frequency of the shared grid where the gain crosses -3 dB downwards
-(interpolated linearly in log w, :func:`.linear.cutoff_from_samples`).
-
-The two loops
--------------
-* **Open loop** (Figs. 11-12), our reading of Sec. VI-A (``law='trim'``, the
-  default): Thruster and Vehicle FMUs driven by V = V_trim x_d/A (V_trim =
-  f0/K_MC0 of the simulated thruster, clipped at +-V_max), beside the Bode
-  plot of G(s) = K_MC G_VRT(s) G_sub(s) (eqs. 8, 10) as |G(jw)| V_trim/A, G
-  and A in the physical space.  Gain = the fundamental of x over A; cutoff =
-  first downward -3 dB crossing.  The plant integrates, so the mean position
-  depends on the start: each run starts on the harmonic-balance periodic
-  orbit and the fit carries an offset and a drift term (tests: the start moves
-  the gains by <= 0.05 dB).  ``law='thrust'|'velocity'``: our feed-forward
-  laws of :mod:`.linear` (options of ``vrtcosim freqresp`` only, not the
-  paper's experiment; their own files).  The master sets the voltage on the
-  thruster's ``voltage`` input before each step (an input manipulator),
-  sampled at the step's midpoint and held over the step.
-* **Closed loop** (Fig. 14): Thruster, Vehicle and Controller FMUs, the
-  controller's PD law (``law`` = 0) on its built-in x_d = A sin(w t),
-  T_D = 0.75 s; ``pd_scaling='unit'`` (default): V = K (e + T_D e')/A, K = 4
-  per unit of normalised error (Sec. V-B); ``'trim'``: V = V_trim K (e + T_D
-  e')/A.  Saturation: the controller clips at +-V_max, so the reported
-  fraction (per frequency) is the time the command sits at |V| >= V_max (or
-  the thruster's flag is set) over the fit window.
-* Linear error: ``max_abs_db_error_below_cutoff`` = the largest |co-sim -
-  linear| over the grid points w <= 0.8 x the *linear* cutoff; above, the
-  differences are listed beside 20 log10(8/(3 pi)) = -1.4 dB, the
-  describing-function factor of f|f|.
-
-Speed (what we chose; tests/test_freqresp.py shows each choice moves the gain
-by far less than the 0.5 dB tolerance, docs/reproduction.md the numbers)
-------------------------------------------------------------------------------
-1. *Step set by the control bandwidth, not the pulsation.*  The thruster FMU
-   is exact over any step for a held voltage and its ``thrust_step_average``
-   is the step's exact impulse; the vehicle FMU integrates eq. 9 exactly for
-   a held thrust.  So the step only has to resolve the command and the loop:
-   h = T/n with n = max(``steps_per_period``, ceil(T/h_max)) whole steps per
-   period (open loop h_max = 0.25 s; closed loop 0.02 s, a few % of the time
-   scales of the PD loop, whose crossover is ~1-3 rad/s).  Against 1 ms:
-   ``test_coarse_step_matches_fine_step``.
-2. *Calm water needs no Ocean unit*: the ocean is dropped from the system
-   (the vehicle's ``current_velocity`` input keeps its start value 0):
-   ``test_calm_water_without_ocean_unit_is_exact``.
-3. *Start in the steady state, settle briefly, fit whole periods.*  The
-   vehicle starts at x(0), x'(0) of a steady-state estimate: harmonic balance
-   (:func:`describing_function_start`) for the open loop -- the linear model's
-   own steady state is a worse start than rest where that model is poor
-   (cruising) -- and the linear closed loop for the closed loop; the
-   open-loop thruster at the steady state of its first voltage
-   (``start_steady``).  The run settles for max(``settle_s``,
-   ``settle_periods`` T) and the fundamental is fitted over the following
-   n_fit whole periods, n_fit = ceil(``fit_s``/T) in [1, ``max_fit_periods``]
-   (:meth:`FreqSettings.schedule`; the window averages the beat between the
-   maneuver and the discrete thrust pulses).  Against a start from rest with
-   long settling and windows: ``test_steady_state_start_matches_long_run_from_rest``
-   and, all shortcuts at once against brute force,
-   ``test_all_shortcuts_together_match_brute_force``.
-4. *Instances*: the master frees every instance at the end of a run
-   (``Execution`` cannot be re-run and an ``FmuUnit`` cannot be set up again
-   after ``free``), so each case makes new instances from FMUs extracted once
-   per process (``fmu_unit.extracted`` caches by SHA-256; the Dask sweep
-   pre-extracts them once per worker).  A new set of instances costs ~13 ms,
-   ~2 % of a case.
-
-Validation: :func:`reference_response` integrates the same nonlinear
-equations (eq. 9, the thruster's lag with its falling branch and slug
-pulsation, the same command law, the same PD with filtered derivative) with
-``scipy.integrate.solve_ivp`` in continuous time; the co-simulated gains
-agree within 0.5 dB (``test_cosim_matches_solve_ivp``).
+More: docs/internals.md, section ``vrtcosim.experiments.freqresp``.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -90,9 +12,36 @@ from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
+from scipy.integrate import solve_ivp
 
-from vrtcosim.experiments.common import REGIME_COLORS, REGIME_ORDER, REGIMES, get_regime, log_grid, regime_name
-from vrtcosim.experiments.linear import DESCRIBING_FUNCTION_DB, OPEN_LOOP_LAWS, PD_SCALINGS
+from vrtcosim.design import Design, default_system
+from vrtcosim.engine.execution import Execution, Manipulator
+from vrtcosim.experiments.common import (
+    REGIME_COLORS,
+    REGIME_ORDER,
+    REGIMES,
+    get_regime,
+    jsonable,
+    log_grid,
+    out_dir,
+    pyplot,
+    regime_name,
+    save_figure,
+    write_rows,
+)
+from vrtcosim.experiments.linear import (
+    DESCRIBING_FUNCTION_DB,
+    OPEN_LOOP_LAWS,
+    PD_SCALINGS,
+    cutoff,
+    cutoff_from_samples,
+    freqresp,
+    open_loop_voltage,
+    regime_model,
+)
+from vrtcosim.experiments.sweep import Task
+from vrtcosim.units.python import physics_system
+from vrtcosim_fmus.common.formulas import drag_constant
 
 LOOPS = ("open", "closed")
 #: initial states: the linear model's steady state; harmonic balance (open loop; the closed loop then uses the
@@ -188,7 +137,6 @@ def frequency_grid(lo: float = DEFAULT_GRID[0], hi: float = DEFAULT_GRID[1], n: 
 def as_design(design=None):
     """A ``vrtcosim.design.Design``: given, the default (None), or built from a dict of its values
     (what travels with a sweep task)."""
-    from vrtcosim.design import Design
 
     if design is None:
         return Design()
@@ -199,7 +147,6 @@ def as_design(design=None):
 
 def design_values(design=None) -> Optional[Dict[str, Any]]:
     """The values of a design that differ from the default's (None for the default): a task's ``design``."""
-    import dataclasses
 
     if design is None:
         return None
@@ -216,7 +163,6 @@ def _design(regime: str, design=None, **values):
 
 def linear_model(regime: str, design=None, space: str = "scaled", pd_scaling: str = "unit"):
     """The regime's linear model (:func:`.linear.regime_model`) for the physical design."""
-    from vrtcosim.experiments.linear import regime_model
 
     d = _design(regime, design).resolved()
     return regime_model(regime, d, space=space, K=d.K_paper, T_D=d.T_D, pd_scaling=pd_scaling)
@@ -238,7 +184,6 @@ def linear_system(loop: str, regime: str, design=None, law: str = "trim", pd_sca
 def linear_response(loop: str, regime: str, omega, design=None, law: str = "trim",
                     pd_scaling: str = "unit") -> np.ndarray:
     """Complex X/X_d of the linear open (under ``law``) or closed loop at ``omega`` [rad/s]."""
-    from vrtcosim.experiments.linear import freqresp
 
     return freqresp(linear_system(loop, regime, design, law, pd_scaling), omega)
 
@@ -246,7 +191,6 @@ def linear_response(loop: str, regime: str, omega, design=None, law: str = "trim
 def linear_cutoff(loop: str, regime: str, design=None, law: str = "trim", pd_scaling: str = "unit",
                   omega_lo: float = 1e-3) -> float:
     """The linear model's first downward -3 dB crossing [rad/s] (below the pulsation resonance)."""
-    from vrtcosim.experiments.linear import cutoff
 
     m = linear_model(regime, design)
     return cutoff(linear_system(loop, regime, design, law, pd_scaling), -3.0, omega_lo, 0.5 * 2 * math.pi * m.f0)
@@ -271,7 +215,6 @@ def describing_function_start(regime: str, omega: float, design=None, law: str =
     """
     m = linear_model(regime, design, space="physical")
     d = _design(regime, design).resolved()
-    from vrtcosim_fmus.common.formulas import drag_constant
 
     C_d = float(drag_constant(d.rho, d.diameter, d.aspect_ratio, d.drag_coefficient))
     T = 2.0 * math.pi / omega
@@ -381,10 +324,7 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
 
     ``prepared``: :func:`prepare_case`'s numbers (computed here when not given).
     """
-    from vrtcosim.design import default_system
-    from vrtcosim.engine.execution import Manipulator
 
-    from vrtcosim.experiments.linear import open_loop_voltage
 
     if loop not in LOOPS:
         raise ValueError(f"loop {loop!r} must be 'open' or 'closed'")
@@ -435,7 +375,6 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     optionally ``settings`` (a dict of :class:`FreqSettings` fields) and
     ``prepared`` (:func:`prepare_case`'s numbers; computed here if absent).
     """
-    from vrtcosim.engine.execution import Execution
 
     loop, regime, omega = str(case["loop"]), _case_regime(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
@@ -445,7 +384,6 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     sysm, man, h_ns, info = build_case(loop, regime, omega, s, fmu_dir or ".", case.get("design"),
                                        prepared=case.get("prepared"))
     if s.engine == "physics":
-        from vrtcosim.units.python import physics_system
 
         sysm = physics_system(sysm)
     record = ["vehicle.position", "thruster.voltage", "thruster.saturated"]
@@ -522,14 +460,12 @@ def reference_response(case: Mapping[str, Any], rtol: float = 1e-8, design=None)
     fit window as :func:`run_case`, so the two differ only by the
     co-simulation (sampling, zero-order hold, coarse steps).
     """
-    from scipy.integrate import solve_ivp
 
     loop, regime, omega = str(case["loop"]), _case_regime(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
     design = design if design is not None else case.get("design")
     sysm, _man, h_ns, info = build_case(loop, regime, omega, s, ".", design)
     base = _design(regime, design).resolved()
-    from vrtcosim_fmus.common.formulas import drag_constant
 
     rho, D, LD = base.rho, base.nozzle_diameter, base.stroke_ratio
     C_v = rho * math.pi ** 3 / 16.0 * (LD * D) ** 2 * D ** 2  # eq. 1, written out
@@ -623,7 +559,6 @@ def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSetting
                 regimes: Sequence[str] = REGIME_ORDER, design=None):
     """The sweep's tasks (one co-simulation each), with their expected cost [s]; ``design``: a Design or a
     dict of its values (the default's when None)."""
-    from vrtcosim.experiments.sweep import Task
 
     s = (settings or FreqSettings()).validate()
     sd = asdict(s)
@@ -701,8 +636,6 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
     Error below the cutoff: the largest |co-sim - linear| over w <= 0.8 x the linear cutoff; above
     it the differences are listed beside the describing-function factor 20 log10(8/(3 pi)).
     """
-    from vrtcosim.experiments.common import jsonable, out_dir, write_rows
-    from vrtcosim.experiments.linear import cutoff_from_samples
 
     s = (settings or FreqSettings()).validate()
     grid = np.asarray(grid, dtype=float)
@@ -836,7 +769,6 @@ def figure_data(loop: str, curves, grid, regimes, settings: Optional[FreqSetting
 def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None, title: str = "",
                 design=None):
     """The matplotlib figure of one loop (gain, phase and, closed loop, the time at V_max)."""
-    from vrtcosim.experiments.common import pyplot
 
     s = settings or FreqSettings()
     plt = pyplot()
@@ -877,7 +809,6 @@ def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[Fre
                design=None) -> List[Path]:
     """Figs. 12/14 (all regimes in one plot) and, for the paper's open loop, Fig. 11 (cruising alone);
     a feed-forward law or the trim PD scaling in figures of their own."""
-    from vrtcosim.experiments.common import save_figure
 
     s = settings or FreqSettings()
     name = case_name(loop, s)

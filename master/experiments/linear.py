@@ -9,11 +9,11 @@ from dataclasses import dataclass
 from typing import Any, Dict, Optional, Sequence
 
 import numpy as np
+from scipy.optimize import brentq
 
 from vrtcosim.experiments.common import PAPER, as_physical_design
-from vrtcosim_fmus.common.formulas import linear_drag
 from vrtcosim.experiments.scaling import ScaledSystem, scaled_system, terminal_velocity
-from scipy.optimize import brentq
+from vrtcosim_fmus.common.formulas import linear_drag
 
 TWO_PI = 2.0 * math.pi
 #: open-loop command laws: the paper's trim drive (default) and our two feed-forward laws

@@ -7,8 +7,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from vrtcosim.system import suggest
 from vrtcosim.engine.recording import read_csv, read_sidecar
+from vrtcosim.system import suggest
 
 
 def select(columns: Sequence[str], wanted: Optional[Sequence[str]]) -> List[str]:

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 from pathlib import Path
 from typing import Any, Callable, Dict
-from vrtcosim.experiments.transient import DEFAULT_LEVELS_N, transient
+
 from vrtcosim.experiments.filter_design import filter_design
+from vrtcosim.experiments.transient import DEFAULT_LEVELS_N, transient
 
 #: experiments that ``vrtcosim reproduce`` runs as single tasks: name -> runner(out_dir, args) -> summary dict
 EXPERIMENTS: Dict[str, Callable[[Path, Any], Dict[str, Any]]] = {}

@@ -18,17 +18,16 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Callable, Dict, List, Optional
 
-from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, versions, write_json
-from vrtcosim.experiments.registry import EXPERIMENTS
+import numpy as np
+
 from vrtcosim.experiments import disturbance as dist
 from vrtcosim.experiments import freqresp as fr
-from vrtcosim.experiments.sweep import Task
-import numpy as np
-from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
-from vrtcosim.fmu_build.build import ensure_fmus
-from vrtcosim.experiments.sweep import run_sweep
 from vrtcosim.experiments.claims import counts, scoreboard_line, write_claims
-from vrtcosim.experiments.sweep import local_cluster
+from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, versions, write_json
+from vrtcosim.experiments.registry import EXPERIMENTS
+from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
+from vrtcosim.experiments.sweep import Task, local_cluster, run_sweep
+from vrtcosim.fmu_build.build import ensure_fmus
 
 #: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
 EXPERIMENT_COST_S = {"transient": 14.0, "filter_design": 3.0}

@@ -5,8 +5,8 @@ More: docs/internals.md, section ``vrtcosim.experiments.sweep``.
 from __future__ import annotations
 
 import hashlib
-import logging
 import importlib
+import logging
 import os
 import sys
 import time
@@ -15,6 +15,7 @@ import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Union
+
 from vrtcosim.units.fmu import extracted
 
 #: plugin token -> folder holding this worker's copy of the FMUs (filled by FmuCachePlugin.setup)

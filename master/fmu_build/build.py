@@ -15,16 +15,15 @@ import zipfile
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional
 
-from vrtcosim.units.models import MODELS, slave_class
-import vrtcosim_fmus
-from vrtcosim_fmus.common.units import UNITS
-from vrtcosim.fmu_build.pythonfmu_patch import patch_members
-from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython
-from vrtcosim import __version__
-from vrtcosim.fmu_build import fmu_docs
-from vrtcosim.fmu_build.pythonfmu_patch import requirements
 from fmpy.validation import validate_fmu as _validate
 from pythonfmu import FmuBuilder
+
+import vrtcosim_fmus
+from vrtcosim import __version__
+from vrtcosim.fmu_build import fmu_docs
+from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython, patch_members, requirements
+from vrtcosim.units.models import MODELS, slave_class
+from vrtcosim_fmus.common.units import UNITS
 
 FMUS_DIR = Path(__file__).resolve().parents[2] / "fmus"
 

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import sys
 
-from vrtcosim.units.models import MODELS as FMU_NAMES, slave_class
+from vrtcosim.units.models import MODELS as FMU_NAMES
+from vrtcosim.units.models import slave_class
 
 ORDER = {"input": 0, "output": 1, "parameter": 2, "calculatedParameter": 3, "local": 4}
 

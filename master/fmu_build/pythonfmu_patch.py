@@ -5,10 +5,10 @@ More: docs/internals.md, section ``vrtcosim.fmu_build.pythonfmu_patch``.
 import re
 import struct
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
-import sysconfig
 
 SYMBOL = b"finalizePythonInterpreter"
 ENDBR64 = bytes.fromhex("f30f1efa")

@@ -8,29 +8,44 @@ import copy
 import heapq
 import ipaddress
 import math
+import re
 import secrets
+import select as _select
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Tuple
+from urllib.parse import urlsplit
 
 import numpy as np
 
 from vrtcosim import __version__
-from vrtcosim.hil.protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_SATURATED, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT,
-                           SAFE, STOP, VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
-from urllib.parse import urlsplit
-from vrtcosim.hil.transport import LinkError, TcpServer, listen_link
-from vrtcosim.hil.unit import spec_variables
-from vrtcosim.system import suggest
-from vrtcosim.hil.unit import slave_class
-from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, command, thrust_series
-from vrtcosim.hil.unit import KNOWN_MODELS
 from vrtcosim.engine.pacing import set_fifo_priority
-import re
-import select as _select
-import subprocess
-import tempfile
+from vrtcosim.hil.protocol import (
+    COMMAND,
+    ERROR,
+    FLAG_SAFE,
+    FLAG_SATURATED,
+    FLAG_WATCHDOG,
+    HELLO,
+    HELLO_ACK,
+    MEASUREMENT,
+    SAFE,
+    STOP,
+    VERSION,
+    Channel,
+    ChannelMap,
+    ProtocolError,
+    ValuesCodec,
+    encode,
+    json_frame,
+)
+from vrtcosim.hil.transport import LinkError, TcpServer, listen_link
+from vrtcosim.hil.unit import KNOWN_MODELS, slave_class, spec_variables
+from vrtcosim.system import suggest
+from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, command, thrust_series
 
 _clock = time.perf_counter_ns
 TIMEBASES = ("sim", "wall")

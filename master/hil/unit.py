@@ -6,26 +6,41 @@ from __future__ import annotations
 
 import math
 import os
+import secrets
 import time
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 from urllib.parse import parse_qsl, urlencode, urlsplit
 
 from vrtcosim import __version__
-from vrtcosim.hil.protocol import (COMMAND, ERROR, FLAG_SAFE, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT, SAFE, STOP,
-                           VERSION, Channel, ChannelMap, ProtocolError, ValuesCodec, encode, json_frame)
-from vrtcosim.hil.transport import LinkError, open_link
 from vrtcosim.engine.pacing import Series
 from vrtcosim.engine.provenance import jsonable
-from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
-from vrtcosim.units.models import MODELS, slave_class
-from vrtcosim.units.registry import register_kind
+from vrtcosim.hil.protocol import (
+    COMMAND,
+    ERROR,
+    FLAG_SAFE,
+    FLAG_WATCHDOG,
+    HELLO,
+    HELLO_ACK,
+    MEASUREMENT,
+    SAFE,
+    STOP,
+    VERSION,
+    Channel,
+    ChannelMap,
+    ProtocolError,
+    ValuesCodec,
+    encode,
+    json_frame,
+)
+from vrtcosim.hil.transport import LinkError, open_link
 from vrtcosim.system import suggest
-from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams
+from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 from vrtcosim.units.fmu import extracted, variables_of
-from vrtcosim.units.python import as_varinfo, spec_variables
-import secrets
-from vrtcosim.units.python import PythonUnit
+from vrtcosim.units.models import MODELS, slave_class
+from vrtcosim.units.python import PythonUnit, as_varinfo, spec_variables
+from vrtcosim.units.registry import register_kind
+from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams
 
 _clock = time.perf_counter_ns
 

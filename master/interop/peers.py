@@ -85,6 +85,7 @@ def versions() -> Dict[str, str]:
         out[p] = v if ok else "unavailable"
     try:
         import ctypes
+
         import libcosimpy
 
         lib = ctypes.CDLL(str(Path(libcosimpy.__file__).parent / "libcosimc" / "libcosimc.so"))

@@ -3,8 +3,21 @@
 Modules by role: ``xml`` (namespaces, schemas, parsing), ``values`` (.ssv, value parsing, units),
 ``archive`` (the files of an SSP, safe extraction), ``importer`` (load_ssp), ``exporter`` (export_ssp).
 """
-from vrtcosim.ssp.xml import (DESIGN_SSM, DESIGN_SSV, FMU_TYPE, NS, OSP_ANNOTATION, PARAMETER_SET,  # noqa: F401
-                              SSD_NAME, SSM_TYPE, SSV_TYPE, VRT_ANNOTATION, SspError, schema_dir, schema_errors)
-from vrtcosim.ssp.values import read_ssv, write_ssv  # noqa: F401
-from vrtcosim.ssp.importer import load_ssp  # noqa: F401
 from vrtcosim.ssp.exporter import export_ssp  # noqa: F401
+from vrtcosim.ssp.importer import load_ssp  # noqa: F401
+from vrtcosim.ssp.values import read_ssv, write_ssv  # noqa: F401
+from vrtcosim.ssp.xml import (  # noqa: F401
+    DESIGN_SSM,
+    DESIGN_SSV,
+    FMU_TYPE,
+    NS,
+    OSP_ANNOTATION,
+    PARAMETER_SET,
+    SSD_NAME,
+    SSM_TYPE,
+    SSV_TYPE,
+    VRT_ANNOTATION,
+    SspError,
+    schema_dir,
+    schema_errors,
+)

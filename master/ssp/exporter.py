@@ -2,22 +2,21 @@
 from __future__ import annotations
 
 import json
+import re
 import zipfile
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
 from lxml import etree
 
+from vrtcosim import __version__
 from vrtcosim.engine.algorithms import ALGORITHMS
-from vrtcosim.system import System, suggest
-
+from vrtcosim.engine.recording import replace_at_end
+from vrtcosim.ssp.importer import _read_fmu  # noqa: F401
+from vrtcosim.ssp.values import _ssc_type, _ssv_element, _text, _type_of_value, _units_element  # noqa: F401
 from vrtcosim.ssp.xml import *  # noqa: F401,F403
 from vrtcosim.ssp.xml import _checked, _local, _q, _xml_bytes  # noqa: F401
-from vrtcosim.ssp.values import _ssc_type, _ssv_element, _text, _type_of_value, _units_element  # noqa: F401
-from vrtcosim.ssp.importer import _read_fmu  # noqa: F401
-from vrtcosim.engine.recording import replace_at_end
-import re
-from vrtcosim import __version__
+from vrtcosim.system import System, suggest
 
 
 def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = None, *,

@@ -10,16 +10,15 @@ import tempfile
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
 
+from fmpy import read_model_description
 from lxml import etree
 
 from vrtcosim.engine.algorithms import ALGORITHMS
-from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
-
+from vrtcosim.ssp.archive import _CLEANUP, _resolve_uri, _Source  # noqa: F401
+from vrtcosim.ssp.values import _parse_value, _read_parameter_set, _ssc_type, _type_of_value  # noqa: F401
 from vrtcosim.ssp.xml import *  # noqa: F401,F403
 from vrtcosim.ssp.xml import _SCHEMAS, _local, _parse_xml, _q, _schema, _short, _validate  # noqa: F401
-from vrtcosim.ssp.values import _parse_value, _read_parameter_set, _ssc_type, _type_of_value  # noqa: F401
-from vrtcosim.ssp.archive import _CLEANUP, _Source, _resolve_uri  # noqa: F401
-from fmpy import read_model_description
+from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 
 
 def _read_fmu(path: Path, unit: str) -> Tuple[Dict[str, Any], Dict[str, Dict[str, float]]]:

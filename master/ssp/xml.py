@@ -5,9 +5,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import List
 
-from lxml import etree
 import fmpy.ssp
-
+from lxml import etree
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

@@ -13,12 +13,11 @@ here runs anything.
 """
 from __future__ import annotations
 
+import copy
 import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Tuple
-import copy
-
 
 
 class SystemError_(ValueError):

@@ -9,27 +9,31 @@ import ctypes
 import hashlib
 import itertools
 import os
-import sys
 import shutil
+import sys
 import tempfile
 import threading
 import weakref
 from collections import deque
-from ctypes import byref, c_double, c_int, c_uint, c_void_p
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p, create_string_buffer
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from vrtcosim.system import suggest
-from vrtcosim.units.api import CApi, NS, Unit, UnitError, VarInfo
-from fmpy.fmi1 import calloc, free
-from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy.logging import addLoggerProxy
 import fmpy
+from fmpy.fmi1 import calloc, free
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2FMUstate,
+)
+from fmpy.logging import addLoggerProxy
+
 from vrtcosim.archive import SafeArchive, safe_extract
-from fmpy.fmi2 import FMU2Slave
-from fmpy.fmi2 import fmi2FMUstate
-from ctypes import c_size_t, create_string_buffer
-from ctypes import create_string_buffer
+from vrtcosim.system import suggest
+from vrtcosim.units.api import NS, CApi, Unit, UnitError, VarInfo
 
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)

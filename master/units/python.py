@@ -5,16 +5,16 @@ More: docs/internals.md, section ``vrtcosim.units.python``.
 from __future__ import annotations
 
 import copy
+import functools
 import importlib
 import math
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
 
-from vrtcosim.units.fmu import check_settable, convert
 from vrtcosim.system import suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
+from vrtcosim.units.fmu import check_settable, convert
 from vrtcosim.units.models import model_of, slave_class
 from vrtcosim_fmus.common.runner import ModelRunner
-import functools
 
 
 def _finite(x) -> bool:

@@ -14,9 +14,9 @@ from typing import Any, Callable, Dict, Optional
 
 from vrtcosim.system import SystemError_, UnitDecl, suggest
 from vrtcosim.units.api import Unit
-from vrtcosim.units.models import model_of
 from vrtcosim.units.fmu import FmuUnit, extracted
 from vrtcosim.units.isolated import IsolatedUnit
+from vrtcosim.units.models import model_of
 from vrtcosim.units.python import PhysicsUnit
 
 # ----------------------------------------------------------------------------- kinds
