@@ -927,3 +927,16 @@ def test_3_hello_size_and_depth_bounded():
         Frame(HELLO, payload=deep).json()
     with pytest.raises(ProtocolError, match=f"exceeds {MAX_HELLO}"):
         Frame(HELLO, payload=b'{"a": "' + b"x" * MAX_HELLO + b'"}').json()
+
+
+@pytest.mark.parametrize("option, value, why", [
+    ("--drop", "2", ">= 0 and <= 1"), ("--corrupt", "-0.1", ">= 0 and <= 1"), ("--noise", "nan", ">= 0"),
+    ("--watchdog", "0", "> 0"), ("--sample-rate", "inf", "> 0"), ("--latency", "-1", ">= 0"),
+    ("--drift", "nan", "a finite number"),
+])
+def test_rig_numeric_options_are_checked_by_name(capsys, option, value, why):
+    with pytest.raises(SystemExit) as e:
+        main(["rig", option, value])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"{option} {value!r}" in err and why in err

@@ -7,7 +7,7 @@ import signal
 import sys
 
 from vrtcosim.cli import UserError, command
-from vrtcosim.cli.run import positive_opt
+from vrtcosim.cli.run import number_opt, positive_opt
 from vrtcosim.units.models import MODELS
 
 
@@ -31,21 +31,21 @@ def _setup_rig(p: argparse.ArgumentParser):
     p.add_argument("--listen", default="udp://127.0.0.1:5555",
                    help="udp://HOST:PORT, tcp://HOST:PORT (masters use socket://HOST:PORT) or pty:// "
                         "(prints the serial:// path to open); port 0 picks a free one (default udp://127.0.0.1:5555)")
-    p.add_argument("--noise", type=float, default=0.0, help="white sensor noise, rms per sample [N for the thruster]")
-    p.add_argument("--drift", type=float, default=0.0, help="linear sensor drift [N/s]")
-    p.add_argument("--walk", type=float, default=0.0, help="random-walk sensor drift [N/sqrt(s)]")
-    p.add_argument("--sample-rate", type=float, default=10_000.0, help="load-cell sample rate [Hz] (default 10000)")
-    p.add_argument("--latency", type=float, default=0.0, help="extra delay of every MEASUREMENT [s]")
-    p.add_argument("--jitter", type=float, default=0.0, help="plus a uniform random delay in [0, jitter] [s]")
-    p.add_argument("--drop", type=float, default=0.0, help="probability of not sending a MEASUREMENT")
-    p.add_argument("--corrupt", type=float, default=0.0, help="probability of corrupting a MEASUREMENT (bad CRC)")
-    p.add_argument("--watchdog", type=float, default=0.1,
+    p.add_argument("--noise", type=number_opt("--noise", 0.0), default=0.0, help="white sensor noise, rms per sample [N for the thruster]")
+    p.add_argument("--drift", type=number_opt("--drift"), default=0.0, help="linear sensor drift [N/s]")
+    p.add_argument("--walk", type=number_opt("--walk", 0.0), default=0.0, help="random-walk sensor drift [N/sqrt(s)]")
+    p.add_argument("--sample-rate", type=number_opt("--sample-rate", 0.0, lo_open=True), default=10_000.0, help="load-cell sample rate [Hz] (default 10000)")
+    p.add_argument("--latency", type=number_opt("--latency", 0.0), default=0.0, help="extra delay of every MEASUREMENT [s]")
+    p.add_argument("--jitter", type=number_opt("--jitter", 0.0), default=0.0, help="plus a uniform random delay in [0, jitter] [s]")
+    p.add_argument("--drop", type=number_opt("--drop", 0.0, 1.0), default=0.0, help="probability of not sending a MEASUREMENT")
+    p.add_argument("--corrupt", type=number_opt("--corrupt", 0.0, 1.0), default=0.0, help="probability of corrupting a MEASUREMENT (bad CRC)")
+    p.add_argument("--watchdog", type=number_opt("--watchdog", 0.0, lo_open=True), default=0.1,
                    help="safe state when no valid COMMAND arrives for this long [s] (default 0.1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and the fault injection (default 0)")
     p.add_argument("--timebase", choices=["sim", "wall"], default="sim",
                    help="interval ends from the COMMANDs' simulation time stamps (sim, default) or the rig's clock")
     p.add_argument("--once", action="store_true", help="exit after the first session's STOP")
-    p.add_argument("--idle-exit", type=float, default=0.0, help="exit after this long without a frame [s] (0: never)")
+    p.add_argument("--idle-exit", type=number_opt("--idle-exit", 0.0), default=0.0, help="exit after this long without a frame [s] (0: never)")
     p.add_argument("--quiet", action="store_true", help="log only the ready line, watchdog trips and errors")
     p.add_argument("--priority", type=int, default=None,
                    help="run under SCHED_FIFO at this priority (1-99; needs root/CAP_SYS_NICE)")

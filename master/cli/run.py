@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Dict, List, Optional
@@ -242,6 +243,24 @@ def positive_opt(option: str):
             raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
         if not (math.isfinite(v) and v > 0):
             raise argparse.ArgumentTypeError(f"{option} {text!r} must be a finite number > 0")
+        return v
+
+    return conv
+
+
+def number_opt(option: str, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False):
+    """argparse type: a finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``), the error naming ``option``."""
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
+        ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
+        if not ok:
+            lo_s = "" if lo == -math.inf else f"{'>' if lo_open else '>='} {lo:g}"
+            hi_s = "" if hi == math.inf else f"<= {hi:g}"
+            raise argparse.ArgumentTypeError(f"{option} {text!r} must be a finite number "
+                                             + " and ".join(x for x in (lo_s, hi_s) if x))
         return v
 
     return conv
