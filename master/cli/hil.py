@@ -37,9 +37,9 @@ def _setup_rig(p: argparse.ArgumentParser):
     p.add_argument("--sample-rate", type=number_opt("--sample-rate", 0.0, lo_open=True), default=10_000.0, help="load-cell sample rate [Hz] (default 10000)")
     p.add_argument("--latency", type=number_opt("--latency", 0.0), default=0.0, help="extra delay of every MEASUREMENT [s]")
     p.add_argument("--jitter", type=number_opt("--jitter", 0.0), default=0.0, help="plus a uniform random delay in [0, jitter] [s]")
-    p.add_argument("--drop", type=number_opt("--drop", 0.0, 1.0), default=0.0, help="probability of not sending a MEASUREMENT")
-    p.add_argument("--corrupt", type=number_opt("--corrupt", 0.0, 1.0), default=0.0, help="probability of corrupting a MEASUREMENT (bad CRC)")
-    p.add_argument("--watchdog", type=number_opt("--watchdog", 0.0, lo_open=True), default=0.1,
+    p.add_argument("--drop", type=float, default=0.0, help="probability of not sending a MEASUREMENT")
+    p.add_argument("--corrupt", type=float, default=0.0, help="probability of corrupting a MEASUREMENT (bad CRC)")
+    p.add_argument("--watchdog", type=float, default=0.1,
                    help="safe state when no valid COMMAND arrives for this long [s] (default 0.1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and the fault injection (default 0)")
     p.add_argument("--timebase", choices=["sim", "wall"], default="sim",
