@@ -85,6 +85,8 @@ def _gauss_seidel_fmus(plan: StepPlan) -> RunSteps:
 
 def jacobi_fast(plan: StepPlan) -> RunSteps:
     """Every unit's inputs sampled at ``t``, then all step, then all outputs are read."""
+    if all(s.capi is not None and not s.sums for s in plan.steps):
+        return _jacobi_fmus(plan)
     units = [s.fast_tuple() for s in plan.steps]
     begun = [s.unit for s in plan.steps if s.split]  # isolated units compute while the others step here
     inproc = [u for u, s in zip(units, plan.steps) if not s.split]
@@ -125,6 +127,39 @@ def jacobi_fast(plan: StepPlan) -> RunSteps:
                         s = GR(C, VO, no, O)
                         if s > 1:
                             raise E("fmi2GetReal", s, t_ns + H)
+            if FLAG[0]:
+                return k + 1
+        return k1
+
+    return run_steps
+
+
+def _jacobi_fmus(plan: StepPlan) -> RunSteps:
+    """:func:`jacobi_fast` when every unit is an FMU (C calls) and no input sums: flat lists per phase."""
+    copies = [(s.ibuf, j, src, si) for s in plan.steps for j, src, si in s.copies]
+    sets = [(s.ibuf, s.ni, s.capi.component, s.capi.set_real, s.capi.in_vr, s.capi.error)
+            for s in plan.steps if s.ni]
+    steps = [(s.capi.component, s.capi.do_step, s.capi.error) for s in plan.steps]
+    gets = [(s.obuf, s.no, s.capi.component, s.capi.get_real, s.capi.out_vr, s.capi.error)
+            for s in plan.steps if s.no]
+    S0, H, FLAG = plan.start_ns, plan.h_ns, plan.flag
+    hs = H / NS
+
+    def run_steps(k0: int, k1: int) -> int:
+        for k in range(k0, k1):
+            t_ns = S0 + k * H
+            t = t_ns / NS
+            for I, j, src, si in copies:
+                I[j] = src[si]
+            for I, ni, C, SR, VI, E in sets:
+                if (s := SR(C, VI, ni, I)) > 1:
+                    raise E("fmi2SetReal", s, t_ns)
+            for C, DS, E in steps:
+                if (s := DS(C, t, hs, 0)) > 1:
+                    raise E("fmi2DoStep", s, t_ns)
+            for O, no, C, GR, VO, E in gets:
+                if (s := GR(C, VO, no, O)) > 1:
+                    raise E("fmi2GetReal", s, t_ns + H)
             if FLAG[0]:
                 return k + 1
         return k1
