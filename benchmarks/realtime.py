@@ -7,7 +7,7 @@ step starts, the overruns (steps starting > 2 ms late) and how many steps
 started > 0.5 ms late, the round trip to the rig (p50/p99/max), frames
 missed (deadline = half the step) and the load average before and after.
 
-Target (issue 5): p99 lateness < 0.5 ms and no overrun > 2 ms at 1 kHz.
+Target: p99 lateness < 0.5 ms and no overrun > 2 ms at 1 kHz.
 
     python benchmarks/realtime.py [--duration 60] [--rates 1000,500] [--priority 50] [--cpu 1]
                                   [--fmu-dir build/fmus] [--json out.json]

@@ -1,4 +1,4 @@
-"""Disturbance rejection (issue 4, Sec. VII): station keeping in a PM current, PD alone vs the observer law."""
+"""Disturbance rejection (Sec. VII): station keeping in a PM current, PD alone vs the observer law."""
 from __future__ import annotations
 
 

@@ -1,4 +1,4 @@
-"""Frequency responses (issue 4, Figs. 11-14): the co-simulation is right, and every speed-up is harmless.
+"""Frequency responses (Figs. 11-14): the co-simulation is right, and every speed-up is harmless.
 
 Tolerances: the issue's 0.5 dB for the co-simulation against a direct solve_ivp
 integration of the same nonlinear equations.  Each shortcut against the brute-force

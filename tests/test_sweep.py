@@ -1,4 +1,4 @@
-"""Sweeps on Dask (issue 4): identical to serial, failures reported with their parameters, FMUs once per worker.
+"""Sweeps on Dask: identical to serial, failures reported with their parameters, FMUs once per worker.
 
 One LocalCluster of two single-threaded worker processes for the whole module
 (starting one costs seconds).

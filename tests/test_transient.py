@@ -14,7 +14,7 @@ FAST = dict(levels_N=(0.4, 1.2), sample_rate=2000.0, min_duration=0.6, n_periods
 def test_fitted_tau_star_within_5_percent_of_the_fmu(thruster_fmu, tmp_path):
     s = transient(tmp_path, fmu=thruster_fmu, seed=2, **FAST)
     tr = s["transient"]
-    # Tolerance 5 % (issue 4).  With 0.01 N load-cell noise at 2 kHz the per-level fit has a std of
+    # Tolerance 5 %.  With 0.01 N load-cell noise at 2 kHz the per-level fit has a std of
     # 0.4-0.7 % (reported as tau_star_fit_std), so 5 % is > 7 sigma: a failure means a model mismatch.
     assert tr["tau_star_fit"] == pytest.approx(tr["tau_star_model"], rel=0.05)
     for row in tr["levels"]:

@@ -232,22 +232,6 @@ def time_opt(option: str):
     return conv
 
 
-def positive_opt(option: str):
-    """argparse type: a finite number > 0, the error naming ``option``."""
-    def conv(text: str) -> float:
-        import math
-
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{option} {text!r} must be a finite number > 0")
-        return v
-
-    return conv
-
-
 def number_opt(option: str, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False):
     """argparse type: a finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``), the error naming ``option``."""
     def conv(text: str) -> float:
@@ -264,6 +248,11 @@ def number_opt(option: str, lo: float = -math.inf, hi: float = math.inf, lo_open
         return v
 
     return conv
+
+
+def positive_opt(option: str):
+    """argparse type: a finite number > 0, the error naming ``option``."""
+    return number_opt(option, 0.0, lo_open=True)
 
 
 def locked_out(fn):
