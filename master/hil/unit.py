@@ -460,7 +460,9 @@ class HardwareUnit(Unit):
         except Exception:  # noqa: BLE001 - a dead link cannot do more; never raise from here
             self._safe_pending = False
 
-    def _stop(self) -> None:
+    def _stop(self, raise_errors: bool = False) -> None:
+        """SAFE (if not sent yet) then STOP.  A failure is kept in ``stats["stop_error"]``; ``terminate``
+        re-raises it so that the engine records it in the sidecar's ``cleanup_errors``."""
         if self._link is None or self._freed or self._stopped:
             return
         self._stopped = True
@@ -469,11 +471,13 @@ class HardwareUnit(Unit):
                 self.safe_state()
             self._link.send(encode(json_frame(STOP, {"reason": "end of run"}, seq=self._seq, clock_ns=_clock(),
                                               token=self._token), key=self.key))
-        except Exception:  # noqa: BLE001
-            pass
+        except Exception as e:  # noqa: BLE001 - recorded; the rig's watchdog makes it safe in any case
+            self.stats["stop_error"] = f"{type(e).__name__}: {e}"
+            if raise_errors:
+                raise
 
     def terminate(self) -> None:
-        self._stop()
+        self._stop(raise_errors=True)
 
     def free(self) -> None:
         if self._freed:
