@@ -112,7 +112,7 @@ def pin_entry_module(resources) -> None:
         mod = sys.modules.get(name)
         if mod is not None:
             _PINNED.append(mod.__dict__)
-    except Exception:  # noqa: BLE001 - best effort, never fatal
+    except (OSError, ValueError, UnicodeError):  # no readable slavemodule.txt: nothing to pin, never fatal
         pass
 
 

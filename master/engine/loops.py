@@ -183,6 +183,13 @@ def _feed(sums, man_in, I, t):
         I[j] = v
 
 
+def _callbacks(cbs, ex, t_end_ns: int, FLAG) -> None:
+    """``cb(execution, t_end_ns)`` after every step; a true return stops the run (flag 2)."""
+    for cb in cbs:
+        if cb(ex, t_end_ns):
+            FLAG[0] = 2
+
+
 def _override(man_out, O, t_end):
     for j, fns in man_out:
         v = O[j]
@@ -228,9 +235,8 @@ def gauss_seidel_general(plan: StepPlan) -> RunSteps:
                             raise E("fmi2GetReal", s, t_ns + H)
                     if man_out:
                         _override(man_out, O, (t_ns + H) / NS)
-            for cb in cbs:
-                if cb(ex, t_ns + H):
-                    FLAG[0] = 2
+            if cbs:
+                _callbacks(cbs, ex, t_ns + H, FLAG)
             if FLAG[0]:
                 return k + 1
         return k1
@@ -288,9 +294,8 @@ def jacobi_general(plan: StepPlan) -> RunSteps:
                             raise E("fmi2GetReal", s, t_ns + H)
                     if man_out:
                         _override(man_out, O, (t_ns + H) / NS)
-            for cb in cbs:
-                if cb(ex, t_ns + H):
-                    FLAG[0] = 2
+            if cbs:
+                _callbacks(cbs, ex, t_ns + H, FLAG)
             if FLAG[0]:
                 return k + 1
         return k1

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import os
 import secrets
+import sys
 import time
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
@@ -493,8 +494,8 @@ class HardwareUnit(Unit):
     def __del__(self):  # last resort: a unit dropped without free() still stops the rig
         try:
             self.free()
-        except Exception:  # noqa: BLE001
-            pass
+        except Exception as e:  # noqa: BLE001 - nothing to raise into; the rig's watchdog makes it safe
+            sys.stderr.write(f"vrtcosim: hardware unit {self.name!r} not stopped cleanly: {e}\n")
 
     # ---------------------------------------------------------- provenance
     def provenance(self) -> Dict[str, Any]:

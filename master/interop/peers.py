@@ -97,7 +97,7 @@ def versions() -> Dict[str, str]:
         f.restype = _V
         v = f()
         out["libcosim"] += f" (libcosim {v.major}.{v.minor}.{v.patch})"
-    except Exception:  # noqa: BLE001
+    except (ImportError, AttributeError, OSError):  # no libcosimpy, or a libcosimc without the version call
         pass
     return out
 

@@ -71,8 +71,8 @@ def _dispatch(env, instance, status, category, message):
             unit.message_counts[status] += 1
         if unit._echo is not None:
             unit._echo(unit.name, int(status), text)
-    except Exception:  # noqa: BLE001 - never raise into C
-        pass
+    except Exception as e:  # noqa: BLE001 - never raise into C; say so instead
+        sys.stderr.write(f"vrtcosim: an FMU log message could not be handled: {type(e).__name__}: {e}\n")
 
 
 def _callbacks_for(unit):

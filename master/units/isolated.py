@@ -300,5 +300,5 @@ class IsolatedUnit(Unit):
         try:
             if not self._freed and self._proc.is_alive():
                 self._proc.kill()
-        except Exception:  # noqa: BLE001
+        except (OSError, AttributeError, ValueError):  # already gone, or the interpreter is shutting down
             pass
