@@ -195,8 +195,8 @@ def null_units(system):
     The other arguments are passed and converted by ctypes with the argument types fmpy gives the real
     functions, then ignored (SysV ABI), so each loop pays its full cost around the FMI calls.
     """
-    from vrtcosim.units.fmu import FmuUnit
     from vrtcosim.units.api import CApi, Unit
+    from vrtcosim.units.fmu import FmuUnit
 
     def null(*argtypes):
         return ctypes.CFUNCTYPE(ctypes.c_int, *argtypes)(("abs", ctypes.CDLL(None)))
@@ -281,8 +281,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     stop = args.stop if args.stop is not None else (5.0 if args.quick else 60.0)
     repeats = args.repeats if args.repeats is not None else (3 if args.quick else 6)
-    from vrtcosim.fmu_build.build import ensure_fmus
     from vrtcosim.design import default_system
+    from vrtcosim.fmu_build.build import ensure_fmus
 
     ensure_fmus(Path(args.fmu_dir), log=lambda m: print(m, file=sys.stderr))
     system = default_system(args.fmu_dir, stop=stop, step=args.step)

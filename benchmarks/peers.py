@@ -94,6 +94,7 @@ def work_libcosim(ssp: str, duration: float, step: float) -> dict:
 def work_ecos(ssp: str, duration: float, step: float) -> dict:
     from ecospy.EcosSimulation import EcosSimulation
     from ecospy.lib import EcosLib
+
     from vrtcosim.interop.peers import read_ssp
 
     EcosLib.set_log_level("err")
@@ -113,6 +114,7 @@ def work_ecos(ssp: str, duration: float, step: float) -> dict:
 def work_fmpy_ssp(ssp: str, duration: float, step: float) -> dict:
     import fmpy.ssp.simulation as fs
     from fmpy.ssp.ssd import Parameter, ParameterSet
+
     from vrtcosim.interop.peers import read_ssp
 
     view = read_ssp(ssp)
@@ -151,6 +153,7 @@ def work_fmpy_loop(ssp: str, duration: float, step: float) -> dict:
 
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
+
     from vrtcosim.interop.peers import read_ssp
 
     view = read_ssp(ssp)
@@ -265,8 +268,8 @@ def available_tools(tools):
 
 
 def prepare_ssp(fmu_dir: Path, out: Path, duration: float, step: float) -> Path:
-    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
     from vrtcosim.design import default_system
+    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
     from vrtcosim.ssp import export_ssp
 
     for unit, model in FMU_NAMES.items():

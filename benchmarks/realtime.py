@@ -50,9 +50,9 @@ def _fmus(fmu_dir):
 def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args):
     from vrtcosim.design import default_system
     from vrtcosim.engine.execution import Execution
+    from vrtcosim.engine.pacing import Pacer
     from vrtcosim.hil.rig import RigProcess
     from vrtcosim.hil.unit import swap
-    from vrtcosim.engine.pacing import Pacer
 
     h = 1.0 / rate
     extra = list(rig_args)

@@ -25,9 +25,9 @@ def main():
     ap.add_argument("--out", type=Path, default=Path("out/disturbance"))
     args = ap.parse_args()
 
-    from vrtcosim.fmu_build.build import ensure_fmus
     from vrtcosim.experiments import disturbance as dist
     from vrtcosim.experiments.sweep import Task, run_sweep
+    from vrtcosim.fmu_build.build import ensure_fmus
 
     ensure_fmus(args.fmu_dir)
     s = dist.DisturbanceSettings(duration_s=args.duration, wind_speed=args.wind_speed, seed=args.seed).validate()

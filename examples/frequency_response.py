@@ -43,9 +43,9 @@ def main():
     ap.add_argument("--out", type=Path, default=Path("out/frequency_response"))
     args = ap.parse_args()
 
-    from vrtcosim.fmu_build.build import ensure_fmus
     from vrtcosim.experiments import freqresp as fr
     from vrtcosim.experiments.sweep import run_sweep
+    from vrtcosim.fmu_build.build import ensure_fmus
 
     ensure_fmus(args.fmu_dir)
     one_maneuver(args.fmu_dir, args.loop, args.regime, 0.5)

@@ -2,7 +2,6 @@
 Python hosts unchanged (fmpy results bit-identical to FMUs built without the step)."""
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import struct
@@ -14,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from vrtcosim.fmu_build import pythonfmu_patch as pp
-from vrtcosim.fmu_build.build import FMU_NAMES, build_info, build_unit, validate_fmu
+from vrtcosim.fmu_build.build import build_info, build_unit, validate_fmu
 
 UNITS = ("thruster", "vehicle", "controller", "ocean")
 

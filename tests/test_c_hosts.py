@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vrtcosim.fmu_build.build import FMU_NAMES, build_unit, slave_class
+from vrtcosim.fmu_build.build import build_unit, slave_class
 from vrtcosim.fmu_build.pythonfmu_patch import default_libpython
 from vrtcosim.interop import peers
 

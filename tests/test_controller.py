@@ -7,8 +7,16 @@ import pytest
 import scipy.linalg
 
 from vrtcosim_fmus.controller.physics import (
-    DEFAULT_K_FORCE, ControllerModel, ControllerParams, equivalent_force_gain, expm, foh_discretization,
-    lowpass_foh, thrust_of_voltage, voltage_for_force)
+    DEFAULT_K_FORCE,
+    ControllerModel,
+    ControllerParams,
+    equivalent_force_gain,
+    expm,
+    foh_discretization,
+    lowpass_foh,
+    thrust_of_voltage,
+    voltage_for_force,
+)
 from vrtcosim_fmus.vehicle.physics import drag_step
 
 # default design (shared context): C_v = rho pi^3/16 (5 D)^2 D^2 with D = 15 mm, C_d = 1/2 rho 4 d^2 1.2
@@ -345,12 +353,16 @@ def test_declared_dependencies_match_the_model():
 
 def test_state_round_trip_is_bit_identical():
     m = make(law=1, use_reference=True)
-    u = lambda k: inp(0.01 * math.sin(0.1 * k), 0.0, 0.2 + 0.01 * k)
+    def u(k):
+        return inp(0.01 * math.sin(0.1 * k), 0.0, 0.2 + 0.01 * k)
+
     m.initialize(0.0, u(0))
     for k in range(30):
         m.step(k * 0.01, 0.01, u(k + 1))
     saved = json.loads(json.dumps(m.get_state()))
-    run = lambda mm: [mm.step((30 + k) * 0.01, 0.01, u(31 + k)) or mm.outputs(u(31 + k)) for k in range(20)]
+    def run(mm):
+        return [mm.step((30 + k) * 0.01, 0.01, u(31 + k)) or mm.outputs(u(31 + k)) for k in range(20)]
+
     a = run(m)
     fresh = ControllerModel(ControllerParams(law=1, use_reference=True))
     fresh.set_state(saved)

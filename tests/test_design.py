@@ -7,8 +7,19 @@ import math
 import pytest
 
 from vrtcosim.cli import main
-from vrtcosim.design import (BINDINGS, DESIGN_ONLY, UNIT_ORDER, Design, DesignError, apply_values, check_system,
-                             configure, default_system, parse_set, resolve_bindings)
+from vrtcosim.design import (
+    BINDINGS,
+    DESIGN_ONLY,
+    UNIT_ORDER,
+    Design,
+    DesignError,
+    apply_values,
+    check_system,
+    configure,
+    default_system,
+    parse_set,
+    resolve_bindings,
+)
 from vrtcosim.system import SystemError_
 
 # The paper gives no prototype dimensions; the default design is justified in docs/design.md.

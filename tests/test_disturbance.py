@@ -1,7 +1,6 @@
 """Disturbance rejection (Sec. VII): station keeping in a PM current, PD alone vs the observer law."""
 from __future__ import annotations
 
-
 import pytest
 
 from vrtcosim.experiments import disturbance as dist

@@ -99,8 +99,9 @@ def _physics_map(designs, **kw):
 
 def test_serial_and_dask_give_identical_tables():
     pytest.importorskip("distributed")
-    from vrtcosim.experiments.sweep import local_cluster
     from distributed import Client
+
+    from vrtcosim.experiments.sweep import local_cluster
 
     designs = [ex.prototype(), dict(ex.prototype(), V_max=9.0, diameter=0.25)]
     serial = _physics_map(designs, workers=0)
@@ -177,8 +178,8 @@ def test_cli_bad_design_file_is_one_line_and_writes_nothing(tmp_path, capsys):
 
 
 def test_explore_writes_table_json_and_figures(tmp_path):
-    s = ex.explore(tmp_path, quick=True, designs=[ex.prototype(), dict(ex.prototype(), V_max=4.0)], workers=0,
-                   engine="physics", grid=TINY_GRID, progress=False, log=lambda m: None)
+    ex.explore(tmp_path, quick=True, designs=[ex.prototype(), dict(ex.prototype(), V_max=4.0)], workers=0,
+               engine="physics", grid=TINY_GRID, progress=False, log=lambda m: None)
     names = {p.name for p in tmp_path.iterdir()}
     assert {"explore.csv", "explore.json", "explore_cases.csv", "explore_open_cutoffs.png",
             "explore_closed_cutoffs.png", "explore_spread_saturation.png", "explore_claims.png"} <= names

@@ -9,7 +9,11 @@ import pytest
 
 from vrtcosim.cli import main
 from vrtcosim.experiments.filter_design import (
-    _integral, cutoff_for_fraction, filter_design, first_order_fraction, sharp_fraction,
+    _integral,
+    cutoff_for_fraction,
+    filter_design,
+    first_order_fraction,
+    sharp_fraction,
 )
 from vrtcosim_fmus.ocean import physics as oc
 

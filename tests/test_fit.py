@@ -8,7 +8,12 @@ import pytest
 
 from vrtcosim.cli import main
 from vrtcosim.experiments.fit import (
-    LoadCellRecord, RecordError, fit_record, read_loadcell_csv, slug_fundamental_ratio, synthetic_record,
+    LoadCellRecord,
+    RecordError,
+    fit_record,
+    read_loadcell_csv,
+    slug_fundamental_ratio,
+    synthetic_record,
     write_loadcell_csv,
 )
 from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams
@@ -101,7 +106,7 @@ def _rows(n, fn=lambda i: f"{i * 1e-3},{0.1},{2.0}"):
 
 @pytest.mark.parametrize("text,message", [
     ("time,voltage\n" + _rows(50, lambda i: f"{i},1"), "missing column 'thrust'"),
-    ("thrust,voltage\n" + _rows(50, lambda i: f"0.1,1"), "missing column 'time'"),
+    ("thrust,voltage\n" + _rows(50, lambda i: "0.1,1"), "missing column 'time'"),
     ("time,thrust\n" + _rows(50, lambda i: f"{i},0.1"), "missing command column"),
     ("time,thrust,voltage\n" + _rows(5), "only 5 data rows"),
     ("time,thrust,voltage\n" + _rows(50, lambda i: f"{i},{'nan' if i == 7 else 0.1},2"),

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import fmpy
 import numpy as np
-import pytest
 from fmpy.fmi2 import FMU2Slave
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -12,9 +12,9 @@ from vrtcosim_fmus.thruster.physics import ThrusterParams, thrust_series
 MS = 1_000_000
 
 
-def thruster_rig(sensor=Sensor(), seed=0, outputs=("thrust_step_average", "thrust"), params=None, t0=0):
+def thruster_rig(sensor=None, seed=0, outputs=("thrust_step_average", "thrust"), params=None, t0=0):
     cm = check_map("thruster", ChannelMap("thruster", ["voltage"], list(outputs)))
-    rig = make_rig_model("thruster", cm, params or {}, sensor, np.random.default_rng(seed), t0, 10_000.0)
+    rig = make_rig_model("thruster", cm, params or {}, sensor or Sensor(), np.random.default_rng(seed), t0, 10_000.0)
     rig.initial([0.0])
     return rig
 

@@ -14,12 +14,23 @@ import time
 import numpy as np
 import pytest
 
-from vrtcosim.hil.protocol import (COMMAND, FLAG_SAFE, FLAG_WATCHDOG, HELLO, HELLO_ACK, MEASUREMENT, Channel,
-                                   ChannelMap, ValuesCodec, encode, json_frame)
+from vrtcosim.engine.pacing import Pacer
+from vrtcosim.hil.protocol import (
+    COMMAND,
+    FLAG_SAFE,
+    FLAG_WATCHDOG,
+    HELLO,
+    HELLO_ACK,
+    MEASUREMENT,
+    Channel,
+    ChannelMap,
+    ValuesCodec,
+    encode,
+    json_frame,
+)
 from vrtcosim.hil.rig import RigProcess
 from vrtcosim.hil.transport import open_link
 from vrtcosim.hil.unit import HardwareUnit, spec_variables
-from vrtcosim.engine.pacing import Pacer
 from vrtcosim.units.api import UnitError
 from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, thrust_series
 

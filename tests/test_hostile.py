@@ -319,9 +319,10 @@ def test_3_a_second_master_is_refused_while_a_session_runs(tmp_path):
 
 
 def test_3_a_v1_peer_is_refused_naming_both_versions():
+    import socket
+
     from vrtcosim.hil.protocol import HELLO, decode, encode, json_frame
     from vrtcosim.hil.rig import RigProcess
-    import socket
 
     with RigProcess("--unit", "thruster") as rig:
         host, port = rig.url.split("//")[1].split(":")
@@ -675,8 +676,6 @@ class FakeRig:
         self.thread.start()
 
     def _frame(self, fn, *a, **kw):
-        from vrtcosim.hil import protocol as P
-
         if "token" in fn.__code__.co_varnames:
             kw["token"] = self.token
         return fn(*a, **kw)

@@ -6,10 +6,19 @@ import math
 import numpy as np
 import pytest
 
-from vrtcosim.experiments.common import PhysicalDesign, REGIMES
+from vrtcosim.experiments.common import REGIMES, PhysicalDesign
 from vrtcosim.experiments.linear import (
-    cutoff, cutoff_from_samples, describing_gain_square_law, freqresp, g_sub, g_vrt, gain_db, linear_drag,
-    open_loop_voltage, quasi_steady_velocity, regime_model,
+    cutoff,
+    cutoff_from_samples,
+    describing_gain_square_law,
+    freqresp,
+    g_sub,
+    g_vrt,
+    gain_db,
+    linear_drag,
+    open_loop_voltage,
+    quasi_steady_velocity,
+    regime_model,
 )
 
 C_V, F0, TAU, ETA = 2.4526e-3, 9.0, 0.38, 4.0

@@ -1,7 +1,6 @@
 """Master algorithms: order, convergence to solve_ivp, determinism, Jacobi, multi-rate, isolation, hooks."""
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -9,9 +8,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from vrtcosim.engine.execution import Execution, Manipulator, dependency_order, simulate
-from vrtcosim.units.python import PythonUnit, physics_system
 from vrtcosim.engine.recording import read_csv, read_sidecar
 from vrtcosim.system import System
+from vrtcosim.units.python import PythonUnit, physics_system
 from vrtcosim_fmus.common.glue import real_input, real_output
 
 MS = 1e-3

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from vrtcosim.engine.execution import Execution, Manipulator, simulate
-from vrtcosim.units.python import PythonUnit
 from vrtcosim.engine.recording import read_csv, read_sidecar
 from vrtcosim.system import System
 from vrtcosim.units.api import UnitError
-from vrtcosim_fmus.common.glue import real_input, real_output
+from vrtcosim.units.python import PythonUnit
+from vrtcosim_fmus.common.glue import real_output
 
 
 class Ramp:

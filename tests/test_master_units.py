@@ -3,13 +3,12 @@ from __future__ import annotations
 
 import functools
 
-import numpy as np
 import pytest
 
+from vrtcosim.units.api import NS, UnitError, VarInfo
 from vrtcosim.units.fmu import FmuUnit, convert, extracted, file_hash
 from vrtcosim.units.isolated import IsolatedUnit
 from vrtcosim.units.python import PhysicsUnit, PythonUnit
-from vrtcosim.units.api import NS, UnitError, VarInfo
 
 MS = 1_000_000  # ns
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 import pytest
 
 from vrtcosim.engine.execution import Execution, Manipulator
-from vrtcosim.units.python import PythonUnit
 from vrtcosim.system import Binding, System, SystemError_
 from vrtcosim.units.api import VarInfo
+from vrtcosim.units.python import PythonUnit
 from vrtcosim_fmus.common.glue import Var
 
 

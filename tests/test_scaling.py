@@ -6,10 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from vrtcosim.experiments.common import PhysicalDesign, REGIMES
+from vrtcosim.experiments.common import REGIMES, PhysicalDesign
 from vrtcosim.experiments.scaling import (
-    eq12_as_printed, natural_maneuver_frequency, natural_maneuver_frequency_closed_form, scaled_system,
-    similarity_check, simulate_vehicle,
+    eq12_as_printed,
+    natural_maneuver_frequency,
+    natural_maneuver_frequency_closed_form,
+    scaled_system,
+    similarity_check,
+    simulate_vehicle,
 )
 
 

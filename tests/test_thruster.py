@@ -14,7 +14,15 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 
 from vrtcosim_fmus.thruster.physics import (
-    PAPER, SLUG, ThrusterModel, ThrusterParams, advance, impulse, mean_impulse, slug_cv, slug_waveform,
+    PAPER,
+    SLUG,
+    ThrusterModel,
+    ThrusterParams,
+    advance,
+    impulse,
+    mean_impulse,
+    slug_cv,
+    slug_waveform,
     thrust_series,
 )
 

@@ -14,7 +14,7 @@ fmpy = pytest.importorskip("fmpy")
 from fmpy import read_model_description, simulate_fmu  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
-from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams  # noqa: E402
+from vrtcosim_fmus.thruster.physics import ThrusterModel  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CV = 1000.0 * math.pi ** 3 / 16.0 * 0.075 ** 2 * 0.015 ** 2

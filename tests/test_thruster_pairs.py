@@ -1,6 +1,5 @@
 """Several thruster pairs on one vehicle, from one design: bindings keyed by model, summed thrust."""
 import json
-import math
 import subprocess
 import sys
 

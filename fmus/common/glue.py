@@ -12,8 +12,8 @@ import math
 import os
 import sys
 import traceback
-from dataclasses import dataclass, field
-from typing import Any, Dict, Optional, Sequence, Tuple
+from dataclasses import dataclass
+from typing import Any, Dict, Optional, Tuple
 
 from .runner import ModelRunner
 

@@ -10,7 +10,7 @@ A model whose ``NUMPY_FREE`` is true is called as is, others inside
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy
 
@@ -151,7 +151,6 @@ class ModelRunner:
 
 
 def _errstate():
-
     return numpy.errstate(all="ignore")
 
 

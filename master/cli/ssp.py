@@ -45,7 +45,6 @@ def _note(msg: str) -> None:
 
 def _user_errors(fn):
     """Bad input (a design value, a malformed SSP, an unknown unit) -> UserError: one line, exit 2."""
-
     def run(args):
         from vrtcosim.design import DesignError
         from vrtcosim.ssp import SspError

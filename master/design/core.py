@@ -166,7 +166,6 @@ class Design:
     @classmethod
     def from_ssv(cls, path) -> "Design":
         """A design from an .ssv parameter set of design quantities (unknown names are errors)."""
-
         values = read_ssv(path)
         bad = [n for n in values if n not in cls.names()]
         if bad:
@@ -175,7 +174,6 @@ class Design:
 
     def to_ssv(self, path, resolved: bool = False, name: str = "design") -> Path:
         """Write the design as an .ssv (``resolved``: defaults of optional quantities filled in)."""
-
         d = self.resolved() if resolved else self
         values = {n: (getattr(d, n), self.unit_of(n)) for n in self.names() if getattr(d, n) is not None}
         return write_ssv(path, values, name=name, description="vrtcosim physical design")
@@ -537,7 +535,6 @@ def current_std(design: Design) -> float:
 
 
 def band_energy_fraction(design: Design) -> float:
-
     total = op.velocity_variance(design.wind_speed, design.depth)
     if total <= 0:
         return 1.0
@@ -662,7 +659,6 @@ def load_params(path) -> Dict[str, Any]:
     A value's ``unit`` must be the quantity's (or the unit variable's) unit, as SSP import requires:
     no silent reinterpretation (12000 g is not 12000 kg).
     """
-
     out = {}
     for name, (value, unit) in read_ssv(path, with_units=True).items():
         want = _expected_unit(name)
@@ -754,7 +750,6 @@ def default_system(fmu_dir="build/fmus", design: Optional[Design] = None, *, sto
 
 def fmu_variables(path) -> Dict[str, Any]:
     """name -> fmpy ScalarVariable of an FMU's modelDescription."""
-
     md = read_model_description(str(path), validate=False)
     return {v.name: v for v in md.modelVariables}
 

@@ -4,9 +4,7 @@ More: docs/internals.md, section ``vrtcosim.engine.execution``.
 """
 from __future__ import annotations
 
-import functools
 import gc
-import inspect
 import math
 import os
 import signal
@@ -15,14 +13,14 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from vrtcosim import __version__
 from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM
 from vrtcosim.engine.algorithms import algorithm as make_algorithm
-from vrtcosim.engine.graph import dependency_order, find_cycle, tarjan, topological_order
+from vrtcosim.engine.graph import find_cycle, tarjan, topological_order
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.engine.plan import Rate, StepPlan, UnitStep, make_recorder
 from vrtcosim.engine.provenance import cleanup_error
@@ -360,7 +358,7 @@ class Execution:
             missing = [n for n in names if n not in order]
             dup = {n for n in order if order.count(n) > 1}
             if missing or dup:
-                raise SystemError_(f"experiment order must list every unit once"
+                raise SystemError_("experiment order must list every unit once"
                                    + (f"; missing: {', '.join(missing)}" if missing else "")
                                    + (f"; repeated: {', '.join(sorted(dup))}" if dup else ""))
             self.order = order

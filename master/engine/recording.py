@@ -226,12 +226,6 @@ def read_csv(path) -> np.ndarray:
     return to_structured(cols, rows)
 
 
-def write_json_atomic(path, data: Dict[str, Any]) -> None:
-    with replace_at_end(path, "w") as f:
-        json.dump(jsonable(data), f, indent=2, sort_keys=False)
-        f.write("\n")
-
-
 class Sidecar:
     """A run's JSON sidecar: created at a reserved size, then rewritten in place (no new disk space)."""
 

@@ -8,7 +8,6 @@ import csv
 import json
 import math
 import platform
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Sequence
@@ -18,7 +17,7 @@ import numpy as np
 from vrtcosim import __version__
 from vrtcosim.design import Design
 from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - jsonable: the one conversion
-from vrtcosim_fmus.common.formulas import drag_constant, steady_thrust_coefficient
+from vrtcosim_fmus.common.formulas import steady_thrust_coefficient
 
 # --------------------------------------------------------------------------- regimes
 
@@ -162,18 +161,13 @@ def write_json(path, data) -> Path:
 
 
 def _git_revision() -> Optional[str]:
-
     return git_revision()
 
 
 def versions() -> Dict[str, Optional[str]]:
     """Versions of the packages an experiment's numbers depend on, and the git revision."""
     out: Dict[str, Optional[str]] = {"python": platform.python_version()}
-    try:
-
-        out["vrtcosim"] = __version__
-    except ImportError:  # pragma: no cover
-        out["vrtcosim"] = None
+    out["vrtcosim"] = __version__
     for mod in ("numpy", "scipy", "control", "fmpy", "pythonfmu", "matplotlib"):
         try:
             m = __import__(mod)

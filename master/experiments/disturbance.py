@@ -47,7 +47,6 @@ class DisturbanceSettings:
         return self
 
     def design_values(self) -> Dict[str, Any]:
-
         out: Dict[str, Any] = {"maneuver_scale": get_regime(self.regime).A_star, "mode": 0,
                                "position_setpoint": 0.0, "use_reference": False}
         for n in ("wind_speed", "depth", "seed", "n_components", "omega_min", "omega_max", "filter_cutoff"):
@@ -63,7 +62,6 @@ def expected_steps(settings: DisturbanceSettings) -> int:
 
 def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     """One station-keeping run (a sweep task): ``params`` = {"law": 0|1, "settings": {...}}."""
-
     law = int(params["law"])
     if law not in LAWS:
         raise ValueError(f"controller law {law!r} must be 0 (PD) or 1 (observer law)")

@@ -98,7 +98,6 @@ def quick_designs() -> List[Dict[str, float]]:
 
 def prototype() -> Dict[str, float]:
     """The paper's prototype (the project's default design) in the factors."""
-
     d = Design()
     return {n: float(getattr(d, n)) for n in FACTORS}
 
@@ -164,14 +163,12 @@ def load_designs(path) -> List[Dict[str, float]]:
 
 def trim_regimes(design) -> Dict[str, Dict[str, Any]]:
     """Per regime, the mapping :func:`.common.get_regime` takes: the paper's A*, f0 = r f_max."""
-
     f_max = float(fr.as_design(design).f_max)
     return {r: {"name": r, "f0": f_max * TRIM_RATIOS[r] / TRIM_DENOMINATOR} for r in REGIME_ORDER}
 
 
 def design_grid(design, base_grid: Sequence[float]) -> np.ndarray:
     """The base grid scaled by this design's w0 over the prototype's (the prototype's: the base grid itself)."""
-
     k = natural_maneuver_frequency(fr.as_design(design)) / natural_maneuver_frequency(fr.as_design(None))
     g = np.asarray(base_grid, dtype=float)
     return g if k == 1.0 else g * k
@@ -197,7 +194,6 @@ class Plan:
 
 def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[float]) -> Plan:
     """Every case of every design (a design the model rejects is listed in ``failed``, the rest planned)."""
-
     sd = asdict(settings)
     tasks, owner, grids, failed = [], [], {}, {}
     for i, values in enumerate(designs):
@@ -231,7 +227,6 @@ def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[f
 def measure_step_cost(settings, fmu_dir, omega: Optional[float] = None) -> Dict[str, float]:
     """CPU seconds per communication step of one open and one closed case of the prototype (this process,
     after a warm-up pass)."""
-
     sd = asdict(settings)
     w = float(omega if omega is not None else 1.0)
     out = {}
@@ -278,7 +273,6 @@ def _interp_log(pairs: Sequence[Sequence[float]], omega: float) -> float:
 def design_result(index: int, values: Mapping[str, float], rows: Sequence[Optional[Dict[str, Any]]], p: Plan,
                   failures: Sequence[Mapping[str, Any]] = ()) -> Dict[str, Any]:
     """One design's numbers: both loops' summaries reduced to the map's questions, and the claims' verdicts."""
-
     design = fr.as_design(dict(values))
     regs = trim_regimes(design)
     regimes = [get_regime(regs[r]) for r in REGIME_ORDER]
@@ -325,7 +319,6 @@ def design_result(index: int, values: Mapping[str, float], rows: Sequence[Option
 
 def settings_for(quick: bool, engine: str = "fmu"):
     """The FreqSettings of a map: reproduce's (quick: reproduce --quick's)."""
-
     return (fr.FreqSettings(settle_s=8.0, fit_s=10.0, engine=engine) if quick
             else fr.FreqSettings(engine=engine)).validate()
 
@@ -335,7 +328,6 @@ def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir
             log: Optional[Callable[[str], None]] = None, step_cost: Optional[Mapping[str, float]] = None
             ) -> Dict[str, Any]:
     """Plan, (announce,) sweep and reduce: ``{"designs": [...], "failures": [...], ...}`` (no files)."""
-
     say = log or (lambda m: None)
     t0 = time.perf_counter()
     steps = count_steps(designs, settings, base_grid)  # cheap: announced before the (slower) planning
@@ -392,7 +384,6 @@ def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir
 
 def claim_fractions(results: Sequence[Mapping[str, Any]]) -> Dict[str, Dict[str, Any]]:
     """Per claim: how many designs it holds for, fails for, cannot be decided for, and the fraction that holds."""
-
     text = {c.id: c.claim for c in cl.CLAIMS}
     out = {}
     for cid in FREQ_CLAIM_IDS:
@@ -437,7 +428,6 @@ def explore(out, quick: bool = False, designs: Optional[Sequence[Mapping[str, fl
             log: Optional[Callable[[str], None]] = None, grid=None, engine: str = "fmu",
             measure: bool = True) -> Dict[str, Any]:
     """The map: designs (default grid, :func:`quick_designs`, or given) -> explore.{csv,json} and PNGs in ``out``."""
-
     say = log or (lambda m: print(m, file=sys.stderr))
     d = out_dir(out)
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else Path("build/fmus")
@@ -488,7 +478,6 @@ def explore(out, quick: bool = False, designs: Optional[Sequence[Mapping[str, fl
 
 
 def _grid(spec) -> np.ndarray:
-
     return fr.frequency_grid(*spec)
 
 
@@ -503,7 +492,6 @@ def _flat_case(c: Mapping[str, Any]) -> Dict[str, Any]:
 
 def plot_map(d: Path, results: Sequence[Mapping[str, Any]]) -> List[Path]:
     """explore_open_cutoffs.png, explore_closed_cutoffs.png, explore_spread_saturation.png, explore_claims.png."""
-
     plt = pyplot()
     files = []
     for key, title in (("open_loop", "Open loop (V = $V_{trim} x_d/A$)"), ("closed_loop", "Closed loop (PD, K = 4)")):

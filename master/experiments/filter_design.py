@@ -17,7 +17,6 @@ PAPER_EQ20_TAU_FACTOR = 0.4125  # tau = 0.4125 / w_c (eq. 20 as printed)
 
 
 def _ocean():
-
     return oc
 
 
@@ -73,7 +72,6 @@ def first_order_fraction(omega_c, kind: str = "elevation", U: float = 5.0, depth
 def cutoff_for_fraction(fraction: float, method: str = "sharp", kind: str = "elevation", U: float = 5.0,
                         depth: float = 0.0, tau_factor: float = 1.0) -> float:
     """The cutoff w_c [rad/s] at which the filter keeps ``fraction`` of the energy."""
-
     if not 0.0 < fraction < 1.0:
         raise ValueError(f"'fraction' = {fraction!r} must be in (0, 1)")
     oc = _ocean()

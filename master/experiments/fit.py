@@ -226,7 +226,6 @@ def find_segments(t: np.ndarray, f: np.ndarray, direction: np.ndarray, rel_tol: 
 
 
 def _slug_w(phase, eta):
-
     return slug_waveform(phase, eta)
 
 
@@ -284,7 +283,6 @@ class _SegmentModel:
 def fit_segment(tt: np.ndarray, T: np.ndarray, f: float, waveform: str = "slug", drift: str = "linear",
                 tau_grid: Sequence[float] = tuple(np.geomspace(0.02, 5.0, 28))) -> Dict[str, Any]:
     """Fit one rising segment (time from the step ``tt`` [s], thrust ``T`` [N] sign-corrected, frequency f [Hz])."""
-
     if waveform not in WAVEFORMS:
         raise ValueError(f"'waveform' = {waveform!r} must be one of {', '.join(WAVEFORMS)}")
     if drift not in ("linear", "offset", "none"):
@@ -496,7 +494,6 @@ def thruster_parameters(report: Dict[str, Any], rho: float = 1000.0, stroke_rati
 
 def write_ssv(path, values: Dict[str, Tuple], name: str = "thruster_fit", description: str = "") -> Path:
     """Write an SSP 1.0 parameter set (.ssv) of {name: (value, unit)} with the project's SSP writer."""
-
     return Path(_write_ssv(path, values, name=name, description=description) or path)
 
 
@@ -526,7 +523,6 @@ def fit_thruster_file(csv_path, out_ssv=None, report_path=None, waveform: str = 
 
 def plot_fit(path, record: LoadCellRecord, report: Dict[str, Any]) -> Path:
     """Measured thrust with the fitted model of every fitted segment (like the paper's Fig. 6)."""
-
     plt = pyplot()
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(7.0, 5.5))
     ax.plot(record.time, record.thrust, color="0.6", lw=0.5, label="measured thrust")
@@ -564,7 +560,6 @@ def synthetic_record(voltage_steps: Sequence[Tuple[float, float]], rate: float =
     Thrust = the unit's instantaneous thrust + white noise (std ``noise_std`` [N]) + slow drift
     (offset + drift_rate t + drift_amplitude sin(2 pi t / drift_period)).
     """
-
     p = params if params is not None else ThrusterParams()
     if isinstance(p, dict):
         p = ThrusterParams.from_dict(p)

@@ -19,7 +19,6 @@ from vrtcosim.engine.execution import Execution, Manipulator
 from vrtcosim.experiments.common import (
     REGIME_COLORS,
     REGIME_ORDER,
-    REGIMES,
     get_regime,
     jsonable,
     log_grid,
@@ -137,7 +136,6 @@ def frequency_grid(lo: float = DEFAULT_GRID[0], hi: float = DEFAULT_GRID[1], n: 
 def as_design(design=None):
     """A ``vrtcosim.design.Design``: given, the default (None), or built from a dict of its values
     (what travels with a sweep task)."""
-
     if design is None:
         return Design()
     if isinstance(design, Mapping):
@@ -147,7 +145,6 @@ def as_design(design=None):
 
 def design_values(design=None) -> Optional[Dict[str, Any]]:
     """The values of a design that differ from the default's (None for the default): a task's ``design``."""
-
     if design is None:
         return None
     d, base = as_design(design), as_design(None)
@@ -163,7 +160,6 @@ def _design(regime: str, design=None, **values):
 
 def linear_model(regime: str, design=None, space: str = "scaled", pd_scaling: str = "unit"):
     """The regime's linear model (:func:`.linear.regime_model`) for the physical design."""
-
     d = _design(regime, design).resolved()
     return regime_model(regime, d, space=space, K=d.K_paper, T_D=d.T_D, pd_scaling=pd_scaling)
 
@@ -184,14 +180,12 @@ def linear_system(loop: str, regime: str, design=None, law: str = "trim", pd_sca
 def linear_response(loop: str, regime: str, omega, design=None, law: str = "trim",
                     pd_scaling: str = "unit") -> np.ndarray:
     """Complex X/X_d of the linear open (under ``law``) or closed loop at ``omega`` [rad/s]."""
-
     return freqresp(linear_system(loop, regime, design, law, pd_scaling), omega)
 
 
 def linear_cutoff(loop: str, regime: str, design=None, law: str = "trim", pd_scaling: str = "unit",
                   omega_lo: float = 1e-3) -> float:
     """The linear model's first downward -3 dB crossing [rad/s] (below the pulsation resonance)."""
-
     m = linear_model(regime, design)
     return cutoff(linear_system(loop, regime, design, law, pd_scaling), -3.0, omega_lo, 0.5 * 2 * math.pi * m.f0)
 
@@ -324,8 +318,6 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
 
     ``prepared``: :func:`prepare_case`'s numbers (computed here when not given).
     """
-
-
     if loop not in LOOPS:
         raise ValueError(f"loop {loop!r} must be 'open' or 'closed'")
     if not (math.isfinite(omega) and omega > 0):
@@ -375,7 +367,6 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     optionally ``settings`` (a dict of :class:`FreqSettings` fields) and
     ``prepared`` (:func:`prepare_case`'s numbers; computed here if absent).
     """
-
     loop, regime, omega = str(case["loop"]), _case_regime(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
     if fmu_dir is None and s.engine == "fmu":
@@ -460,7 +451,6 @@ def reference_response(case: Mapping[str, Any], rtol: float = 1e-8, design=None)
     fit window as :func:`run_case`, so the two differ only by the
     co-simulation (sampling, zero-order hold, coarse steps).
     """
-
     loop, regime, omega = str(case["loop"]), _case_regime(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
     design = design if design is not None else case.get("design")
@@ -559,7 +549,6 @@ def sweep_tasks(loop: str, grid: Sequence[float], settings: Optional[FreqSetting
                 regimes: Sequence[str] = REGIME_ORDER, design=None):
     """The sweep's tasks (one co-simulation each), with their expected cost [s]; ``design``: a Design or a
     dict of its values (the default's when None)."""
-
     s = (settings or FreqSettings()).validate()
     sd = asdict(s)
     out = []
@@ -636,7 +625,6 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
     Error below the cutoff: the largest |co-sim - linear| over w <= 0.8 x the linear cutoff; above
     it the differences are listed beside the describing-function factor 20 log10(8/(3 pi)).
     """
-
     s = (settings or FreqSettings()).validate()
     grid = np.asarray(grid, dtype=float)
     table: List[Dict[str, Any]] = []
@@ -769,7 +757,6 @@ def figure_data(loop: str, curves, grid, regimes, settings: Optional[FreqSetting
 def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSettings] = None, title: str = "",
                 design=None):
     """The matplotlib figure of one loop (gain, phase and, closed loop, the time at V_max)."""
-
     s = settings or FreqSettings()
     plt = pyplot()
     data = figure_data(loop, curves, grid, regimes, s, design=design)
@@ -809,7 +796,6 @@ def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[Fre
                design=None) -> List[Path]:
     """Figs. 12/14 (all regimes in one plot) and, for the paper's open loop, Fig. 11 (cruising alone);
     a feed-forward law or the trim PD scaling in figures of their own."""
-
     s = settings or FreqSettings()
     name = case_name(loop, s)
     if loop == "open":

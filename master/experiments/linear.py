@@ -106,7 +106,6 @@ def phase_deg(sys, omega):
 
 def cutoff(sys, level_db: float = -3.0, omega_lo: float = 1e-4, omega_hi: float = 1e3, n: int = 4000) -> float:
     """Lowest w in [omega_lo, omega_hi] where the gain crosses ``level_db`` downwards [rad/s]; nan if none."""
-
     w = np.logspace(math.log10(omega_lo), math.log10(omega_hi), n)
     g = gain_db(sys, w) - level_db
     idx = np.flatnonzero((g[:-1] >= 0) & (g[1:] < 0))

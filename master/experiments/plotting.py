@@ -80,7 +80,6 @@ def plot_results(data: np.ndarray, out, variables: Optional[Sequence[str]] = Non
 def plot_csv(csv_path, out=None, variables: Optional[Sequence[str]] = None, per: str = "unit",
              title: Optional[str] = None) -> Path:
     """Plot a results CSV; units come from its sidecar JSON when there is one."""
-
     data = read_csv(csv_path)
     side = read_sidecar(csv_path) or {}
     units = side.get("column_units") or {}

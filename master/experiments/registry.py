@@ -36,7 +36,6 @@ def _fmu_or_none(fmu_dir, name: str):
 @experiment("transient")
 def run_transient(out: Path, args) -> Dict[str, Any]:
     """Figs. 6-9 through the Thruster FMU (settings: fmu_dir, levels, rate, seed, noise)."""
-
     fmu = _fmu_or_none(getattr(args, "fmu_dir", Path("build/fmus")), "Thruster.fmu")
     return transient(out, fmu=fmu, levels_N=getattr(args, "levels", None) or DEFAULT_LEVELS_N,
                      sample_rate=getattr(args, "rate", 10_000.0), seed=getattr(args, "seed", 1),
@@ -46,7 +45,6 @@ def run_transient(out: Path, args) -> Dict[str, Any]:
 @experiment("filter_design")
 def run_filter_design(out: Path, args) -> Dict[str, Any]:
     """Fig. 16 (settings: wind_speed, depth, fraction)."""
-
     return filter_design(out, wind_speed=getattr(args, "wind_speed", None), depth=getattr(args, "depth", None),
                          fraction=getattr(args, "fraction", 0.95))
 

@@ -39,7 +39,6 @@ def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
 
     Returns ``{"summary": ..., "files": {name: bytes}}``; the caller writes the files.
     """
-
     name = str(params["name"])
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r} (known: {', '.join(sorted(EXPERIMENTS))})")
@@ -60,7 +59,6 @@ def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
 
 def plan(quick: bool = False, grid=None):
     """(tasks, parts): every task of the reproduction and, per part, the task indices."""
-
     g = fr.frequency_grid(*(fr.QUICK_GRID if quick else fr.DEFAULT_GRID)) if grid is None else grid
     fs = fr.FreqSettings(settle_s=8.0, fit_s=10.0) if quick else fr.FreqSettings()
     ds = dist.DisturbanceSettings(duration_s=20.0, discard_s=5.0) if quick else dist.DisturbanceSettings()
@@ -102,8 +100,6 @@ def machine() -> Dict[str, Any]:
 
 def model_numbers(design=None) -> Dict[str, Any]:
     """The model-side numbers the claims table quotes (Sec. V scaling, the linear closed loop's poles)."""
-
-
     out: Dict[str, Any] = {"omega0_rad_s": natural_maneuver_frequency(design)}
     keys = ("K_MC_eq13_Hz_V", "C_over_M_rad_s", "C_s_over_M_s_rad_s", "scaled_diameter_m",
             "closed_loop_max_pole_real", "open_loop_trim_linear_cutoff_rad_s")
@@ -124,8 +120,6 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
               progress: bool = True, client=None, log: Optional[Callable[[str], None]] = None,
               grid=None) -> Dict[str, Any]:
     """Run the five experiments and write figures, tables and ``summary.json`` into ``out``."""
-
-
     say = log or (lambda m: print(m, file=sys.stderr))
     t0 = time.perf_counter()
     d = out_dir(out)

@@ -288,7 +288,6 @@ def scaled_system(design: Any = None, A_star: Optional[float] = None, f0: Option
 
 def simulate_vehicle(mass: float, C_d: float, thrust, t: np.ndarray) -> Dict[str, np.ndarray]:
     """Integrate eq. 9 (still water) with the vehicle unit's exact drag step, thrust held per interval."""
-
     t = np.asarray(t, dtype=float)
     T = np.broadcast_to(np.asarray(thrust, dtype=float), t.shape)
     x = np.zeros_like(t)

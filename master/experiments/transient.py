@@ -26,7 +26,6 @@ class ThrusterFMU:
     """The Thruster FMU through fmpy's FMU2Slave: extracted once, one fresh instance per run."""
 
     def __init__(self, path, params: Optional[Dict[str, Any]] = None):
-
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"Thruster FMU '{self.path}' not found (build it: vrtcosim build --unit thruster)")
@@ -71,7 +70,6 @@ class ThrusterFMU:
     def run(self, voltage: np.ndarray, h: float, outputs: Sequence[str] = ("thrust", "mean_thrust"),
             calculated: Sequence[str] = ("C_v",)) -> Dict[str, Any]:
         """Sample the outputs at t_i = i h (i = 0..n), with voltage[i] held over [t_i, t_i + h]."""
-
         vr_in = [self.vars["voltage"].valueReference]
         vr_out = [self.vars[o].valueReference for o in outputs]
         n = len(voltage)

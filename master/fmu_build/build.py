@@ -5,7 +5,6 @@ More: docs/internals.md, section ``vrtcosim.fmu_build.build``.
 from __future__ import annotations
 
 import hashlib
-import importlib
 import json
 import shutil
 import sys
@@ -80,7 +79,6 @@ DISCRETE_OUTPUTS = {"Thruster": ("saturated", "direction")}
 
 def _fmus_source() -> Path:
     """The fmus/ source folder (works for an editable or a regular install)."""
-
     return Path(vrtcosim_fmus.__file__).resolve().parent
 
 
@@ -144,7 +142,6 @@ def _copy_py(src: Path, dst: Path):
 
 
 def _unit_definitions(used: Iterable[str]) -> ET.Element:
-
     node = ET.Element("UnitDefinitions")
     for name in sorted(set(used)):
         if name not in UNITS:
@@ -235,7 +232,6 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
 def _rewrite_zip(fmu: Path, replace: Dict[str, bytes], libpython: Optional[str] = None,
                  add: Optional[Dict[str, bytes]] = None):
     """Replace members, patch the Linux binary (exit crash; DT_AUXILIARY), drop binaries/win64, add members."""
-
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
@@ -252,7 +248,6 @@ def _rewrite_zip(fmu: Path, replace: Dict[str, bytes], libpython: Optional[str] 
 
 def resolve_libpython(libpython: Optional[str]) -> Optional[str]:
     """The libpython name to record: DEFAULT -> libpython3.<minor>.so.1.0; None -> none; else checked."""
-
     if libpython is None:
         return None
     if libpython == DEFAULT:
@@ -269,8 +264,6 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     ``libpython``: the shared libpython recorded as DT_AUXILIARY (DEFAULT: this interpreter's minor;
     None: the FMU as before the C-host step, without the record or the entry's prelude).
     """
-
-
     if unit not in FMU_NAMES:
         raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(FMU_NAMES)})")
     src = _fmus_source()
@@ -326,7 +319,6 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
 
 
 def validate_fmu(path: Path) -> List[str]:
-
     return list(_validate(str(path)))
 
 

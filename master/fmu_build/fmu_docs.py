@@ -79,7 +79,6 @@ Failures and what they mean
 
 
 def _notes(unit: str) -> str:
-
     src = Path(vrtcosim_fmus.__file__).resolve().parent / unit
     out = []
     try:
@@ -95,7 +94,6 @@ def _notes(unit: str) -> str:
 
 
 def index_html(unit: str, cls, libpython: str, ext_deps: str) -> str:
-
     model_id = FMU_NAMES[unit]
     rows = []
     for v in sorted(cls.SPEC, key=lambda v: ORDER.get(v.causality, 9)):
@@ -154,7 +152,6 @@ def model_png(cls, model_id: str) -> bytes:
 
 
 def _pythonfmu_licence() -> bytes:
-
     try:
         dist = distribution("pythonfmu")
         for f in dist.files or ():
@@ -167,7 +164,6 @@ def _pythonfmu_licence() -> bytes:
 
 def documentation(unit: str, cls, libpython: str, reqs: Dict[str, str], info: dict) -> Dict[str, bytes]:
     """FMU members: documentation/{index.html, externalDependencies.txt, licenses/*}, model.png."""
-
     model_id = FMU_NAMES[unit]
     deps = external_dependencies(model_id, libpython, reqs)
     info.update({"requires": reqs, "build_platform": sys.platform})

@@ -291,7 +291,6 @@ def verify_auxiliary(before: bytes, after: bytes, name: str, libpython: Optional
 
 
 def _own_libpython() -> Optional[str]:
-
     libdir, so = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
     if sysconfig.get_config_var("Py_ENABLE_SHARED") and libdir and so and (Path(libdir) / so).is_file():
         return str(Path(libdir) / so)

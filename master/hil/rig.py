@@ -103,7 +103,6 @@ class ModelRig:
 
     def __init__(self, model: str, cmap: ChannelMap, params: Dict[str, Any], sensor: Sensor,
                  rng: np.random.Generator, t0_ns: int, sample_rate: float):
-
         cls = slave_class(model)
         self.spec = cls.SPEC
         pv, iv, self.applied, self.ignored = _split_params(self.spec, params)
@@ -202,7 +201,6 @@ class ThrusterRig(ModelRig):
     measured = ("thrust", "thrust_step_average")
 
     def _make(self, cls, pv):
-
         self._series, self._command = thrust_series, command
         self.p = ThrusterParams.from_dict(pv)
         m = ThrusterModel(self.p)
@@ -283,7 +281,6 @@ def make_rig_model(model: str, cmap: ChannelMap, params, sensor, rng, t0_ns, sam
 
 def check_map(model: str, cmap: ChannelMap) -> ChannelMap:
     """The rig's view of the master's map (its own units), or ValueError naming the bad channel."""
-
     if cmap.model != model:
         raise ValueError(f"this rig serves '{model}', the master asked for '{cmap.model}'")
     spec = spec_variables(model)
@@ -355,7 +352,6 @@ class RigServer:
                  sample_rate: float = 10_000.0, timebase: str = "sim", once: bool = False,
                  idle_exit: float = 0.0, quiet: bool = False, log=None, priority: Optional[int] = None,
                  key: Optional[bytes] = None, window: int = SEQ_WINDOW):
-
         if model not in KNOWN_MODELS:
             raise ValueError(f"--unit {model!r} must be one of {', '.join(KNOWN_MODELS)}")
         for k, v in (("latency", latency), ("jitter", jitter), ("idle_exit", idle_exit)):
@@ -747,7 +743,6 @@ class RigProcess:
     """
 
     def __init__(self, *args: str, timeout: float = 20.0):
-
         argv = [str(a) for a in args]
         if "--listen" not in argv:
             argv += ["--listen", "udp://127.0.0.1:0"]
@@ -784,7 +779,6 @@ class RigProcess:
             self.proc.wait(5)
 
     def stop(self, timeout: float = 5.0) -> str:
-
         if self.proc.poll() is None:
             self.proc.terminate()
             try:

@@ -5,7 +5,6 @@ More: docs/internals.md, section ``vrtcosim.hil.unit``.
 from __future__ import annotations
 
 import math
-import os
 import secrets
 import sys
 import time
@@ -39,7 +38,7 @@ from vrtcosim.system import suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 from vrtcosim.units.fmu import extracted, variables_of
 from vrtcosim.units.models import MODELS, slave_class
-from vrtcosim.units.python import PythonUnit, as_varinfo, spec_variables
+from vrtcosim.units.python import PythonUnit, spec_variables
 from vrtcosim.units.registry import register_kind
 from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams
 
@@ -212,7 +211,6 @@ class HardwareUnit(Unit):
         self._hello(start_ns, stop_ns)
 
     def _hello(self, start_ns: int, stop_ns: Optional[int]) -> None:
-
         self._session = secrets.randbelow((1 << 31) - 1) + 1
         hello = {"protocol": VERSION, "master": f"vrtcosim {__version__}", "unit": self.name,
                  "channels": self.channels.to_dict(), "parameters": self._params,
@@ -690,7 +688,6 @@ class TransportDelayFactory:
         self.channels = list(channels)  # (name, unit)
 
     def __call__(self, name: str = "transport_delay"):
-
         names = [n for n, _ in self.channels]
         vs = [VarInfo(f"in_{n}", "Real", "input", u, f"{n} before the delay", 0.0) for n, u in self.channels]
         vs += [VarInfo(n, "Real", "output", u, f"{n} one step late", 0.0, ()) for n, u in self.channels]

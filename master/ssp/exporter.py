@@ -14,8 +14,21 @@ from vrtcosim.engine.algorithms import ALGORITHMS
 from vrtcosim.engine.recording import replace_at_end
 from vrtcosim.ssp.importer import _read_fmu  # noqa: F401
 from vrtcosim.ssp.values import _ssc_type, _ssv_element, _text, _type_of_value, _units_element  # noqa: F401
-from vrtcosim.ssp.xml import *  # noqa: F401,F403
-from vrtcosim.ssp.xml import _checked, _local, _q, _xml_bytes  # noqa: F401
+from vrtcosim.ssp.xml import (  # noqa: F401
+    DESIGN_SSM,
+    DESIGN_SSV,
+    FMU_TYPE,
+    NS,
+    OSP_ANNOTATION,
+    PARAMETER_SET,
+    SSD_NAME,
+    VRT_ANNOTATION,
+    SspError,
+    _checked,
+    _local,
+    _q,
+    _xml_bytes,
+)
 from vrtcosim.system import System, suggest
 
 
@@ -28,7 +41,6 @@ def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = No
     records connectors only).  Deterministic: the same system gives the same
     bytes.  The archive replaces ``path`` only when complete (mkstemp + rename).
     """
-
     path = Path(path)
     x = _Export(system, dict(fmu_paths or {}))
     x.collect_fmus()
@@ -123,7 +135,6 @@ class _Export:
 
     def ssd(self) -> bytes:
         """The SystemStructure.ssd (and, into ``files``, the parameter sets and mapping)."""
-
         system = self.system
         nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "vrt")}
         root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap)
@@ -262,7 +273,6 @@ class _Export:
 
 def _check_component_name(name: str) -> None:
     """Refuse a unit name that would make a hostile archive member (``resources/<name>.ssv``)."""
-
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]*", name or "") or ".." in name:
         raise SspError(f"component name {name!r} cannot be exported: use letters, digits, '_', '-', '.' "
                        f"(starting with a letter or '_', no '..')")

@@ -16,13 +16,26 @@ from lxml import etree
 from vrtcosim.engine.algorithms import ALGORITHMS
 from vrtcosim.ssp.archive import _CLEANUP, _resolve_uri, _Source  # noqa: F401
 from vrtcosim.ssp.values import _parse_value, _read_parameter_set, _ssc_type, _type_of_value  # noqa: F401
-from vrtcosim.ssp.xml import *  # noqa: F401,F403
-from vrtcosim.ssp.xml import _SCHEMAS, _local, _parse_xml, _q, _schema, _short, _validate  # noqa: F401
+from vrtcosim.ssp.xml import (  # noqa: F401
+    _SCHEMAS,
+    FMU_TYPE,
+    NS,
+    OSP_ANNOTATION,
+    SSM_TYPE,
+    SSV_TYPE,
+    VRT_ANNOTATION,
+    SspError,
+    _local,
+    _parse_xml,
+    _q,
+    _schema,
+    _short,
+    _validate,
+)
 from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 
 
 def _read_fmu(path: Path, unit: str) -> Tuple[Dict[str, Any], Dict[str, Dict[str, float]]]:
-
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as e:  # noqa: BLE001
@@ -205,7 +218,7 @@ def _component_annotations(st: _LoadState, el, name: str, decl) -> None:
 
 def _connections(st: _LoadState, sysel) -> None:
     """ssd:Connections: output -> input, units and types checked."""
-    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    err, system = st.err, st.system
     comp_connectors = st.comp_connectors
     conns = sysel.find(_q("ssd", "Connections"))
     for c in (conns.findall(_q("ssd", "Connection")) if conns is not None else []):
@@ -258,7 +271,7 @@ def _system_parameters(st: _LoadState, sysel) -> None:
 
 def _seeds(st: _LoadState, sysel) -> None:
     """The vrtcosim Seeds annotation of the system."""
-    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    err, system = st.err, st.system
     for a in sysel.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
         if a.get("type") == VRT_ANNOTATION:
             for s in a.findall(f"{_q('vrt', 'Seeds')}/{_q('vrt', 'Seed')}"):
@@ -271,7 +284,7 @@ def _seeds(st: _LoadState, sysel) -> None:
 
 def _experiment(st: _LoadState, root) -> None:
     """DefaultExperiment: start, stop, the step (vrtcosim or OSP annotation), algorithm, order, hints."""
-    src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
+    err, system = st.err, st.system
     hints = st.hints
     ex = Experiment()
     de = root.find(_q("ssd", "DefaultExperiment"))

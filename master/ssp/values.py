@@ -7,8 +7,18 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 
 from lxml import etree
 
-from vrtcosim.ssp.xml import *  # noqa: F401,F403
-from vrtcosim.ssp.xml import _checked, _local, _parse_xml, _q, _validate, _xml_bytes  # noqa: F401
+from vrtcosim.ssp.xml import (  # noqa: F401
+    NS,
+    PARAMETER_SET,
+    SspError,
+    _checked,
+    _local,
+    _parse_xml,
+    _q,
+    _validate,
+    _xml_bytes,
+    schema_errors,
+)
 from vrtcosim_fmus.common.units import UNITS
 
 
@@ -159,7 +169,6 @@ def _ssc_type(fmi_type: str) -> str:
 
 
 def _units_element(parent, names: Iterable[str], tag: str, table: Optional[Mapping[str, Any]] = None):
-
     node = etree.SubElement(parent, tag)
     for name in sorted(set(names)):
         bu = etree.SubElement(etree.SubElement(node, _q("ssc", "Unit"), name=name), _q("ssc", "BaseUnit"))

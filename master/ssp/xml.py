@@ -39,7 +39,6 @@ def _q(prefix: str, tag: str) -> str:
 
 # ============================================================================ schemas
 def schema_dir() -> Path:
-
     return Path(fmpy.ssp.__file__).resolve().parent / "schema"
 
 

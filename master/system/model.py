@@ -16,7 +16,6 @@ from __future__ import annotations
 import copy
 import difflib
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 
@@ -173,7 +172,6 @@ class System:
         return new
 
     def copy(self) -> "System":
-
         return copy.deepcopy(self)
 
 

@@ -12,7 +12,7 @@ unit converts to seconds only at its own boundary (FMI wants doubles).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
 NS = 1_000_000_000  # nanoseconds per second
@@ -21,10 +21,6 @@ NS = 1_000_000_000  # nanoseconds per second
 def to_ns(seconds: float) -> int:
     """Seconds -> integer nanoseconds, rounded to the nearest ns."""
     return int(round(float(seconds) * NS))
-
-
-def to_s(ns: int) -> float:
-    return ns / NS
 
 
 @dataclass(frozen=True)

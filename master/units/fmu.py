@@ -15,7 +15,7 @@ import tempfile
 import threading
 import weakref
 from collections import deque
-from ctypes import byref, c_double, c_int, c_size_t, c_uint, c_void_p, create_string_buffer
+from ctypes import byref, c_double, c_int, c_size_t, c_uint, create_string_buffer
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -530,7 +530,6 @@ class FmuUnit(Unit):
         self._t = state.t_ns
 
     def serialize_state(self, state: "FmuState") -> bytes:
-
         size = c_size_t()
         self._call("fmi2SerializedFMUstateSize", state.handle, byref(size), strict=False)
         buf = create_string_buffer(size.value)
@@ -538,7 +537,6 @@ class FmuUnit(Unit):
         return buf.raw
 
     def deserialize_state(self, data: bytes) -> "FmuState":
-
         st = fmi2FMUstate()
         buf = create_string_buffer(data, size=len(data))
         self._call("fmi2DeSerializeFMUstate", buf, len(buf), byref(st), strict=False)

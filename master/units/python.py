@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import importlib
 import math
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
 
@@ -290,7 +289,6 @@ def physics_system(system, units: Optional[Iterable[str]] = None):
     process without FMI (bit-identical to the FMUs, much faster: the fast
     reference for fine-step studies).
     """
-
     sysm = system.copy()
     for name, decl in list(sysm.units.items()):
         if units is not None and name not in units:
