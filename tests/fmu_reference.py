@@ -128,6 +128,75 @@ def write(path=DATA):
     return path
 
 
+def deviations(path=DATA):
+    """{scenario: {output: [max |y - y_ref|, max |y_ref|]}} of today's code against the stored file."""
+    ref = np.load(path)
+    out = {}
+    for name in scenarios():
+        _t, y, outs = run(name)
+        y_ref = ref[name + "/y"]
+        err = np.max(np.abs(y - y_ref), axis=0)
+        scale = np.max(np.abs(y_ref), axis=0)
+        out[name] = {n: [float(e), float(s)] for n, e, s in zip(outs, err, scale)}
+    return out
+
+
+TOLERANCE = DATA.with_name("fmu_reference_tolerance.json")
+FLOOR, CEILING, MARGIN = 1e-12, 1e-9, 10.0
+
+
+def measure_tolerances(path=TOLERANCE):
+    """Run every scenario under each floating-point variant this CPU runs, write the bounds to ``path``.
+
+    Per scenario and output: ``deviation``, the largest |y - y_ref| / max|y_ref| against the stored file
+    over the variants; ``spread``, the largest difference between two variants (the part a CPU makes);
+    ``tolerance`` = clamp(MARGIN x deviation, FLOOR, CEILING), what tests/test_fmu_reference.py allows.
+    """
+    import json
+    import os
+    import subprocess
+    import tempfile
+
+    from cpu_variants import cpu_model, runnable, variants
+
+    ref = np.load(DATA)
+    runs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for vname, env in [("default", {})] + runnable():
+            out = Path(tmp) / f"{vname}.npz"
+            subprocess.run([sys.executable, __file__, str(out)], env={**os.environ, **env}, check=True,
+                           stdout=subprocess.DEVNULL)
+            runs[vname] = dict(np.load(out))
+    table = {}
+    for name in scenarios():
+        y_ref = ref[name + "/y"]
+        scale = np.max(np.abs(y_ref), axis=0)
+        scale = np.where(scale > 0, scale, 1.0)
+        ys = [r[name + "/y"] for r in runs.values()]
+        dev = np.max([np.max(np.abs(y - y_ref), axis=0) for y in ys], axis=0) / scale
+        spread = np.max([np.max(np.abs(a - b), axis=0) for a in ys for b in ys], axis=0) / scale
+        table[name] = {str(n): {"deviation": float(d), "spread": float(sp),
+                                "tolerance": float(min(CEILING, max(FLOOR, MARGIN * d)))}
+                       for n, d, sp in zip(ref[name + "/names"], dev, spread)}
+    doc = {"cpu": cpu_model(), "numpy": np.__version__, "variants_run": list(runs),
+           "variants_not_runnable": {n: why for n, _e, why in variants() if why},
+           "margin": MARGIN, "floor": FLOOR, "ceiling": CEILING, "scenarios": table}
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    return doc
+
+
 if __name__ == "__main__":
-    p = write(Path(sys.argv[1]) if len(sys.argv) > 1 else DATA)
-    print(p, p.stat().st_size, "bytes")
+    if sys.argv[1:2] == ["--deviations"]:
+        import json
+
+        json.dump(deviations(), sys.stdout)
+    elif sys.argv[1:2] == ["--tolerances"]:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        d = measure_tolerances()
+        worst = {n: max(c.values(), key=lambda v: v["tolerance"]) for n, c in d["scenarios"].items()}
+        for n, w in worst.items():
+            print(f"{n:34s} deviation {w['deviation']:.2e}  spread {w['spread']:.2e}  tolerance {w['tolerance']:.1e}")
+        print("variants:", ", ".join(d["variants_run"]), "| not runnable:", d["variants_not_runnable"])
+    else:
+        p = write(Path(sys.argv[1]) if len(sys.argv) > 1 else DATA)
+        print(p, p.stat().st_size, "bytes")

@@ -1,19 +1,51 @@
 """Today's units against the reference trajectories stored before the step-cost work.
 
-Every output of every scenario (tests/fmu_reference.py) within 1e-12 of its channel's largest
-magnitude; the FMUs equal the physics units bit for bit; the Ocean over 24 h against a
-numpy.longdouble evaluation of the same sum, and independent of the communication step.
+Every output of every scenario (tests/fmu_reference.py) within its tolerance of the stored value,
+relative to the channel's largest magnitude; the FMUs equal the physics units bit for bit; the
+Ocean over 24 h against a numpy.longdouble evaluation of the same sum, and independent of the
+communication step.
+
+The tolerances (tests/data/fmu_reference_tolerance.json, written by
+``python tests/fmu_reference.py --tolerances``) are 10x the largest deviation measured over every
+floating-point variant the measuring CPU runs (OpenBLAS kernels, numpy's SIMD targets), never
+below 1e-12 nor above 1e-9.  Measured on an AMD EPYC (AVX2; Prescott, Nehalem, Sandybridge and
+Haswell kernels, numpy with and without its AVX2 targets):
+
+  scenario                          largest deviation   spread between variants   tolerance
+  thruster_*, vehicle_*, ocean_sine      0                  0                       1e-12
+  controller_pd_1ms                      3.9e-14            0                       1e-12
+  controller_observer_1ms                1.5e-13            0                       1.5e-12
+  controller_observer_linear_10ms        7.3e-12            0                       7.3e-11
+  controller_reference_5ms               5.7e-13            0                       5.7e-12
+  ocean_default_100ms                    1.4e-13            8.1e-16                 1.4e-12
+  ocean_default_1ms, ocean_other_sea     1.5e-14            6.5e-16                 1e-12
+
+The controller's deviations are not the CPU's: its constant matrices come from an exponential in
+plain floats with correctly rounded sums (no BLAS), identical on every variant (with the BLAS products
+and solve it had before, the spread between variants was 2.9e-12 here and 2.6e-12 on an AVX-512
+Xeon); what remains is the change of that arithmetic since the file was stored, carried forward by the observer's loop
+(controller_observer_linear_10ms: the linearised observer with the paper's time constant and a
+10 ms step, the loop with the least damping per step).  The ocean's spread is numpy's SIMD cos
+and BLAS's dot product: below 1e-15.  test_the_reference_holds_under_every_variant re-runs these
+tests under each variant this CPU can execute.
 """
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fmu_reference import DATA, run, scenarios
+from cpu_variants import cpu_model, variants
+from fmu_reference import CEILING, DATA, FLOOR, TOLERANCE, run, scenarios
 
 REF = np.load(DATA)
+TOL = json.loads(TOLERANCE.read_text())["scenarios"]
 
 
 @pytest.mark.parametrize("name", sorted(scenarios()))
@@ -25,8 +57,32 @@ def test_outputs_match_the_stored_reference(name):
     assert y.shape == y_ref.shape and y.shape[0] > 50
     scale = np.max(np.abs(y_ref), axis=0)
     err = np.max(np.abs(y - y_ref), axis=0)
-    bad = {n: (float(e), float(s)) for n, e, s in zip(outs, err, scale) if e > 1e-12 * s}
-    assert not bad, f"outputs off the reference (max |dy|, max |y_ref|): {bad}"
+    tol = [TOL[name][n]["tolerance"] for n in outs]
+    assert all(FLOOR <= t <= CEILING for t in tol)
+    bad = {n: (float(e), float(s), t) for n, e, s, t in zip(outs, err, scale, tol) if e > t * (s if s > 0 else 1.0)}
+    assert not bad, f"outputs off the reference (max |dy|, max |y_ref|, relative tolerance): {bad}"
+
+
+def test_every_scenario_and_output_has_a_measured_tolerance():
+    for name in scenarios():
+        names = [str(n) for n in REF[name + "/names"]]
+        assert sorted(TOL[name]) == sorted(names), name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", [v[0] for v in variants()])
+def test_the_reference_holds_under_every_variant(variant):
+    """The comparisons with stored floats, re-run in a fresh process under another kernel or SIMD target."""
+    env, why = next((e, w) for n, e, w in variants() if n == variant)
+    if why:
+        pytest.skip(f"{variant} cannot run on this CPU ({cpu_model()}): {why}")
+    here = Path(__file__).resolve().parent
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly",
+                        str(here / "test_fmu_reference.py"), "-k", "stored_reference or longdouble"],
+                       env={**os.environ, **env}, capture_output=True, text=True, cwd=here.parent, timeout=600)
+    tail = r.stdout.strip().splitlines()[-1:]
+    assert r.returncode == 0, f"{variant} ({env}): {r.stdout[-3000:]}{r.stderr[-2000:]}"
+    assert tail and " passed" in tail[0] and "failed" not in tail[0], tail
 
 
 def _fmu_run(path, unit, params, h, n, inputs):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import Dict, Tuple
+from typing import Dict, List, Tuple
 
 import numpy as np
 
@@ -51,29 +51,68 @@ _PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353
 _THETA13 = 5.371920351148152
 
 
+def _matmul(X: List[List[float]], Y: List[List[float]]) -> List[List[float]]:
+    """X Y with every entry a correctly rounded sum (math.fsum): the same bits on every CPU and Python."""
+    cols = list(zip(*Y))
+    return [[math.fsum([a * b for a, b in zip(row, col)]) for col in cols] for row in X]
+
+
+def _lincomb(terms, n: int) -> List[List[float]]:
+    """sum of c_k X_k (lists of (c, X)), each entry a correctly rounded sum."""
+    return [[math.fsum([c * X[i][j] for c, X in terms]) for j in range(n)] for i in range(n)]
+
+
+def _solve(P: List[List[float]], Q: List[List[float]]) -> List[List[float]]:
+    """P^-1 Q by Gaussian elimination with partial pivoting, in plain floats (no BLAS)."""
+    n = len(P)
+    a = [list(P[i]) + list(Q[i]) for i in range(n)]
+    for c in range(n):
+        piv = max(range(c, n), key=lambda r: abs(a[r][c]))
+        if a[piv][c] == 0.0:
+            raise np.linalg.LinAlgError("singular matrix in expm")
+        a[c], a[piv] = a[piv], a[c]
+        for r in range(c + 1, n):
+            f = a[r][c] / a[c][c]
+            if f != 0.0:
+                ar, ac = a[r], a[c]
+                for j in range(c, len(ar)):
+                    ar[j] -= f * ac[j]
+    x = [[0.0] * len(Q[0]) for _ in range(n)]
+    for i in range(n - 1, -1, -1):
+        for j in range(len(Q[0])):
+            acc = math.fsum([a[i][n + j]] + [-a[i][k] * x[k][j] for k in range(i + 1, n)])
+            x[i][j] = acc / a[i][i]
+    return x
+
+
 def expm(A: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring with the [13/13] Pade approximant (Higham 2005).
 
-    Double-precision accurate for the small, well-scaled systems used here (numpy only, no scipy).
+    Double-precision accurate for the small, well-scaled systems used here.  In plain Python floats
+    with correctly rounded sums, not BLAS: numpy's OpenBLAS picks its kernel per CPU, and the last
+    bits of a matrix product would then differ between machines (the controller's constant
+    matrices come from here and its observer loop carries any difference forward).
     """
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
-    norm = np.linalg.norm(A, 1)
+    norm = max(math.fsum([abs(float(x)) for x in A[:, j]]) for j in range(n)) if n else 0.0
     if norm == 0.0:
         return np.eye(n)
     s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
-    A = A / (2.0 ** s)
+    X = [[float(x) / (2.0 ** s) for x in row] for row in A.tolist()]
     b = _PADE13
-    ident = np.eye(n)
-    A2 = A @ A
-    A4 = A2 @ A2
-    A6 = A4 @ A2
-    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * ident)
-    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * ident
-    R = np.linalg.solve(V - U, V + U)
+    ident = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    X2 = _matmul(X, X)
+    X4 = _matmul(X2, X2)
+    X6 = _matmul(X4, X2)
+    U = _matmul(X, _lincomb([(1.0, _matmul(X6, _lincomb([(b[13], X6), (b[11], X4), (b[9], X2)], n))),
+                             (b[7], X6), (b[5], X4), (b[3], X2), (b[1], ident)], n))
+    V = _lincomb([(1.0, _matmul(X6, _lincomb([(b[12], X6), (b[10], X4), (b[8], X2)], n))),
+                  (b[6], X6), (b[4], X4), (b[2], X2), (b[0], ident)], n)
+    R = _solve(_lincomb([(1.0, V), (-1.0, U)], n), _lincomb([(1.0, V), (1.0, U)], n))
     for _ in range(s):
-        R = R @ R
-    return R
+        R = _matmul(R, R)
+    return np.array(R, dtype=float)
 
 
 def foh_discretization(A: np.ndarray, B: np.ndarray, h: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
