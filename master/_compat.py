@@ -1,8 +1,8 @@
-"""Import paths of the flat layout that README.md, docs/ and users' scripts name, kept working.
+"""Import paths of the flat layout of version 0.1, kept working until 0.3 with a DeprecationWarning.
 
 ``vrtcosim.execution`` is the module ``vrtcosim.engine.execution`` (the same module object, so
-attributes set on one are seen on the other).  One table, no shim files; docs/architecture.md
-lists it too.
+attributes set on one are seen on the other); importing it by the old name warns once, naming the
+new path.  One table, no shim files; docs/architecture.md lists it too.
 """
 from __future__ import annotations
 
@@ -10,6 +10,10 @@ import importlib
 import importlib.abc
 import importlib.util
 import sys
+import warnings
+
+#: the version that removes the old paths
+REMOVED_IN = "0.3"
 
 ALIASES = {
     "vrtcosim.execution": "vrtcosim.engine.execution",
@@ -37,10 +41,20 @@ class _AliasLoader(importlib.abc.Loader):
         self.target = target
 
     def create_module(self, spec):
+        warnings.warn(f"{spec.name} is deprecated and goes in vrtcosim {REMOVED_IN}: import {self.target}",
+                      DeprecationWarning, stacklevel=_caller_level())
         return importlib.import_module(self.target)
 
     def exec_module(self, module):  # already executed under its real name
         pass
+
+
+def _caller_level() -> int:
+    """The stack level of the first frame outside the import machinery (the user's import statement)."""
+    f, level = sys._getframe(1), 1
+    while f is not None and (f.f_code.co_filename.startswith("<frozen") or f.f_code.co_filename == __file__):
+        f, level = f.f_back, level + 1
+    return level
 
 
 class _AliasFinder(importlib.abc.MetaPathFinder):

@@ -2,6 +2,7 @@
 import ast
 import importlib
 import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -28,7 +29,7 @@ def import_table():
 
 LAZY_OK = {x.strip() for x in _between("lazy-imports").replace("\n", " ").split(",") if x.strip()}
 LAZY_EXEMPT = {x.strip() for x in _between("lazy-exempt").replace("\n", " ").split(",") if x.strip()}
-ROOT_MODULES = {"__init__", "__main__", "_compat"}
+ROOT_MODULES = {"__init__", "__main__", "_compat", "errors"}
 
 
 def package_of_file(path: Path) -> str:
@@ -94,8 +95,8 @@ def test_every_import_is_allowed_by_the_table():
                 continue
             dst = package_of_module(mod)
             if dst is not None and dst != src:
-                version_only = dst == "vrtcosim" and names == ("__version__",)
-                if not version_only and dst not in table[src]:
+                everywhere = dst == "vrtcosim" and (names == ("__version__",) or mod == "vrtcosim.errors")
+                if not everywhere and dst not in table[src]:
                     bad.append(f"{where}: {src} imports {mod} ({dst} is not in its row)")
             exempt = str(path.relative_to(ROOT)) in LAZY_EXEMPT
             if lazy and src != "cli" and not exempt and mod.split(".")[0] not in LAZY_OK:
@@ -114,22 +115,50 @@ def test_the_checker_sees_a_forbidden_import(tmp_path):
     assert package_of_module(m) == "cli" and lazy and "cli" not in import_table()["engine"]
 
 
-OLD_PATHS = re.findall(r"^\| `(vrtcosim\.[a-z_]+)` \| `(vrtcosim\.[a-z_.]+)` \|$", DOC, re.M)
+OLD_PATHS = re.findall(r"^\| `(vrtcosim\.[a-z_.]+)` \| `(vrtcosim\.[a-z_.]+)` \|$", DOC, re.M)
 
 
-def test_old_import_paths_documented_and_working():
+def test_old_import_paths_documented_and_working_with_a_warning():
+    import subprocess
+
     from vrtcosim import _compat
 
-    assert dict(OLD_PATHS) == {k: v for k, v in _compat.ALIASES.items() if k.count(".") == 1}
+    assert dict(OLD_PATHS) == _compat.ALIASES
     for old, new in OLD_PATHS:
-        assert importlib.import_module(old) is importlib.import_module(new), old
+        code = (f"import warnings, importlib\nwarnings.simplefilter('error')\n"
+                f"try:\n    importlib.import_module({old!r})\nexcept DeprecationWarning as w:\n    print(w)\n")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert f"{old} is deprecated" in r.stdout and f"import {new}" in r.stdout and "0.3" in r.stdout, r.stdout
+    with pytest.warns(DeprecationWarning):
+        sys.modules.pop("vrtcosim.peers", None)
+        importlib.import_module("vrtcosim.peers")
+    assert importlib.import_module("vrtcosim.peers") is importlib.import_module("vrtcosim.interop.peers")
+
+
+def test_readme_and_docs_use_no_deprecated_path():
+    from vrtcosim import _compat
+
+    pat = re.compile(r"\b(" + "|".join(re.escape(k) for k in sorted(_compat.ALIASES, key=len, reverse=True))
+                     + r")(?![\w])")
+    found = []
+    for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        text = p.read_text()
+        if p.name == "architecture.md":  # the table of old paths itself
+            text = re.sub(r"^\| `vrtcosim\.[a-z_.]+` \| `vrtcosim\.[a-z_.]+` \|$", "", text, flags=re.M)
+        found += [f"{p.relative_to(ROOT)}:{text[:m.start()].count(chr(10)) + 1}: {m.group(1)}" for m in pat.finditer(text)]
+    assert not found, found
 
 
 @pytest.mark.parametrize("statement", sorted(set(re.findall(
     r"^\s*(from vrtcosim[\w.]* import [\w, ]+|import vrtcosim[\w.]*)", "\n".join(
         p.read_text() for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]), re.M))))
 def test_every_import_shown_in_readme_and_docs_works(statement):
-    exec(statement, {})
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        exec(statement, {})
 
 
 def test_docstrings_are_short_and_name_no_issue():

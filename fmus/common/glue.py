@@ -98,7 +98,7 @@ def pin_entry_module(resources) -> None:
     """Hold one more reference to the FMU entry module's globals (one per instance).
 
     Works around pythonfmu 0.7.0's loader, which drops one reference to that
-    dict per instantiation (see vrtcosim.build.ENTRY_TEMPLATE).
+    dict per instantiation (see vrtcosim.fmu_build.build.ENTRY_TEMPLATE).
     """
     try:
 

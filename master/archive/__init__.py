@@ -18,8 +18,10 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from vrtcosim.errors import VrtcosimError
 
-class ArchiveError(ValueError):
+
+class ArchiveError(VrtcosimError, ValueError):
     """An archive that is unreadable or unsafe to extract (one line naming the file and member)."""
 
 

@@ -14,10 +14,11 @@ from pathlib import Path
 from typing import Callable, Dict
 
 from vrtcosim import __version__
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.units.models import MODELS
 
 
-class UserError(Exception):
+class UserError(VrtcosimError):
     """An error caused by the user's input: printed as one line, exit 2."""
 
 

@@ -19,7 +19,6 @@ from vrtcosim.cli import UserError, command
 from vrtcosim.cli import nonnegative as _nonneg
 from vrtcosim.cli import positive as _positive
 from vrtcosim.cli.run import locked_out
-from vrtcosim.experiments.registry import EXPERIMENTS, run_filter_design, run_transient  # noqa: F401
 
 
 def _float_list(text: str):
@@ -99,6 +98,8 @@ def _setup_transient(p: argparse.ArgumentParser):
     p.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
 
     def run(args) -> int:
+        from vrtcosim.experiments.registry import run_transient
+
         s = run_transient(args.out, args)["transient"]
         print(f"tau* fitted {s['tau_star_fit']:.4f} (std {s['tau_star_fit_std']:.2g}) vs the FMU's "
               f"{s['tau_star_model']:g}: {100 * s['tau_star_rel_error']:+.2f} %")
@@ -124,6 +125,8 @@ def _setup_filter(p: argparse.ArgumentParser):
     def run(args) -> int:
         if not 0 < args.fraction < 1:
             raise UserError(f"--fraction {args.fraction} must be between 0 and 1")
+        from vrtcosim.experiments.registry import run_filter_design
+
         s = run_filter_design(args.out, args)
         pm, fd = s["pm"], s["filter_design"]
         print(f"PM sea, wind {pm['wind_speed_m_s']:g} m/s: elevation peak {pm['peak_rad_s']:.3f} rad/s, "

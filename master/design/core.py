@@ -12,6 +12,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 from fmpy import read_model_description
 
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.ssp import read_ssv, write_ssv
 from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
@@ -23,7 +24,7 @@ from vrtcosim_fmus.ocean import physics as op
 G = 9.81  # m/s2 (the ocean unit's value)
 
 
-class DesignError(ValueError):
+class DesignError(VrtcosimError, ValueError):
     """A design value that is invalid or unknown (one line, names the quantity)."""
 
 

@@ -23,8 +23,9 @@ from vrtcosim.engine.algorithms import algorithm as make_algorithm
 from vrtcosim.engine.graph import find_cycle, tarjan, topological_order
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.engine.plan import Rate, StepPlan, UnitStep, make_recorder
-from vrtcosim.engine.provenance import cleanup_error
+from vrtcosim.engine.provenance import cleanup_error, platform_info
 from vrtcosim.engine.recording import CsvWriter, Sidecar, check_output, git_revision, sidecar_path, to_structured
+from vrtcosim.engine.result import Result
 from vrtcosim.system import Connection, Experiment, System, SystemError_, suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo, to_ns
 from vrtcosim.units.fmu import check_settable, convert
@@ -915,6 +916,7 @@ class Execution:
             "vrtcosim_version": __version__,
             "git_revision": git_revision(),
             "python": sys.version.split()[0],
+            "platform": platform_info(),
             "system": sysm.name,
             "description": sysm.description,
             "algorithm": self.algorithm,
@@ -966,8 +968,8 @@ def _add(lst: List[str], v: str):
 
 def simulate(system: System, stop: Optional[float] = None, step: Optional[float] = None, algorithm: Optional[str] = None,
              record: Optional[Sequence[str]] = None, interval: Optional[float] = None, output=None, **kwargs
-             ) -> np.ndarray:
-    """Run ``system`` and return the results (structured array, ``time`` first, then ``unit.variable``).
+             ) -> Result:
+    """Run ``system`` and return the results (a :class:`Result`: structured array, ``time`` first, then ``unit.variable``).
 
     Keyword arguments go to :class:`Execution` (``fmu_dir``, ``start``,
     ``order``, ``callbacks``, ``observers``, ``manipulators``, ``real_time``,
@@ -976,6 +978,6 @@ def simulate(system: System, stop: Optional[float] = None, step: Optional[float]
     ex = Execution(system, stop=stop, step=step, algorithm=algorithm, record=record, interval=interval,
                    output=output, **kwargs)
     try:
-        return ex.run()
+        return ex.run().view(Result)
     finally:
         ex.close()

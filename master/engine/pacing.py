@@ -13,11 +13,13 @@ from typing import Any, Dict, Iterable, Optional, Union
 
 import numpy as np
 
+from vrtcosim.errors import VrtcosimError
+
 POLICIES = ("warn", "skip", "abort")
 _clock = time.perf_counter_ns  # CLOCK_MONOTONIC on Linux, ns resolution
 
 
-class RealTimeOverrun(RuntimeError):
+class RealTimeOverrun(VrtcosimError, RuntimeError):
     """A step started later than the overrun threshold under the "abort" policy."""
 
 

@@ -10,6 +10,8 @@
 from __future__ import annotations
 
 import math
+import os
+import platform
 import subprocess
 from collections.abc import Mapping
 from pathlib import Path
@@ -59,13 +61,58 @@ def jsonable(x: Any) -> Any:
         return x
     if isinstance(x, Path):
         return str(x)
-    try:
-
-        if isinstance(x, Mapping):
-            return {str(k): jsonable(v) for k, v in x.items()}
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
     return repr(x)
+
+
+_platform_cache: Dict[str, Any] = {}
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo on Linux, else what platform reports), or "unknown"."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def blas_info() -> Dict[str, Any]:
+    """numpy's BLAS: library, version and the kernel it chose for this CPU (threadpoolctl where installed).
+
+    The kernel decides the last bits of matrix products, so two result files from different machines
+    are comparable only knowing it (docs/fmus.md).
+    """
+    out: Dict[str, Any] = {"library": "unknown", "version": None, "kernel": "unknown"}
+    try:
+        blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
+        out["library"], out["version"] = blas.get("name", "unknown"), blas.get("version")
+    except (TypeError, KeyError, AttributeError):  # numpy < 1.26 has no mode="dicts"
+        pass
+    try:
+        import threadpoolctl
+    except ImportError:
+        return out
+    for lib in threadpoolctl.threadpool_info():
+        if lib.get("user_api") == "blas" and "numpy" in str(lib.get("filepath", "")):
+            out.update(library=lib.get("internal_api", out["library"]), version=lib.get("version", out["version"]),
+                       kernel=lib.get("architecture") or "unknown")
+            break
+    return out
+
+
+def platform_info() -> Dict[str, Any]:
+    """What decides a result's last bits besides the code: CPU, BLAS kernel, numpy, overrides in force."""
+    if not _platform_cache:
+        _platform_cache.update({
+            "cpu": cpu_model(), "machine": platform.machine(), "numpy": np.__version__, "blas": blas_info(),
+            "overrides": {k: os.environ[k] for k in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES")
+                          if k in os.environ}})
+    return dict(_platform_cache)
 
 
 def cleanup_error(unit: Optional[str], call: str, exc: BaseException) -> Dict[str, Any]:

@@ -18,9 +18,10 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence
 import numpy as np
 
 from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - re-exported
+from vrtcosim.errors import VrtcosimError
 
 
-class OutputError(OSError, ValueError):
+class OutputError(VrtcosimError, OSError, ValueError):
     """An output that cannot be written safely (locked, an input, a symlink, a device, a write error)."""
 
 

@@ -23,6 +23,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from vrtcosim.design import Design
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.experiments import claims as cl
 from vrtcosim.experiments import freqresp as fr
 from vrtcosim.experiments.common import (
@@ -71,7 +72,7 @@ SATURATION_FRACTION = 0.10
 LOOPS = (("open", "open_loop"), ("closed", "closed_loop"))
 
 
-class DesignFileError(ValueError):
+class DesignFileError(VrtcosimError, ValueError):
     """A design file that cannot be read (named with the file, the row and the column)."""
 
 

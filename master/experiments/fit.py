@@ -14,6 +14,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from scipy.optimize import brentq, least_squares
 
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.experiments.common import nozzle_diameter_for, pyplot, save_figure, versions, write_json
 from vrtcosim.ssp import write_ssv as _write_ssv
 from vrtcosim_fmus.thruster.physics import ThrusterParams, slug_waveform, thrust_series
@@ -30,7 +31,7 @@ META_KEYS = ("K_MC", "V_max", "rho", "stroke_ratio")
 MIN_ROWS = 20
 
 
-class RecordError(ValueError):
+class RecordError(VrtcosimError, ValueError):
     """A malformed load-cell record (one line, names the file and the problem)."""
 
 

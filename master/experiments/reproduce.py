@@ -20,6 +20,7 @@ from typing import Any, Callable, Dict, List, Optional
 
 import numpy as np
 
+from vrtcosim.engine.provenance import platform_info
 from vrtcosim.experiments import disturbance as dist
 from vrtcosim.experiments import freqresp as fr
 from vrtcosim.experiments.claims import counts, scoreboard_line, write_claims
@@ -95,7 +96,7 @@ def _write_files(d: Path, files: Dict[str, bytes]) -> List[str]:
 def machine() -> Dict[str, Any]:
     return {"node": platform.node(), "system": platform.system(), "release": platform.release(),
             "machine": platform.machine(), "processor": platform.processor() or None,
-            "cpu_count": os.cpu_count(), "python": platform.python_version()}
+            "cpu_count": os.cpu_count(), "python": platform.python_version(), **platform_info()}
 
 
 def model_numbers(design=None) -> Dict[str, Any]:

@@ -19,6 +19,7 @@ from pythonfmu import FmuBuilder
 
 import vrtcosim_fmus
 from vrtcosim import __version__
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.fmu_build import fmu_docs
 from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython, patch_members, requirements
 from vrtcosim.units.models import MODELS, slave_class
@@ -69,7 +70,7 @@ _VRT_DICT_GUARD = [globals(), globals()]  # see vrtcosim.fmu_build.build.ENTRY_T
 DEFAULT = "default"  # build_unit(libpython=DEFAULT): libpython3.<this minor>.so.1.0
 
 
-class BuildError(RuntimeError):
+class BuildError(VrtcosimError, RuntimeError):
     pass
 
 

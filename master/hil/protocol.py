@@ -14,6 +14,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from vrtcosim.errors import VrtcosimError
+
 MAGIC = b"\xa5\x5a"
 VERSION = 2
 #: versions whose frames can be read (to answer an old peer with a message naming both versions)
@@ -57,7 +59,7 @@ def _depth(x, limit: int, d: int = 0) -> int:
     return d
 
 
-class ProtocolError(ValueError):
+class ProtocolError(VrtcosimError, ValueError):
     """A frame or channel map that does not follow the protocol."""
 
 

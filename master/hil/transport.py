@@ -12,10 +12,11 @@ import time
 from typing import List, Optional, Tuple
 from urllib.parse import parse_qs, urlsplit
 
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.hil.protocol import MAX_FRAME, Frame, FrameDecoder, ProtocolError, decode
 
 
-class LinkError(ConnectionError):
+class LinkError(VrtcosimError, ConnectionError):
     """The link is unusable (refused, closed, device gone)."""
 
 

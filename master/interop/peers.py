@@ -25,6 +25,8 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from vrtcosim.errors import VrtcosimError
+
 NS = 1_000_000_000
 
 PEERS = ("libcosim", "ecos", "fmpy-ssp")
@@ -37,7 +39,7 @@ SSD_NS = {
 }
 
 
-class PeerError(RuntimeError):
+class PeerError(VrtcosimError, RuntimeError):
     """A peer could not load or run something (one line, names the peer)."""
 
 

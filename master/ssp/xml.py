@@ -8,6 +8,8 @@ from typing import List
 import fmpy.ssp
 from lxml import etree
 
+from vrtcosim.errors import VrtcosimError
+
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -29,7 +31,7 @@ DESIGN_SSV = "resources/design.ssv"
 DESIGN_SSM = "resources/design.ssm"
 
 
-class SspError(ValueError):
+class SspError(VrtcosimError, ValueError):
     """A malformed or unsupported SSP (one line naming the file, element and line)."""
 
 

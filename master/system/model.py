@@ -18,9 +18,15 @@ import difflib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
+from vrtcosim.errors import VrtcosimError
 
-class SystemError_(ValueError):
+
+class SystemDefinitionError(VrtcosimError, ValueError):
     """A system that cannot run as described (raised before anything runs)."""
+
+
+#: the name this error had in 0.1 (kept: it is what ``except`` clauses and the code base name)
+SystemError_ = SystemDefinitionError
 
 
 def suggest(name: str, candidates) -> str:

@@ -15,6 +15,8 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
+from vrtcosim.errors import VrtcosimError
+
 NS = 1_000_000_000  # nanoseconds per second
 
 
@@ -34,7 +36,7 @@ class VarInfo:
     depends: Optional[Tuple[str, ...]] = None  # outputs: direct-feedthrough inputs; None = unknown (= all inputs)
 
 
-class UnitError(RuntimeError):
+class UnitError(VrtcosimError, RuntimeError):
     """A unit failed.  The message names the unit, the call and the time.
 
     ``fatal`` is True when the unit may not be called again (FMI fmi2Fatal, a
