@@ -72,6 +72,15 @@ def test_the_wheel_holds_every_module_and_data_file(wheel):
     assert any(n.endswith("/licenses/LICENSE") for n in names)
 
 
+def test_twine_finds_the_wheels_metadata_fit_for_an_index(wheel):
+    try:
+        import twine  # noqa: F401
+    except ImportError:
+        pytest.skip("twine is not installed (it is in the dev extra)")
+    r = _run([sys.executable, "-m", "twine", "check", "--strict", wheel], cwd=wheel.parent)
+    assert "PASSED" in r.stdout, r.stdout
+
+
 @pytest.fixture(scope="module")
 def venv(wheel, tmp_path_factory) -> Path:
     v = tmp_path_factory.mktemp("venv") / "v"
