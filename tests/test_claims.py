@@ -202,7 +202,7 @@ def test_margins_and_the_thin_flag(summary):
     assert m31["unit"] == "dB" and m31["thin"] == (abs(m31["margin"]) < cl.THIN_DB)
     m24 = rows[24]["margin"]  # the cruising cutoff, in points of the 20 % band
     rel = summary["closed_loop"]["cutoff_rad_s"]["cruising"] / summary["closed_loop"]["linear_cutoff_rad_s"]["cruising"] - 1
-    assert m24["unit"] == "points" and m24["margin"] == pytest.approx(20.0 - 100 * abs(rel))
+    assert m24["unit"] == "pp" and m24["margin"] == pytest.approx(20.0 - 100 * abs(rel))
     md = cl.claims_markdown(cl.evaluate(summary), summary)
     assert "**thin**" in md
     t = cl.Test("x", 1.0, "<=", 1.0, "dB", 0.05)

@@ -254,10 +254,10 @@ def test_observer_rejects_thruster_pulsation():
 
 # ----------------------------------------------------------------------------- closed loop (eq. 18)
 
-def _station_keeping(law, uc, K, tend=60.0, h=0.01):
+def _station_keeping(law, uc, K, tend=60.0, h=0.01, **kw):
     """Gauss-Seidel loop as the master runs it: thruster (steady map, ZOH of V(t)) -> vehicle -> controller."""
     Kf = equivalent_force_gain(K, C_V, 4.0, C_D, 0.08)
-    m = make(law=law, K=K, K_force=Kf)
+    m = make(law=law, K=K, K_force=Kf, **kw)
     x = v = 0.0
     m.initialize(0.0, inp())
     V = m.outputs(inp())["voltage"]
@@ -367,3 +367,20 @@ def test_state_round_trip_is_bit_identical():
     fresh = ControllerModel(ControllerParams(law=1, use_reference=True))
     fresh.set_state(saved)
     assert run(fresh) == a
+
+
+def test_zero_current_estimate_makes_law_1_the_force_command_pd():
+    """With the observer held at u^ = 0 the observer law is F = K_F (x~ + T_D x~'_f) through the inverse map:
+    a constant current is not compensated (the PD's offset comes back), and the default is the observer on."""
+    K, uc = 4.0 / 0.15, 0.05
+    assert ControllerParams().zero_current_estimate is False
+    _x, o_on = _station_keeping(1, uc, K)
+    m = make(law=1, zero_current_estimate=True, K_force=2.0)
+    m.initialize(0.0, inp(0.01, 0.0, 0.0))
+    o = m.outputs(inp(0.01, 0.0, 0.0))
+    assert o["current_estimate"] == 0.0 and o["current_compensation"] == 0.0
+    assert o["force_demand"] == pytest.approx(2.0 * -0.01, rel=1e-12)
+    assert o["voltage"] == pytest.approx(voltage_for_force(-0.02, C_V, 4.0, 6.0), rel=1e-12)
+    x_off, o_off = _station_keeping(1, uc, K, zero_current_estimate=True)
+    assert o_off["current_estimate"] == 0.0 and o_off["current_compensation"] == 0.0
+    assert abs(o_off["position_error"]) > 1e3 * abs(o_on["position_error"])

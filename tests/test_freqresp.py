@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from vrtcosim.experiments import freqresp as fr
+from vrtcosim.experiments.common import get_regime
 
 SHORT = {"settle_s": 6.0, "fit_s": 6.0}
 SHORTCUT_DB = 0.15
@@ -214,8 +215,8 @@ def test_open_loop_figure_shows_regimes_points_linear_curves_and_minus_3_db(tmp_
     fig = fr.loop_figure("open", fr.curves_from_rows("open", rows, REGIME_NAMES, s), grid, REGIME_NAMES, s)
     lines = fig.axes[0].get_lines()
     for reg in REGIME_NAMES:
-        lab = fr.REGIMES[reg].label
-        lin = [ln for ln in lines if ln.get_label() == f"{lab}: linear model, $f_0$ = {fr.REGIMES[reg].f0:g} Hz"]
+        lab = get_regime(reg).label
+        lin = [ln for ln in lines if ln.get_label() == f"{lab}: linear model, $f_0$ = {get_regime(reg).f0:g} Hz"]
         pts = [ln for ln in lines if ln.get_label() == f"{lab}: co-simulation (FMUs)"]
         assert len(lin) == 1 and len(pts) == 1, reg
         x, y = lin[0].get_data()
@@ -262,3 +263,28 @@ def test_frequency_response_of_another_design_follows_its_own_linear_model():
     assert heavy["max_abs_db_error_below_cutoff"]["transition"] < 0.5
     tasks = fr.sweep_tasks("open", grid, s, ["docking"], design={"mass": 15.0})
     assert all(t.params["design"] == {"mass": 15.0} for t in tasks)
+
+
+@pytest.mark.parametrize("regime,w", [("transition", 1.0), ("docking", 0.5)])
+def test_force_command_convention_matches_solve_ivp_and_reports_the_command(regime, w):
+    """(C): the Controller's observer-law path with zero_current_estimate, K_F = (K/A) K_MC C_v f0, against the
+    solve_ivp reference with the force demand through the inverse steady map; the row reports the command."""
+    s = dict(SHORT, engine="physics", pd_scaling="force")
+    case = {"loop": "closed", "regime": regime, "omega": w, "settings": s}
+    r = fr.run_case(case)
+    q = fr.reference_response(case)
+    assert abs(r["gain_db"] - q["gain_db"]) < 0.5
+    m = fr.linear_model(regime, space="physical", pd_scaling="force")
+    assert r["K_force_N_m"] == pytest.approx(m.force_gain, rel=1e-12)
+    assert r["K_V_m"] == pytest.approx(m.physical_pd_gain, rel=1e-12)  # the controller's PD K is unused by law 1
+    assert 0.0 < r["command_amplitude_V"] and 0.0 < r["command_peak_V"] <= 6.0 + 1e-12
+    assert 0.0 <= r["near_f_max_fraction"] <= 1.0
+    # the same case under (A) drives the thruster differently: the conventions are not the same experiment
+    a = fr.run_case({"loop": "closed", "regime": regime, "omega": w, "settings": dict(SHORT, engine="physics")})
+    assert abs(a["gain_db"] - r["gain_db"]) > 0.01 or abs(a["command_peak_V"] - r["command_peak_V"]) > 0.01
+
+
+def test_command_at_the_cutoff_is_interpolated_in_log_omega():
+    pairs = [[0.1, 1.0], [1.0, 3.0]]
+    assert fr._at_omega(pairs, math.sqrt(0.1)) == pytest.approx(2.0)
+    assert math.isnan(fr._at_omega(pairs, 2.0)) and math.isnan(fr._at_omega(pairs, float("nan")))

@@ -219,3 +219,19 @@ def test_trim_voltage_law_and_pd_scaling():
     assert cutoff(trim.closed_loop()) > cutoff(unit.closed_loop())
     with pytest.raises(ValueError, match="'pd_scaling'"):
         regime_model("docking", pd_scaling="volts")
+
+
+@pytest.mark.parametrize("regime", REGIMES)
+@pytest.mark.parametrize("space", ["scaled", "physical"])
+def test_force_command_convention_shares_the_unit_conventions_linear_loop(regime, space):
+    """(C): K_F (1 + T_D s) G_VRT/G_VRT(0) G_sub with K_F = (K/A) K_MC C_v f0 is (A)'s loop exactly; (B) is not."""
+    a = regime_model(regime, space=space)
+    c = regime_model(regime, space=space, pd_scaling="force")
+    b = regime_model(regime, space=space, pd_scaling="trim")
+    w = np.logspace(-2, 1, 60)
+    np.testing.assert_allclose(freqresp(c.closed_loop(), w), freqresp(a.closed_loop(), w), rtol=1e-9, atol=1e-12)
+    assert np.max(np.abs(freqresp(b.closed_loop(), w) - freqresp(a.closed_loop(), w))) > 0.1
+    p = a.system.physical
+    assert c.force_gain == pytest.approx(a.physical_pd_gain * p.K_MC * p.C_v * a.f0, rel=1e-12)
+    # the force law's DC loop gain in N/m equals (A)'s volts-per-metre times the thruster's secant N/V
+    assert float(np.real(freqresp(c.D(), 0.0)[0])) == pytest.approx(c.force_gain_space, rel=1e-12)

@@ -61,6 +61,24 @@ def test_quick_reproduction_writes_summary_with_every_key(quick_run):
     assert s["machine"]["cpu_count"] and s["date"]
 
 
+def test_every_closed_loop_convention_is_run_and_scored(quick_run):
+    from vrtcosim.experiments.claims import CLAIMS
+
+    _rc, out = quick_run
+    s = json.loads((out / "summary.json").read_text())
+    for key, scaling in (("closed_loop", "unit"), ("closed_loop_trim", "trim"), ("closed_loop_force", "force")):
+        assert s[key]["settings"]["run"]["pd_scaling"] == scaling
+        for r in ("cruising", "transition", "docking"):
+            c = s[key]["command_at_cutoff"][r]
+            assert c is None or (c["peak_V"] <= 6.0 + 1e-9 and 0.0 <= c["near_f_max_fraction"] <= 1.0)
+    assert (out / "closed_loop_conventions.png").stat().st_size > 10_000
+    j = json.loads((out / "claims.json").read_text())
+    closed = {c.id for c in CLAIMS if c.closed_loop}
+    for row in j["claims"]:
+        assert (set(row.get("conventions", {})) == {"A", "B", "C"}) == (row["id"] in closed)
+    assert "(B) " in j["scoreboard"] and "(C) " in j["scoreboard"]
+
+
 def test_figures_and_tables_exist_with_the_grid(quick_run):
     from vrtcosim.experiments.freqresp import QUICK_GRID, frequency_grid
 

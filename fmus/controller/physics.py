@@ -179,10 +179,11 @@ class ControllerParams:
     ref_omega: float = 0.5  # rad/s
     ref_offset: float = 0.0  # m
     thruster_pairs: int = 1  # identical pairs driven by the one voltage: the steady map is N C_v
+    zero_current_estimate: bool = False  # hold u^ = 0: law 1 is then the force-command PD (no compensation)
 
 
 _INT_FIELDS = {"law", "observer_form", "linearization", "thruster_pairs"}
-_BOOL_FIELDS = {"paper_time_constant", "use_reference"}
+_BOOL_FIELDS = {"paper_time_constant", "use_reference", "zero_current_estimate"}
 
 # state vector layout
 _P, _Q, _R, _RD, _W, _S1, _S2, _UF = range(8)
@@ -398,7 +399,7 @@ class ControllerModel:
         pd = e + p.T_D * de
         v_hat = float(xi[_Q])
         a_hat = self._accel(xi, x)
-        u_hat = float(xi[_UF])
+        u_hat = 0.0 if p.zero_current_estimate else float(xi[_UF])
         F_c = self.compensation(v_hat, u_hat)
         if p.law == 0:
             V_pd = p.K * pd

@@ -48,6 +48,9 @@ class Controller(VrtSlave):
                    "(linear observer form)"),
         int_param("linearization", _P.linearization, "C2 of the linear form: 0 = secant C_d v_trim "
                   "(eq. 10/15), 1 = tangent 2 C_d v_trim"),
+        bool_param("zero_current_estimate", _P.zero_current_estimate, "hold the current estimate u^ at 0 (the "
+                   "observer switched off): with law = 1 the output is the force-command PD "
+                   "F = K_F (x~ + T_D x~'_f) through the inverse steady map, with no current compensation"),
         real_param("initial_current_estimate", _P.initial_current_estimate, "m/s",
                    "current estimate at the start time"),
         # ---- built-in reference (eq. 11)

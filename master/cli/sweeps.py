@@ -58,13 +58,20 @@ def _setup_reproduce(p: argparse.ArgumentParser):
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default results)")
     p.add_argument("--quick", action="store_true",
                    help="reduced grid (5 frequencies), shorter runs: a smoke test of the whole pipeline")
+    p.add_argument("--conventions", default="A,B,C",
+                   help="closed-loop conventions to run, comma-separated (default A,B,C; (A) always): A = K per unit "
+                        "normalised error, B = trim-scaled, C = force command through the inverse of eq. 1")
     _add_dask(p)
 
     def run(args) -> int:
         from vrtcosim.experiments.reproduce import headline, reproduce
 
+        conv = tuple(c.strip().upper() for c in str(args.conventions).split(",") if c.strip())
+        bad = [c for c in conv if c not in ("A", "B", "C")]
+        if bad or not conv:
+            raise UserError(f"--conventions {args.conventions!r}: each must be A, B or C")
         s = reproduce(args.out, workers=args.workers, scheduler=args.scheduler, quick=args.quick,
-                      fmu_dir=args.fmu_dir, progress=not args.no_progress, log=_say)
+                      fmu_dir=args.fmu_dir, progress=not args.no_progress, log=_say, conventions=conv)
         print(f"wrote {args.out}/summary.json, claims.json, claims.md and the figures and tables beside them")
         for line in headline(s):
             print(line)
@@ -94,10 +101,15 @@ def _setup_freqresp(p: argparse.ArgumentParser):
                    help="open-loop command: trim (default, the paper's open loop as we read Sec. VI-A: "
                         "V = V_trim x_d/A, V_trim = f0/K_MC) or one of our feed-forward laws, thrust or velocity "
                         "(not the paper's experiment)")
-    p.add_argument("--pd-scaling", choices=["unit", "trim"], default="unit",
-                   help="closed-loop PD convention: unit (default, V = K (e + T_D e')/A, K = 4 per unit of "
-                        "normalised error) or trim (V = V_trim K (e + T_D e')/A)")
+    p.add_argument("--pd-scaling", choices=["unit", "trim", "force"], default="unit",
+                   help="closed-loop PD convention: unit ((A), default, V = K (e + T_D e')/A, K = 4 per unit of "
+                        "normalised error), trim ((B), V = V_trim K (e + T_D e')/A) or force ((C), the thrust demand "
+                        "K_F (e + T_D e') through the inverse of eq. 1, K_F = (K/A) K_MC C_v f0)")
     p.add_argument("--quick", action="store_true", help="reduced grid (5 points) and shorter runs")
+    p.add_argument("--unstated", action="store_true",
+                   help="with --loop closed: the table of the numbers the paper does not give, the closed loop (A) "
+                        "for V_max in 6, 8, 10 V x K_MC0 in 2.5, 4 Hz/V with the trims fixed at 20/9/5 Hz "
+                        "(unstated_numbers.json, .md)")
     _add_dask(p)
 
     def run(args) -> int:
@@ -122,10 +134,26 @@ def _setup_freqresp(p: argparse.ArgumentParser):
             raise UserError("--pd-scaling applies to the closed loop only (--loop closed)")
         if args.loop == "closed" and args.law != "trim":
             raise UserError("--law applies to the open loop only (--loop open)")
+        if args.unstated and (args.loop != "closed" or args.pd_scaling != "unit" or args.regime):
+            raise UserError("--unstated runs the closed loop (A) of every regime: give --loop closed, no "
+                            "--pd-scaling and no --regime")
         s = fr.FreqSettings(law=args.law, pd_scaling=args.pd_scaling,
                             **({"settle_s": 8.0, "fit_s": 10.0} if args.quick else {}))
         d = out_dir(args.out)  # before the sweep: an unwritable folder must not cost the whole run
         ensure_fmus(args.fmu_dir, log=_say)
+        if args.unstated:
+            tasks, combos = fr.unstated_plan(grid, s)
+            res = run_sweep(tasks, args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
+                            progress=not args.no_progress, desc="V_max x K_MC0", log=_say)
+            data = fr.unstated_summarize(combos, res.rows, grid, s)
+            data["failures"] = [{"task": f["key"], "params": f["params"], "error": f["error"]} for f in res.failures]
+            data["timing"] = {"wall_s": res.wall_s, "mode": res.mode, "workers": res.workers,
+                              "task_cpu_s": float(sum(x or 0.0 for x in res.task_cpu_s)), "tasks": len(tasks)}
+            write_json(d / "unstated_numbers.json", data)
+            (d / "unstated_numbers.md").write_text(fr.unstated_markdown(data), encoding="utf-8")
+            print(fr.unstated_markdown(data), end="")
+            print(f"wrote {d}/unstated_numbers.json, .md ({res.wall_s:.1f} s, {len(tasks)} co-simulations)")
+            return 1 if res.failures else 0
         tasks = fr.sweep_tasks(args.loop, grid, s, regimes)
         res = run_sweep(tasks, args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
                         progress=not args.no_progress, desc=f"{args.loop} loop", log=_say)

@@ -126,7 +126,7 @@ class Test:
 
 def within(what: str, rel: float, tol: float) -> Test:
     """|rel| within ``tol`` (both fractions; shown in percentage points)."""
-    return Test(what, 100.0 * abs(rel), "<=", 100.0 * tol, "points", THIN_SHARE * 100.0 * tol)
+    return Test(what, 100.0 * abs(rel), "<=", 100.0 * tol, "pp", THIN_SHARE * 100.0 * tol)
 
 
 def at_most(what: str, value: float, threshold: float, unit: str, scale: float = 1.0) -> Test:
@@ -323,25 +323,25 @@ def _t24(s):
 
 def _t25_old(s):
     return [above("cruising, largest time at V_max (any ω)", get(s, "closed_loop.max_saturated_fraction.cruising"),
-                  BEYOND_CAPACITY_FRACTION, "% of the time", 100.0)]
+                  BEYOND_CAPACITY_FRACTION, "pp", 100.0)]
 
 
 def _t25(s):
     sat = {r: _max_sat_up_to_cutoff(s, r) for r in REGIMES}
     return [above("cruising, largest time at V_max up to its cutoff", sat["cruising"], BEYOND_CAPACITY_FRACTION,
-                  "% of the time", 100.0),
+                  "pp", 100.0),
             exceeds("cruising − the next regime, time at V_max up to the cutoffs", sat["cruising"],
-                    max(sat["transition"], sat["docking"]), "% of the time", 100.0)]
+                    max(sat["transition"], sat["docking"]), "pp", 100.0)]
 
 
 def _t26_old(s):
     return [at_most(f"{r}, largest time at V_max up to its cutoff", _max_sat_up_to_cutoff(s, r),
-                    WITHIN_CAPACITY_FRACTION, "% of the time", 100.0) for r in REGIMES]
+                    WITHIN_CAPACITY_FRACTION, "pp", 100.0) for r in REGIMES]
 
 
 def _t26(s):
     return [at_most(f"{r}, largest time at V_max up to its cutoff", _max_sat_up_to_cutoff(s, r),
-                    WITHIN_CAPACITY_FRACTION, "% of the time", 100.0) for r in ("transition", "docking")]
+                    WITHIN_CAPACITY_FRACTION, "pp", 100.0) for r in ("transition", "docking")]
 
 
 def _t28(s):

@@ -16,6 +16,7 @@ from scipy.integrate import solve_ivp
 
 from vrtcosim.design import Design, default_system
 from vrtcosim.engine.execution import Execution, Manipulator
+from vrtcosim.experiments.claims import NEAR_F_MAX
 from vrtcosim.experiments.common import (
     REGIME_COLORS,
     REGIME_ORDER,
@@ -307,8 +308,10 @@ def prepare_case(loop: str, regime: str, omega: float, settings: FreqSettings, d
                           "V_max": float(m.system.physical.V_max), "C": float(m.C), "C_v": float(m.C_v),
                           "K_MC": float(m.K_MC), "V_trim": float(m.V_trim)}
     else:
-        out["K_V_m"] = float(linear_model(regime, base, space="physical",
-                                          pd_scaling=settings.pd_scaling).physical_pd_gain)
+        m = linear_model(regime, base, space="physical", pd_scaling=settings.pd_scaling)
+        out["K_V_m"] = float(m.physical_pd_gain)
+        if settings.pd_scaling == "force":
+            out["K_force_N_m"] = float(m.force_gain)
     return out
 
 
@@ -328,10 +331,15 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
     A, x0, v0 = float(prep["amplitude_m"]), float(prep["x0_m"]), float(prep["v0_m_s"])
     d = base.replace(x0=x0, v0=v0, law=0, use_reference=(loop == "closed"), ref_omega=float(omega),
                      ref_amplitude=A, mode=1, mean_current=0.0)
-    if loop == "closed" and settings.pd_scaling != "unit":
+    if loop == "closed" and settings.pd_scaling == "trim":
         d = d.replace(K=float(prep["K_V_m"]))
+    force = loop == "closed" and settings.pd_scaling == "force"
+    if force:  # convention (C): the observer law's path with the observer off, K_F = (K/A) K_MC C_v f0
+        d = d.replace(law=1, K_force=float(prep["K_force_N_m"]))
     h_ns, N, K = settings.schedule(loop, omega)
     sysm = default_system(fmu_dir, d, stop=K * h_ns / NS, step=h_ns / NS, verify=False)
+    if force:
+        sysm.set("controller.zero_current_estimate", True)
     sysm.name = f"{loop}_loop_{regime_name(regime)}_w{omega:.6g}"
     if not settings.ocean:
         _drop_unit(sysm, "ocean")  # calm water (the ocean in mode 1 with zero current gives exactly 0)
@@ -357,6 +365,8 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
         r = d.resolved()
         info.update(K_V_m=float(r.K), T_D_s=float(r.T_D), derivative_filter_s=float(r.derivative_filter),
                     V_max=float(r.V_max), pd_scaling=settings.pd_scaling)
+        if force:
+            info.update(K_force_N_m=float(r.K_force))
     return sysm, man, h_ns, info
 
 
@@ -412,6 +422,8 @@ def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any
     # the voltage recorded at t_k is the one held over [t_k, t_k+1]
     held = V[K - M:K]
     saturated = float(np.mean((np.abs(held) >= V_max * (1 - 1e-12)) | (sat[K - M:K] > 0.5)))
+    # where the thruster runs: the command's fundamental, its peak, the time near f_max (f = K_MC |V|)
+    vfit = fit_sinusoid(t[K - M:K], held, omega) if held.size >= 13 else {"amplitude": math.nan}
     row = {
         "loop": loop, "regime": regime_name(regime), "A_star": get_regime(regime).A_star, "omega_rad_s": omega,
         "gain_db": 20.0 * math.log10(gain) if gain > 0 else -math.inf,
@@ -419,6 +431,9 @@ def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any
         "amplitude_m": A, "response_amplitude_m": fit["amplitude"],
         "half_peak_to_peak_m": 0.5 * float(np.ptp(x[K - M + 1:])),
         "saturated_fraction": saturated,
+        "command_amplitude_V": float(vfit["amplitude"]),
+        "command_peak_V": float(np.max(np.abs(held))) if held.size else math.nan,
+        "near_f_max_fraction": float(np.mean(np.abs(held) >= NEAR_F_MAX * V_max)) if held.size else math.nan,
         "h_s": info["h_ns"] / NS, "steps": int(K), "steps_per_period": int(N), "fit_periods": int(n_fit),
         "simulated_s": K * info["h_ns"] / NS,
         "shift_check_db": (20.0 * math.log10(fit["amplitude"] / fit_sh["amplitude"])
@@ -427,7 +442,8 @@ def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any
         "start": s.start, "engine": s.engine,
         "wall_s": wall,
     }
-    for k in ("x0_m", "v0_m_s", "command_law", "V_trim", "feedforward_C_kg_s", "K_V_m", "T_D_s", "pd_scaling"):
+    for k in ("x0_m", "v0_m_s", "command_law", "V_trim", "feedforward_C_kg_s", "K_V_m", "T_D_s", "pd_scaling",
+              "K_force_N_m"):
         if k in info:
             row[k] = info[k]
     return row
@@ -481,10 +497,16 @@ def reference_response(case: Mapping[str, Any], rtol: float = 1e-8, design=None)
             return min(V_max, max(-V_max, V))
     else:
         Kp, T_D, T_f = info["K_V_m"], info["T_D_s"], float(base.derivative_filter)
+        K_F = info.get("K_force_N_m")
 
         def command(t, x, w):
             e = A * math.sin(omega * t) - x
-            V = Kp * (e + T_D * (e - w) / T_f)
+            pd = e + T_D * (e - w) / T_f
+            if K_F is not None:  # convention (C): the force demand through the inverse steady map
+                F = K_F * pd
+                V = math.copysign(math.sqrt(abs(F) / C_v) / K_MC, F)
+            else:
+                V = Kp * pd
             return min(V_max, max(-V_max, V))
 
     def unit_rates(Tb, ph, f):
@@ -616,6 +638,17 @@ def curves_from_rows(loop: str, rows: Sequence[Optional[Dict[str, Any]]], regime
     return curves
 
 
+def _at_omega(pairs, omega: float) -> float:
+    """[[w, value], ...] interpolated linearly in log w at ``omega``; nan outside the grid or on a nan."""
+    if not pairs or not (isinstance(omega, float) and math.isfinite(omega) and omega > 0):
+        return math.nan
+    w = np.array([p[0] for p in pairs], dtype=float)
+    v = np.array([p[1] for p in pairs], dtype=float)
+    if omega < w[0] or omega > w[-1]:
+        return math.nan
+    return float(np.interp(math.log(omega), np.log(w), v))
+
+
 def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequence[float],
               settings: Optional[FreqSettings] = None, out=None, regimes: Sequence[str] = REGIME_ORDER,
               design=None) -> Dict[str, Any]:
@@ -634,6 +667,10 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         "max_saturated_fraction", "saturated_fraction_by_omega", "gain_db_by_omega", "cases_completed")}
     if loop == "open":
         res["harmonic_balance_max_abs_db_error"] = {}
+    else:
+        for k in ("command_amplitude_V_by_omega", "command_peak_V_by_omega", "near_f_max_fraction_by_omega",
+                  "command_at_cutoff"):
+            res[k] = {}
     curves = curves_from_rows(loop, rows, regimes, s, design)
     for reg_ in regimes:
         reg = regime_name(reg_)
@@ -673,6 +710,15 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         if loop == "open":
             res["harmonic_balance_max_abs_db_error"][reg] = (float(np.max(np.abs(g - hb))) if hb is not None
                                                              else math.nan)
+        else:
+            cols = {"amplitude_V": "command_amplitude_V", "peak_V": "command_peak_V",
+                    "near_f_max_fraction": "near_f_max_fraction"}
+            at = {}
+            for short, col in cols.items():
+                pairs = [[r["omega_rad_s"], r.get(col, math.nan)] for r in rr]
+                res[f"{col}_by_omega"][reg] = pairs
+                at[short] = _at_omega(pairs, cut)
+            res["command_at_cutoff"][reg] = at if all(math.isfinite(v) for v in at.values()) else None
     res["describing_function_factor_db"] = DESCRIBING_FUNCTION_DB
     res["settings"] = {
         "loop": loop,
@@ -713,14 +759,21 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         d = _design(regimes[0], design).resolved()
         res["settings"]["linear_model"] = "D(s) K_MC G_VRT G_sub in feedback, ideal PD, scaled space"
         res["settings"]["controller"] = {
-            "law": "PD (controller law 0) with filtered derivative K (1 + T_D s/(1 + T_f s))",
+            "law": ("PD (controller law 0) with filtered derivative K (1 + T_D s/(1 + T_f s))" if s.pd_scaling != "force"
+                    else "force-command PD: controller law 1 with zero_current_estimate (no current compensation), "
+                         "F = K_F (1 + T_D s/(1 + T_f s)) e through the inverse steady map"),
             "pd_scaling": s.pd_scaling,
-            "convention": ("V = K (e + T_D e')/A: K per unit of normalised error (Sec. V-B)" if s.pd_scaling == "unit"
-                           else "V = V_trim K (e + T_D e')/A: the open loop's trim drive per unit error"),
+            "convention": {"unit": "(A) V = K (e + T_D e')/A: K per unit of normalised error (Sec. V-B)",
+                           "trim": "(B) V = V_trim K (e + T_D e')/A: the open loop's trim drive per unit error",
+                           "force": "(C) F = K_F (e + T_D e'), V = sign(F) sqrt(|F|/C_v)/K_MC, K_F = (K/A) K_MC C_v f0: "
+                                    "the linear loop of (A)"}[s.pd_scaling],
             "K_paper": d.K_paper,
             "K_V_m": {regime_name(r): linear_model(r, design, space="physical",
                                                    pd_scaling=s.pd_scaling).physical_pd_gain
                       for r in regimes},
+            "K_force_N_m": ({regime_name(r): linear_model(r, design, space="physical", pd_scaling="force").force_gain
+                             for r in regimes} if s.pd_scaling == "force" else None),
+            "near_f_max": f"fraction of the fit window with |V| >= {NEAR_F_MAX:g} V_max, i.e. f >= {NEAR_F_MAX:g} f_max",
             "T_D_s": d.T_D, "derivative_filter_s": d.derivative_filter, "V_max_V": d.V_max,
             "reference": "controller's built-in x_d = A sin(w t)"}
     if out is not None:
@@ -802,8 +855,10 @@ def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[Fre
         title = ("Open loop, V = $V_{trim}\\,x_d/A$ (cf. Figs. 11-12)" if s.law == "trim" else
                  f"Open loop, our feed-forward law '{s.law}' (not the paper's experiment)")
     else:
-        title = ("Closed loop, PD K = 4 per unit error, $T_D$ = 0.75 s (cf. Fig. 14)" if s.pd_scaling == "unit" else
-                 "Closed loop, PD $V_{trim}$ K per unit error, $T_D$ = 0.75 s")
+        title = {"unit": "Closed loop, PD K = 4 per unit error, $T_D$ = 0.75 s (cf. Fig. 14)",
+                 "trim": "Closed loop (B), PD $V_{trim}$ K per unit error, $T_D$ = 0.75 s",
+                 "force": "Closed loop (C), force command $K_F$ through the inverse of eq. 1, $T_D$ = 0.75 s"
+                 }[s.pd_scaling]
     files = []
     sets = [(f"{name}.png", list(regimes), title)]
     cruising = [r for r in regimes if regime_name(r) == "cruising"]
@@ -814,6 +869,48 @@ def _plot_loop(d: Path, loop: str, curves, grid, regimes, settings: Optional[Fre
         fig = loop_figure(loop, curves, grid, regs, s, ttl, design)
         files.append(save_figure(fig, d / fname))
     return files
+
+
+def conventions_figure(d, sections: Mapping[str, Mapping[str, Any]], grid, regimes: Sequence[str] = REGIME_ORDER,
+                       design=None, n_dense: int = 300) -> Path:
+    """``closed_loop_conventions.png``: the closed loop under conventions (B) and (C) (one gain panel each, the
+    co-simulated points beside their linear curves) and the time at V_max; Fig. 14 itself stays (A)."""
+    plt = pyplot()
+    labels = list(sections)
+    dense = np.logspace(math.log10(grid[0]), math.log10(grid[-1]), n_dense)
+    fig, axs = plt.subplots(len(labels) + 1, 1, figsize=(7.0, 2.6 + 2.4 * len(labels)), sharex=True,
+                            gridspec_kw={"height_ratios": [3] * len(labels) + [1.4]})
+    marks = ["s", "^", "o"]
+    for i, label in enumerate(labels):
+        sec = sections[label]
+        scaling = sec["settings"]["run"]["pd_scaling"]
+        ax = axs[i]
+        for reg in regimes:
+            name = regime_name(reg)
+            c = REGIME_COLORS.get(name, "0.3")
+            lg, _lp = _linear_columns("closed", reg, dense, "trim", scaling, design)
+            ax.semilogx(dense, lg, "-", color=c, lw=1.2, label=f"{get_regime(reg).label}: linear model")
+            pts = sec["gain_db_by_omega"].get(name) or []
+            if pts:
+                ax.semilogx([p[0] for p in pts], [p[1] for p in pts], "o", color=c, ms=4.5, mfc="white", mew=1.3,
+                            label=f"{get_regime(reg).label}: co-simulation (FMUs)")
+            sat = sec["saturated_fraction_by_omega"].get(name) or []
+            if sat:
+                axs[-1].semilogx([p[0] for p in sat], [100 * p[1] for p in sat], marks[i % 3] + "-", color=c,
+                                 ms=3.5, lw=1.0, label=f"({label}) {name}")
+        ax.axhline(-3.0, color="0.4", lw=0.8, ls="--")
+        ax.set_ylabel("gain $|x|/A$ [dB]")
+        ax.set_title({"trim": "(B) PD $V_{trim}$ K per unit error",
+                      "force": "(C) force command $K_F$ through the inverse of eq. 1 (linear loop = (A)'s)",
+                      "unit": "(A) PD K per unit error"}[scaling], fontsize=9)
+        ax.legend(fontsize=6.5, loc="lower left")
+    axs[-1].set_ylabel("at $V_{max}$ [% of time]")
+    axs[-1].set_ylim(-5, 105)
+    axs[-1].legend(fontsize=6, ncol=2, loc="upper left")
+    axs[-1].set_xlabel("maneuver frequency $\\omega$ [rad/s]")
+    fig.suptitle("Closed loop under conventions " + ", ".join(f"({k})" for k in labels) + " (Fig. 14 is (A))",
+                 fontsize=10)
+    return save_figure(fig, Path(d) / "closed_loop_conventions.png")
 
 
 def frequency_response(loop: str, regime: str, grid: Sequence[float], design=None,
@@ -829,3 +926,76 @@ def frequency_response(loop: str, regime: str, grid: Sequence[float], design=Non
     rows = [run_case({"loop": loop, "regime": regime, "omega": float(w), "settings": sd,
                       "design": design_values(design)}, fmu_dir) for w in grid]
     return summarize(loop, rows, grid, s, regimes=[regime], design=design)
+
+
+# --------------------------------------------------------------------------- the numbers the paper does not give
+
+#: V_max [V] x K_MC0 [Hz/V] of the unstated-numbers table (docs/reproduction.md says why these values)
+UNSTATED_V_MAX = (6.0, 8.0, 10.0)
+UNSTATED_K_MC = (2.5, 4.0)
+#: the closed-loop rows the table scores under (A), and the regimes each needs
+UNSTATED_CLAIMS = {22: ("cruising",), 23: REGIME_ORDER, 24: ("cruising",), 25: REGIME_ORDER,
+                   26: ("transition", "docking"), 32: ("cruising",)}
+
+
+def unstated_plan(grid, settings: Optional[FreqSettings] = None, V_max=UNSTATED_V_MAX, K_MC=UNSTATED_K_MC):
+    """(tasks, combos): the closed loop under (A) for every V_max x K_MC0 with the trims fixed at the paper's
+    f0 (20 / 9 / 5 Hz); a regime whose f0 exceeds f_max = K_MC0 V_max is infeasible and not run."""
+    s = (settings or FreqSettings()).validate()
+    tasks: List[Any] = []
+    combos = []
+    for k in K_MC:
+        for v in V_max:
+            f_max = float(k) * float(v)
+            feasible = [r for r in REGIME_ORDER if get_regime(r).f0 <= f_max]
+            design = {"V_max": float(v), "K_MC": float(k)}
+            idx = list(range(len(tasks), len(tasks) + len(feasible) * len(grid)))
+            if feasible:
+                tasks.extend(sweep_tasks("closed", grid, s, feasible, design=design))
+            combos.append({"V_max_V": float(v), "K_MC0_Hz_V": float(k), "f_max_Hz": f_max, "feasible": feasible,
+                           "infeasible": [r for r in REGIME_ORDER if r not in feasible], "tasks": idx})
+    return tasks, combos
+
+
+def unstated_summarize(combos, rows, grid, settings: Optional[FreqSettings] = None) -> Dict[str, Any]:
+    """Per combination: the co-simulated and linear closed-loop cutoffs and the verdicts of UNSTATED_CLAIMS
+    ('infeasible' where a regime the row needs is)."""
+    from vrtcosim.experiments import claims as cl
+
+    s = (settings or FreqSettings()).validate()
+    out = []
+    for c in combos:
+        entry = {k: c[k] for k in ("V_max_V", "K_MC0_Hz_V", "f_max_Hz", "feasible", "infeasible")}
+        design = as_design({"V_max": c["V_max_V"], "K_MC": c["K_MC0_Hz_V"]})
+        cr = [rows[i] for i in c["tasks"]]
+        summ = (summarize("closed", cr, grid, s, regimes=c["feasible"], design=design) if c["feasible"] else
+                {"cutoff_rad_s": {}, "linear_cutoff_rad_s": {}})
+        entry["cutoff_rad_s"] = {r: summ["cutoff_rad_s"].get(r) for r in c["feasible"]}
+        entry["linear_cutoff_rad_s"] = {r: summ["linear_cutoff_rad_s"].get(r) for r in c["feasible"]}
+        entry["failed_cases"] = sum(1 for r in cr if r is None)
+        rows_cl = {r["id"]: r for r in cl.evaluate({"closed_loop": summ},
+                                                 [x for x in cl.CLAIMS if x.id in UNSTATED_CLAIMS])}
+        entry["verdicts"] = {str(i): ("infeasible" if set(need) & set(c["infeasible"]) else rows_cl[i]["verdict"])
+                             for i, need in UNSTATED_CLAIMS.items()}
+        entry["margins"] = {str(i): (None if entry["verdicts"][str(i)] == "infeasible" else rows_cl[i]["margin"])
+                            for i in UNSTATED_CLAIMS}
+        out.append(entry)
+    return {"combinations": out, "grid_rad_s": [float(x) for x in grid], "settings": asdict(s),
+            "trims_Hz": {r: get_regime(r).f0 for r in REGIME_ORDER}, "convention": "A"}
+
+
+def unstated_markdown(data: Mapping[str, Any]) -> str:
+    """The V_max x K_MC0 table (markdown) of :func:`unstated_summarize`'s result."""
+    ids = list(UNSTATED_CLAIMS)
+    lines = ["| V_max [V] | K_MC0 [Hz/V] | f_max [Hz] | cutoffs co-sim / linear [rad/s], cruising · transition · "
+             "docking | " + " | ".join(f"#{i}" for i in ids) + " |", "|---|---|---|---|" + "---|" * len(ids)]
+    for c in data["combinations"]:
+        cut = " · ".join((f"{c['cutoff_rad_s'][r]:.3g} / {c['linear_cutoff_rad_s'][r]:.3g}"
+                          if c["cutoff_rad_s"].get(r) is not None and c["linear_cutoff_rad_s"].get(r) is not None
+                          else "— / —") if r in c["feasible"] else "infeasible" for r in REGIME_ORDER)
+        vs = []
+        for i in ids:
+            v = c["verdicts"][str(i)]
+            vs.append({"reproduced": "yes", "not reproduced": "no"}.get(v, v))
+        lines.append(f"| {c['V_max_V']:g} | {c['K_MC0_Hz_V']:g} | {c['f_max_Hz']:g} | {cut} | " + " | ".join(vs) + " |")
+    return "\n".join(lines) + "\n"

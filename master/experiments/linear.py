@@ -18,8 +18,10 @@ from vrtcosim_fmus.common.formulas import linear_drag
 TWO_PI = 2.0 * math.pi
 #: open-loop command laws: the paper's trim drive (default) and our two feed-forward laws
 OPEN_LOOP_LAWS = ("trim", "thrust", "velocity")
-#: closed-loop PD conventions: K per unit normalised error (default) or V_trim K
-PD_SCALINGS = ("unit", "trim")
+#: closed-loop PD conventions (docs/reproduction.md): (A) 'unit', K per unit normalised error (default);
+#: (B) 'trim', V_trim K; (C) 'force', a thrust demand K_F (e + T_D e') through the inverse of eq. 1 with
+#: K_F = (K/A) K_MC C_v f0, whose linear loop is (A)'s
+PD_SCALINGS = ("unit", "trim", "force")
 #: first-harmonic gain of f|f| against the secant at the same amplitude, 20 log10(8/(3 pi)) [dB]
 DESCRIBING_FUNCTION_DB = 20.0 * math.log10(8.0 / (3.0 * math.pi))
 
@@ -151,7 +153,7 @@ class RegimeModel:
     gain: str = "secant"
     K: float = PAPER["pd_gain"]
     T_D: float = PAPER["pd_derivative_time"]
-    pd_scaling: str = "unit"  # V = K (e + T_D e')/A ('unit') or V_trim K (e + T_D e')/A ('trim')
+    pd_scaling: str = "unit"  # V = K (e + T_D e')/A ('unit'), V_trim K (e + T_D e')/A ('trim'), force demand ('force')
 
     def __post_init__(self):
         if self.space not in ("scaled", "physical"):
@@ -230,13 +232,35 @@ class RegimeModel:
                                  C=self.C, C_v=self.C_v, K_MC=self.K_MC, phase=phase, V_trim=self.V_trim)
 
     def D(self):
-        """PD law acting on the error in this space's metres (scaled: units of the amplitude)."""
+        """PD law acting on the error in this space's metres (scaled: units of the amplitude) [V/m]; for
+        ``pd_scaling='force'`` the force law [N/m] (its thruster is :meth:`force_plant`)."""
+        if self.pd_scaling == "force":
+            return pd_controller(self.force_gain_space, self.T_D)
         K = self.K_scaled if self.space == "scaled" else self.physical_pd_gain
         return pd_controller(K, self.T_D)
 
     @property
+    def force_gain_space(self) -> float:
+        """K_F in this space [N/m]: the (A) loop gain (K/A) K_MC C_v f0 (scaled: K K_MC C_v,s f0)."""
+        K = self.K if self.space == "scaled" else self.K * self.system.unit_amplitude / self.system.amplitude
+        return K * self.K_MC * self.C_v * self.f0
+
+    @property
+    def force_gain(self) -> float:
+        """K_F = (K/A) K_MC C_v f0 [N/m] on the physical vehicle (convention (C)'s controller gain)."""
+        return (self.K * self.system.unit_amplitude / self.system.amplitude) * self.K_MC * self.system.physical.C_v \
+            * self.f0
+
+    def force_plant(self):
+        """Thrust demand -> position for (C): the inverse steady map's secant f0/(C_v f0^2) about the trim, then
+        eq. 8 and eq. 10, i.e. G_VRT(s)/G_VRT(0) G_sub(s)."""
+        G0 = float(np.real(freqresp(self.G_VRT(), 0.0)[0]))
+        return (1.0 / G0) * self.G_VRT() * self.G_sub()
+
+    @property
     def K_scaled(self) -> float:
-        """The PD gain per unit normalised error [V]: K ('unit') or V_trim K ('trim' pd_scaling)."""
+        """The PD gain per unit normalised error [V]: K ('unit', and 'force' whose voltage law it is
+        equivalent to in the linear loop) or V_trim K ('trim' pd_scaling)."""
         return self.K * (self.V_trim if self.pd_scaling == "trim" else 1.0)
 
     @property
@@ -245,6 +269,8 @@ class RegimeModel:
         return self.K_scaled * self.system.unit_amplitude / self.system.amplitude
 
     def loop(self):
+        if self.pd_scaling == "force":
+            return self.D() * self.force_plant()
         return self.D() * self.plant()
 
     def closed_loop(self):

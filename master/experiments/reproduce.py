@@ -13,7 +13,7 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Callable, Dict, List, Optional
@@ -22,7 +22,7 @@ import numpy as np
 
 from vrtcosim.experiments import disturbance as dist
 from vrtcosim.experiments import freqresp as fr
-from vrtcosim.experiments.claims import counts, scoreboard_line, write_claims
+from vrtcosim.experiments.claims import CONVENTIONS, counts, scoreboard_line, write_claims
 from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, versions, write_json
 from vrtcosim.experiments.registry import EXPERIMENTS
 from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
@@ -57,8 +57,13 @@ def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def plan(quick: bool = False, grid=None):
-    """(tasks, parts): every task of the reproduction and, per part, the task indices."""
+#: the closed-loop conventions reproduce runs (docs/reproduction.md): label -> (summary section, pd_scaling)
+CONVENTION_PARTS = {label: (key, scaling) for label, (key, scaling, _d) in CONVENTIONS.items()}
+
+
+def plan(quick: bool = False, grid=None, conventions=("A", "B", "C")):
+    """(tasks, parts): every task of the reproduction and, per part, the task indices; the closed loop once per
+    convention in ``conventions`` ((A) always)."""
     g = fr.frequency_grid(*(fr.QUICK_GRID if quick else fr.DEFAULT_GRID)) if grid is None else grid
     fs = fr.FreqSettings(settle_s=8.0, fit_s=10.0) if quick else fr.FreqSettings()
     ds = dist.DisturbanceSettings(duration_s=20.0, discard_s=5.0) if quick else dist.DisturbanceSettings()
@@ -75,7 +80,9 @@ def plan(quick: bool = False, grid=None):
     add("filter_design", [Task("vrtcosim.experiments.reproduce:experiment_task", {"name": "filter_design"},
                                cost=EXPERIMENT_COST_S["filter_design"], key="filter_design")])
     add("open_loop", fr.sweep_tasks("open", g, fs))
-    add("closed_loop", fr.sweep_tasks("closed", g, fs))
+    for label in ("A",) + tuple(c for c in ("B", "C") if c in conventions):
+        key, scaling = CONVENTION_PARTS[label]
+        add(key, fr.sweep_tasks("closed", g, replace(fs, pd_scaling=scaling)))
     add("disturbance", [Task("vrtcosim.experiments.disturbance:run_law", {"law": law, "settings": asdict(ds)},
                              cost=dist.expected_steps(ds) * 3.8e-4, key=f"disturbance-law{law}")
                         for law in (0, 1)])
@@ -118,8 +125,13 @@ def model_numbers(design=None) -> Dict[str, Any]:
 
 def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: bool = False, fmu_dir=None,
               progress: bool = True, client=None, log: Optional[Callable[[str], None]] = None,
-              grid=None) -> Dict[str, Any]:
-    """Run the five experiments and write figures, tables and ``summary.json`` into ``out``."""
+              grid=None, conventions=("A", "B", "C")) -> Dict[str, Any]:
+    """Run the five experiments and write figures, tables and ``summary.json`` into ``out``; the closed loop
+    under each of ``conventions`` ((A) always; (B), (C) in summary.json's ``closed_loop_trim``,
+    ``closed_loop_force`` and the second closed-loop figure)."""
+    bad = [c for c in conventions if c not in CONVENTIONS]
+    if bad:
+        raise ValueError(f"unknown closed-loop convention(s) {', '.join(map(repr, bad))} (known: A, B, C)")
     say = log or (lambda m: print(m, file=sys.stderr))
     t0 = time.perf_counter()
     d = out_dir(out)
@@ -130,7 +142,7 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
     try:  # the local cluster is closed whatever fails (planning, the client, the sweep)
         with ThreadPoolExecutor(1) as pool:
             # plan (the linear models, python-control's import) while the local workers start
-            planned = pool.submit(plan, quick, grid)
+            planned = pool.submit(plan, quick, grid, tuple(conventions))
             if local:
                 from distributed import Client
 
@@ -178,10 +190,17 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
             summary["filter_design"] = dict(s["filter_design"])
             summary["filter_design"]["files"] = files
     # ---- frequency responses
-    for part, loop in (("open_loop", "open"), ("closed_loop", "closed")):
+    loops = [("open_loop", "open", cfg["freq"])] + [
+        (key, "closed", replace(cfg["freq"], pd_scaling=scaling)) for key, scaling in CONVENTION_PARTS.values()
+        if key in parts]
+    for part, loop, fs in loops:
         rows = [res.rows[i] for i in parts[part]]
-        summary[part] = fr.summarize(loop, rows, cfg["grid"], cfg["freq"], out=d)
+        summary[part] = fr.summarize(loop, rows, cfg["grid"], fs, out=d)
         summary[part]["failed_cases"] = [f for f in res.failures if f["index"] in parts[part]]
+    others = {label: summary[key] for label, (key, _s) in CONVENTION_PARTS.items() if label != "A" and key in summary}
+    if others:
+        fig = fr.conventions_figure(d, others, cfg["grid"])
+        summary["closed_loop_conventions_figure"] = str(fig)
     # ---- disturbance
     drows = [res.rows[i] for i in parts["disturbance"]]
     if all(r is not None for r in drows):
@@ -195,6 +214,8 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
         "fmu_dir": str(fmu_dir),
         "regimes": list(REGIME_ORDER),
         "frequency_grid_rad_s": [float(x) for x in cfg["grid"]],
+        "closed_loop_conventions": {label: {"summary": key, "pd_scaling": scaling, "convention": CONVENTIONS[label][2]}
+                                    for label, (key, scaling) in CONVENTION_PARTS.items() if key in parts},
     }
     summary["timing"] = {"wall_s": wall, "sweep_wall_s": t_sweep,
                          "cluster_start_s": t_cluster if local else None,
@@ -268,7 +289,8 @@ def headline(summary: Dict[str, Any]) -> List[str]:
     def f(x, fmt="{:.3g}"):
         return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else fmt.format(x)
 
-    for part, name in (("open_loop", "open loop"), ("closed_loop", "closed loop")):
+    for part, name in (("open_loop", "open loop"), ("closed_loop", "closed loop (A)"),
+                       ("closed_loop_trim", "closed loop (B)"), ("closed_loop_force", "closed loop (C)")):
         s = summary.get(part)
         if not s:
             continue
