@@ -3,6 +3,7 @@
     python benchmarks/reproduce.py                    # 1 and 2 workers, one run each
     python benchmarks/reproduce.py --repeat 3         # median of 3 runs each
     python benchmarks/reproduce.py --workers 0,1,2 --quick
+    python benchmarks/reproduce.py --workers 2 --conventions A/A,B,C   # (A) alone vs all three, alternating
 
 Every run is a fresh ``vrtcosim reproduce`` process (cluster start, imports,
 FMU shipping and extraction, all experiments, figures and summary.json
@@ -10,14 +11,16 @@ included: what a user waits for).  Runs alternate between the worker counts
 so a change in the machine's load hits both alike; the 1-minute load average
 before each run is printed beside it (on a shared machine it explains much of
 the spread).  Target: under 3 minutes on a 2-core machine, speedup >= 1.7
-with 2 workers.  Workload (printed): 100 tasks -- the transient, the filter
-design, 48 open-loop cases (the paper's trim drive), 48 closed-loop cases, 2
-disturbance runs -- plus the claims scoreboard.  Writes a JSON record with
+with 2 workers.  Workload (printed): 196 tasks -- the transient, the filter
+design, 48 open-loop cases (the paper's trim drive), 48 closed-loop cases for
+each of the conventions (A), (B), (C), 2 disturbance runs -- plus the claims
+scoreboard (100 tasks with ``--conventions A``).  Writes a JSON record with
 ``--json``.
 """
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -36,9 +39,10 @@ def _load() -> float:
         return float("nan")
 
 
-def run_once(workers: int, out: Path, fmu_dir: Path, quick: bool) -> dict:
+def run_once(workers: int, out: Path, fmu_dir: Path, quick: bool, conventions: str = None) -> dict:
     cmd = [sys.executable, "-m", "vrtcosim.cli", "reproduce", "--out", str(out), "--fmu-dir", str(fmu_dir),
-           "--workers", str(workers), "--no-progress"] + (["--quick"] if quick else [])
+           "--workers", str(workers), "--no-progress"] + (["--quick"] if quick else []) + (
+        ["--conventions", conventions] if conventions else [])
     load = _load()
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True)
@@ -47,7 +51,7 @@ def run_once(workers: int, out: Path, fmu_dir: Path, quick: bool) -> dict:
         raise SystemExit(f"reproduce with {workers} worker(s) failed (exit {p.returncode}):\n{p.stderr[-2000:]}")
     s = json.loads((out / "summary.json").read_text())
     tm = s["timing"]
-    return {"workers": workers, "wall_s": wall, "load_before": load, "load_after": _load(),
+    return {"workers": workers, "conventions": conventions or "A,B,C", "wall_s": wall, "load_before": load, "load_after": _load(),
             "inner_wall_s": tm["wall_s"], "sweep_wall_s": tm["sweep_wall_s"],
             "tasks": s["settings"]["tasks"], "open_loop_law": s["open_loop"]["settings"]["run"]["law"],
             "scoreboard": (p.stdout.strip().splitlines() or [""])[-1],
@@ -79,7 +83,11 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="benchmark the --quick reproduction instead")
     ap.add_argument("--fmu-dir", type=Path, default=Path("build/fmus"), help="FMU folder (built if missing)")
     ap.add_argument("--json", type=Path, default=None, help="write the measurements here")
+    ap.add_argument("--conventions", default=None,
+                    help="closed-loop convention sets to run, '/'-separated, alternating (e.g. A/A,B,C: (A) alone "
+                         "vs all three); default: reproduce's default (A,B,C)")
     args = ap.parse_args(argv)
+    sets = [c for c in (args.conventions or "").split("/") if c.strip()] or [None]
     counts = [int(x) for x in args.workers.split(",") if x.strip()]
     if not counts or any(c < 0 for c in counts) or args.repeat < 1:
         ap.error("--workers must list counts >= 0 and --repeat must be >= 1")
@@ -89,11 +97,12 @@ def main(argv=None) -> int:
     runs = []
     with tempfile.TemporaryDirectory(prefix="vrt_bench_") as tmp:
         for r in range(args.repeat):
-            for w in counts:
-                out = Path(tmp) / f"w{w}_r{r}"
-                m = run_once(w, out, args.fmu_dir, args.quick)
+            for w, (ci, conv) in itertools.product(counts, enumerate(sets)):
+                out = Path(tmp) / f"w{w}_r{r}_c{ci}"
+                m = run_once(w, out, args.fmu_dir, args.quick, conv)
                 runs.append(m)
-                print(f"run {r + 1}/{args.repeat}, {w} worker(s): {m['wall_s']:6.1f} s wall "
+                print(f"run {r + 1}/{args.repeat}, {w} worker(s), conventions {m['conventions']} "
+                      f"({m['tasks']} tasks): {m['wall_s']:6.1f} s wall "
                       f"(sweep {m['sweep_wall_s']:.1f} s; tasks {m['task_seconds']:.1f} s wall, "
                       f"{m['task_cpu_seconds']:.1f} s CPU; 1-min load {m['load_before']:.2f} before, "
                       f"{m['load_after']:.2f} after)", flush=True)
@@ -106,6 +115,12 @@ def main(argv=None) -> int:
           f"median of {args.repeat}")
     for w in counts:
         print(f"  {w} worker(s): {med[w]:6.1f} s")
+    if len(sets) > 1:
+        for w in counts:
+            for conv in sets:
+                sel = [m for m in runs if m["workers"] == w and m["conventions"] == (conv or "A,B,C")]
+                print(f"  {w} worker(s), conventions {conv}: {statistics.median(m['wall_s'] for m in sel):6.1f} s "
+                      f"wall, {statistics.median(m['task_cpu_seconds'] for m in sel):6.1f} s task CPU")
     speedup = predicted = None
     if 1 in med and 2 in med:
         speedup = med[1] / med[2]

@@ -288,3 +288,40 @@ def test_command_at_the_cutoff_is_interpolated_in_log_omega():
     pairs = [[0.1, 1.0], [1.0, 3.0]]
     assert fr._at_omega(pairs, math.sqrt(0.1)) == pytest.approx(2.0)
     assert math.isnan(fr._at_omega(pairs, 2.0)) and math.isnan(fr._at_omega(pairs, float("nan")))
+
+
+def test_unstated_numbers_plan_lists_infeasible_combinations_and_does_not_run_them():
+    tasks, combos = fr.unstated_plan([0.3, 1.0], fr.FreqSettings(**SHORT, engine="physics"))
+    assert [(c["V_max_V"], c["K_MC0_Hz_V"]) for c in combos] == [(v, k) for k in fr.UNSTATED_K_MC
+                                                                 for v in fr.UNSTATED_V_MAX]
+    low = combos[0]  # 6 V x 2.5 Hz/V: f_max = 15 Hz below the cruising trim of 20 Hz
+    assert low["f_max_Hz"] == 15.0 and low["infeasible"] == ["cruising"] and len(low["tasks"]) == 2 * 2
+    assert sum(len(c["tasks"]) for c in combos) == len(tasks) == (5 * 3 + 2) * 2
+    for c in combos:
+        for t in (tasks[i] for i in c["tasks"]):
+            d = fr.as_design(t.params.get("design"))
+            assert (d.V_max, d.K_MC) == (c["V_max_V"], c["K_MC0_Hz_V"])
+    data = {"combinations": [dict(low, cutoff_rad_s={"transition": 0.9, "docking": 1.5},
+                                  linear_cutoff_rad_s={"transition": 0.6, "docking": 0.7},
+                                  verdicts={"22": "infeasible", "23": "infeasible", "24": "infeasible",
+                                            "25": "infeasible", "26": "not reproduced", "32": "infeasible"})]}
+    md = fr.unstated_markdown(data)
+    assert "| 6 | 2.5 | 15 | infeasible · 0.9 / 0.6 · 1.5 / 0.7 | infeasible |" in md and "| no |" in md
+
+
+def test_the_unstated_numbers_table_in_the_docs_is_generated_from_its_committed_data():
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    data = json.loads((root / "docs" / "data" / "unstated_numbers.json").read_text(encoding="utf-8"))
+    text = (root / "docs" / "reproduction.md").read_text(encoding="utf-8")
+    assert fr.render_unstated_docs(text, data) == text
+    assert [(c["V_max_V"], c["K_MC0_Hz_V"]) for c in data["combinations"]] == [
+        (v, k) for k in fr.UNSTATED_K_MC for v in fr.UNSTATED_V_MAX]
+    assert not data["failures"]
+    # the default design's row is reproduce's (A): the same cutoffs as the committed full summary
+    s = json.loads((root / "docs" / "data" / "summary.json").read_text(encoding="utf-8"))
+    row = next(c for c in data["combinations"] if (c["V_max_V"], c["K_MC0_Hz_V"]) == (6.0, 4.0))
+    for r, wc in row["cutoff_rad_s"].items():
+        assert wc == pytest.approx(s["closed_loop"]["cutoff_rad_s"][r], rel=1e-9)
