@@ -426,7 +426,8 @@ CLAIMS: List[Claim] = [
     Claim(6, "eqs. 13–14, K_MC(A*) = K_MC0/(A*² d0²)", "Sec. V-B, eqs. 13–14", "interpretation",
           "not scored: holds with the unit amplitude ℓ = 1 m made explicit (λ² K_MC0)",
           lambda s: "K_MC(A*) = " + _per_regime(s, "model.K_MC_eq13_Hz_V") + " Hz/V",
-          quote=_S_SCALE),
+          quote="then the scaled thruster gain can be solved as a function of the natural vehicle parameters and "
+                "the scale factor"),
     Claim(7, "eq. 15, the scaled linear drag; the scaled model has the physical corner C/M", "Sec. V-B, eq. 15",
           "method check", "C_s/M_s equals C/M to 1e-9 in every regime (an identity of the scaling)",
           lambda s: "C/M = " + _per_regime(s, "model.C_over_M_rad_s", "{:.3f}") + " rad/s, C_s/M_s = "
@@ -865,6 +866,13 @@ def claims_markdown(rows: Sequence[Mapping[str, Any]], summary: Optional[Mapping
             lines.append(f"| {r['id']} | \"{_cell(r['quote'])}\" | {_cell(r['old']['criterion'])} | "
                          f"{_bold(r['old']['verdict'])} ({_cell(margin_text(r['old']['margin']))}) | "
                          f"{_cell(r['criterion'])} | {_bold(r['verdict'])} ({_cell(margin_text(r['margin']))}) |")
+    checks = [f"#{r['id']}" for r in rows if r["kind"] == "method check"]
+    retired = [f"#{r['id']}" for r in rows if r["kind"] == "retired"]
+    if checks or retired:
+        lines += ["", "**Reclassified** (criteria unchanged): " + (
+            f"{', '.join(checks)} are method checks (a pass designed into our inputs or an identity of the paper's "
+            "numbers), counted apart from the paper's claims" if checks else "no method checks") + (
+            f"; {', '.join(retired)} retired (no sentence of the paper to quote)." if retired else ".")]
     if summary is not None:
         lines += ["", "**Where the thruster runs** (beside #23): the command at each regime's co-simulated "
                   "closed-loop cutoff, interpolated in log ω between the grid points around it.", ""]
