@@ -151,3 +151,19 @@ def test_reproduce_writes_the_scoreboard_and_ends_with_it(quick_run):
     s = json.loads((out / "summary.json").read_text())
     s["claims"] = {"scoreboard": j["scoreboard"]}
     assert headline(s)[-1] == j["scoreboard"]
+
+
+def test_reproduce_rejects_an_unknown_convention_before_writing(tmp_path, capsys):
+    from vrtcosim.cli import main
+
+    out = tmp_path / "o"
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "--out", str(out), "--conventions", "A,D", "--workers", "0"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--conventions" in err and "'A,D'" in err and len(err.strip().splitlines()[-1]) < 200
+    assert not out.exists()
+    from vrtcosim.experiments.reproduce import plan
+
+    _tasks, parts, _cfg = plan(quick=True, grid=[0.3, 1.0], conventions=("A",))
+    assert "closed_loop" in parts and "closed_loop_trim" not in parts and "closed_loop_force" not in parts

@@ -52,13 +52,22 @@ def _say(msg: str):
 # --------------------------------------------------------------------------- reproduce
 
 
+def _conventions(text: str):
+    """--conventions A,B,C -> ('A', 'B', 'C'); anything else is a one-line usage error naming what was given."""
+    conv = tuple(dict.fromkeys(c.strip().upper() for c in str(text).split(",") if c.strip()))
+    bad = [c for c in conv if c not in ("A", "B", "C")]
+    if bad or not conv:
+        raise argparse.ArgumentTypeError(f"{text!r}: give closed-loop conventions A, B and/or C, comma-separated")
+    return conv
+
+
 @command("reproduce", "reproduce the paper: transient, filter design, open/closed-loop frequency responses, "
                       "disturbance rejection -> figures, tables, summary.json (the main job)")
 def _setup_reproduce(p: argparse.ArgumentParser):
     p.add_argument("--out", type=Path, default=Path("results"), help="output folder (default results)")
     p.add_argument("--quick", action="store_true",
                    help="reduced grid (5 frequencies), shorter runs: a smoke test of the whole pipeline")
-    p.add_argument("--conventions", default="A,B,C",
+    p.add_argument("--conventions", type=_conventions, default=("A", "B", "C"),
                    help="closed-loop conventions to run, comma-separated (default A,B,C; (A) always): A = K per unit "
                         "normalised error, B = trim-scaled, C = force command through the inverse of eq. 1")
     _add_dask(p)
@@ -66,10 +75,7 @@ def _setup_reproduce(p: argparse.ArgumentParser):
     def run(args) -> int:
         from vrtcosim.experiments.reproduce import headline, reproduce
 
-        conv = tuple(c.strip().upper() for c in str(args.conventions).split(",") if c.strip())
-        bad = [c for c in conv if c not in ("A", "B", "C")]
-        if bad or not conv:
-            raise UserError(f"--conventions {args.conventions!r}: each must be A, B or C")
+        conv = args.conventions
         s = reproduce(args.out, workers=args.workers, scheduler=args.scheduler, quick=args.quick,
                       fmu_dir=args.fmu_dir, progress=not args.no_progress, log=_say, conventions=conv)
         print(f"wrote {args.out}/summary.json, claims.json, claims.md and the figures and tables beside them")
