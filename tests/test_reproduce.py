@@ -136,7 +136,17 @@ def test_quick_run_matches_the_committed_quick_summary(quick_run):
         assert s["disturbance"][k] == pytest.approx(ref["disturbance"][k], rel=QUICK_TOL["rms_rel"]), k
     from vrtcosim.experiments.claims import evaluate
 
-    assert [r["verdict"] for r in evaluate(s)] == [r["verdict"] for r in evaluate(ref)]
+    def verdicts(summary):
+        return [(r["verdict"], {k: v["verdict"] for k, v in r.get("conventions", {}).items()})
+                for r in evaluate(summary)]
+
+    assert verdicts(s) == verdicts(ref)
+    for loop in ("closed_loop_trim", "closed_loop_force"):
+        for r in ("cruising", "transition", "docking"):
+            assert s[loop]["cutoff_rad_s"][r] == pytest.approx(ref[loop]["cutoff_rad_s"][r],
+                                                               rel=QUICK_TOL["cutoff_rel"]), (loop, r)
+            assert [p[1] for p in s[loop]["gain_db_by_omega"][r]] == pytest.approx(
+                [p[1] for p in ref[loop]["gain_db_by_omega"][r]], abs=QUICK_TOL["gain_db"]), (loop, r)
 
 
 def test_reproduce_writes_the_scoreboard_and_ends_with_it(quick_run):
