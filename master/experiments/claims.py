@@ -789,11 +789,13 @@ def _num(x: float) -> str:
     return f"{x:+.3g}" if a < 100 else f"{x:+.0f}"
 
 
-def margin_text(m: Optional[Mapping[str, Any]]) -> str:
+def margin_text(m: Optional[Mapping[str, Any]], named: bool = False) -> str:
+    """'+0.26 dB', '-0.86 pp **thin**'; ``named``: the binding comparison after it (criteria of several)."""
     if not m:
         return "—"
     unit = f" {m['unit']}" if m["unit"] else ""
-    return f"{_num(m['margin'])}{unit}" + (" **thin**" if m["thin"] else "")
+    return (f"{_num(m['margin'])}{unit}" + (" **thin**" if m["thin"] else "")
+            + (f" ({m['what']})" if named and m.get("what") else ""))
 
 
 def _bold(v: str) -> str:
@@ -822,6 +824,10 @@ def claims_markdown(rows: Sequence[Mapping[str, Any]], summary: Optional[Mapping
     """The claims table (markdown) with the scoreboard line above it and, after it, the conventions' verdicts,
     the changed criteria and where the thruster runs."""
     lines = [f"**{scoreboard_line(rows)}**", "",
+             "Margin: how far the binding comparison is from its threshold, in the criterion's unit (pp = "
+             "percentage points); positive, it holds by that much; negative, it fails by that much; **thin** under "
+             f"{THIN_SHARE:.0%} of the threshold (of the allowed excess for a ratio), or under {THIN_DB:g} dB for an "
+             "ordering without a threshold. The procedure behind every criterion: docs/reproduction.md.", "",
              "| # | the paper's sentence | where | class | criterion (ours, from the sentence) | our number | margin | "
              "verdict |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -829,8 +835,9 @@ def claims_markdown(rows: Sequence[Mapping[str, Any]], summary: Optional[Mapping
         v = _bold(r["verdict"])
         if r.get("conventions"):
             v = "; ".join(f"({k}) {_bold(x['verdict'])}" for k, x in r["conventions"].items())
+        named = len(r.get("tests") or []) > 1
         lines.append(f"| {r['id']} | {_cell(quote)} | {r['source']} | {r['kind']} | {_cell(r['criterion'])} | "
-                     f"{_cell(r['our_number'])} | {_cell(margin_text(r.get('margin')))} | {v} |")
+                     f"{_cell(r['our_number'])} | {_cell(margin_text(r.get('margin'), named))} | {v} |")
     cl_rows = [r for r in rows if r.get("conventions")]
     if cl_rows:
         labels = list(cl_rows[0]["conventions"])
@@ -842,7 +849,7 @@ def claims_markdown(rows: Sequence[Mapping[str, Any]], summary: Optional[Mapping
             cells = []
             for k in labels:
                 x = r["conventions"][k]
-                cells += [_cell(x["our_number"]), _cell(margin_text(x["margin"])), _bold(x["verdict"])]
+                cells += [_cell(x["our_number"]), _cell(margin_text(x["margin"], True)), _bold(x["verdict"])]
             lines.append(f"| {r['id']} | " + " | ".join(cells) + " |")
         for k in labels:
             cc = convention_counts(rows, k)
