@@ -48,3 +48,51 @@ def test_bad_inputs(thruster_fmu):
         transient(None, fmu=thruster_fmu, params={"bogus": 1.0})
     with pytest.raises(FileNotFoundError, match="not found"):
         transient(None, fmu="no/such/Thruster.fmu")
+
+
+def test_causal_mean_is_zero_before_the_step_and_sees_no_future_sample():
+    import numpy as np
+
+    from vrtcosim.experiments.transient import causal_mean
+
+    rng = np.random.default_rng(3)
+    x = 0.05 + 0.01 * rng.standard_normal(400)  # a load-cell offset and noise before the step ...
+    x[100:] += 1.0  # ... and a unit step at sample 100
+    m = causal_mean(x, 100, 40)
+    assert np.all(m[:100] == 0.0)
+    # after the step: the trailing 40 samples, the ones before the step counted as zero
+    assert m[119] == pytest.approx(np.sum(x[100:120]) / 40, rel=1e-12)
+    assert m[300] == pytest.approx(np.mean(x[261:301]), rel=1e-12)
+    y = x.copy()
+    y[250:] = -7.0  # changing the future changes nothing before it
+    assert np.array_equal(causal_mean(y, 100, 40)[:250], m[:250])
+
+
+def test_records_per_level_are_independent_draws_and_the_first_is_the_single_record(thruster_fmu, tmp_path):
+    one = dict(levels_N=(0.6,), sample_rate=1000.0, min_duration=0.5, n_periods=6.0)
+    s1 = transient(None, fmu=thruster_fmu, seed=4, **one)["transient"]
+    s3 = transient(tmp_path, fmu=thruster_fmu, seed=4, records=3, **one)
+    tr = s3["transient"]
+    assert tr["records_per_level"] == 3 and s3["settings"]["seeds"] == [4, 5, 6]
+    assert [r["seed"] for r in tr["records"]] == [4, 5, 6]
+    assert tr["records"][0]["tau_star_fit"] == s1["levels"][0]["tau_star_fit"]  # bit for bit
+    taus = [r["tau_star_fit"] for r in tr["records"]]
+    assert len(set(taus)) == 3  # three noise draws, three fits
+    assert tr["tau_star_fit"] == pytest.approx(sum(taus) / 3, rel=1e-12)
+    assert tr["levels"][0]["tau_star_record_std"] > 0
+    for t in taus:
+        assert t == pytest.approx(0.38, rel=0.05)
+    # Fig. 8's data set: every record's causal mean, exactly zero before t* = 0, near 1 at t* = 4
+    import csv
+
+    with open(tmp_path / "transient_fig8.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["record"] for r in rows} == {"0", "1", "2"}
+    before = [float(r["causal_mean"]) for r in rows if float(r["t_star"]) < 0]
+    assert before and all(v == 0.0 for v in before)
+    late = [float(r["causal_mean"]) for r in rows if float(r["t_star"]) >= 3.9]
+    assert all(abs(v - 1.0) < 0.1 for v in late)
+    with open(tmp_path / "transient_records.csv") as f:
+        assert len(list(csv.DictReader(f))) == 3
+    with pytest.raises(ValueError, match="'records' = 0"):
+        transient(None, fmu=thruster_fmu, records=0, **one)

@@ -21,6 +21,17 @@ from vrtcosim.cli import positive as _positive
 from vrtcosim.cli.run import locked_out
 
 
+def _positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return v
+
+
 def _float_list(text: str):
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
@@ -96,6 +107,9 @@ def _setup_transient(p: argparse.ArgumentParser):
     p.add_argument("--rate", type=_positive, default=10_000.0, help="load-cell sample rate [Hz] (default 10000)")
     p.add_argument("--noise", type=_nonneg, default=0.01, help="white load-cell noise std [N] (default 0.01)")
     p.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
+    p.add_argument("--records", type=_positive_int, default=1,
+                   help="independent noisy load-cell records per level, seeds SEED..SEED+N-1 (default 1; the "
+                        "paper's data sets: 10, about 0.8 s of CPU per record)")
 
     def run(args) -> int:
         from vrtcosim.experiments.registry import run_transient
@@ -105,7 +119,8 @@ def _setup_transient(p: argparse.ArgumentParser):
               f"{s['tau_star_model']:g}: {100 * s['tau_star_rel_error']:+.2f} %")
         print(f"settling time / actuation period: {s['settling_over_period_fit']:.3f} (model 3 tau* = "
               f"{s['settling_over_period_model']:.3f})")
-        print(f"wrote {args.out}/transient.csv, transient.json, transient_fig6..9.png")
+        print(f"wrote {args.out}/transient.csv, transient_records.csv, transient_fig8.csv, transient.json, "
+              "transient_fig6..9.png")
         return 0
 
     return locked_out(run)

@@ -17,7 +17,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from vrtcosim.errors import VrtcosimError
 
@@ -264,9 +264,18 @@ def _t2(s):
     return [within("settling / period vs 1", get(s, "transient.settling_over_period_fit") - 1.0, SETTLING_REL_TOL)]
 
 
+def _tau_scatter(row) -> Tuple[str, float]:
+    """A level's τ* scatter: the std across its records where it has several, else the fit's own std."""
+    v = row.get("tau_star_record_std")
+    if row.get("records", 1) > 1 and v is not None and math.isfinite(v):
+        return "std across records", float(v)
+    return "fit std", float(row["tau_star_fit_std"])
+
+
 def _t3(s):
     lv = _transient_levels(s)
-    return [exceeds("fit std, lowest vs highest level", lv[0]["tau_star_fit_std"], lv[-1]["tau_star_fit_std"], "")]
+    (what, lo), (_, hi) = _tau_scatter(lv[0]), _tau_scatter(lv[-1])
+    return [exceeds(f"{what}, lowest vs highest level", lo, hi, "")]
 
 
 def _t7(s):
@@ -397,8 +406,8 @@ _S_DRAG = ("the linearization about a single trim velocity predicts a drag, whic
 
 CLAIMS: List[Claim] = [
     Claim(1, "τ* = 0.38, the average of the fitted data sets (Figs. 8–9)", "Sec. IV, Fig. 8", "method check",
-          f"τ* fitted through the Thruster FMU with load-cell noise within ±{TAU_REL_TOL:.0%} of 0.38 (the FMU is "
-          "given 0.38: the fit gives it back)",
+          f"τ* fitted through the Thruster FMU with load-cell noise, averaged over every record of every level, "
+          f"within ±{TAU_REL_TOL:.0%} of 0.38 (the FMU is given 0.38: the fit gives it back)",
           lambda s: f"τ* fit {get(s, 'transient.tau_star_fit'):.4f} ± {get(s, 'transient.tau_star_fit_std'):.4f} "
                     f"(FMU {get(s, 'transient.tau_star_model'):g})",
           _t1, quote="The theoretical normalized thrust curve, where τ* = 0.38, which is the average of all the "
@@ -411,9 +420,11 @@ CLAIMS: List[Claim] = [
                     f"(model 3τ* = {get(s, 'transient.settling_over_period_model'):.3f})",
           _t2, quote="the actuation period is almost identical to the time delay calculated from the fitted curves"),
     Claim(3, "the scatter of τ* grows as the thrust level falls (Fig. 9)", "Sec. IV, Fig. 9", "method check",
-          "fit std at the lowest thrust level > at the highest (our noise is fixed in newtons: designed in)",
-          lambda s: f"fit std {_transient_levels(s)[0]['tau_star_fit_std']:.4f} at {_transient_levels(s)[0]['level_N']:g} N, "
-                    f"{_transient_levels(s)[-1]['tau_star_fit_std']:.4f} at {_transient_levels(s)[-1]['level_N']:g} N",
+          "τ* scatter at the lowest thrust level > at the highest: the std across the level's records where there "
+          "are several (`transient --records 10`), else the fit's own std (our noise is fixed in newtons: designed in)",
+          lambda s: f"{_tau_scatter(_transient_levels(s)[0])[0]} {_tau_scatter(_transient_levels(s)[0])[1]:.4f} at "
+                    f"{_transient_levels(s)[0]['level_N']:g} N, {_tau_scatter(_transient_levels(s)[-1])[1]:.4f} at "
+                    f"{_transient_levels(s)[-1]['level_N']:g} N",
           _t3, quote="these time constants are located about the mean with a random variance, which increases in "
                      "magnitude as the steady state thrust level decreases"),
     Claim(4, "η = a/T̄_ss = 4, sinusoidal pulsation (eqs. 4–5)", "Sec. IV, eqs. 4–5", "interpretation",

@@ -35,11 +35,11 @@ def _fmu_or_none(fmu_dir, name: str):
 
 @experiment("transient")
 def run_transient(out: Path, args) -> Dict[str, Any]:
-    """Figs. 6-9 through the Thruster FMU (settings: fmu_dir, levels, rate, seed, noise)."""
+    """Figs. 6-9 through the Thruster FMU (settings: fmu_dir, levels, rate, seed, noise, records)."""
     fmu = _fmu_or_none(getattr(args, "fmu_dir", Path("build/fmus")), "Thruster.fmu")
     return transient(out, fmu=fmu, levels_N=getattr(args, "levels", None) or DEFAULT_LEVELS_N,
                      sample_rate=getattr(args, "rate", 10_000.0), seed=getattr(args, "seed", 1),
-                     noise_std=getattr(args, "noise", 0.01))
+                     noise_std=getattr(args, "noise", 0.01), records=getattr(args, "records", 1))
 
 
 @experiment("filter_design")
