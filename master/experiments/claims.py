@@ -392,6 +392,28 @@ def _n37(s):
             f"{lo['settling_time_fit_s'] / hi['settling_time_fit_s']:.2f} ≈ ({r_T:.3g})^½, not {r_T:.3g}")
 
 
+def _unit_wind_corners(s) -> str:
+    v = get(s, "filter_design.unit_wind_variants")
+    parts = []
+    for name, rd in v["readings"].items():
+        el = rd["corners"]["elevation"]
+        parts.append(f"{'U = 1 m/s' if rd['wind_speed_m_s'] is not None else 'dimensionless'}: peak "
+                     f"{el['peak']:.3g}, lower half-power {el['lower_half_power']:.3g}")
+    ok = ", ".join(f"{a['reading'].split('_')[0]} {a['corner'].replace('_', ' ')}" for a in v["corner_agreeing"])
+    return "; ".join(parts) + f" (within ±20 % of 0.75: {ok or 'none'})"
+
+
+def _unit_wind_agreeing(s) -> str:
+    v = get(s, "filter_design.unit_wind_variants")
+    sharp = [rd["sharp_elevation_ratio"] for rd in v["readings"].values()]
+    ag = "; ".join(f"{a['reading'].split('_')[0]} {a['corner'].replace('_', ' ')} {a['corner_rad_s']:.3g}, "
+                   f"{a['variant'].replace('_', ' ')} 95 % at {a['cutoff_rad_s']:.3g} (×{a['ratio']:.1f})"
+                   for a in v["agreeing"])
+    return (f"agreeing: {ag or 'none'}; eq. 21 (sharp, elevation) 95 % at "
+            + ", ".join(f"{rd['eq21_cutoff_95']:.3g}" for rd in v["readings"].values())
+            + f" = {min(sharp):.2f}× the peak")
+
+
 _S_VIB = ("Additionally, the model has no limitation on thrust level and, in this regime, drives the thruster beyond "
           "its actual capacity (even with relatively low gains).")
 _S_K4 = ("For this study, the feedback gain was set to 4, which was chosen to keep the required thrust within the "
@@ -479,17 +501,23 @@ CLAIMS: List[Claim] = [
                     + " 1/s",
           quote="This model is seen to approximate the closed-loop behavior of the thruster-vehicle system "
                 "sufficiently, including the cutoff frequency."),
-    Claim(14, "Pierson–Moskowitz at unit wind: corner ≈ 0.75 rad/s", "Sec. VII, eq. 19", "paper inconsistent",
-          "not scored: the standard PM constants put the peak at 8.6 rad/s at U = 1 m/s",
-          lambda s: f"U = 1 m/s: peak {get(s, 'filter_design.paper_check.unit_wind.peak_rad_s'):.2f} rad/s; 0.75 rad/s "
-                    f"needs U = {get(s, 'filter_design.paper_check.wind_for_corner_0p75.wind_speed_m_s'):.1f} m/s",
+    Claim(14, "Pierson–Moskowitz at unit wind: corner ≈ 0.75 rad/s", "Sec. VII, eq. 19", "interpretation",
+          "not scored (the reading is chosen after the fact): interpretation when some reading of unit wind (U = 1 "
+          "m/s, or the dimensionless spectrum in ωU/g) and of corner (the peak, or the lower half-power point) puts "
+          "eq. 19's corner within ±20 % of 0.75 rad/s, paper inconsistent otherwise (docs/ocean.md); the "
+          "dimensionless spectrum does (peak 0.877, lower half-power 0.701); at U = 1 m/s the peak is 8.6 rad/s",
+          lambda s: _unit_wind_corners(s),
           quote="Assuming a unitary wind velocity, this spectrum can be seen to have a corner frequency of "
                 "approximately 0.75 rad/s."),
     Claim(15, "95 % of the wave energy below ≈ 8 rad/s, ≈ 10× the corner (Fig. 16, eq. 21)", "Sec. VII, Fig. 16",
-          "paper inconsistent",
-          "not scored: with eq. 21 the 95 % cutoff is 2.22× the peak at any wind",
-          lambda s: f"cutoff/peak {get(s, 'filter_design.paper_check.cutoff_95_over_peak_sharp_elevation'):.2f} "
-                    f"(sharp); {get(s, 'pm.cutoff_95_rad_s'):.2f} rad/s at U = {get(s, 'pm.wind_speed_m_s'):g} m/s",
+          "interpretation",
+          "not scored (the combination is chosen after the fact): interpretation when some combination of unit "
+          "wind, corner, spectrum (elevation S, surface velocity ω²S) and filter (sharp eq. 21, first-order with "
+          "τ = 1/ω_c or eq. 20's 0.4125/ω_c) gives the corner, the 95 % cutoff and their ratio each within ±20 % of "
+          "0.75 rad/s, 8 rad/s and 10, paper inconsistent otherwise (docs/ocean.md); one does: the dimensionless "
+          "spectrum's peak with the surface-velocity spectrum through a first-order τ = 1/ω_c, not eq. 21 as "
+          "printed (its sharp elevation cutoff is 2.22× the peak at any wind)",
+          lambda s: _unit_wind_agreeing(s),
           quote="the low-pass filter cutoff frequency should be set to approximately 8 rad/s. This filter cutoff "
                 "frequency corresponds to about ten times the fluid environment corner frequency."),
     Claim(16, "eq. 20: τ = 0.4125/ω_c with ω_c the −3 dB cutoff", "Sec. VII, eq. 20", "paper inconsistent",
