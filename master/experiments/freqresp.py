@@ -38,6 +38,7 @@ from vrtcosim.experiments.linear import (
     open_loop_voltage,
     regime_model,
 )
+from vrtcosim.experiments.sliding import draw_sliding, sliding_summary
 from vrtcosim.experiments.sweep import Task
 from vrtcosim.units.python import physics_system
 from vrtcosim_fmus.common.formulas import drag_constant
@@ -723,7 +724,8 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
                       for r in regimes},
             "T_D_s": d.T_D, "derivative_filter_s": d.derivative_filter, "V_max_V": d.V_max,
             "reference": "controller's built-in x_d = A sin(w t)"}
-    if out is not None:
+    if out is not None:  # with the files only: a design map's summaries (explore) need no sliding models
+        res["sliding"] = sliding_summary(loop, grid, s, {r: linear_model(r, design, space="physical") for r in regimes})
         d = out_dir(out)
         name = case_name(loop, s)
         files = []
@@ -778,6 +780,8 @@ def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSetting
             axs[1].semilogx(dd["cosim_omega"], dd["cosim_phase_deg"], "o", color=c, ms=4.0, mfc="white", mew=1.2)
             if loop == "closed":
                 axs[2].semilogx(dd["cosim_omega"], 100 * dd["saturated_fraction"], "s-", color=c, ms=3.5, lw=1.0)
+    draw_sliding(axs[0], sliding_summary(loop, grid, s, {r: linear_model(r, design, space="physical") for r in regimes}),
+                 regimes, REGIME_COLORS)
     axs[0].axhline(-3.0, color="0.4", lw=0.8, ls="--", label="-3 dB")
     axs[0].set_ylabel("gain $|x|/A$ [dB]")
     axs[0].set_title(title, fontsize=10)
