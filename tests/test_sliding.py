@@ -81,7 +81,10 @@ def test_loop_summaries_carry_the_sliding_cutoffs_and_the_figures_their_curves(t
                 assert math.isfinite(sl[model]["cutoff_rad_s"][reg])
                 assert sl[model]["converged_fraction"][reg] == 1.0
                 # the ends are the curve's values at the grid's ends
-                curve = np.asarray(sl[model]["curve"][reg])
+                assert "curve" not in sl[model]  # the curves go to the figures, not into summary.json
+                full = sliding_summary(loop, GRID, s, {r: fr.linear_model(r, space="physical") for r in REGIMES},
+                                       curves=True)
+                curve = np.asarray(full[model]["curve"][reg])
                 i = int(np.argmin(np.abs(curve[:, 0] - GRID[-1])))
                 assert sl[model]["gain_db_high_omega"][reg] == curve[i, 1]
         fig = fr.loop_figure(loop, fr.curves_from_rows(loop, [], REGIMES, s), GRID, REGIMES, s)

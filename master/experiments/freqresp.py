@@ -780,8 +780,8 @@ def loop_figure(loop: str, curves, grid, regimes, settings: Optional[FreqSetting
             axs[1].semilogx(dd["cosim_omega"], dd["cosim_phase_deg"], "o", color=c, ms=4.0, mfc="white", mew=1.2)
             if loop == "closed":
                 axs[2].semilogx(dd["cosim_omega"], 100 * dd["saturated_fraction"], "s-", color=c, ms=3.5, lw=1.0)
-    draw_sliding(axs[0], sliding_summary(loop, grid, s, {r: linear_model(r, design, space="physical") for r in regimes}),
-                 regimes, REGIME_COLORS)
+    draw_sliding(axs[0], sliding_summary(loop, grid, s, {r: linear_model(r, design, space="physical") for r in regimes},
+                                         curves=True), regimes, REGIME_COLORS)
     axs[0].axhline(-3.0, color="0.4", lw=0.8, ls="--", label="-3 dB")
     axs[0].set_ylabel("gain $|x|/A$ [dB]")
     axs[0].set_title(title, fontsize=10)

@@ -191,8 +191,9 @@ def applies(loop: str, settings) -> bool:
 
 
 def sliding_summary(loop: str, grid: Sequence[float], settings, models: Mapping[str, Any],
-                    n: int = 100) -> Dict[str, Any]:
-    """Per sliding model and regime: the -3 dB cutoff, the gains at the grid's ends and the curve on a dense grid.
+                    n: int = 100, curves: bool = False) -> Dict[str, Any]:
+    """Per sliding model and regime: the -3 dB cutoff and the gains at the grid's ends (``curves=True``: and the
+    curves on a dense grid, for the figures).
 
     ``models``: regime -> its physical-space linear model; {} where the models do not apply (see :func:`applies`).
     """
@@ -203,7 +204,11 @@ def sliding_summary(loop: str, grid: Sequence[float], settings, models: Mapping[
         if len(_MEMO) >= 8:
             _MEMO.pop(next(iter(_MEMO)))
         _MEMO[key] = _sliding_summary(loop, grid, models, n)
-    return _MEMO[key]
+    full = _MEMO[key]
+    if curves:
+        return full
+    return {k: ({kk: vv for kk, vv in v.items() if kk != "curve"} if k in MODELS else v)
+            for k, v in full.items() if k != "curve_columns"}
 
 
 _MEMO: Dict[tuple, Dict[str, Any]] = {}
