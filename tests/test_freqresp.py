@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from vrtcosim.experiments import freqresp as fr
+from vrtcosim.experiments.common import get_regime
 
 SHORT = {"settle_s": 6.0, "fit_s": 6.0}
 SHORTCUT_DB = 0.15
@@ -214,8 +215,8 @@ def test_open_loop_figure_shows_regimes_points_linear_curves_and_minus_3_db(tmp_
     fig = fr.loop_figure("open", fr.curves_from_rows("open", rows, REGIME_NAMES, s), grid, REGIME_NAMES, s)
     lines = fig.axes[0].get_lines()
     for reg in REGIME_NAMES:
-        lab = fr.REGIMES[reg].label
-        lin = [ln for ln in lines if ln.get_label() == f"{lab}: linear model, $f_0$ = {fr.REGIMES[reg].f0:g} Hz"]
+        lab = get_regime(reg).label
+        lin = [ln for ln in lines if ln.get_label() == f"{lab}: linear model, $f_0$ = {get_regime(reg).f0:g} Hz"]
         pts = [ln for ln in lines if ln.get_label() == f"{lab}: co-simulation (FMUs)"]
         assert len(lin) == 1 and len(pts) == 1, reg
         x, y = lin[0].get_data()
@@ -262,3 +263,65 @@ def test_frequency_response_of_another_design_follows_its_own_linear_model():
     assert heavy["max_abs_db_error_below_cutoff"]["transition"] < 0.5
     tasks = fr.sweep_tasks("open", grid, s, ["docking"], design={"mass": 15.0})
     assert all(t.params["design"] == {"mass": 15.0} for t in tasks)
+
+
+@pytest.mark.parametrize("regime,w", [("transition", 1.0), ("docking", 0.5)])
+def test_force_command_convention_matches_solve_ivp_and_reports_the_command(regime, w):
+    """(C): the Controller's observer-law path with zero_current_estimate, K_F = (K/A) K_MC C_v f0, against the
+    solve_ivp reference with the force demand through the inverse steady map; the row reports the command."""
+    s = dict(SHORT, engine="physics", pd_scaling="force")
+    case = {"loop": "closed", "regime": regime, "omega": w, "settings": s}
+    r = fr.run_case(case)
+    q = fr.reference_response(case)
+    assert abs(r["gain_db"] - q["gain_db"]) < 0.5
+    m = fr.linear_model(regime, space="physical", pd_scaling="force")
+    assert r["K_force_N_m"] == pytest.approx(m.force_gain, rel=1e-12)
+    assert r["K_V_m"] == pytest.approx(m.physical_pd_gain, rel=1e-12)  # the controller's PD K is unused by law 1
+    assert 0.0 < r["command_amplitude_V"] and 0.0 < r["command_peak_V"] <= 6.0 + 1e-12
+    assert 0.0 <= r["near_f_max_fraction"] <= 1.0
+    # the same case under (A) drives the thruster differently: the conventions are not the same experiment
+    a = fr.run_case({"loop": "closed", "regime": regime, "omega": w, "settings": dict(SHORT, engine="physics")})
+    assert abs(a["gain_db"] - r["gain_db"]) > 0.01 or abs(a["command_peak_V"] - r["command_peak_V"]) > 0.01
+
+
+def test_command_at_the_cutoff_is_interpolated_in_log_omega():
+    pairs = [[0.1, 1.0], [1.0, 3.0]]
+    assert fr._at_omega(pairs, math.sqrt(0.1)) == pytest.approx(2.0)
+    assert math.isnan(fr._at_omega(pairs, 2.0)) and math.isnan(fr._at_omega(pairs, float("nan")))
+
+
+def test_unstated_numbers_plan_lists_infeasible_combinations_and_does_not_run_them():
+    tasks, combos = fr.unstated_plan([0.3, 1.0], fr.FreqSettings(**SHORT, engine="physics"))
+    assert [(c["V_max_V"], c["K_MC0_Hz_V"]) for c in combos] == [(v, k) for k in fr.UNSTATED_K_MC
+                                                                 for v in fr.UNSTATED_V_MAX]
+    low = combos[0]  # 6 V x 2.5 Hz/V: f_max = 15 Hz below the cruising trim of 20 Hz
+    assert low["f_max_Hz"] == 15.0 and low["infeasible"] == ["cruising"] and len(low["tasks"]) == 2 * 2
+    assert sum(len(c["tasks"]) for c in combos) == len(tasks) == (5 * 3 + 2) * 2
+    for c in combos:
+        for t in (tasks[i] for i in c["tasks"]):
+            d = fr.as_design(t.params.get("design"))
+            assert (d.V_max, d.K_MC) == (c["V_max_V"], c["K_MC0_Hz_V"])
+    data = {"combinations": [dict(low, cutoff_rad_s={"transition": 0.9, "docking": 1.5},
+                                  linear_cutoff_rad_s={"transition": 0.6, "docking": 0.7},
+                                  verdicts={"22": "infeasible", "23": "infeasible", "24": "infeasible",
+                                            "25": "infeasible", "26": "not reproduced", "32": "infeasible"})]}
+    md = fr.unstated_markdown(data)
+    assert "| 6 | 2.5 | 15 | infeasible · 0.9 / 0.6 · 1.5 / 0.7 | infeasible |" in md and "| no |" in md
+
+
+def test_the_unstated_numbers_table_in_the_docs_is_generated_from_its_committed_data():
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    data = json.loads((root / "docs" / "data" / "unstated_numbers.json").read_text(encoding="utf-8"))
+    text = (root / "docs" / "reproduction.md").read_text(encoding="utf-8")
+    assert fr.render_unstated_docs(text, data) == text
+    assert [(c["V_max_V"], c["K_MC0_Hz_V"]) for c in data["combinations"]] == [
+        (v, k) for k in fr.UNSTATED_K_MC for v in fr.UNSTATED_V_MAX]
+    assert not data["failures"]
+    # the default design's row is reproduce's (A): the same cutoffs as the committed full summary
+    s = json.loads((root / "docs" / "data" / "summary.json").read_text(encoding="utf-8"))
+    row = next(c for c in data["combinations"] if (c["V_max_V"], c["K_MC0_Hz_V"]) == (6.0, 4.0))
+    for r, wc in row["cutoff_rad_s"].items():
+        assert wc == pytest.approx(s["closed_loop"]["cutoff_rad_s"][r], rel=1e-9)

@@ -61,6 +61,24 @@ def test_quick_reproduction_writes_summary_with_every_key(quick_run):
     assert s["machine"]["cpu_count"] and s["date"]
 
 
+def test_every_closed_loop_convention_is_run_and_scored(quick_run):
+    from vrtcosim.experiments.claims import CLAIMS
+
+    _rc, out = quick_run
+    s = json.loads((out / "summary.json").read_text())
+    for key, scaling in (("closed_loop", "unit"), ("closed_loop_trim", "trim"), ("closed_loop_force", "force")):
+        assert s[key]["settings"]["run"]["pd_scaling"] == scaling
+        for r in ("cruising", "transition", "docking"):
+            c = s[key]["command_at_cutoff"][r]
+            assert c is None or (c["peak_V"] <= 6.0 + 1e-9 and 0.0 <= c["near_f_max_fraction"] <= 1.0)
+    assert (out / "closed_loop_conventions.png").stat().st_size > 10_000
+    j = json.loads((out / "claims.json").read_text())
+    closed = {c.id for c in CLAIMS if c.closed_loop}
+    for row in j["claims"]:
+        assert (set(row.get("conventions", {})) == {"A", "B", "C"}) == (row["id"] in closed)
+    assert "(B) " in j["scoreboard"] and "(C) " in j["scoreboard"]
+
+
 def test_figures_and_tables_exist_with_the_grid(quick_run):
     from vrtcosim.experiments.freqresp import QUICK_GRID, frequency_grid
 
@@ -118,7 +136,17 @@ def test_quick_run_matches_the_committed_quick_summary(quick_run):
         assert s["disturbance"][k] == pytest.approx(ref["disturbance"][k], rel=QUICK_TOL["rms_rel"]), k
     from vrtcosim.experiments.claims import evaluate
 
-    assert [r["verdict"] for r in evaluate(s)] == [r["verdict"] for r in evaluate(ref)]
+    def verdicts(summary):
+        return [(r["verdict"], {k: v["verdict"] for k, v in r.get("conventions", {}).items()})
+                for r in evaluate(summary)]
+
+    assert verdicts(s) == verdicts(ref)
+    for loop in ("closed_loop_trim", "closed_loop_force"):
+        for r in ("cruising", "transition", "docking"):
+            assert s[loop]["cutoff_rad_s"][r] == pytest.approx(ref[loop]["cutoff_rad_s"][r],
+                                                               rel=QUICK_TOL["cutoff_rel"]), (loop, r)
+            assert [p[1] for p in s[loop]["gain_db_by_omega"][r]] == pytest.approx(
+                [p[1] for p in ref[loop]["gain_db_by_omega"][r]], abs=QUICK_TOL["gain_db"]), (loop, r)
 
 
 def test_reproduce_writes_the_scoreboard_and_ends_with_it(quick_run):
@@ -133,3 +161,19 @@ def test_reproduce_writes_the_scoreboard_and_ends_with_it(quick_run):
     s = json.loads((out / "summary.json").read_text())
     s["claims"] = {"scoreboard": j["scoreboard"]}
     assert headline(s)[-1] == j["scoreboard"]
+
+
+def test_reproduce_rejects_an_unknown_convention_before_writing(tmp_path, capsys):
+    from vrtcosim.cli import main
+
+    out = tmp_path / "o"
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "--out", str(out), "--conventions", "A,D", "--workers", "0"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--conventions" in err and "'A,D'" in err and len(err.strip().splitlines()[-1]) < 200
+    assert not out.exists()
+    from vrtcosim.experiments.reproduce import plan
+
+    _tasks, parts, _cfg = plan(quick=True, grid=[0.3, 1.0], conventions=("A",))
+    assert "closed_loop" in parts and "closed_loop_trim" not in parts and "closed_loop_force" not in parts

@@ -128,7 +128,7 @@ class Test:
 
 def within(what: str, rel: float, tol: float) -> Test:
     """|rel| within ``tol`` (both fractions; shown in percentage points)."""
-    return Test(what, 100.0 * abs(rel), "<=", 100.0 * tol, "points", THIN_SHARE * 100.0 * tol)
+    return Test(what, 100.0 * abs(rel), "<=", 100.0 * tol, "pp", THIN_SHARE * 100.0 * tol)
 
 
 def at_most(what: str, value: float, threshold: float, unit: str, scale: float = 1.0) -> Test:
@@ -334,25 +334,25 @@ def _t24(s):
 
 def _t25_old(s):
     return [above("cruising, largest time at V_max (any ω)", get(s, "closed_loop.max_saturated_fraction.cruising"),
-                  BEYOND_CAPACITY_FRACTION, "% of the time", 100.0)]
+                  BEYOND_CAPACITY_FRACTION, "pp", 100.0)]
 
 
 def _t25(s):
     sat = {r: _max_sat_up_to_cutoff(s, r) for r in REGIMES}
     return [above("cruising, largest time at V_max up to its cutoff", sat["cruising"], BEYOND_CAPACITY_FRACTION,
-                  "% of the time", 100.0),
+                  "pp", 100.0),
             exceeds("cruising − the next regime, time at V_max up to the cutoffs", sat["cruising"],
-                    max(sat["transition"], sat["docking"]), "% of the time", 100.0)]
+                    max(sat["transition"], sat["docking"]), "pp", 100.0)]
 
 
 def _t26_old(s):
     return [at_most(f"{r}, largest time at V_max up to its cutoff", _max_sat_up_to_cutoff(s, r),
-                    WITHIN_CAPACITY_FRACTION, "% of the time", 100.0) for r in REGIMES]
+                    WITHIN_CAPACITY_FRACTION, "pp", 100.0) for r in REGIMES]
 
 
 def _t26(s):
     return [at_most(f"{r}, largest time at V_max up to its cutoff", _max_sat_up_to_cutoff(s, r),
-                    WITHIN_CAPACITY_FRACTION, "% of the time", 100.0) for r in ("transition", "docking")]
+                    WITHIN_CAPACITY_FRACTION, "pp", 100.0) for r in ("transition", "docking")]
 
 
 def _t28(s):
@@ -461,7 +461,8 @@ CLAIMS: List[Claim] = [
     Claim(6, "eqs. 13–14, K_MC(A*) = K_MC0/(A*² d0²)", "Sec. V-B, eqs. 13–14", "interpretation",
           "not scored: holds with the unit amplitude ℓ = 1 m made explicit (λ² K_MC0)",
           lambda s: "K_MC(A*) = " + _per_regime(s, "model.K_MC_eq13_Hz_V") + " Hz/V",
-          quote=_S_SCALE),
+          quote="then the scaled thruster gain can be solved as a function of the natural vehicle parameters and "
+                "the scale factor"),
     Claim(7, "eq. 15, the scaled linear drag; the scaled model has the physical corner C/M", "Sec. V-B, eq. 15",
           "method check", "C_s/M_s equals C/M to 1e-9 in every regime (an identity of the scaling)",
           lambda s: "C/M = " + _per_regime(s, "model.C_over_M_rad_s", "{:.3f}") + " rad/s, C_s/M_s = "
@@ -829,11 +830,13 @@ def _num(x: float) -> str:
     return f"{x:+.3g}" if a < 100 else f"{x:+.0f}"
 
 
-def margin_text(m: Optional[Mapping[str, Any]]) -> str:
+def margin_text(m: Optional[Mapping[str, Any]], named: bool = False) -> str:
+    """'+0.26 dB', '-0.86 pp **thin**'; ``named``: the binding comparison after it (criteria of several)."""
     if not m:
         return "—"
     unit = f" {m['unit']}" if m["unit"] else ""
-    return f"{_num(m['margin'])}{unit}" + (" **thin**" if m["thin"] else "")
+    return (f"{_num(m['margin'])}{unit}" + (" **thin**" if m["thin"] else "")
+            + (f" ({m['what']})" if named and m.get("what") else ""))
 
 
 def _bold(v: str) -> str:
@@ -862,6 +865,10 @@ def claims_markdown(rows: Sequence[Mapping[str, Any]], summary: Optional[Mapping
     """The claims table (markdown) with the scoreboard line above it and, after it, the conventions' verdicts,
     the changed criteria and where the thruster runs."""
     lines = [f"**{scoreboard_line(rows)}**", "",
+             "Margin: how far the binding comparison is from its threshold, in the criterion's unit (pp = "
+             "percentage points); positive, it holds by that much; negative, it fails by that much; **thin** under "
+             f"{THIN_SHARE:.0%} of the threshold (of the allowed excess for a ratio), or under {THIN_DB:g} dB for an "
+             "ordering without a threshold. The procedure behind every criterion: docs/reproduction.md.", "",
              "| # | the paper's sentence | where | class | criterion (ours, from the sentence) | our number | margin | "
              "verdict |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -869,8 +876,9 @@ def claims_markdown(rows: Sequence[Mapping[str, Any]], summary: Optional[Mapping
         v = _bold(r["verdict"])
         if r.get("conventions"):
             v = "; ".join(f"({k}) {_bold(x['verdict'])}" for k, x in r["conventions"].items())
+        named = len(r.get("tests") or []) > 1
         lines.append(f"| {r['id']} | {_cell(quote)} | {r['source']} | {r['kind']} | {_cell(r['criterion'])} | "
-                     f"{_cell(r['our_number'])} | {_cell(margin_text(r.get('margin')))} | {v} |")
+                     f"{_cell(r['our_number'])} | {_cell(margin_text(r.get('margin'), named))} | {v} |")
     cl_rows = [r for r in rows if r.get("conventions")]
     if cl_rows:
         labels = list(cl_rows[0]["conventions"])
@@ -882,7 +890,7 @@ def claims_markdown(rows: Sequence[Mapping[str, Any]], summary: Optional[Mapping
             cells = []
             for k in labels:
                 x = r["conventions"][k]
-                cells += [_cell(x["our_number"]), _cell(margin_text(x["margin"])), _bold(x["verdict"])]
+                cells += [_cell(x["our_number"]), _cell(margin_text(x["margin"], True)), _bold(x["verdict"])]
             lines.append(f"| {r['id']} | " + " | ".join(cells) + " |")
         for k in labels:
             cc = convention_counts(rows, k)
@@ -906,6 +914,13 @@ def claims_markdown(rows: Sequence[Mapping[str, Any]], summary: Optional[Mapping
             lines.append(f"| {r['id']} | \"{_cell(r['quote'])}\" | {_cell(r['old']['criterion'])} | "
                          f"{_bold(r['old']['verdict'])} ({_cell(margin_text(r['old']['margin']))}) | "
                          f"{_cell(r['criterion'])} | {_bold(r['verdict'])} ({_cell(margin_text(r['margin']))}) |")
+    checks = [f"#{r['id']}" for r in rows if r["kind"] == "method check"]
+    retired = [f"#{r['id']}" for r in rows if r["kind"] == "retired"]
+    if checks or retired:
+        lines += ["", "**Reclassified** (criteria unchanged): " + (
+            f"{', '.join(checks)} are method checks (a pass designed into our inputs or an identity of the paper's "
+            "numbers), counted apart from the paper's claims" if checks else "no method checks") + (
+            f"; {', '.join(retired)} retired (no sentence of the paper to quote)." if retired else ".")]
     if summary is not None:
         lines += ["", "**Where the thruster runs** (beside #23): the command at each regime's co-simulated "
                   "closed-loop cutoff, interpolated in log ω between the grid points around it.", ""]
