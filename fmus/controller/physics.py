@@ -38,6 +38,11 @@ def equivalent_force_gain(K: float, C_v: float, K_MC: float, C_d: float, trim_ve
     return K * 2.0 * K_MC * math.sqrt(C_v * C_d) * abs(trim_velocity)
 
 
+def trim_velocity(K_MC: float, V_trim: float, C_v: float, C_d: float) -> float:
+    """Terminal velocity at the trim voltage [m/s]: C_d v_trim^2 = C_v (K_MC V_trim)^2 (the design uses it too)."""
+    return K_MC * V_trim * math.sqrt(C_v / C_d)
+
+
 def lowpass_time_constant(filter_cutoff: float, paper: bool = False) -> float:
     """tau of L(s) = 1/(1 + s tau): 1/w_c (true -3 dB at w_c), or the paper's printed 0.4125/w_c."""
     return (0.4125 if paper else 1.0) / filter_cutoff
@@ -144,8 +149,8 @@ _DEF_VMAX = 6.0
 # relation C_d v_trim^2 = C_v (K_MC V_trim)^2.
 _DEF_AMPLITUDE = 0.5 * _DEF_D
 _DEF_K = 4.0 / _DEF_AMPLITUDE
-_DEF_VTRIM = _DEF_KMC * 0.5 * _DEF_VMAX * math.sqrt(
-    steady_thrust_coefficient(_DEF_RHO, _DEF_NOZZLE, _DEF_LD) / drag_constant(_DEF_RHO, _DEF_D, _DEF_SIGMA, _DEF_CD))
+_DEF_VTRIM = trim_velocity(_DEF_KMC, 0.5 * _DEF_VMAX, steady_thrust_coefficient(_DEF_RHO, _DEF_NOZZLE, _DEF_LD),
+                           drag_constant(_DEF_RHO, _DEF_D, _DEF_SIGMA, _DEF_CD))
 DEFAULT_K_FORCE = equivalent_force_gain(
     _DEF_K, steady_thrust_coefficient(_DEF_RHO, _DEF_NOZZLE, _DEF_LD), _DEF_KMC,
     drag_constant(_DEF_RHO, _DEF_D, _DEF_SIGMA, _DEF_CD), _DEF_VTRIM)
@@ -445,4 +450,4 @@ class ControllerModel:
 
 __all__ = ["ControllerParams", "ControllerModel", "DEFAULT_K_FORCE", "expm", "foh_discretization",
            "lowpass_foh", "steady_thrust_coefficient", "drag_constant", "thrust_of_voltage",
-           "voltage_for_force", "linear_drag", "equivalent_force_gain", "lowpass_time_constant"]
+           "voltage_for_force", "linear_drag", "equivalent_force_gain", "trim_velocity", "lowpass_time_constant"]

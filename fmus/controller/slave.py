@@ -57,8 +57,8 @@ class Controller(VrtSlave):
         real_param("ref_omega", _P.ref_omega, "rad/s", "maneuver frequency w of eq. 11"),
         real_param("ref_offset", _P.ref_offset, "m", "offset added to the built-in reference"),
         # ---- inputs
-        real_input("position_setpoint", 0.075, "m", "desired position x_d (ignored when use_reference); default: "
-                   "one docking-regime amplitude, so a bare `fmpy simulate` shows the PD response"),
+        real_input("position_setpoint", 0.0, "m", "desired position x_d (ignored when use_reference); default: "
+                   "holding station, as the default system (examples/controller_input.csv steps it)"),
         real_input("position", 0.0, "m", "measured vehicle position (sample at the end of the step)"),
         real_input("thrust", 0.0, "N", "measured/estimated thrust for the observer, held over the step "
                    "(connect the thruster's thrust_step_average)"),

@@ -17,7 +17,7 @@ from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
 from vrtcosim.units.python import spec_variables
 from vrtcosim_fmus.common.formulas import drag_constant, steady_thrust_coefficient
-from vrtcosim_fmus.controller.physics import equivalent_force_gain
+from vrtcosim_fmus.controller.physics import equivalent_force_gain, trim_velocity
 from vrtcosim_fmus.ocean import physics as op
 
 G = 9.81  # m/s2 (the ocean unit's value)
@@ -286,7 +286,7 @@ class Design:
         V_trim = self.trim_voltage if self.trim_voltage is not None else 0.5 * self.V_max
         v_trim = self.trim_velocity
         if v_trim is None:
-            v_trim = self.K_MC * V_trim * math.sqrt(C_v / C_d) if C_d > 0 else math.inf
+            v_trim = trim_velocity(self.K_MC, V_trim, C_v, C_d) if C_d > 0 else math.inf
         K_force = self.K_force
         if K_force is None:  # the PD law's small-signal gain at the trim (the controller unit's own rule)
 

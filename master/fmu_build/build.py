@@ -184,6 +184,8 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
         elif v.causality == "input":
             sv.attrib.pop("initial", None)
         if v.type == "Real":
+            if "start" in type_node.attrib:  # pythonfmu writes '%.16g', one digit short of a round trip
+                type_node.set("start", repr(float(v.start)))
             unit = v.unit or "1"
             type_node.set("unit", unit)
             used_units.append(unit)
