@@ -100,7 +100,8 @@ def test_the_fmu_declares_what_a_target_needs(unit, built_fmus):
         md = z.read("modelDescription.xml").decode()
         png = z.read("model.png")
     assert not any(n.startswith("binaries/win64") for n in names)
-    assert {"documentation/licenses/LICENSE.txt", "documentation/licenses/pythonfmu-LICENSE.txt"} <= names
+    assert {"documentation/licenses/license.txt", "documentation/licenses/vrtcosim-MIT.txt",
+            "documentation/licenses/pythonfmu-LICENSE.txt"} <= names
     req = pp.requirements(binary(fmu))
     assert f"glibc >= {req['GLIBC'][6:]}" in deps and req["GLIBCXX"] in deps and name in deps
     assert "numpy" in deps and "PYTHONHOME=<prefix>" in deps and "LD_LIBRARY_PATH=<prefix>/lib" in deps

@@ -19,7 +19,7 @@ from pythonfmu import FmuBuilder
 
 import vrtcosim_fmus
 from vrtcosim import __version__
-from vrtcosim.fmu_build import fmu_docs
+from vrtcosim.fmu_build import fmu_docs, reference
 from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython, patch_members, requirements
 from vrtcosim.units.models import MODELS, slave_class
 from vrtcosim_fmus.common.units import UNITS
@@ -91,7 +91,8 @@ def source_hash(unit: str) -> str:
     here = Path(__file__).resolve().parent
     files = sorted((src / "common").glob("*.py")) + sorted((src / unit).glob("*.py"))
     files += [f for f in [src / unit / "README.md"] if f.is_file()]  # in documentation/index.html
-    files += [here / "build.py", here / "pythonfmu_patch.py", here / "fmu_prelude.py", here / "fmu_docs.py"]
+    files += [here / "build.py", here / "pythonfmu_patch.py", here / "fmu_prelude.py", here / "fmu_docs.py",
+              here / "reference.py"]
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode())
@@ -241,8 +242,11 @@ def _rewrite_zip(fmu: Path, replace: Dict[str, bytes], libpython: Optional[str] 
                 continue  # nothing here builds or tests it (the patches are Linux-only)
             if item.filename in replace:
                 zout.writestr(item.filename, replace[item.filename])
-            else:
-                zout.writestr(item, patch_members(item.filename, zin.read(item.filename), libpython))
+            else:  # every member deflated (pythonfmu stores most uncompressed); its date kept
+                info = zipfile.ZipInfo(item.filename, item.date_time)
+                info.external_attr = item.external_attr
+                info.compress_type = zipfile.ZIP_DEFLATED
+                zout.writestr(info, patch_members(item.filename, zin.read(item.filename), libpython))
         for name, data in (add or {}).items():
             zout.writestr(name, data)
     tmp.replace(fmu)
@@ -313,6 +317,11 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     docs = fmu_docs.documentation(unit, cls, libpython, requirements(so), info) if libpython else {}
     docs[BUILD_INFO] = json.dumps(info, indent=1).encode()
     _rewrite_zip(dest, {"modelDescription.xml": complete_model_description(md, cls, __version__)}, libpython, docs)
+    if libpython:  # the default experiment's output, by running the FMU just built (FMI-LS-REF layout)
+        out_csv = reference.reference_output(dest)
+        with zipfile.ZipFile(dest, "a", zipfile.ZIP_DEFLATED) as z:
+            z.writestr(reference.MANIFEST, reference.manifest(model_id))
+            z.writestr(reference.result_name(model_id), out_csv)
     if validate:
         problems = validate_fmu(dest)
         if problems:

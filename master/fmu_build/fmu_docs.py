@@ -16,6 +16,7 @@ from typing import Dict
 
 import vrtcosim_fmus
 from vrtcosim.fmu_build.docs_gen import ORDER, _fmt_start
+from vrtcosim.fmu_build.reference import LS_VERSION, MANIFEST, result_name
 from vrtcosim.units.models import MODELS as FMU_NAMES
 
 # Interpreters and numpy versions the C-host tests have run the FMUs with (tests/test_c_hosts.py);
@@ -41,6 +42,19 @@ NOT LIMITED TO THE WARRANTIES OF MERCHANTABILITY, FITNESS FOR A PARTICULAR PURPO
 NONINFRINGEMENT. IN NO EVENT SHALL THE AUTHORS OR COPYRIGHT HOLDERS BE LIABLE FOR ANY CLAIM, DAMAGES
 OR OTHER LIABILITY, WHETHER IN AN ACTION OF CONTRACT, TORT OR OTHERWISE, ARISING FROM, OUT OF OR IN
 CONNECTION WITH THE SOFTWARE OR THE USE OR OTHER DEALINGS IN THE SOFTWARE.
+"""
+
+
+def license_entry(model_id: str) -> str:
+    """documentation/licenses/license.txt, the entry point FMI 2.0.3 section 2.3 names."""
+    return f"""{model_id}.fmu: licences
+
+This FMU holds code under two licences, both MIT:
+
+- vrtcosim-MIT.txt: the vrtcosim model code (resources/vrtcosim_*), its documentation and
+  modelDescription.xml.
+- pythonfmu-LICENSE.txt: the PythonFMU runtime (resources/pythonfmu and the binary in
+  binaries/linux64/, PythonFMU's export library as vrtcosim's build patches it).
 """
 
 
@@ -95,6 +109,7 @@ def _notes(unit: str) -> str:
 
 def index_html(unit: str, cls, libpython: str, ext_deps: str) -> str:
     model_id = FMU_NAMES[unit]
+    ls_ref = result_name(model_id)
     rows = []
     for v in sorted(cls.SPEC, key=lambda v: ORDER.get(v.causality, 9)):
         deps = ", ".join(v.depends) if v.causality == "output" else ""
@@ -118,8 +133,10 @@ Default experiment: start {start} s, stop {stop} s, step {step} s.</p>
 {_notes(unit)}
 <h2>External dependencies</h2>
 <pre>{html.escape(ext_deps)}</pre>
-<p>Licences: <a href="licenses/LICENSE.txt">vrtcosim (MIT)</a>,
-<a href="licenses/pythonfmu-LICENSE.txt">PythonFMU runtime (MIT)</a>.</p>
+<p>Licences (<a href="licenses/license.txt">licenses/license.txt</a>): <a href="licenses/vrtcosim-MIT.txt">vrtcosim
+(MIT)</a>, <a href="licenses/pythonfmu-LICENSE.txt">PythonFMU runtime (MIT)</a>.</p>
+<p>Reference output of the default experiment (FMI-LS-REF draft {LS_VERSION}):
+<a href="../{ls_ref}">{ls_ref}</a>, named by <a href="../{MANIFEST}">{MANIFEST}</a>.</p>
 </body></html>
 """
 
@@ -163,14 +180,15 @@ def _pythonfmu_licence() -> bytes:
 
 
 def documentation(unit: str, cls, libpython: str, reqs: Dict[str, str], info: dict) -> Dict[str, bytes]:
-    """FMU members: documentation/{index.html, externalDependencies.txt, licenses/*}, model.png."""
+    """FMU members: documentation/{index.html, externalDependencies.txt, licenses/license.txt and the two licences}, model.png."""
     model_id = FMU_NAMES[unit]
     deps = external_dependencies(model_id, libpython, reqs)
     info.update({"requires": reqs, "build_platform": sys.platform})
     return {
         "documentation/externalDependencies.txt": deps.encode(),
         "documentation/index.html": index_html(unit, cls, libpython, deps).encode(),
-        "documentation/licenses/LICENSE.txt": MIT.encode(),
+        "documentation/licenses/license.txt": license_entry(model_id).encode(),
+        "documentation/licenses/vrtcosim-MIT.txt": MIT.encode(),
         "documentation/licenses/pythonfmu-LICENSE.txt": _pythonfmu_licence(),
         "model.png": model_png(cls, model_id),
     }
