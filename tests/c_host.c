@@ -1,6 +1,6 @@
 /* A minimal C FMI 2.0 co-simulation host (tests/test_c_hosts.py): dlopen RTLD_LOCAL like any C
  * importer, print every logged message, instantiate, initialise, step, free.
- * usage: c_host BINARY.so GUID RESOURCE_URI STEPS STEP_SIZE
+ * usage: c_host BINARY.so GUID RESOURCE_URI STEPS STEP_SIZE [LOGGING_ON=1] (fmi2Instantiate's loggingOn)
  * exit: 0 ok, 2 dlopen failed, 3 instantiation failed, 4 a call failed. */
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -26,7 +26,11 @@ static void logger(void *env, const char *inst, int status, const char *cat, con
 struct callbacks { void *logger, *alloc, *free, *step_finished, *env; };
 
 int main(int argc, char **argv) {
-    if (argc != 6) { fprintf(stderr, "usage: c_host BINARY.so GUID RESOURCE_URI STEPS STEP_SIZE\n"); return 1; }
+    if (argc != 6 && argc != 7) {
+        fprintf(stderr, "usage: c_host BINARY.so GUID RESOURCE_URI STEPS STEP_SIZE [LOGGING_ON=1]\n");
+        return 1;
+    }
+    int logging_on = argc == 7 ? atoi(argv[6]) : 1;
     void *h = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
     if (!h) { fprintf(stderr, "dlopen failed: %s\n", dlerror()); return 2; }
     inst_t inst = (inst_t)dlsym(h, "fmi2Instantiate");
@@ -37,7 +41,7 @@ int main(int argc, char **argv) {
     comp_t term = (comp_t)dlsym(h, "fmi2Terminate");
     free_t fr = (free_t)dlsym(h, "fmi2FreeInstance");
     struct callbacks cb = {(void *)logger, (void *)calloc, (void *)free, NULL, NULL};
-    void *c = inst("instance", 1 /* fmi2CoSimulation */, argv[2], argv[3], &cb, 0, 1);
+    void *c = inst("instance", 1 /* fmi2CoSimulation */, argv[2], argv[3], &cb, 0, logging_on);
     if (!c) { fprintf(stderr, "fmi2Instantiate returned NULL\n"); return 3; }
     int n = atoi(argv[4]);
     double hstep = atof(argv[5]), t = 0.0;

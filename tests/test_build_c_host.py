@@ -170,6 +170,55 @@ def test_an_import_failure_is_one_line():
     assert f"sys.prefix={sys.prefix}" in line and sys.version.split()[0] in line
 
 
+MISSING_SCRIPT = r"""
+import sys
+from fmpy import simulate_fmu
+try:  # fmpy's own logger prints '[STATUS] message'
+    simulate_fmu(sys.argv[1], stop_time=0.1, fmi_type="CoSimulation", debug_logging=sys.argv[2] == "1")
+except Exception as e:  # noqa: BLE001
+    print(f"fmpy: {type(e).__name__}: {e}", file=sys.stderr)
+    sys.exit(3)
+"""
+
+
+@pytest.fixture(scope="module")
+def missing_module_fmu(built_fmus, tmp_path_factory):
+    """The ocean FMU whose entry module also imports a module that exists nowhere."""
+    src = built_fmus["ocean"]
+    dst = tmp_path_factory.mktemp("missing_module") / src.name
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename.startswith("resources/") and item.filename.endswith("_entry.py"):
+                text = data.decode()
+                anchor = "try:\n    from "
+                assert text.count(anchor) == 1, text
+                data = text.replace(anchor, "try:\n    import vrtcosim_no_such_module  # noqa: F401\n    from ").encode()
+            zout.writestr(item, data)
+    return dst
+
+
+@pytest.mark.parametrize("logging_on", [True, False], ids=["logging-on", "logging-off"])
+def test_fmpy_shows_the_one_line_reason_of_a_missing_module(missing_module_fmu, logging_on):
+    """In a fresh process (the FMU shares its module names with the session's ocean FMU)."""
+    p = subprocess.run([sys.executable, "-c", MISSING_SCRIPT, str(missing_module_fmu), str(int(logging_on))],
+                       capture_output=True, text=True, timeout=120)
+    print(p.stdout + p.stderr)
+    assert p.returncode == 3, p.stdout + p.stderr
+    lines = p.stderr.splitlines()
+    ours = [s for s in lines if s.startswith("Ocean FMU: cannot import vrtcosim_no_such_module")]
+    assert len(ours) == 1, p.stderr
+    assert "(No module named 'vrtcosim_no_such_module')" in ours[0] and "site-packages has vrtcosim_no_such_module" \
+        in ours[0]
+    assert "fmpy: Exception: Failed to instantiate model" in lines
+    # with logging on, pythonfmu's C++ layer logs it as fmi2Fatal after its own line (kept: docs/interop.md)
+    logged = p.stdout.splitlines()  # fmpy prints the FMU's log on stdout
+    if logging_on:
+        assert logged[:2] == ["[FATAL] Fatal py exception encountered: [ctor] findClass", f"ImportError({ours[0]!r})"]
+    else:
+        assert logged == [] and len(lines) == 2, p.stdout + p.stderr
+
+
 # ---------------------------------------------------------------------- Python hosts unchanged
 FMPY_SCRIPT = r"""
 import hashlib, json, sys
@@ -214,3 +263,25 @@ def test_fmpy_results_bit_identical_on_another_minor(built_fmus, plain_fmus, mis
     ref = fmpy_hashes(other, plain_fmus)
     assert ref == fmpy_hashes(other, built_fmus)
     assert ref == fmpy_hashes(other, missing_lib_fmus)
+
+
+def test_the_fmus_own_messages_are_one_line_in_a_declared_category(built_fmus):
+    """A bad parameter (fmi2Error) and the discarded steps after it, as fmpy's logger receives them."""
+    import fmpy
+
+    fmu = built_fmus["thruster"]
+    md = fmpy.read_model_description(str(fmu))
+    declared = {c for c in md.logCategories} if md.logCategories else set()
+    declared = {getattr(c, "name", c) for c in declared}
+    got = []
+
+    def logger(component, instance, status, category, message):
+        got.append((status, category.decode(), message.decode()))
+
+    fmpy.simulate_fmu(str(fmu), stop_time=0.01, start_values={"nozzle_diameter": 0.0}, debug_logging=True,
+                      logger=logger)
+    assert got, "nothing logged"
+    for status, category, message in got:
+        assert category in declared, (category, sorted(declared), message)
+        assert "\n" not in message, message
+    assert any(s == 3 and c == "logStatusError" and "'nozzle_diameter'" in m for s, c, m in got), got

@@ -191,7 +191,7 @@ def c_host(tmp_path_factory):
     return exe
 
 
-def run_c_host(exe, fmu: Path, workdir: Path, env, steps=10):
+def run_c_host(exe, fmu: Path, workdir: Path, env, steps=10, logging_on=True):
     import zipfile
 
     d = workdir / fmu.stem
@@ -199,8 +199,8 @@ def run_c_host(exe, fmu: Path, workdir: Path, env, steps=10):
         z.extractall(d)
         guid = z.read("modelDescription.xml").decode().split('guid="', 1)[1].split('"', 1)[0]
     so = d / "binaries" / "linux64" / f"{fmu.stem}.so"
-    return subprocess.run([str(exe), str(so), guid, (d / "resources").as_uri(), str(steps), repr(H)], env=env,
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run([str(exe), str(so), guid, (d / "resources").as_uri(), str(steps), repr(H),
+                           str(int(logging_on))], env=env, capture_output=True, text=True, timeout=60)
 
 
 @pytest.mark.parametrize("unit", UNITS)
@@ -252,3 +252,40 @@ def test_a_failed_numpy_import_is_one_logged_line_and_a_clean_instantiation_fail
     assert "Ocean FMU: cannot import numpy (No module named 'numpy')" in line
     assert f"in Python 3.{MINOR}." in line and f"sys.prefix={prefix_without_numpy}" in line
     assert "fix:" in line and "PYTHONHOME" in line and "PYTHONPATH" in line
+
+
+@pytest.fixture(scope="module")
+def debian_stdlib():
+    """Debian's libpython3.N and its standard library (numpy not needed)."""
+    if not DEBIAN_LIB.is_file() or not Path(f"/usr/lib/python3.{MINOR}/encodings").is_dir():
+        pytest.skip(f"no Debian libpython3.{MINOR} with its standard library here")
+
+
+@pytest.fixture
+def shadowed_numpy(tmp_path):
+    """A folder for PYTHONPATH whose ``numpy`` raises ImportError on import."""
+    d = tmp_path / "shadow"
+    (d / "numpy").mkdir(parents=True)
+    (d / "numpy" / "__init__.py").write_text('raise ImportError("numpy shadowed by the test")\n')
+    return d
+
+
+@pytest.mark.parametrize("logging_on", [True, False], ids=["logging-on", "logging-off"])
+def test_a_shadowed_numpy_is_one_line_on_stderr_whether_logging_is_on_or_off(logging_on, built_fmus, c_host,
+                                                                           debian_stdlib, shadowed_numpy, tmp_path):
+    """The FMU writes its one-line reason to stderr itself (FMI 2.0 restricts only debug logging; hosts such as
+    fmusim without --logging-on and ecos print nothing of the FMU's log).  With logging on, pythonfmu's C++ layer
+    also logs it, as two lines with an empty category (docs/interop.md: kept, not patched)."""
+    env = peers.clean_env(PYTHONPATH=str(shadowed_numpy))
+    p = run_c_host(c_host, built_fmus["ocean"], tmp_path, env, logging_on=logging_on)
+    print(p.stderr)
+    assert p.returncode == 3 and "fmi2Instantiate returned NULL" in p.stderr, p.stdout + p.stderr
+    ours = [s for s in p.stderr.splitlines() if s.startswith("Ocean FMU: cannot import numpy")]
+    assert len(ours) == 1, p.stderr
+    assert "(numpy shadowed by the test)" in ours[0] and f"in Python 3.{MINOR}." in ours[0] and "fix:" in ours[0]
+    logged = [s for s in p.stderr.splitlines() if s.startswith("LOG ")]
+    if logging_on:  # status 4 = fmi2Fatal; the category pythonfmu's C++ layer gives is empty
+        assert logged == ["LOG [instance] status=4 category=: Fatal py exception encountered: [ctor] findClass"]
+        assert f"ImportError({ours[0]!r})" in p.stderr
+    else:
+        assert logged == []

@@ -116,6 +116,15 @@ def pin_entry_module(resources) -> None:
         pass
 
 
+def _where(exc: BaseException) -> str:
+    """'file.py:123 in function' of the innermost frame of ``exc``'s traceback."""
+    tb = traceback.extract_tb(exc.__traceback__)
+    if not tb:
+        return "no traceback"
+    f = tb[-1]
+    return f"{os.path.basename(f.filename)}:{f.lineno} in {f.name}"
+
+
 def _finite(x) -> bool:
     try:
         return math.isfinite(float(x))
@@ -198,7 +207,12 @@ class VrtSlave(Fmi2Slave):
         """Record a failure: logged as fmi2Error, later steps return Discard."""
         if self._failure is None:
             self._failure = msg
-        self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
+        self._say(msg, Fmi2Status.error)
+
+    def _say(self, msg: str, status) -> None:
+        """Log ``msg`` on one line, prefixed with the instance name, in the status's declared category."""
+        line = " ".join(str(msg).split())
+        self.log(f"{self.instance_name}: {line}", status, category=f"logStatus{status.name.capitalize()}")
 
     # -------------------------------------------------------------- lifecycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -227,20 +241,19 @@ class VrtSlave(Fmi2Slave):
             self._fail(f"bad parameter: {e}")
         except Exception as e:  # noqa: BLE001 - never let an exception reach pythonfmu
             run.model = None
-            self._fail(f"initialization failed: {type(e).__name__}: {e}")
-            self.log(traceback.format_exc(), Fmi2Status.error)
+            self._fail(f"initialization failed: {type(e).__name__}: {e} ({_where(e)})")
 
     def do_step(self, current_time, step_size):
         try:
             run = self._run
             if self._failure is not None:
-                self.log(f"{self.instance_name}: cannot step, {self._failure}", Fmi2Status.discard)
+                self._say(f"cannot step, {self._failure}", Fmi2Status.discard)
                 return False
             if run.model is None:
                 self._fail("do_step called before initialization")
                 return False
             if not (step_size > 0.0 and step_size - step_size == 0.0):
-                self.log(f"{self.instance_name}: step size {step_size!r} must be > 0", Fmi2Status.discard)
+                self._say(f"step size {step_size!r} must be > 0", Fmi2Status.discard)
                 return False
             if run.bad is not None:
                 self._fail(f"{run.bad} at t={current_time:.9g} s")

@@ -40,7 +40,8 @@ FMU_NAMES = MODELS  # model -> FMU model identifier (vrtcosim.units.registry)
 # (VrtSlave.__init__ -> glue.pin_entry_module), so the count never reaches 0.
 #
 # Before that, in a C host, the prelude makes libpython global (numpy's C extensions need its
-# symbols), and a failed import becomes one line naming the module, the interpreter and the fix.
+# symbols), and a failed import becomes one line naming the module, the interpreter and the fix,
+# logged (pythonfmu's C++ layer prefixes its own line) and written to stderr.
 ENTRY_TEMPLATE = '''"""pythonfmu entry point of the vrtcosim {model_id} FMU."""
 from {pkg} import _prelude
 
@@ -51,9 +52,12 @@ except Exception:  # noqa: BLE001  never fatal: a failed import below names what
 try:
     import numpy  # noqa: F401
     _prelude.check_numpy(numpy)
+except ImportError as _e:
+    raise ImportError(_prelude.report_import_failure(_e, "{model_id}", "numpy")) from None
+try:
     from {pkg}.{unit}.slave import {model_id}  # noqa: F401
 except ImportError as _e:
-    raise ImportError(_prelude.import_failure(_e, "{model_id}")) from None
+    raise ImportError(_prelude.report_import_failure(_e, "{model_id}")) from None
 
 _VRT_DICT_GUARD = [globals(), globals()]  # see vrtcosim.fmu_build.build.ENTRY_TEMPLATE
 '''

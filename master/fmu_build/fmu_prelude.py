@@ -53,12 +53,25 @@ def check_numpy(numpy):
         raise ImportError(f"No module named 'numpy' (only an empty folder at {where})", name="numpy")
 
 
-def import_failure(exc, model):
+def import_failure(exc, model, module=None):
     """One line for a failed import: the module, this interpreter, and the fix."""
     lines = [s.strip() for s in str(exc).splitlines() if s.strip()]
     why = next((s for s in lines if "rror was:" in s or "undefined symbol" in s), lines[0] if lines else "")
-    return (f"{model} FMU: cannot import {getattr(exc, 'name', None) or 'a module'} ({why}) "
+    name = getattr(exc, "name", None) or module or "a module"
+    return (f"{model} FMU: cannot import {name} ({why}) "
             f"in Python {' '.join(sys.version.split())} with sys.prefix={sys.prefix}; fix: give the host a "
-            "CPython 3 whose site-packages has numpy (set PYTHONHOME=<prefix> and LD_LIBRARY_PATH=<prefix>/lib "
-            "for a Python in its own prefix, or PYTHONPATH=<folder holding numpy>); see "
+            f"CPython 3 whose site-packages has {name} (set PYTHONHOME=<prefix> and LD_LIBRARY_PATH=<prefix>/lib "
+            f"for a Python in its own prefix, or PYTHONPATH=<folder holding {name}>); see "
             "documentation/externalDependencies.txt")
+
+
+def report_import_failure(exc, model, module=None):
+    """The line of :func:`import_failure`, also written to stderr: a host that has logging off (FMI 2.0
+    restricts only debug logging) or never prints the FMU's log still shows why instantiation failed."""
+    line = import_failure(exc, model, module)
+    try:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+    except Exception:  # noqa: BLE001  no usable stderr: the logged message remains
+        pass
+    return line
