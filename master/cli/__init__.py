@@ -73,7 +73,7 @@ def _setup_build(p: argparse.ArgumentParser):
     return run
 
 
-SUBCOMMAND_MODULES = ("run", "ssp", "reproduce", "sweeps", "hil", "explore")
+SUBCOMMAND_MODULES = ("run", "ssp", "reproduce", "sweeps", "hil", "explore", "diagram")
 
 
 def _register_subcommands():
