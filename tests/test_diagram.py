@@ -108,3 +108,13 @@ def test_bad_input_is_one_line(args, message, tmp_path):
 def test_an_unknown_algorithm_is_refused(tmp_path):
     with pytest.raises(DiagramError, match="unknown algorithm 'newton'"):
         build_diagram(configure({}, fmu_dir=str(tmp_path)), "newton")
+
+
+def test_reproduce_draws_the_default_system(tmp_path):
+    """What ``vrtcosim reproduce`` adds (system_diagram.png), without the rest of the reproduction."""
+    from vrtcosim.experiments.system_diagram import write_default_diagram
+
+    rec = write_default_diagram(tmp_path, tmp_path / "fmus")
+    assert rec["units"] == ["ocean", "thruster", "vehicle", "controller"] and rec["arrows"] == 5
+    assert all(f"Fig. {n}" in rec["caption"] for n in (10, 13, 15))
+    assert Path(rec["file"]).read_bytes().startswith(b"\x89PNG")

@@ -66,7 +66,7 @@ def test_figures_and_tables_exist_with_the_grid(quick_run):
 
     rc, out = quick_run
     for name in ("open_loop.png", "open_loop_cruising.png", "closed_loop.png", "disturbance.png",
-                 "transient/transient_fig6.png", "filter_design/filter_design.png"):
+                 "transient/transient_fig6.png", "filter_design/filter_design.png", "system_diagram.png"):
         assert (out / name).stat().st_size > 10_000, name
     assert not list(out.glob("open_loop_feedforward*"))  # the feed-forward experiment is not the main job's
     grid = list(frequency_grid(*QUICK_GRID))

@@ -27,6 +27,7 @@ from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, version
 from vrtcosim.experiments.registry import EXPERIMENTS
 from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
 from vrtcosim.experiments.sweep import Task, local_cluster, run_sweep
+from vrtcosim.experiments.system_diagram import write_default_diagram
 from vrtcosim.fmu_build.build import ensure_fmus
 
 #: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
@@ -207,6 +208,7 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
                                        "wall_s": res.task_wall_s[i], "cpu_s": res.task_cpu_s[i],
                                        "pid": res.task_pid[i]} for i in range(len(res.tasks))]}
     summary["model"] = model_numbers()
+    summary["system_diagram"] = write_default_diagram(d, fmu_dir)
     summary["versions"] = versions()
     summary["date"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     summary["machine"] = machine()
