@@ -289,3 +289,15 @@ def test_a_shadowed_numpy_is_one_line_on_stderr_whether_logging_is_on_or_off(log
         assert f"ImportError({ours[0]!r})" in p.stderr
     else:
         assert logged == []
+
+
+def test_a_shadowed_numpy_in_the_ecos_cli_is_one_line_before_its_crash(built_fmus, ecos, debian_stdlib,
+                                                                        shadowed_numpy, tmp_path):
+    """ecos does not print the FMU's log and then uses the NULL instance (measured: SIGSEGV); the FMU's own
+    stderr line is what tells the user why."""
+    env = peers.clean_env(PYTHONPATH=str(shadowed_numpy))
+    proc, _ = run_cli(built_fmus["ocean"], tmp_path / "ecos", env)
+    print(proc.returncode, proc.stderr[-1500:])
+    assert proc.returncode != 0
+    ours = [s for s in (proc.stdout + proc.stderr).splitlines() if "Ocean FMU: cannot import numpy" in s]
+    assert len(ours) == 1 and "(numpy shadowed by the test)" in ours[0], proc.stdout + proc.stderr
