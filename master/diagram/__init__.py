@@ -221,8 +221,10 @@ def draw(d: Diagram, path, caption: Optional[str] = None) -> Dict[str, List]:
     for u, b in d.blocks.items():
         x, y, w, h = boxes[u]
         fc, ec = ("#fde3d8", "#b03a1a") if b.swapped else ("#dde8f5", "#2b4c7e")
-        ax.add_patch(FancyBboxPatch((x, y), w, h, boxstyle="round,pad=0.05", fc=fc, ec=ec, lw=1.4,
-                                    hatch="//" if b.swapped else None))
+        ax.add_patch(FancyBboxPatch((x, y), w, h, boxstyle="round,pad=0.05", fc=fc, ec=ec, lw=1.4))
+        if b.swapped:  # a light hatch (its colour is the patch's edge colour) under the labels
+            ax.add_patch(FancyBboxPatch((x, y), w, h, boxstyle="round,pad=0.05", fc="none", ec="#f2b9a6", lw=0,
+                                        hatch="//"))
         title = u if not b.model or b.model == u else f"{u} ({b.model})"
         ax.text(x + w / 2, y + h - _LINE * 0.6, title, ha="center", va="center", fontsize=9, weight="bold")
         if b.swapped:
