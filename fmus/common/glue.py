@@ -210,9 +210,10 @@ class VrtSlave(Fmi2Slave):
         self._say(msg, Fmi2Status.error)
 
     def _say(self, msg: str, status) -> None:
-        """Log ``msg`` on one line, prefixed with the instance name, in the status's declared category."""
+        """Log ``msg`` on one line, prefixed with the instance name, in the status's declared category
+        (pythonfmu picks ``logStatus<Status>`` when declared, else the declared ``logAll``)."""
         line = " ".join(str(msg).split())
-        self.log(f"{self.instance_name}: {line}", status, category=f"logStatus{status.name.capitalize()}")
+        self.log(f"{self.instance_name}: {line}", status)
 
     # -------------------------------------------------------------- lifecycle
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
