@@ -20,7 +20,7 @@ from pythonfmu import FmuBuilder
 import vrtcosim_fmus
 from vrtcosim import __version__
 from vrtcosim.errors import VrtcosimError
-from vrtcosim.fmu_build import fmu_docs
+from vrtcosim.fmu_build import fmu_docs, reference
 from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython, patch_members, requirements
 from vrtcosim.units.models import MODELS, slave_class
 from vrtcosim_fmus.common.units import UNITS
@@ -41,7 +41,8 @@ FMU_NAMES = MODELS  # model -> FMU model identifier (vrtcosim.units.registry)
 # (VrtSlave.__init__ -> glue.pin_entry_module), so the count never reaches 0.
 #
 # Before that, in a C host, the prelude makes libpython global (numpy's C extensions need its
-# symbols), and a failed import becomes one line naming the module, the interpreter and the fix.
+# symbols), and a failed import becomes one line naming the module, the interpreter and the fix,
+# logged (pythonfmu's C++ layer prefixes its own line) and written to stderr.
 ENTRY_TEMPLATE = '''"""pythonfmu entry point of the vrtcosim {model_id} FMU."""
 from {pkg} import _prelude
 
@@ -52,9 +53,12 @@ except Exception:  # noqa: BLE001  never fatal: a failed import below names what
 try:
     import numpy  # noqa: F401
     _prelude.check_numpy(numpy)
+except ImportError as _e:
+    raise ImportError(_prelude.report_import_failure(_e, "{model_id}", "numpy")) from None
+try:
     from {pkg}.{unit}.slave import {model_id}  # noqa: F401
 except ImportError as _e:
-    raise ImportError(_prelude.import_failure(_e, "{model_id}")) from None
+    raise ImportError(_prelude.report_import_failure(_e, "{model_id}")) from None
 
 _VRT_DICT_GUARD = [globals(), globals()]  # see vrtcosim.fmu_build.build.ENTRY_TEMPLATE
 '''
@@ -92,7 +96,8 @@ def source_hash(unit: str) -> str:
     here = Path(__file__).resolve().parent
     files = sorted((src / "common").glob("*.py")) + sorted((src / unit).glob("*.py"))
     files += [f for f in [src / unit / "README.md"] if f.is_file()]  # in documentation/index.html
-    files += [here / "build.py", here / "pythonfmu_patch.py", here / "fmu_prelude.py", here / "fmu_docs.py"]
+    files += [here / "build.py", here / "pythonfmu_patch.py", here / "fmu_prelude.py", here / "fmu_docs.py",
+              here / "reference.py"]
     h = hashlib.sha256()
     for f in files:
         h.update(f.name.encode())
@@ -185,6 +190,8 @@ def complete_model_description(xml_bytes: bytes, cls, version: str) -> bytes:
         elif v.causality == "input":
             sv.attrib.pop("initial", None)
         if v.type == "Real":
+            if "start" in type_node.attrib:  # pythonfmu writes '%.16g', one digit short of a round trip
+                type_node.set("start", repr(float(v.start)))
             unit = v.unit or "1"
             type_node.set("unit", unit)
             used_units.append(unit)
@@ -240,8 +247,11 @@ def _rewrite_zip(fmu: Path, replace: Dict[str, bytes], libpython: Optional[str] 
                 continue  # nothing here builds or tests it (the patches are Linux-only)
             if item.filename in replace:
                 zout.writestr(item.filename, replace[item.filename])
-            else:
-                zout.writestr(item, patch_members(item.filename, zin.read(item.filename), libpython))
+            else:  # every member deflated (pythonfmu stores most uncompressed); its date kept
+                info = zipfile.ZipInfo(item.filename, item.date_time)
+                info.external_attr = item.external_attr
+                info.compress_type = zipfile.ZIP_DEFLATED
+                zout.writestr(info, patch_members(item.filename, zin.read(item.filename), libpython))
         for name, data in (add or {}).items():
             zout.writestr(name, data)
     tmp.replace(fmu)
@@ -312,6 +322,11 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     docs = fmu_docs.documentation(unit, cls, libpython, requirements(so), info) if libpython else {}
     docs[BUILD_INFO] = json.dumps(info, indent=1).encode()
     _rewrite_zip(dest, {"modelDescription.xml": complete_model_description(md, cls, __version__)}, libpython, docs)
+    if libpython:  # the default experiment's output, by running the FMU just built (FMI-LS-REF layout)
+        out_csv = reference.reference_output(dest)
+        with zipfile.ZipFile(dest, "a", zipfile.ZIP_DEFLATED) as z:
+            z.writestr(reference.MANIFEST, reference.manifest(model_id))
+            z.writestr(reference.result_name(model_id), out_csv)
     if validate:
         problems = validate_fmu(dest)
         if problems:
