@@ -130,7 +130,7 @@ def test_multi_rate(algorithm):
 UC, XD, T_END = 0.03, 0.05, 3.0  # constant current [m/s], setpoint [m], duration [s]
 
 
-def _closed_loop(fmu_dir):
+def closed_loop_system(fmu_dir):
     from vrtcosim.design import apply_values, default_system
 
     s = default_system(fmu_dir, stop=T_END, step=0.01)
@@ -138,7 +138,7 @@ def _closed_loop(fmu_dir):
     return s
 
 
-def _reference(system):
+def reference_solution(system):
     """The same equations integrated directly (DOP853, rtol 1e-11).
 
     Controller (law 0): T_f w' = e - w, e = x_d - x, V = clip(K (e + T_D (e - w)/T_f), +-V_max);
@@ -179,9 +179,9 @@ def test_closed_loop_converges_to_solve_ivp_first_order(built_fmus, fmu_dir, cap
     1.00 +- 0.05 for both, Gauss-Seidel's error ~4x smaller than Jacobi's.  The reference's own error
     (rtol 1e-11) is far below the smallest co-simulation error (~2e-5 m).
     """
-    base = _closed_loop(fmu_dir)
+    base = closed_loop_system(fmu_dir)
     phys = physics_system(base)
-    ref = _reference(base)
+    ref = reference_solution(base)
     assert ref.success
     grid = np.arange(0.0, T_END + 1e-9, 0.04)
     xr = ref.sol(grid)[0]

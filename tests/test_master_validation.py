@@ -159,7 +159,7 @@ def test_parameters_bindings_and_experiment():
     assert _err(s) == "unit mismatch: system parameter 'gain' is in 's' but 'a.u' is in 'm'"
     s = _sys("a")
     assert _err(s, algorithm="jacoby") == ("unknown algorithm 'jacoby' (did you mean: jacobi?) "
-                                           "(choose from gauss-seidel, jacobi)")
+                                           "(choose from gauss-seidel, jacobi, fixed-point)")
     with pytest.raises(SystemError_, match=r"stop time 0.0105 s is not on the step grid .* \(use 0.01 or 0.011\)"):
         Execution(s, stop=0.0105, step=0.001)
     with pytest.raises(SystemError_, match="record interval 0.0015 s must be a positive multiple of the step"):

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from vrtcosim.cli import UserError, command
-from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM
+from vrtcosim.engine.algorithms import DEFAULT_ALGORITHM, describe
 
 DEFAULT_FMU_DIR = Path("build/fmus")
 
@@ -103,7 +103,9 @@ def _setup_run(p: argparse.ArgumentParser):
     p.add_argument("--stop", type=time_opt("--stop"), help="stop time [s] (default: the system's experiment)")
     p.add_argument("--step", type=positive_opt("--step"), help="base communication step [s] (default: the system's experiment)")
     p.add_argument("--start", type=time_opt("--start"), help="start time [s] (default: the system's experiment)")
-    p.add_argument("--algorithm", choices=list(ALGORITHMS), help=f"master algorithm (default {DEFAULT_ALGORITHM})")
+    p.add_argument("--algorithm", metavar="NAME[:KEY=VALUE,...]",
+                   help=f"master algorithm and its options, e.g. fixed-point:rtol=1e-10 (default: the system's, "
+                        f"else {DEFAULT_ALGORITHM}); {describe()}")
     p.add_argument("--params", metavar="FILE.ssv", help="parameter set: design quantities and/or unit.variable")
     p.add_argument("--thruster-pairs", type=_pairs, metavar="N",
                    help="identical thruster pairs on the default system's vehicle (units thruster, thruster2, ...; "
@@ -135,11 +137,23 @@ def _setup_run(p: argparse.ArgumentParser):
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     def run(args) -> int:
+        from vrtcosim.engine.algorithms import make_algorithm
         from vrtcosim.engine.execution import Execution, Interrupted, Terminated
+        from vrtcosim.engine.fixedpoint import NotConverged
+        from vrtcosim.system import SystemError_
         from vrtcosim.units.api import UnitError
 
         if args.rtf <= 0:
             raise UserError(f"--rtf {args.rtf} must be > 0")
+        algorithm = None
+        if args.algorithm is not None:
+            try:
+                algorithm = make_algorithm(args.algorithm)
+            except SystemError_ as e:
+                raise UserError(f"--algorithm {args.algorithm!r}: {e}") from None
+            if args.real_time and not algorithm.real_time:
+                raise UserError(f"--algorithm {args.algorithm!r} cannot run with --real-time: its iterations per "
+                                f"step are not bounded in time (use gauss-seidel or jacobi)")
         system, fmu_dir = load_system(args)
         if not args.quiet:
             from vrtcosim.design import check_system
@@ -159,7 +173,7 @@ def _setup_run(p: argparse.ArgumentParser):
             except ValueError as e:
                 raise UserError(str(e)) from None
         ex = Execution(system, fmu_dir=fmu_dir, stop=args.stop, step=args.step, start=args.start, pacer=pacer,
-                       algorithm=args.algorithm, record=_records(args.record), interval=args.interval,
+                       algorithm=algorithm, record=_records(args.record), interval=args.interval,
                        output=args.out, real_time=args.real_time, rtf=args.rtf, isolate=args.isolate,
                        progress=not args.quiet and sys.stderr.isatty(), timeout=args.timeout,
                        log=None if args.quiet else _err,
@@ -168,23 +182,23 @@ def _setup_run(p: argparse.ArgumentParser):
         try:
             ex.run()
         except Terminated as e:
-            _err(f"{ex.message}; {len(ex._rows)} rows written to {args.out}, every unit in its safe state")
+            _err(f"{ex.message}; {len(ex.rows)} rows written to {args.out}, every unit in its safe state")
             return 128 + int(e.signum)
         except Interrupted:
-            _err(f"interrupted at t={ex.time():.6g} s; {len(ex._rows)} rows written to {args.out}")
+            _err(f"interrupted at t={ex.time():.6g} s; {len(ex.rows)} rows written to {args.out}")
             return 130
-        except UnitError as e:
+        except (UnitError, NotConverged) as e:
             _err(f"error: {e}")
-            _err(f"{len(ex._rows)} rows so far written to {args.out} (outcome in {args.out}.json)")
+            _err(f"{len(ex.rows)} rows so far written to {args.out} (outcome in {args.out}.json)")
             return 1
         finally:
             ex.close()
         if not args.quiet:
             wall = ex.wall_time or float("nan")
             loop = getattr(ex, "loop_wall", None) or wall
-            print(f"vrtcosim run: {ex.K} steps ({ex.stop - ex.start:g} s, step {ex.step_size:g} s, {ex.algorithm}) "
-                  f"in {wall:.2f} s ({ex.K / loop:,.0f} steps/s while stepping); {len(ex._rows)} rows -> "
-                  f"{args.out} (+ {args.out}.json)")
+            print(f"vrtcosim run: {ex.K} steps ({ex.stop - ex.start:g} s, step {ex.step_size:g} s, "
+                  f"{_algorithm_text(ex)}) in {wall:.2f} s ({ex.K / loop:,.0f} steps/s while stepping); "
+                  f"{len(ex.rows)} rows -> {args.out} (+ {args.out}.json)")
             degraded = link_summary(ex)
             if degraded:
                 print(f"vrtcosim run: degraded link: {degraded}")
@@ -196,6 +210,20 @@ def _setup_run(p: argparse.ArgumentParser):
         return 0
 
     return run
+
+
+#: how the summary line names where the algorithm came from (the sidecar's ``algorithm_source``)
+SOURCE_TEXT = {"option": "from --algorithm", "ssp": "from the SSP's annotation",
+               "experiment": "from the system's experiment", "default": "the default"}
+
+
+def _algorithm_text(ex) -> str:
+    """'fixed-point:rtol=1e-10 from --algorithm, 2.0 iterations per step' and the like."""
+    text = f"{ex.master_algorithm.spec()} {SOURCE_TEXT.get(ex.algorithm_source, ex.algorithm_source)}"
+    st = ex.statistics
+    if st.get("steps"):
+        text += f", {st['iterations'] / st['steps']:.2f} iterations per step (at most {st['max_iterations']})"
+    return text
 
 
 def link_summary(ex) -> str:

@@ -18,9 +18,8 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from vrtcosim import __version__
-from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM
-from vrtcosim.engine.algorithms import algorithm as make_algorithm
-from vrtcosim.engine.graph import find_cycle, tarjan, topological_order
+from vrtcosim.engine.algorithms import DEFAULT_ALGORITHM, Algorithm, make_algorithm
+from vrtcosim.engine.graph import dependency_order, find_cycle, tarjan, topological_order
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.engine.plan import Rate, StepPlan, UnitStep, make_recorder
 from vrtcosim.engine.provenance import cleanup_error
@@ -119,7 +118,23 @@ class Execution:
         self.start = float(ex.start if start is None else start)
         self.stop = float(ex.stop if stop is None else stop)
         self.step_size = float(ex.step if step is None else step)
-        self.algorithm = (algorithm or ex.algorithm or DEFAULT_ALGORITHM).lower().replace("_", "-")
+        #: the Algorithm object that steps this run (its options included); ``algorithm`` is its name
+        self.master_algorithm: Algorithm = make_algorithm(algorithm if algorithm is not None else ex.algorithm)
+        self.algorithm = self.master_algorithm.name
+        #: where the algorithm came from: "option" (the argument), the experiment's ``algorithm_source``
+        #: (an SSP file's annotation: "ssp"), "experiment" (set on the system), "default"
+        if algorithm is not None:
+            self.algorithm_source = "option"
+        elif ex.algorithm_source:
+            self.algorithm_source = ex.algorithm_source
+        elif self.master_algorithm == make_algorithm(DEFAULT_ALGORITHM):
+            self.algorithm_source = "default"
+        else:
+            self.algorithm_source = "experiment"
+        #: what the algorithm counted (fixed-point: steps, iterations, max_iterations, initial_iterations)
+        self.statistics: Dict[str, Any] = {}
+        #: the algebraic loops of the system, named (only an algorithm with ``handles_loops`` runs them)
+        self.loops: List[str] = []
         self._order_override = list(order) if order is not None else (list(ex.order) if ex.order else None)
         self.fmu_dir = fmu_dir
         self.output = None if output is None else Path(output)
@@ -155,6 +170,8 @@ class Execution:
         self._plans: Dict[str, _UnitPlan] = {}
         self._flag = [0]
         self._echoed: Dict[str, int] = {}
+        self._base_inputs: Optional[Dict[Tuple[str, int], Any]] = None
+        self._looped: set = set()
         self._check_experiment()
         try:
             self._build_units(units or {}, isolate, timeout)
@@ -172,10 +189,6 @@ class Execution:
 
     # ----------------------------------------------------------- validation
     def _check_experiment(self):
-        if self.algorithm not in ALGORITHMS:
-            raise SystemError_(f"unknown algorithm '{self.algorithm}'{suggest(self.algorithm, ALGORITHMS)} "
-                               f"(choose from {', '.join(ALGORITHMS)})")
-        self._algorithm = make_algorithm(self.algorithm)
         for nm, v in (("start", self.start), ("stop", self.stop), ("step", self.step_size)):
             if not math.isfinite(v):
                 raise SystemError_(f"experiment {nm} time {v!r} must be finite")
@@ -211,8 +224,8 @@ class Execution:
             if d.step_multiple < 1 or int(d.step_multiple) != d.step_multiple:
                 raise SystemError_(f"unit '{d.name}': step_multiple must be a positive integer")
             u = given.get(d.name) or make_unit(d, self.fmu_dir, isolate, timeout)
-            if self.log is not None and hasattr(u, "_echo") and getattr(u, "_echo", None) is None:
-                u._echo = self._echo  # the FMU's warnings and errors reach the user as they happen
+            if self.log is not None and u.message_sink is None:
+                u.set_message_sink(self._echo)  # the FMU's warnings and errors reach the user as they happen
             self._plans[d.name] = _UnitPlan(d.name, u, d, dict(u.variables()), {}, m=int(d.step_multiple))
         self._plans = {d.name: self._plans[d.name] for d in decls}  # declaration order
 
@@ -363,9 +376,33 @@ class Execution:
                                    + (f"; repeated: {', '.join(sorted(dup))}" if dup else ""))
             self.order = order
         else:
-            self.order = self._algorithm.order(names, [(c.src_unit, c.dst_unit) for c in self.connections])
+            self.order = self.master_algorithm.order(names, [(c.src_unit, c.dst_unit) for c in self.connections])
         if any(getattr(p.unit, "real_time", False) for p in self._plans.values()):
             self.real_time = True
+        self._check_capabilities()
+
+    def _check_capabilities(self):
+        """What the algorithm declares it cannot do, refused before anything runs, naming the cause."""
+        alg = self.master_algorithm
+        if self.real_time and not alg.real_time:
+            hw = [n for n, p in self._plans.items() if getattr(p.unit, "real_time", False)]
+            why = f" (unit '{hw[0]}' needs real time)" if hw else ""
+            raise SystemError_(f"algorithm '{alg.name}' cannot run paced in real time{why}: its iterations per "
+                               f"step are not bounded in time (use gauss-seidel or jacobi)")
+        if not alg.multi_rate:
+            multi = [f"{n} (step_multiple {p.m})" for n, p in self._plans.items() if p.m != 1]
+            if multi:
+                raise SystemError_(f"algorithm '{alg.name}' runs single-rate systems only: {', '.join(multi)}")
+        if alg.needs_state:
+            self._check_state_units()
+
+    def _check_state_units(self):
+        alg = self.master_algorithm
+        for n, p in self._plans.items():
+            if not p.unit.can_save_state:
+                kind = "hardware" if getattr(p.unit, "real_time", False) else type(p.unit).__name__
+                raise SystemError_(f"algorithm '{alg.name}' rolls units back to a saved state, but unit '{n}' "
+                                   f"({kind}) cannot save and restore its state")
 
     def _feedthrough(self, p: _UnitPlan, out: str) -> Sequence[str]:
         d = p.vars[out].depends
@@ -407,15 +444,23 @@ class Execution:
             named = [f"{u}.{v}" for u, v in cyc if self._plans[u].vars[v].causality == "output"] or \
                     [f"{u}.{v}" for u, v in cyc]
             loops.append(" -> ".join(named + [named[0]]))
-        if loops:
+        self.loops = loops
+        if loops and not self.master_algorithm.handles_loops:
             raise SystemError_("algebraic loop: " + loops[0]
                                + (f" (and {len(loops) - 1} more: " + "; ".join(loops[1:]) + ")" if len(loops) > 1
                                   else "")
                                + " (direct feedthrough all the way round; break it with a unit whose output "
-                                 "depends on its state only)")
+                                 "depends on its state only, or run it with --algorithm fixed-point)")
         self._init_nodes, self._init_succ = nodes, succ
+        self._looped = {n for comp in tarjan(nodes, succ) for n in comp
+                        if len(comp) > 1 or n in succ.get(n, ())}
 
     # -------------------------------------------------------------- access
+    @property
+    def rows(self) -> List[tuple]:
+        """The rows recorded so far, ``(t_s, *values)`` in the order of ``["time"] + record``."""
+        return self._rows
+
     @property
     def units(self) -> Dict[str, Unit]:
         return {n: p.unit for n, p in self._plans.items()}
@@ -468,12 +513,13 @@ class Execution:
                         p.ibuf[j] = float(x if x is not None else 0.0)
                     except (TypeError, ValueError):
                         p.ibuf[j] = 0.0
-            if hasattr(self, "_base_inputs"):
-                del self._base_inputs
+            self._base_inputs = None
             self._propagate()
             for n, p in self._plans.items():
                 p.unit.exit_initialization()
             self._propagate()
+            if self.master_algorithm.needs_state:
+                self._check_state_units()  # a Python unit's model exists from exit_initialization on
         except BaseException as e:
             self._fail_cleanup(e)
             raise
@@ -482,19 +528,42 @@ class Execution:
         self.outcome = "initialized"
 
     def _propagate(self):
-        """Initial values in direct-feedthrough dependency order (variable level)."""
-        order = self._topo_vars()
+        """Initial values in direct-feedthrough dependency order (variable level).
+
+        With algebraic loops (an algorithm that ``handles_loops``), the looped values are swept
+        until consistent, to the algorithm's tolerance (``solve_initial``).
+        """
         t0 = self.start / 1.0
         man_in, man_out = self._manip_maps()
         src_of: Dict[Tuple[str, str], List[Tuple[str, str]]] = {}
         for c in self.connections:
             src_of.setdefault((c.dst_unit, c.dst_var), []).append((c.src_unit, c.src_var))
-        if not hasattr(self, "_base_inputs"):
+        if self._base_inputs is None:
             self._base_inputs = {(n, j): p.ibuf[j] for n, p in self._plans.items() for j in range(len(p.inputs))}
+        if not self.loops:
+            self._sweep(self._topo_vars(), t0, man_in, man_out, src_of, 1.0)
+        else:
+            order = dependency_order(self._init_nodes, [(a, b) for a in self._init_nodes for b in self._init_succ[a]])
+            n = self.master_algorithm.solve_initial(
+                lambda w: self._sweep(order, t0, man_in, man_out, src_of, w), t0)
+            self.statistics["initial_iterations"] = max(n, self.statistics.get("initial_iterations", 0))
+        for p in self._plans.values():  # every unit's outputs, also those no one reads yet
+            if p.outputs:
+                vals = p.unit.get_outputs()
+                if vals is not p.obuf:
+                    p.obuf[:] = list(vals)
+                for j in range(len(p.outputs)):
+                    for fn in man_out.get((p.name, j), ()):
+                        p.obuf[j] = fn(t0, p.obuf[j])
+
+    def _sweep(self, order, t0, man_in, man_out, src_of, relaxation) -> List[Tuple[str, float, float]]:
+        """One pass over ``order``: inputs from their sources, outputs read; ``(input, value, change)`` of looped inputs."""
+        changes = []
         for (u, v) in order:
             p = self._plans[u]
             if v in p.inputs and p.vars[v].causality == "input":
                 j = p.inputs.index(v)
+                old = p.ibuf[j]
                 srcs = src_of.get((u, v))
                 if srcs:
                     vals = [self._plans[su].obuf[self._plans[su].outputs.index(sv)] for su, sv in srcs]
@@ -503,6 +572,11 @@ class Execution:
                     p.ibuf[j] = self._base_inputs[(u, j)]
                 for fn in man_in.get((u, j), ()):
                     p.ibuf[j] = fn(t0, p.ibuf[j])
+                if (u, v) in self._looped:
+                    new = p.ibuf[j]
+                    if relaxation != 1.0:
+                        p.ibuf[j] = new = old + relaxation * (new - old)
+                    changes.append((f"{u}.{v}", new, new - old))
                 if p.inputs:
                     p.unit.set_inputs(p.ibuf)
             else:
@@ -513,14 +587,7 @@ class Execution:
                     for j in range(len(p.outputs)):
                         for fn in man_out.get((u, j), ()):
                             p.obuf[j] = fn(t0, p.obuf[j])
-        for p in self._plans.values():  # every unit's outputs, also those no one reads yet
-            if p.outputs:
-                vals = p.unit.get_outputs()
-                if vals is not p.obuf:
-                    p.obuf[:] = list(vals)
-                for j in range(len(p.outputs)):
-                    for fn in man_out.get((p.name, j), ()):
-                        p.obuf[j] = fn(t0, p.obuf[j])
+        return changes
 
     def _topo_vars(self):
         return topological_order(self._init_nodes, self._init_succ)
@@ -544,8 +611,9 @@ class Execution:
         steps = []
         for n in self.order:
             p = self._plans[n]
-            split = self._algorithm.name == "jacobi" and p.capi is None and hasattr(p.unit, "step_begin")
-            u = UnitStep(n, p.unit, p.ibuf, p.obuf, Rate(p.m, self.h_ns, self.K), capi=p.capi, split=split)
+            split = self.master_algorithm.overlaps_isolated and p.capi is None and hasattr(p.unit, "step_begin")
+            u = UnitStep(n, p.unit, p.ibuf, p.obuf, Rate(p.m, self.h_ns, self.K), capi=p.capi, split=split,
+                         inputs=tuple(p.inputs))
             src_of: Dict[str, List[Connection]] = {}
             for c in self.connections:
                 if c.dst_unit == n:
@@ -573,7 +641,8 @@ class Execution:
             u.man_out = [(j, list(fns)) for (un, j), fns in sorted(man_out.items()) if un == n]
             steps.append(u)
         pace = self._pacer.wait if self._pacer is not None else None
-        return StepPlan(steps, self.start_ns, self.h_ns, self.K, self._flag, tuple(self.callbacks), self, pace)
+        return StepPlan(steps, self.start_ns, self.h_ns, self.K, self._flag, tuple(self.callbacks), self, pace,
+                        stats=self.statistics)
 
     def _recorder(self):
         cols = []
@@ -585,7 +654,7 @@ class Execution:
 
     def _make_loop(self):
         """``(run_steps(k0, k1) -> k, record(t_ns))`` for this run, from the algorithm."""
-        return self._algorithm.loop(self._plan()), self._recorder()
+        return self.master_algorithm.loop(self._plan()), self._recorder()
 
     # ---------------------------------------------------------------- reuse
     def reset(self, parameters: Optional[Dict[str, Any]] = None, *, stop: Optional[float] = None,
@@ -918,6 +987,9 @@ class Execution:
             "system": sysm.name,
             "description": sysm.description,
             "algorithm": self.algorithm,
+            "algorithm_options": self.master_algorithm.options,
+            "algorithm_source": self.algorithm_source,
+            "algorithm_statistics": dict(self.statistics),
             "order": self.order,
             "start": self.start, "stop": self.stop, "step": self.step_size,
             "start_ns": self.start_ns, "stop_ns": self.stop_ns, "step_ns": self.h_ns,

@@ -168,7 +168,7 @@ def _jacobi_fmus(plan: StepPlan) -> RunSteps:
 
 
 # ------------------------------------------------------------------ general loops
-def _hooks(plan: StepPlan):
+def hooks(plan: StepPlan):
     return plan.start_ns, plan.h_ns, plan.K, plan.flag, tuple(plan.callbacks), plan.execution, plan.pace
 
 
@@ -183,14 +183,14 @@ def _feed(sums, man_in, I, t):
         I[j] = v
 
 
-def _callbacks(cbs, ex, t_end_ns: int, FLAG) -> None:
+def run_callbacks(cbs, ex, t_end_ns: int, FLAG) -> None:
     """``cb(execution, t_end_ns)`` after every step; a true return stops the run (flag 2)."""
     for cb in cbs:
         if cb(ex, t_end_ns):
             FLAG[0] = 2
 
 
-def _override(man_out, O, t_end):
+def override_outputs(man_out, O, t_end):
     for j, fns in man_out:
         v = O[j]
         for fn in fns:
@@ -201,7 +201,7 @@ def _override(man_out, O, t_end):
 def gauss_seidel_general(plan: StepPlan) -> RunSteps:
     """Gauss-Seidel with multi-rate schedules, manipulators, callbacks and pacing."""
     units = [s.general_tuple() for s in plan.steps]
-    S0, H, K, FLAG, cbs, ex, pace = _hooks(plan)
+    S0, H, K, FLAG, cbs, ex, pace = hooks(plan)
 
     def run_steps(k0: int, k1: int) -> int:
         for k in range(k0, k1):
@@ -234,9 +234,9 @@ def gauss_seidel_general(plan: StepPlan) -> RunSteps:
                         elif (s := GR(C, VO, no, O)) > 1:
                             raise E("fmi2GetReal", s, t_ns + H)
                     if man_out:
-                        _override(man_out, O, (t_ns + H) / NS)
+                        override_outputs(man_out, O, (t_ns + H) / NS)
             if cbs:
-                _callbacks(cbs, ex, t_ns + H, FLAG)
+                run_callbacks(cbs, ex, t_ns + H, FLAG)
             if FLAG[0]:
                 return k + 1
         return k1
@@ -248,7 +248,7 @@ def jacobi_general(plan: StepPlan) -> RunSteps:
     """Jacobi with multi-rate schedules, manipulators, callbacks and pacing."""
     units = [s.general_tuple() for s in plan.steps]
     split = [s.split for s in plan.steps]
-    S0, H, K, FLAG, cbs, ex, pace = _hooks(plan)
+    S0, H, K, FLAG, cbs, ex, pace = hooks(plan)
 
     def run_steps(k0: int, k1: int) -> int:
         for k in range(k0, k1):
@@ -293,9 +293,9 @@ def jacobi_general(plan: StepPlan) -> RunSteps:
                         elif (s := GR(C, VO, no, O)) > 1:
                             raise E("fmi2GetReal", s, t_ns + H)
                     if man_out:
-                        _override(man_out, O, (t_ns + H) / NS)
+                        override_outputs(man_out, O, (t_ns + H) / NS)
             if cbs:
-                _callbacks(cbs, ex, t_ns + H, FLAG)
+                run_callbacks(cbs, ex, t_ns + H, FLAG)
             if FLAG[0]:
                 return k + 1
         return k1

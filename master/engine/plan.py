@@ -9,7 +9,7 @@ while stepping.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 NS = 1_000_000_000
 
@@ -65,6 +65,8 @@ class UnitStep:
     #: (output index, [fn(t_s, v)]): manipulated outputs
     man_out: List[Tuple[int, List[Callable]]] = field(default_factory=list)
     capi: Any = None
+    #: the bound input names, in buffer order (for messages: a loop that does not converge names them)
+    inputs: Tuple[str, ...] = ()
     split: bool = False  # has step_begin/step_end (an isolated unit: Jacobi overlaps it with the others)
 
     @property
@@ -108,6 +110,8 @@ class StepPlan:
     callbacks: Sequence[Callable] = ()
     execution: Any = None  # passed to callbacks: cb(execution, t_end_ns) -> stop?
     pace: Optional[Callable[[int], None]] = None
+    #: what the loop counts, shared with the run (fixed-point: steps, iterations, max_iterations)
+    stats: Dict[str, Any] = field(default_factory=dict)
 
     @property
     def single_rate(self) -> bool:

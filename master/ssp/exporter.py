@@ -10,7 +10,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence
 from lxml import etree
 
 from vrtcosim import __version__
-from vrtcosim.engine.algorithms import ALGORITHMS
+from vrtcosim.engine.algorithms import make_algorithm
 from vrtcosim.engine.recording import replace_at_end
 from vrtcosim.ssp.importer import _read_fmu  # noqa: F401
 from vrtcosim.ssp.values import _ssc_type, _ssv_element, _text, _type_of_value, _units_element  # noqa: F401
@@ -29,7 +29,7 @@ from vrtcosim.ssp.xml import (  # noqa: F401
     _q,
     _xml_bytes,
 )
-from vrtcosim.system import System, suggest
+from vrtcosim.system import System, SystemError_, suggest
 
 
 def export_ssp(system: System, path, fmu_paths: Optional[Mapping[str, Any]] = None, *,
@@ -257,8 +257,10 @@ class _Export:
     def experiment(self, root) -> None:
         """DefaultExperiment with the step in both the OSP and the vrtcosim annotation."""
         ex = self.system.experiment
-        if ex.algorithm not in ALGORITHMS:
-            raise SspError(f"experiment algorithm {ex.algorithm!r} must be one of {', '.join(ALGORITHMS)}")
+        try:
+            algorithm = make_algorithm(ex.algorithm)
+        except SystemError_ as e:
+            raise SspError(f"experiment algorithm: {e}") from None
         de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(float(ex.start)),
                               stopTime=repr(float(ex.stop)))
         anns = etree.SubElement(de, _q("ssd", "Annotations"))
@@ -266,7 +268,10 @@ class _Export:
         alg = etree.SubElement(a, _q("osp", "Algorithm"))
         etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=repr(float(ex.step)))
         a = etree.SubElement(anns, _q("ssc", "Annotation"), type=VRT_ANNOTATION)
-        vex = etree.SubElement(a, _q("vrt", "Experiment"), stepSize=repr(float(ex.step)), algorithm=ex.algorithm)
+        vex = etree.SubElement(a, _q("vrt", "Experiment"), stepSize=repr(float(ex.step)), algorithm=algorithm.name)
+        options = algorithm.changed_options()  # those at their defaults are not written (read back the same)
+        if options:
+            vex.set("algorithmOptions", ",".join(f"{k}={v!r}" for k, v in options.items()))
         if ex.order:
             vex.set("order", " ".join(ex.order))
 

@@ -13,7 +13,7 @@ from typing import Any, Dict, List, Optional, Tuple
 from fmpy import read_model_description
 from lxml import etree
 
-from vrtcosim.engine.algorithms import ALGORITHMS
+from vrtcosim.engine.algorithms import make_algorithm, parse_spec
 from vrtcosim.ssp.archive import _CLEANUP, _resolve_uri, _Source  # noqa: F401
 from vrtcosim.ssp.values import _parse_value, _read_parameter_set, _ssc_type, _type_of_value  # noqa: F401
 from vrtcosim.ssp.xml import (  # noqa: F401
@@ -306,9 +306,13 @@ def _experiment(st: _LoadState, root) -> None:
                 if v.get("stepSize") is not None:
                     vrt_step = _float_attr(err, v, "stepSize")
                 alg = v.get("algorithm", ex.algorithm)
-                if alg not in ALGORITHMS:
-                    raise err(v, f"algorithm {alg!r} must be one of {', '.join(ALGORITHMS)}")
-                ex.algorithm = alg
+                try:
+                    opts = parse_spec("x:" + v.get("algorithmOptions", ""))[1]
+                    ex.algorithm = make_algorithm(alg, opts).spec()
+                except SystemError_ as e:
+                    raise err(v, f"algorithm: {e}") from None
+                if v.get("algorithm") is not None:
+                    ex.algorithm_source = "ssp"
                 if v.get("order"):
                     ex.order = v.get("order").split()
                     for u in ex.order:

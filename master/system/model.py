@@ -78,11 +78,19 @@ class Connection:
 
 @dataclass
 class Experiment:
+    """Start, stop and base step [s], the master algorithm and an explicit stepping order.
+
+    ``algorithm``: a name (``"jacobi"``), a name with options (``"fixed-point:rtol=1e-10"``) or an
+    algorithm object (``vrtcosim.engine.algorithms.FixedPoint(rtol=1e-10)``); the engine checks it.
+    ``algorithm_source``: where it came from when not set in Python (the SSP importer: ``"ssp"``).
+    """
+
     start: float = 0.0
     stop: float = 60.0
     step: float = 1e-3  # base communication step [s]
-    algorithm: str = "gauss-seidel"
+    algorithm: Any = "gauss-seidel"
     order: Optional[List[str]] = None  # explicit Gauss-Seidel order; None = dependency order
+    algorithm_source: Optional[str] = field(default=None, compare=False)  # provenance, not the experiment
 
 
 @dataclass

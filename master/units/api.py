@@ -88,6 +88,14 @@ class Unit(ABC):
     name: str
     #: the unit needs wall-clock pacing (hardware); the master then runs in real time
     real_time: bool = False
+    #: where the unit sends its log messages as they happen: ``sink(unit_name, status, text)``
+    #: (status: the fmi2Status number, 1 = warning); ``None``: kept in the unit only.  The
+    #: master sets it with :meth:`set_message_sink`; a unit that logs nothing ignores it.
+    message_sink: Optional[Callable[[str, int, str], None]] = None
+
+    def set_message_sink(self, sink: Optional[Callable[[str, int, str], None]]) -> None:
+        """Send this unit's log messages to ``sink`` as they happen (``None``: stop)."""
+        self.message_sink = sink
 
     @abstractmethod
     def variables(self) -> Dict[str, VarInfo]:
@@ -146,11 +154,23 @@ class Unit(ABC):
         """Back to the state right after setup() (initialization mode, same parameters), if cheap."""
         raise NotImplementedError(f"unit '{self.name}' cannot reset")
 
+    # ---- state save/restore (algorithms with ``needs_state``, such as fixed-point, require it)
+    @property
+    def can_save_state(self) -> bool:
+        """Whether :meth:`get_state`/:meth:`set_state` work (default: a kind that overrides both)."""
+        cls = type(self)
+        return cls.get_state is not Unit.get_state and cls.set_state is not Unit.set_state
+
     def get_state(self) -> Any:
+        """A snapshot of everything the unit's future depends on (restore it with :meth:`set_state`)."""
         raise NotImplementedError(f"unit '{self.name}' cannot save its state")
 
     def set_state(self, state: Any) -> None:
+        """Back to a snapshot taken by :meth:`get_state` (the snapshot stays valid: restore it again)."""
         raise NotImplementedError(f"unit '{self.name}' cannot restore its state")
+
+    def free_state(self, state: Any) -> None:
+        """Release a snapshot (FMU states hold memory inside the FMU); no-op by default."""
 
     def provenance(self) -> Dict[str, Any]:
         """What to record about this unit in the results' sidecar JSON."""

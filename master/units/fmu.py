@@ -69,8 +69,8 @@ def _dispatch(env, instance, status, category, message):
         unit.n_messages += 1
         if 0 <= status < len(unit.message_counts):
             unit.message_counts[status] += 1
-        if unit._echo is not None:
-            unit._echo(unit.name, int(status), text)
+        if unit.message_sink is not None:
+            unit.message_sink(unit.name, int(status), text)
     except Exception as e:  # noqa: BLE001 - never raise into C; say so instead
         sys.stderr.write(f"vrtcosim: an FMU log message could not be handled: {type(e).__name__}: {e}\n")
 
@@ -236,7 +236,7 @@ class FmuUnit(Unit):
         self.messages: deque = deque(maxlen=keep_messages)  # the last (status, text) logged
         self.n_messages = 0  # messages logged so far (the deque keeps only the last ones)
         self.message_counts = [0] * len(STATUS)  # per status
-        self._echo = echo  # optional callable(unit, status, message) for live display
+        self.message_sink = echo  # optional callable(unit, status, message) for live display
         self._fmu = None
         self._c = None
         self._fatal = False
@@ -521,9 +521,18 @@ class FmuUnit(Unit):
         self._call("fmi2GetFMUstate", byref(st), t_ns=self._t, strict=False)
         return FmuState(self, st, self._t)
 
+    @property
+    def can_save_state(self) -> bool:
+        return bool(self.md.coSimulation.canGetAndSetFMUstate)
+
     def set_state(self, state) -> None:
-        if isinstance(state, (bytes, bytearray)):
-            state = self.deserialize_state(bytes(state))
+        if isinstance(state, (bytes, bytearray)):  # a serialized state (from a child process): set, then free it
+            st = self.deserialize_state(bytes(state))
+            try:
+                self.set_state(st)
+            finally:
+                self.free_state(st)
+            return
         if not isinstance(state, FmuState) or state.unit is not self:
             raise ValueError(f"unit '{self.name}': not a state of this instance")
         self._call("fmi2SetFMUstate", state.handle, t_ns=state.t_ns, strict=False)
@@ -543,6 +552,8 @@ class FmuUnit(Unit):
         return FmuState(self, st, self._t)
 
     def free_state(self, state: "FmuState") -> None:
+        if not isinstance(state, FmuState):
+            return
         if state.handle and not self._fatal and self._c is not None:
             self._call("fmi2FreeFMUstate", byref(state.handle), strict=False)
         state.handle = None

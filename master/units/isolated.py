@@ -34,7 +34,8 @@ def _child_main(conn, factory, name):  # pragma: no cover - runs in the child (c
     try:
         try:
             unit = factory()
-            conn.send(("ok", (unit.variables(), unit.provenance(), bool(getattr(unit, "real_time", False)))))
+            conn.send(("ok", (unit.variables(), unit.provenance(), bool(getattr(unit, "real_time", False)),
+                              bool(getattr(unit, "can_save_state", False)))))
         except BaseException as e:  # noqa: BLE001
             conn.send(("err", _pack_error(e, name)))
             return
@@ -133,7 +134,7 @@ class IsolatedUnit(Unit):
         except Exception as e:  # noqa: BLE001
             raise UnitError(name, "start child process", None, f"{type(e).__name__}: {e}", fatal=True) from None
         child.close()
-        self._vars, self._prov, self.real_time = self._wait("start", start_timeout)
+        self._vars, self._prov, self.real_time, self._can_save = self._wait("start", start_timeout)
         self._prov = dict(self._prov, isolated=True, pid=self._proc.pid)
 
     # ------------------------------------------------------------- plumbing
@@ -262,6 +263,11 @@ class IsolatedUnit(Unit):
 
     def get_value(self, name):
         return self._call("get_value", name)
+
+    @property
+    def can_save_state(self) -> bool:
+        """What the unit in the child said when it started."""
+        return self._can_save
 
     def get_state(self):
         return self._request("get_state", ("get_state",))

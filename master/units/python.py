@@ -223,6 +223,12 @@ class PythonUnit(Unit):
         return self._get(name)
 
     # ---------------------------------------------------------------- state
+    @property
+    def can_save_state(self) -> bool:
+        """True unless the model (made at exit_initialization) turns out to have no get_state/set_state."""
+        m = self._run.model
+        return m is None or (callable(getattr(m, "get_state", None)) and callable(getattr(m, "set_state", None)))
+
     def get_state(self) -> Any:
         run = self._run
         if run.model is not None and not hasattr(run.model, "get_state"):
