@@ -3,11 +3,11 @@
 Several ways to run the same loop (the default system: ocean -> thruster -> vehicle -> controller,
 Gauss-Seidel, the same parameters, the same initialization):
 
-(a) master -- ``vrtcosim.engine.execution.Execution``: its generated stepping loop and its recording loop
-              (vehicle.position every 10 ms), exactly as ``Execution.run`` drives them;
+(a) master -- ``vrtcosim.engine.execution.Execution``: its stepping loop and its recording loop
+              (vehicle.position every 10 ms), driven as ``Execution.run`` drives them (its public
+              ``initialize`` / ``begin`` / ``advance``);
 (b) fmpy   -- a plain loop of fmpy's FMU2Slave wrapper calls (setReal / doStep / getReal);
-(a') general -- the same Execution with its general (multi-rate, hooks) loop forced;
-(a'') legacy -- the former loop: Python source generated per run and exec()-ed (frozen in legacy_loop.py);
+(a') general -- the same Execution with its general (multi-rate, hooks) loop forced (``begin(run_steps)``);
 (c) floor  -- a hand-written loop of batched calls straight to the FMUs' C functions
               (fmi2SetReal / fmi2DoStep / fmi2GetReal on preallocated ctypes arrays) with the same FMI
               calls per step as the master (3 per unit, 2 for the ocean, which has no input), no status
@@ -39,7 +39,6 @@ from ctypes import c_double, c_uint
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # legacy_loop.py
 
 
 # ------------------------------------------------------------------------ the three loops
@@ -55,41 +54,32 @@ def _execution(system, stop, step, units=None):
 class Master:
     """(a): the Execution's own loop advanced chunk by chunk, as ``Execution.run`` drives it.
 
-    ``loop``: "fast" (the algorithm's choice for this plan: the single-rate loop without hooks),
-    "general" (the multi-rate/hook loop forced on the same plan) or "legacy" (the former generated
-    source, frozen in ``legacy_loop.py``).
+    ``loop``: "fast" (the algorithm's choice for this plan: the single-rate loop without hooks) or
+    "general" (Gauss-Seidel's multi-rate/hook loop forced on the same plan).
     """
 
     def __init__(self, system, stop, step, units=None, loop="fast"):
         from vrtcosim.engine import loops
 
         self.ex = ex = _execution(system, stop, step, units)
-        ex._pacer = None
-        if loop == "legacy":
-            import legacy_loop
-
-            run_steps, record = legacy_loop.generate(ex)
+        if loop == "general":
+            assert ex.algorithm == "gauss-seidel", ex.algorithm  # the default system's algorithm
+            ex.begin(loops.gauss_seidel_general(ex.plan()))
         else:
-            run_steps, record = ex._make_loop()
-            if loop == "general":
-                general = {"gauss-seidel": loops.gauss_seidel_general, "jacobi": loops.jacobi_general}
-                run_steps = general[ex.algorithm](ex._plan())
-        ex._loop = (run_steps, record, None, None, ex.K)  # as Execution.run sets it (no CSV, no bar)
-        ex._emitted = 0
-        record(ex.start_ns)
+            ex.begin()
 
     def advance(self, k_end):
-        self.ex._advance(k_end)
+        self.ex.advance(k_end)
 
     def final(self):
-        return self.ex._rows[-1][1]
+        return self.ex.rows[-1][1]
 
     def close(self):
         self.ex.close()
 
 
 def _units(ex):
-    return [(ex._plans[n].unit, ex._plans[n].inputs, ex._plans[n].outputs) for n in ex.order]
+    return [(ex.bound.units[n].unit, ex.bound.units[n].inputs, ex.bound.units[n].outputs) for n in ex.order]
 
 
 class Fmpy:
@@ -103,8 +93,9 @@ class Fmpy:
         for u, ins, outs in units:
             copies = [(ins.index(c.dst_var), pos[c.src_unit], units[pos[c.src_unit]][2].index(c.src_var))
                       for c in ex.connections if c.dst_unit == u.name]
-            self.plan.append((u._fmu, [u._vr[n] for n in ins], [u._vr[n] for n in outs], copies, list(u._in_buf),
-                              list(u._out_buf)))
+            api = u.c_api()
+            self.plan.append((u.slave, [u.value_reference(n) for n in ins], [u.value_reference(n) for n in outs],
+                              copies, list(api.in_buf), list(api.out_buf)))
         self.vals = [p[5] for p in self.plan]
         self.h, self.h_ns, self.k = step, ex.h_ns, 0
         iv = [u.name for u, _, _ in units].index("vehicle")
@@ -137,8 +128,8 @@ class Floor:
     def __init__(self, system, stop, step, units=None):
         self.ex = ex = _execution(system, stop, step, units)
         assert ex.order == ["ocean", "thruster", "vehicle", "controller"], ex.order
-        self.apis = [ex._plans[n].unit.c_api() for n in ex.order]
-        self.names = {n: (ex._plans[n].inputs, ex._plans[n].outputs) for n in ex.order}
+        self.apis = [ex.bound.units[n].unit.c_api() for n in ex.order]
+        self.names = {n: (ex.bound.units[n].inputs, ex.bound.units[n].outputs) for n in ex.order}
         self.h, self.h_ns, self.k = step, ex.h_ns, 0
 
     def advance(self, k_end):
@@ -293,7 +284,6 @@ def main(argv=None) -> int:
           f"{sys.version.split()[0]}, {os.cpu_count()} CPUs, load average {la}", flush=True)
     makers = [("master", lambda: Master(system, stop, args.step)),
               ("general", lambda: Master(system, stop, args.step, loop="general")),
-              ("legacy", lambda: Master(system, stop, args.step, loop="legacy")),
               ("fmpy", lambda: Fmpy(system, stop, args.step)),
               ("floor", lambda: Floor(system, stop, args.step))]
     wall = {m: [] for m, _ in makers}
@@ -320,9 +310,8 @@ def main(argv=None) -> int:
     # the loops alone
     nmk = [("master", lambda: Master(system, stop, args.step, units=null_units(system))),
            ("general", lambda: Master(system, stop, args.step, units=null_units(system), loop="general")),
-           ("legacy", lambda: Master(system, stop, args.step, units=null_units(system), loop="legacy")),
            ("floor", lambda: Floor(system, stop, args.step, units=null_units(system)))]
-    nul = {"master": [], "general": [], "legacy": [], "floor": []}
+    nul = {"master": [], "general": [], "floor": []}
     for r in range(repeats):
         times, _ = interleaved(nmk, n, args.chunk, rotate=r)
         for name, (w, c) in times.items():
@@ -332,16 +321,13 @@ def main(argv=None) -> int:
           f"{nm / n * 1e6:.2f} us/step, floor {nf / n * 1e6:.2f} us/step, i.e. the master adds "
           f"{(nm - nf) / n * 1e6:+.2f} us/step = {(nm - nf) / mc['floor'] * 100:+.2f} % of the floor's time with "
           f"the FMUs (their own work: ~{(mc['floor'] - nf) / n * 1e6:.0f} us/step)")
-    nl, ng = statistics.median(nul["legacy"]), statistics.median(nul["general"])
-    print(f"  loops alone: general {ng / n * 1e6:.2f} us/step, legacy (generated source) {nl / n * 1e6:.2f} us/step")
-    fast_l, gen_l = mc["master"] / mc["legacy"], mc["general"] / mc["legacy"]
-    print(f"\nplain loops vs the former generated loop (cpu medians, real FMUs): fast {fast_l:.3f}x "
-          f"(target <= 1.02), general {gen_l:.3f}x (target <= 1.05); final states identical")
+    ng = statistics.median(nul["general"])
+    print(f"  loops alone: general {ng / n * 1e6:.2f} us/step")
     ratio_w, ratio_c = mw["master"] / mw["floor"], mc["master"] / mc["floor"]
     print(f"\nmaster / floor = {ratio_w:.3f} (wall), {ratio_c:.3f} (cpu); target <= 1.1.  Plain fmpy loop / master "
           f"= {mw['fmpy'] / mw['master']:.2f} (wall).  Load average now "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    return 0 if min(ratio_w, ratio_c) <= 1.1 and fast_l <= 1.02 and gen_l <= 1.05 else 1
+    return 0 if min(ratio_w, ratio_c) <= 1.1 else 1
 
 
 if __name__ == "__main__":

@@ -112,7 +112,7 @@ def test_lost_frames_stop_the_run_in_safe_state_with_rows_written(system, tmp_pa
         log = rig.stop()
     assert ei.value.fatal
     rows = sum(1 for _ in open(out)) - 1
-    assert rows == ex.k + 1 and rows == len(ex._rows) and 2 < rows < 2000  # the rows so far, all on disk
+    assert rows == ex.k + 1 and rows == len(ex.rows) and 2 < rows < 2000  # the rows so far, all on disk
     side = json.loads(out.with_name("lost.csv.json").read_text())
     assert side["outcome"] == "failed" and "3 consecutive steps" in side["message"]
     assert side["units"]["thruster"]["frames"]["safe_acked"] >= 1

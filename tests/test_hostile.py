@@ -464,10 +464,10 @@ def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fm
             return getattr(self.f, k)
 
     def fill_disk(ex, t_end):
-        if t_end >= 300_000_000 and not isinstance(ex._writer._f, Full):
-            ex._writer.flush()
-            ex._writer._f = Full(ex._writer._f)
-            ex._writer.flush_rows = 1
+        if t_end >= 300_000_000 and not isinstance(ex.writer._f, Full):
+            ex.writer.flush()
+            ex.writer._f = Full(ex.writer._f)
+            ex.writer.flush_rows = 1
         return False
 
     csv = tmp_path / "r.csv"

@@ -6,16 +6,22 @@
   (strict JSON), anything else unknown -> repr.
 * Sidecar ``outcome`` is one of :data:`OUTCOMES`; ``cleanup_errors`` lists ``{unit, call, message}``
   of what failed while cleaning up.
+* :func:`run_provenance`: what a run's sidecar records (system, algorithm and where it came from,
+  grid, units, parameters read back by :func:`read_parameters`, seeds, columns).
 """
 from __future__ import annotations
 
 import math
 import subprocess
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Dict, Optional
 
 import numpy as np
+
+from vrtcosim import __version__
+from vrtcosim.units.api import UnitError
 
 #: every outcome a run's sidecar can carry (``running`` while it goes)
 OUTCOMES = ("completed", "failed", "interrupted", "terminated", "stopped")
@@ -71,3 +77,72 @@ def jsonable(x: Any) -> Any:
 def cleanup_error(unit: Optional[str], call: str, exc: BaseException) -> Dict[str, Any]:
     """One entry of a sidecar's ``cleanup_errors``."""
     return {"unit": unit, "call": call, "message": str(exc).strip() or type(exc).__name__}
+
+
+def read_parameters(bound, initialized: bool, skip: Optional[str] = None) -> Dict[str, Dict[str, Any]]:
+    """Every unit's parameters: read back from the unit once initialized, else the values set."""
+    out: Dict[str, Dict[str, Any]] = {}
+    for n, p in bound.units.items():
+        vals: Dict[str, Any] = {}
+        readable = n != skip and not p.unit.fatal and callable(getattr(p.unit, "get_value", None))
+        for v in p.vars.values():
+            if v.causality not in ("parameter", "calculatedParameter"):
+                continue
+            val = p.params.get(v.name, v.start)
+            if readable and initialized:
+                try:
+                    val = p.unit.get_value(v.name)
+                except (UnitError, ValueError, TypeError):  # the declared value stands in the provenance
+                    pass
+            vals[v.name] = val
+        out[n] = vals
+    return out
+
+
+def run_provenance(ex, parameters: Dict[str, Dict[str, Any]]) -> Dict[str, Any]:
+    """What a run's sidecar records about the run ``ex`` (an Execution) besides its outcome."""
+    b = ex.bound
+    sysm = b.system
+    seeds = dict(sysm.seeds)
+    for n, vals in parameters.items():
+        for k, v in vals.items():
+            if "seed" in k.lower():
+                seeds.setdefault(f"{n}.{k}", v)
+    units = {}
+    for n, p in b.units.items():
+        try:
+            prov = dict(p.unit.provenance())
+        except Exception as e:  # noqa: BLE001
+            prov = {"error": str(e)}
+        prov["step_multiple"] = p.m
+        units[n] = prov
+    d = {
+        "vrtcosim_version": __version__,
+        "git_revision": git_revision(),
+        "python": sys.version.split()[0],
+        "system": sysm.name,
+        "description": sysm.description,
+        "algorithm": b.algorithm.name,
+        "algorithm_options": b.algorithm.options,
+        "algorithm_source": b.algorithm_source,
+        "algorithm_statistics": dict(ex.statistics),
+        "order": b.order,
+        "start": b.start, "stop": b.stop, "step": b.step_size,
+        "start_ns": b.start_ns, "stop_ns": b.stop_ns, "step_ns": b.h_ns,
+        "record_interval": b.interval,
+        "steps_done": ex.k, "steps_total": b.K,
+        "time_reached": ex.time(),
+        "real_time": ex.real_time, "rtf": ex.rtf if ex.real_time else None,
+        "units": units,
+        "parameters": parameters,
+        "system_parameters": {k: {"value": v, "unit": u} for k, (v, u) in sysm.parameters.items()},
+        "connections": [f"{c.src} -> {c.dst}" for c in b.connections],
+        "seeds": seeds,
+        "columns": ["time"] + b.record,
+        "column_units": {r: b.var(r, "recorded variable")[2].unit for r in b.record},
+    }
+    d["column_units"]["time"] = "s"
+    if ex.realtime_summary is not None:
+        d["realtime"] = ex.realtime_summary
+    d.update(ex.extra_provenance)
+    return d

@@ -257,6 +257,15 @@ class FmuUnit(Unit):
     def fatal(self) -> bool:
         return self._fatal
 
+    @property
+    def slave(self):
+        """fmpy's ``FMU2Slave`` wrapper of this instance (``None`` before :meth:`setup`): for tools, benchmarks."""
+        return self._fmu
+
+    def value_reference(self, name: str) -> int:
+        """The FMI value reference of variable ``name``."""
+        return self._vr[name]
+
     def provenance(self) -> Dict[str, Any]:
         md = self.md
         return {"kind": "fmu", "path": self.path, "sha256": self.sha256, "model_name": md.modelName,
