@@ -7,8 +7,11 @@ workload (the default system's four FMUs, Gauss-Seidel, 1 ms, vehicle.position e
 its ``Master`` class: the fast loop and the general loop forced.  Old and new alternate, the one
 going first alternating from pair to pair; the CPU time of the stepping alone (``advance``, setup
 outside) is compared by medians, with the spread of the per-pair ratios and the load printed.
+``--instructions``: instead, valgrind's callgrind counts the instructions of each tree's process
+for ``--stop`` and for one step; the difference is the stepping's (load does not change it).
 
     python benchmarks/compare_trees.py --old DIR[:PYTHON] [--new DIR[:PYTHON]] [--pairs 10] [--stop 5]
+    python benchmarks/compare_trees.py --old DIR --instructions --stop 2
 """
 from __future__ import annotations
 
@@ -61,6 +64,35 @@ def measure(d: Path, py: str, stop: float, loop: str, fmu_dir: str):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def instructions(d: Path, py: str, stop: float, loop: str, fmu_dir: str, out: Path) -> int:
+    """Instructions callgrind counts for the whole child process (its ``totals:`` line)."""
+    out.unlink(missing_ok=True)
+    r = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", py, "-c", CHILD, str(d),
+                        repr(stop), loop, fmu_dir], cwd=d, capture_output=True, text=True, timeout=3600)
+    if r.returncode != 0:
+        raise SystemExit(f"callgrind of the run in '{d}' failed: {r.stderr.strip()[-2000:]}")
+    for line in out.read_text().splitlines():
+        if line.startswith(("totals:", "summary:")):
+            return int(line.split()[1])
+    raise SystemExit(f"no totals in {out}")
+
+
+def count(old, new, args) -> int:
+    import tempfile
+
+    n = int(round(args.stop / 1e-3))
+    with tempfile.TemporaryDirectory() as tmp:
+        for loop in ("fast", "general"):
+            per = {}
+            for name, (d, py) in (("old", old), ("new", new)):
+                full = instructions(d, py, args.stop, loop, args.fmu_dir, Path(tmp) / f"{name}.out")
+                one = instructions(d, py, 1e-3, loop, args.fmu_dir, Path(tmp) / f"{name}1.out")
+                per[name] = (full - one) / (n - 1)
+            print(f"{loop:>7}: instructions per step old {per['old']:,.0f}, new {per['new']:,.0f}; "
+                  f"new/old {per['new'] / per['old']:.4f}", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old", required=True, help="the other checkout, DIR[:PYTHON] (default PYTHON: DIR/.venv)")
@@ -68,8 +100,11 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", type=int, default=10, help="fresh-process pairs per loop (default 10)")
     ap.add_argument("--stop", type=float, default=5.0, help="simulated time [s] (default 5)")
     ap.add_argument("--fmu-dir", default=str(ROOT / "build" / "fmus"), help="the FMUs both run (built once)")
+    ap.add_argument("--instructions", action="store_true", help="count instructions with callgrind instead")
     args = ap.parse_args(argv)
     old, new = tree(args.old), tree(args.new)
+    if args.instructions:
+        return count(old, new, args)
     la = " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"old {old[0]}, new {new[0]}; {args.pairs} pairs per loop, {args.stop:g} s simulated at 1 ms; "
           f"{os.cpu_count()} CPUs, load average {la}", flush=True)

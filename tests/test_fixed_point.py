@@ -304,3 +304,18 @@ def test_closed_loop_under_fixed_point_is_first_order_beside_gauss_seidel_and_ja
     fp = orders["fixed-point"]
     assert all(0.9 <= o <= 1.1 for o in fp[1:]) and 0.88 <= fp[0] < fp[1] < fp[2], fp
     assert all(it == 2.0 for it in iters)  # the chain, resolved in one more iteration; no loop to iterate
+
+
+def test_fixed_point_through_fmus_and_isolated_units_is_bit_identical_to_the_physics(built_fmus, fmu_dir):
+    """The rollback through fmi2GetFMUstate/fmi2SetFMUstate (and serialized across a child process)."""
+    from vrtcosim.design import default_system
+    from vrtcosim.units.python import physics_system
+
+    fmus = default_system(fmu_dir, stop=0.2)
+    ref = simulate(physics_system(fmus), algorithm="fixed-point")
+    for kw in ({}, {"isolate": True}):
+        r = simulate(fmus, algorithm="fixed-point", **kw)
+        assert all(np.array_equal(r[n], ref[n]) for n in ref.dtype.names), kw
+    # and it is not Jacobi: the feedthrough chain is resolved at t_k
+    j = simulate(fmus, algorithm="jacobi")
+    assert not np.array_equal(j["vehicle.position"], ref["vehicle.position"])

@@ -96,12 +96,12 @@ def test_gauss_seidel_and_jacobi_sampling():
     """GS: a unit sees the outputs at t+h of the units before it; Jacobi: everything at t."""
     ex = Execution(_chain(), stop=5 * MS, step=MS, record=["sink.z"])
     ex.run()
-    assert [c[2] for c in ex.units["slow"]._model.calls] == [1e-3, 2e-3, 3e-3, 4e-3, 5e-3]
-    assert [c[2] for c in ex.units["sink"]._model.calls] == [1e-3, 2e-3, 3e-3, 4e-3, 5e-3]
+    assert [c[2] for c in ex.units["slow"].model.calls] == [1e-3, 2e-3, 3e-3, 4e-3, 5e-3]
+    assert [c[2] for c in ex.units["sink"].model.calls] == [1e-3, 2e-3, 3e-3, 4e-3, 5e-3]
     ex = Execution(_chain(), stop=5 * MS, step=MS, algorithm="jacobi")
     ex.run()
-    assert [c[2] for c in ex.units["slow"]._model.calls] == [0.0, 1e-3, 2e-3, 3e-3, 4e-3]
-    assert [c[2] for c in ex.units["sink"]._model.calls] == [-1.0, 0.0, 1e-3, 2e-3, 3e-3]
+    assert [c[2] for c in ex.units["slow"].model.calls] == [0.0, 1e-3, 2e-3, 3e-3, 4e-3]
+    assert [c[2] for c in ex.units["sink"].model.calls] == [-1.0, 0.0, 1e-3, 2e-3, 3e-3]
 
 
 # -------------------------------------------------------------------- multi-rate
@@ -111,8 +111,8 @@ def test_multi_rate(algorithm):
     ex = Execution(_chain(slow_multiple=3), stop=10 * MS, step=MS, algorithm=algorithm, interval=MS,
                    record=["slow.z", "sink.u"])
     res = ex.run()
-    slow = ex.units["slow"]._model.calls
-    sink = ex.units["sink"]._model.calls
+    slow = ex.units["slow"].model.calls
+    sink = ex.units["sink"].model.calls
     assert [(t, h) for t, h, _ in slow] == [(0.0, 3e-3), (3e-3, 3e-3), (6e-3, 3e-3), (9e-3, 1e-3)]
     assert [(t, h) for t, h, _ in sink] == [(round(k * 1e-3, 12), 1e-3) for k in range(10)]
     if algorithm == "gauss-seidel":
@@ -279,7 +279,7 @@ def test_manipulator_callback_and_reader():
     rd = ex.reader("slow.z")
     res = ex.run()
     assert ex.outcome == "stopped" and res["time"][-1] == 0.004
-    assert [c[2] for c in ex.units["slow"]._model.calls] == [0.1, 0.2, 0.3, 0.4]  # overridden before use
+    assert [c[2] for c in ex.units["slow"].model.calls] == [0.1, 0.2, 0.3, 0.4]  # overridden before use
     assert res["src.y"][1] == pytest.approx(0.1)  # the recorder sees the override too
     assert seen[-1] == (4_000_000, pytest.approx(0.4))
 

@@ -76,7 +76,8 @@ class PythonUnit(Unit):
                            [(v.name, v.type) for v in self._outputs_spec], self._feedthrough)
 
     @property
-    def _model(self):
+    def model(self):
+        """The model object (made at :meth:`exit_initialization`; ``None`` before): for tests and tools."""
         return self._run.model
 
     def variables(self) -> Dict[str, VarInfo]:
