@@ -96,12 +96,12 @@ def test_gauss_seidel_and_jacobi_sampling():
     """GS: a unit sees the outputs at t+h of the units before it; Jacobi: everything at t."""
     ex = Execution(_chain(), stop=5 * MS, step=MS, record=["sink.z"])
     ex.run()
-    assert [c[2] for c in ex.units["slow"]._model.calls] == [1e-3, 2e-3, 3e-3, 4e-3, 5e-3]
-    assert [c[2] for c in ex.units["sink"]._model.calls] == [1e-3, 2e-3, 3e-3, 4e-3, 5e-3]
+    assert [c[2] for c in ex.units["slow"].model.calls] == [1e-3, 2e-3, 3e-3, 4e-3, 5e-3]
+    assert [c[2] for c in ex.units["sink"].model.calls] == [1e-3, 2e-3, 3e-3, 4e-3, 5e-3]
     ex = Execution(_chain(), stop=5 * MS, step=MS, algorithm="jacobi")
     ex.run()
-    assert [c[2] for c in ex.units["slow"]._model.calls] == [0.0, 1e-3, 2e-3, 3e-3, 4e-3]
-    assert [c[2] for c in ex.units["sink"]._model.calls] == [-1.0, 0.0, 1e-3, 2e-3, 3e-3]
+    assert [c[2] for c in ex.units["slow"].model.calls] == [0.0, 1e-3, 2e-3, 3e-3, 4e-3]
+    assert [c[2] for c in ex.units["sink"].model.calls] == [-1.0, 0.0, 1e-3, 2e-3, 3e-3]
 
 
 # -------------------------------------------------------------------- multi-rate
@@ -111,8 +111,8 @@ def test_multi_rate(algorithm):
     ex = Execution(_chain(slow_multiple=3), stop=10 * MS, step=MS, algorithm=algorithm, interval=MS,
                    record=["slow.z", "sink.u"])
     res = ex.run()
-    slow = ex.units["slow"]._model.calls
-    sink = ex.units["sink"]._model.calls
+    slow = ex.units["slow"].model.calls
+    sink = ex.units["sink"].model.calls
     assert [(t, h) for t, h, _ in slow] == [(0.0, 3e-3), (3e-3, 3e-3), (6e-3, 3e-3), (9e-3, 1e-3)]
     assert [(t, h) for t, h, _ in sink] == [(round(k * 1e-3, 12), 1e-3) for k in range(10)]
     if algorithm == "gauss-seidel":
@@ -130,7 +130,7 @@ def test_multi_rate(algorithm):
 UC, XD, T_END = 0.03, 0.05, 3.0  # constant current [m/s], setpoint [m], duration [s]
 
 
-def _closed_loop(fmu_dir):
+def closed_loop_system(fmu_dir):
     from vrtcosim.design import apply_values, default_system
 
     s = default_system(fmu_dir, stop=T_END, step=0.01)
@@ -138,7 +138,7 @@ def _closed_loop(fmu_dir):
     return s
 
 
-def _reference(system):
+def reference_solution(system):
     """The same equations integrated directly (DOP853, rtol 1e-11).
 
     Controller (law 0): T_f w' = e - w, e = x_d - x, V = clip(K (e + T_D (e - w)/T_f), +-V_max);
@@ -179,9 +179,9 @@ def test_closed_loop_converges_to_solve_ivp_first_order(built_fmus, fmu_dir, cap
     1.00 +- 0.05 for both, Gauss-Seidel's error ~4x smaller than Jacobi's.  The reference's own error
     (rtol 1e-11) is far below the smallest co-simulation error (~2e-5 m).
     """
-    base = _closed_loop(fmu_dir)
+    base = closed_loop_system(fmu_dir)
     phys = physics_system(base)
-    ref = _reference(base)
+    ref = reference_solution(base)
     assert ref.success
     grid = np.arange(0.0, T_END + 1e-9, 0.04)
     xr = ref.sol(grid)[0]
@@ -279,7 +279,7 @@ def test_manipulator_callback_and_reader():
     rd = ex.reader("slow.z")
     res = ex.run()
     assert ex.outcome == "stopped" and res["time"][-1] == 0.004
-    assert [c[2] for c in ex.units["slow"]._model.calls] == [0.1, 0.2, 0.3, 0.4]  # overridden before use
+    assert [c[2] for c in ex.units["slow"].model.calls] == [0.1, 0.2, 0.3, 0.4]  # overridden before use
     assert res["src.y"][1] == pytest.approx(0.1)  # the recorder sees the override too
     assert seen[-1] == (4_000_000, pytest.approx(0.4))
 
