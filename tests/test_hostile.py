@@ -453,21 +453,15 @@ def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fm
     from vrtcosim.engine.execution import Execution
     from vrtcosim.engine.recording import OutputError, read_csv, read_sidecar
 
-    class Full:
-        def __init__(self, f):
-            self.f = f
-
-        def write(self, text):
-            raise OSError(errno.ENOSPC, "No space left on device")
-
-        def __getattr__(self, k):
-            return getattr(self.f, k)
+    def full(buf):  # the disk fills in the middle of a block of rows: half a row reaches it
+        os.write(ex._writer._f.fd, bytes(buf[: len(buf) // 2 + 7]))
+        raise OSError(errno.ENOSPC, "No space left on device")
 
     def fill_disk(ex, t_end):
-        if t_end >= 300_000_000 and not isinstance(ex._writer._f, Full):
+        if t_end >= 300_000_000 and ex._writer._f._write is not full:
             ex._writer.flush()
-            ex._writer._f = Full(ex._writer._f)
-            ex._writer.flush_rows = 1
+            ex._writer._f._write = full
+            ex._writer.flush_rows = 3
         return False
 
     csv = tmp_path / "r.csv"
@@ -478,8 +472,9 @@ def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fm
     side = read_sidecar(csv)
     assert side["outcome"] == "failed" and "No space left on device" in side["message"]
     assert str(csv) in side["message"]
-    data = read_csv(csv)
+    data = read_csv(csv)  # the project's own reader takes it: the file ends on a whole row
     assert 0.29 <= data["time"][-1] <= 0.31 and np.all(np.diff(data["time"]) > 0)
+    assert csv.read_bytes().endswith(b"\n") and side["rows"] == len(data)  # the sidecar counts the rows on disk
 
 
 # ============================================================ 5. --params units

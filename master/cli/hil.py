@@ -8,6 +8,7 @@ import sys
 
 from vrtcosim.cli import UserError, command
 from vrtcosim.cli.run import number_opt, positive_opt
+from vrtcosim.files import InputError, read_input
 from vrtcosim.units.models import MODELS
 
 
@@ -16,9 +17,9 @@ def read_key(path):
     if not path:
         return None
     try:
-        key = open(path, "rb").read().strip()
-    except OSError as e:
-        raise UserError(f"--key-file {path!r}: {e.strerror or e}") from None
+        key = read_input(path, what="--key-file", max_bytes=64 << 10).strip()  # a regular file, bounded
+    except InputError as e:
+        raise UserError(str(e)) from None
     if len(key) < 16:
         raise UserError(f"--key-file {path!r}: the key must be at least 16 bytes")
     return key

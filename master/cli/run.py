@@ -43,8 +43,14 @@ def _pairs(text: str) -> int:
 
 def ensure_fmus(fmu_dir: Path) -> None:
     """Build the four FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
+    from vrtcosim.files import check_input
     from vrtcosim.fmu_build.build import ensure_fmus as _ensure
+    from vrtcosim.units.models import MODELS, fmu_file
 
+    for m in MODELS:  # a FIFO or a device named like an FMU: one message, not a hang
+        p = Path(fmu_dir) / fmu_file(m)
+        if p.exists():
+            check_input(p, what="FMU")
     _ensure(Path(fmu_dir), log=lambda msg: print(f"vrtcosim run: {msg}", file=sys.stderr, flush=True))
 
 
@@ -256,12 +262,22 @@ def positive_opt(option: str):
 
 
 def locked_out(fn):
-    """Wrap a subcommand writing into the folder ``args.out``: one writer at a time (``... is being written by pid N``)."""
+    """Wrap a subcommand writing into the folder ``args.out``: one writer at a time (``... is being written by pid N``),
+    marked incomplete until its manifest is written, no stale file of an earlier run left (vrtcosim.files)."""
     def run(args):
-        from vrtcosim.engine.recording import lock_folder
+        from vrtcosim.files import output_folder
 
-        with lock_folder(args.out):
-            return fn(args)
+        class Unfinished(Exception):
+            pass
+
+        try:
+            with output_folder(args.out):
+                rc = fn(args)
+                if rc:
+                    raise Unfinished  # the folder stays marked incomplete: no manifest for a failed command
+                return rc
+        except Unfinished:
+            return rc
 
     return run
 

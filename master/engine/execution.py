@@ -24,7 +24,7 @@ from vrtcosim.engine.graph import find_cycle, tarjan, topological_order
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.engine.plan import Rate, StepPlan, UnitStep, make_recorder
 from vrtcosim.engine.provenance import cleanup_error
-from vrtcosim.engine.recording import CsvWriter, Sidecar, check_output, git_revision, sidecar_path, to_structured
+from vrtcosim.engine.recording import CsvWriter, Sidecar, check_run_output, git_revision, sidecar_path, to_structured
 from vrtcosim.system import Connection, Experiment, System, SystemError_, suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo, to_ns
 from vrtcosim.units.fmu import check_settable, convert
@@ -659,7 +659,7 @@ class Execution:
             self._phase("open-output")
             if self.output is not None:
                 sources = [d.source for d in self.system.units.values() if getattr(d, "source", None)]
-                check_output(self.output, self.inputs + [Path(x) for x in sources])
+                check_run_output(self.output, self.inputs + [Path(x) for x in sources])
                 writer = CsvWriter(self.output, ["time"] + self.record)
                 self._writer = writer
                 if self._sidecar is not None:  # a run after a reset: the previous run's file is done
@@ -948,7 +948,8 @@ class Execution:
         d["cleanup_errors"] = list(self.cleanup_errors)
         d["pid"] = os.getpid()
         d["wall_time_s"] = wall
-        d["rows"] = len(self._rows)
+        writer = getattr(self, "_writer", None)
+        d["rows"] = writer.rows if writer is not None else len(self._rows)  # the rows on disk
         d["csv"] = Path(self.output).name
         if self._sidecar is None:
             self._sidecar = Sidecar(sidecar_path(self.output))

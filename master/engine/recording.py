@@ -5,12 +5,10 @@ More: docs/internals.md, section ``vrtcosim.engine.recording``.
 from __future__ import annotations
 
 import contextlib
-import errno
-import fcntl
+import io
 import json
 import os
 import stat
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence
@@ -18,28 +16,23 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence
 import numpy as np
 
 from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - re-exported
+from vrtcosim.files import (  # noqa: F401 - re-exported: the one safe writer lives in vrtcosim.files
+    OutputError,
+    StreamFile,
+    check_output,
+    lock_folder,
+    open_input,
+    output_folder,
+    read_text,
+    replace_at_end,
+)
 
 
-class OutputError(OSError, ValueError):
-    """An output that cannot be written safely (locked, an input, a symlink, a device, a write error)."""
-
-
-def check_output(path, inputs: Iterable = (), what: str = "--out") -> Path:
-    """Refuse an output path that is a symlink, an existing non-regular file, or one of ``inputs``."""
-    path = Path(path)
-    if path.is_symlink():
-        raise OutputError(f"{what} {str(path)!r} is a symbolic link; refusing to write through it")
-    if path.exists() and not stat.S_ISREG(path.stat().st_mode):
-        raise OutputError(f"{what} {str(path)!r} exists and is not a regular file; refusing to replace it")
-    for i in inputs:
-        if i is None:
-            continue
-        try:
-            same = path.exists() and Path(i).exists() and os.path.samefile(path, i)
-        except OSError:
-            same = False
-        if same:
-            raise OutputError(f"{what} {str(path)!r} is an input of this run ({str(i)!r}); refusing to overwrite it")
+def check_run_output(path, inputs: Iterable = (), what: str = "--out") -> Path:
+    """A run's CSV and its sidecar ``<csv>.json``: neither an input of the run nor the other's file."""
+    path = check_output(path, inputs, what)
+    side = sidecar_path(path)
+    check_output(side, inputs, "sidecar", outputs=[(path, what)])
     return path
 
 
@@ -62,65 +55,6 @@ def _holder(path: Path) -> str:
         return "another process"
 
 
-def _lock(fd: int, path: Path, holder) -> None:
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as e:
-        if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-            os.close(fd)
-            raise OutputError(f"{str(path)!r} is being written by {holder()}") from None
-        raise
-
-
-@contextlib.contextmanager
-def lock_folder(folder, what: str = "--out"):
-    """Hold an output folder for one writer (a ``.vrtcosim.lock`` file under ``flock``)."""
-    folder = Path(folder)
-    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
-        raise OutputError(f"{what} {str(folder)!r} is not a folder (or is a symbolic link)")
-    created = not folder.exists()
-    folder.mkdir(parents=True, exist_ok=True)
-    lock = folder / ".vrtcosim.lock"
-    fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-
-    def holder():
-        try:
-            return f"pid {int(lock.read_text().strip())}"
-        except (OSError, ValueError):
-            return "another process"
-
-    _lock(fd, folder, holder)
-    try:
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        yield folder
-    finally:
-        with contextlib.suppress(OSError):
-            lock.unlink()
-        os.close(fd)
-        if created:
-            with contextlib.suppress(OSError):
-                folder.rmdir()  # refused before writing anything: leave no empty folder behind
-
-
-@contextlib.contextmanager
-def replace_at_end(path, mode: str = "wb"):
-    """A file object for ``path`` that replaces it only when the block succeeds (mkstemp + rename)."""
-    path = check_output(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        with os.fdopen(fd, mode) as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def sidecar_path(csv_path) -> Path:
     return Path(str(csv_path) + ".json")
 
@@ -134,24 +68,27 @@ def _fmt(x) -> str:
 
 
 class CsvWriter:
-    """Appends rows to a CSV as they come; flushes regularly."""
+    """Appends rows to a CSV as they come, in whole rows; flushes regularly.
+
+    ``rows`` is the number of rows on disk: a write error cuts the file back to the last whole row
+    (:class:`vrtcosim.files.StreamFile`), so the sidecar can state what a reader will find.
+    """
 
     def __init__(self, path, columns: Sequence[str], flush_rows: int = 500, flush_s: float = 1.0):
         for col in columns:
             check_column(col)
         self.path = check_output(path)
-        if self.path.parent and not self.path.parent.exists():
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-        _lock(fd, self.path, lambda: _holder(self.path))
-        os.ftruncate(fd, 0)
-        self._f = os.fdopen(fd, "w", newline="\n", encoding="utf-8")
-        self._guard(lambda: (self._f.write(",".join(columns) + "\n"), self._f.flush()))
+        self._f = StreamFile(self.path, holder=lambda: _holder(self.path))
+        self._f.write_rows([",".join(columns)], count=False)
         self.flush_rows = flush_rows
         self.flush_s = flush_s
         self._pending: List[str] = []
         self._last = time.monotonic()
-        self.rows = 0
+
+    @property
+    def rows(self) -> int:
+        """Rows on disk."""
+        return self._f.rows
 
     def add(self, rows) -> None:
         """Queue rows (sequences of numbers); written when enough are queued or enough time passed."""
@@ -160,35 +97,25 @@ class CsvWriter:
         if len(self._pending) >= self.flush_rows or time.monotonic() - self._last >= self.flush_s:
             self.flush()
 
-    def _guard(self, fn):
-        try:
-            return fn()
-        except OSError as e:
-            err = OutputError(f"cannot write {str(self.path)!r}: {e.strerror or e}")
-            err.errno = e.errno
-            raise err from None
-
     def flush(self) -> None:
         if self._pending:
-            text = "\n".join(self._pending) + "\n"
-            self._guard(lambda: (self._f.write(text), self._f.flush()))
-            self.rows += len(self._pending)
-            self._pending.clear()
-        try:
-            os.fsync(self._f.fileno())
-        except OSError:
-            pass
+            lines, self._pending = self._pending, []
+            try:
+                self._f.write_rows(lines)
+            except OutputError:
+                self._pending = lines + self._pending  # not on disk: kept, the sidecar does not count them
+                raise
+        self._f.sync()
         self._last = time.monotonic()
 
     def close(self) -> None:
         """Flush and release the file (the lock goes with it), even when the flush fails."""
-        if self._f is not None and not self._f.closed:
+        if not self._f.closed:
             try:
                 self.flush()
             finally:
                 self._pending.clear()
-                with contextlib.suppress(OSError):
-                    self._f.close()
+                self._f.close()
 
 
 def to_structured(columns: Sequence[str], rows: Sequence[Sequence[float]]) -> np.ndarray:
@@ -206,7 +133,8 @@ def to_structured(columns: Sequence[str], rows: Sequence[Sequence[float]]) -> np
 def read_csv(path) -> np.ndarray:
     """A results CSV -> structured array (exact: the values were written with repr)."""
     path = Path(path)
-    with open(path, encoding="utf-8") as f:
+    with open_input(path, what="results CSV") as raw:
+        f = io.TextIOWrapper(raw.f, encoding="utf-8-sig")  # a BOM (a spreadsheet's "CSV UTF-8") tolerated
         header = f.readline().strip()
         if not header:
             raise ValueError(f"'{path}' is empty (no header line)")
@@ -237,7 +165,15 @@ class Sidecar:
     def write(self, data: Dict[str, Any]) -> None:
         text = (json.dumps(jsonable(data), indent=2, sort_keys=False) + "\n").encode()
         if self._f is None:
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_TRUNC, 0o644)
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
+            except OSError as e:
+                raise OutputError(f"cannot open sidecar {str(self.path)!r}: {e.strerror or e}") from None
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                os.close(fd)
+                raise OutputError(f"sidecar {str(self.path)!r} is not a regular file; refusing to write it")
+            os.set_blocking(fd, True)
+            os.ftruncate(fd, 0)
             self._f = os.fdopen(fd, "r+b")
             self.size = max(self.reserve, 2 * len(text))
             self._f.write(b" " * self.size)  # reserve the space now, while there is some
@@ -260,5 +196,4 @@ def read_sidecar(csv_path) -> Optional[Dict[str, Any]]:
     p = sidecar_path(csv_path)
     if not p.exists():
         return None
-    with open(p, encoding="utf-8") as f:
-        return json.load(f)
+    return json.loads(read_text(p, what="sidecar", max_bytes=64 << 20))

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
+from vrtcosim.files import write_text
+
 REGIMES = ("cruising", "transition", "docking")
 KINDS = ("scored", "paper inconsistent", "interpretation")
 VERDICTS = ("reproduced", "not reproduced", "paper inconsistent", "interpretation")
@@ -363,10 +365,9 @@ def write_claims(out, summary: Mapping[str, Any]) -> List[Dict[str, Any]]:
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
     tol = {k: v for k, v in globals().items() if k.isupper() and isinstance(v, (int, float)) and not isinstance(v, bool)}
-    (d / "claims.json").write_text(json.dumps({"scoreboard": scoreboard_line(rows), "counts": counts(rows),
-                                               "tolerances": tol, "claims": rows}, indent=2, ensure_ascii=False)
-                                   + "\n", encoding="utf-8")
-    (d / "claims.md").write_text("# The paper's claims, scored\n\n" + claims_markdown(rows), encoding="utf-8")
+    write_text(d / "claims.json", json.dumps({"scoreboard": scoreboard_line(rows), "counts": counts(rows),
+                                              "tolerances": tol, "claims": rows}, indent=2, ensure_ascii=False) + "\n")
+    write_text(d / "claims.md", "# The paper's claims, scored\n\n" + claims_markdown(rows))
     return rows
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from vrtcosim import __version__
 from vrtcosim.design import Design
 from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - jsonable: the one conversion
+from vrtcosim.files import replace_at_end
 from vrtcosim_fmus.common.formulas import steady_thrust_coefficient
 
 # --------------------------------------------------------------------------- regimes
@@ -117,8 +118,8 @@ def as_physical_design(design: Any = None) -> Design:
 def out_dir(path) -> Path:
     """Create (if needed) and return the output folder; a clear error if it is a file."""
     p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise ValueError(f"output folder '{p}' exists and is not a folder")
+    if p.is_symlink() or (p.exists() and not p.is_dir()):
+        raise ValueError(f"output folder '{p}' exists and is not a folder (or is a symbolic link)")
     p.mkdir(parents=True, exist_ok=True)
     return p
 
@@ -131,7 +132,7 @@ def write_table(path, columns: Mapping[str, Sequence], fmt: str = "%.10g") -> Pa
     if len(n) > 1:
         raise ValueError(f"table {path}: columns of unequal length {sorted(n)}")
     path = Path(path)
-    with open(path, "w", newline="") as f:
+    with replace_at_end(path, "w", what="table", newline="") as f:
         w = csv.writer(f)
         w.writerow(names)
         for row in zip(*cols):
@@ -151,7 +152,7 @@ def write_rows(path, rows: Sequence[Mapping[str, Any]], fmt: str = "%.10g") -> P
 
 def write_json(path, data) -> Path:
     path = Path(path)
-    with open(path, "w") as f:
+    with replace_at_end(path, "w", what="output") as f:
         json.dump(jsonable(data), f, indent=2, sort_keys=False)
         f.write("\n")
     return path
@@ -205,7 +206,8 @@ def pyplot():
 def save_figure(fig, path) -> Path:
     path = Path(path)
     fig.tight_layout()
-    fig.savefig(path)
+    with replace_at_end(path, "wb", what="figure") as f:
+        fig.savefig(f, format=path.suffix.lstrip(".").lower() or "png")
     import matplotlib.pyplot as plt
 
     plt.close(fig)

@@ -15,6 +15,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from vrtcosim.experiments.common import nozzle_diameter_for, pyplot, save_figure, versions, write_json
+from vrtcosim.files import InputError, check_output, read_text, replace_at_end
 from vrtcosim.ssp import write_ssv as _write_ssv
 from vrtcosim_fmus.thruster.physics import ThrusterParams, slug_waveform, thrust_series
 
@@ -28,6 +29,8 @@ _ALIASES = {
 }
 META_KEYS = ("K_MC", "V_max", "rho", "stroke_ratio")
 MIN_ROWS = 20
+#: the largest load-cell record read (a 2 kHz record of a day is about 1 GB: far beyond a test stand's)
+MAX_RECORD_BYTES = 512 << 20
 
 
 class RecordError(ValueError):
@@ -92,34 +95,41 @@ def read_loadcell_csv(path, **meta) -> LoadCellRecord:
     """Read a load-cell CSV (format in the module docstring); ``meta`` overrides the file's ``# key = value``."""
     path = Path(path)
     src = str(path)
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"{src}: no such file")
+    try:  # a regular file, bounded, a UTF-8 BOM (a spreadsheet's "CSV UTF-8") tolerated
+        text = read_text(path, what="load-cell record", max_bytes=MAX_RECORD_BYTES)
+    except InputError as e:
+        raise RecordError(str(e)) from None
     file_meta: Dict[str, float] = {}
     rows: List[List[str]] = []
     header: Optional[List[str]] = None
-    with open(path, newline="") as f:
-        for lineno, line in enumerate(f, 1):
-            s = line.strip()
-            if not s:
-                continue
-            if s.startswith("#"):
-                m = re.match(r"#\s*([A-Za-z_][\w]*)\s*[=:]\s*([^\s#,]+)", s)
-                if m:
-                    key = {k.lower(): k for k in META_KEYS}.get(m.group(1).lower())
-                    if key:
-                        try:
-                            file_meta[key] = float(m.group(2))
-                        except ValueError:
-                            raise RecordError(f"{src}, line {lineno}: '{key}' = {m.group(2)!r} is not a number") \
-                                from None
-                continue
-            cells = next(csv.reader([s]))
-            if header is None:
-                header = [_norm(c) for c in cells]
-                continue
-            if len(cells) != len(header):
-                raise RecordError(f"{src}, line {lineno}: {len(cells)} fields, the header has {len(header)}")
-            rows.append(cells)
+    for lineno, line in enumerate(text.splitlines(), 1):
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            m = re.match(r"#\s*([A-Za-z_][\w]*)\s*[=:]\s*([^\s#,]+)", s)
+            if m:
+                key = {k.lower(): k for k in META_KEYS}.get(m.group(1).lower())
+                if key:
+                    try:
+                        file_meta[key] = float(m.group(2))
+                    except ValueError:
+                        raise RecordError(f"{src}, line {lineno}: '{key}' = {m.group(2)!r} is not a number") \
+                            from None
+            continue
+        cells = next(csv.reader([s]))
+        if header is None:
+            header = [_norm(c) for c in cells]
+            for j, name in enumerate(header):
+                if name in _ALIASES and header.index(name) != j:
+                    raise RecordError(f"{src}, line {lineno}: columns {cells[header.index(name)].strip()!r} and "
+                                      f"{cells[j].strip()!r} both mean '{name}'; keep one")
+            continue
+        if len(cells) != len(header):
+            raise RecordError(f"{src}, line {lineno}: {len(cells)} fields, the header has {len(header)}")
+        rows.append(cells)
     if header is None:
         raise RecordError(f"{src}: empty file (no header row)")
     for need in ("time", "thrust"):
@@ -154,7 +164,7 @@ def write_loadcell_csv(path, record: LoadCellRecord, comment: str = "") -> Path:
         cols.append(("voltage", record.voltage))
     if record.frequency is not None:
         cols.append(("frequency", record.frequency))
-    with open(path, "w", newline="") as f:
+    with replace_at_end(path, "w", what="load-cell record", newline="") as f:
         for line in comment.splitlines():
             f.write(f"# {line}\n")
         for k, v in record.meta.items():
@@ -502,6 +512,10 @@ def fit_thruster_file(csv_path, out_ssv=None, report_path=None, waveform: str = 
                       stroke_ratio: Optional[float] = None, plot: Optional[str] = None,
                       min_periods: float = 4.0) -> Dict[str, Any]:
     """Read, fit, write the .ssv and the JSON report (the ``fit-thruster`` command)."""
+    outs = [(out_ssv, "--out"), (report_path, "--report"), (plot, "--plot")]
+    for i, (p, what) in enumerate(outs):  # before anything is read or written
+        if p is not None:
+            check_output(p, [csv_path], what, outputs=[o for j, o in enumerate(outs) if j != i and o[0] is not None])
     rec = read_loadcell_csv(csv_path, K_MC=K_MC, V_max=V_max, rho=rho, stroke_ratio=stroke_ratio)
     rep = fit_record(rec, waveform=waveform, drift=drift, min_periods=min_periods)
     rho_ = rec.meta.get("rho", 1000.0)

@@ -27,6 +27,7 @@ from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, version
 from vrtcosim.experiments.registry import EXPERIMENTS
 from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
 from vrtcosim.experiments.sweep import Task, local_cluster, run_sweep
+from vrtcosim.files import write_bytes
 from vrtcosim.fmu_build.build import ensure_fmus
 
 #: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
@@ -87,7 +88,7 @@ def _write_files(d: Path, files: Dict[str, bytes]) -> List[str]:
     for rel, data in files.items():
         p = d / rel
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_bytes(data)
+        write_bytes(p, data)
         out.append(str(p))
     return out
 

@@ -7,6 +7,7 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 
 from lxml import etree
 
+from vrtcosim.files import write_bytes
 from vrtcosim.ssp.xml import (  # noqa: F401
     NS,
     PARAMETER_SET,
@@ -88,7 +89,7 @@ def write_ssv(path, values: Mapping[str, Any], name: str = PARAMETER_SET, descri
     if errs:  # pragma: no cover - a bug here, not the user's
         raise SspError(f"{path}: the written parameter set violates the SSV schema: {errs[0]}")
     path = Path(path)
-    path.write_bytes(data)
+    write_bytes(path, data, what="parameter set")
     return path
 
 

@@ -31,7 +31,8 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from vrtcosim.archive import SafeArchive, safe_extract
+from vrtcosim.archive import SafeArchive, check_elf, safe_extract
+from vrtcosim.files import check_input, open_input
 from vrtcosim.system import suggest
 from vrtcosim.units.api import NS, CApi, Unit, UnitError, VarInfo
 
@@ -105,7 +106,7 @@ def file_hash(path) -> str:
         h = _hash_cache.get(key)
     if h is None:
         d = hashlib.sha256()
-        with open(path, "rb") as f:
+        with open_input(path, what="FMU") as f:
             for chunk in iter(lambda: f.read(1 << 20), b""):
                 d.update(chunk)
         h = d.hexdigest()
@@ -127,8 +128,9 @@ def extracted(path) -> Tuple[str, Any, str]:
     global _extract_root, _owner_pid
 
     path = str(path)
-    if not os.path.isfile(path):
+    if not os.path.exists(path):
         raise FileNotFoundError(f"FMU '{path}' not found")
+    check_input(path, what="FMU")  # a regular file (a FIFO, a device, a folder: one clear error)
     h = file_hash(path)
     with _lock:
         if h in _extract_cache and os.path.isdir(_extract_cache[h]):
@@ -336,6 +338,9 @@ class FmuUnit(Unit):
         self._params = dict(conv)
         self._start_ns, self._stop_ns = int(start_ns), None if stop_ns is None else int(stop_ns)
         md = self.md
+        lib = Path(self.unzip_dir, "binaries", fmpy.platform, md.coSimulation.modelIdentifier + fmpy.sharedLibraryExtension)
+        if lib.exists():  # before dlopen: a truncated or foreign binary is a message, not SIGBUS
+            check_elf(lib, what=f"{Path(self.path).name}: {lib.relative_to(self.unzip_dir).as_posix()}", error=lambda m: UnitError(self.name, "load", None, m))
         try:
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzip_dir,
                                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)

@@ -1,0 +1,590 @@
+"""One safe writer and one safe reader for every file a command writes or reads from a user.
+
+Writing: :func:`check_output` (no symlink, no non-regular file, no input of the command -- a folder
+input stands for every file in it -- and no other output of it), :func:`replace_at_end` (mkstemp +
+rename), :class:`StreamFile` (whole rows; cut back to the last whole row on a write error),
+:func:`lock_folder` (``flock`` on the folder itself: no lock file) and :func:`output_folder` (a journal
+marks the folder incomplete until the final manifest; stale files of an earlier run removed).
+Reading: :func:`open_input`/:func:`read_input`/:func:`read_text`: regular files only (a FIFO never
+blocks), the size bounded before reading, a UTF-8 BOM tolerated.  More: docs/security.md.
+
+This package imports nothing of the project: every layer may use it.
+"""
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import hashlib
+import json
+import os
+import stat
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any, Dict, Iterable, Iterator, List, Optional
+
+MiB = 1 << 20
+
+#: the journal that marks a folder whose command has not finished writing it
+JOURNAL = "vrtcosim-incomplete.json"
+#: the manifest a command writes last into its output folder
+MANIFEST = "vrtcosim-manifest.json"
+#: at most this many files of a folder input are compared with an output (a huge tree is not walked)
+MAX_INPUT_FILES = 20_000
+
+
+class OutputError(OSError, ValueError):
+    """An output that cannot be written safely (locked, an input, a symlink, a device, a write error)."""
+
+
+class InputError(OSError, ValueError):
+    """An input that cannot be read safely (not a regular file, too large, unreadable, not text)."""
+
+
+# --------------------------------------------------------------------------- outputs: checks
+
+
+def _kind(mode: int) -> str:
+    for test, word in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return word
+    return "not a regular file"
+
+
+def input_files(inputs: Iterable) -> List[Path]:
+    """The files ``inputs`` stand for: a file itself, a folder every regular file under it (bounded walk)."""
+    out: List[Path] = []
+    for i in inputs:
+        if i is None:
+            continue
+        p = Path(i)
+        if p.is_dir():
+            n = 0
+            for root, dirs, names in os.walk(p):
+                for nm in names:
+                    out.append(Path(root) / nm)
+                    n += 1
+                if n > MAX_INPUT_FILES:
+                    break
+        else:
+            out.append(p)
+    return out
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    try:
+        return a.resolve() == b.resolve()
+    except (OSError, RuntimeError):
+        return os.path.abspath(a) == os.path.abspath(b)
+
+
+def check_output(path, inputs: Iterable = (), what: str = "--out", outputs: Iterable = ()) -> Path:
+    """Refuse an output path that is a symlink, an existing non-regular file, an input or another output.
+
+    ``inputs``: every file (or folder: every file in it) the command reads; ``outputs``: the other files
+    the same command writes (a CSV's sidecar, a report beside an ``.ssv``), each as ``(path, what)`` or a path.
+    """
+    path = Path(path)
+    if path.is_symlink():
+        raise OutputError(f"{what} {str(path)!r} is a symbolic link; refusing to write through it")
+    if path.exists():
+        mode = path.stat().st_mode
+        if not stat.S_ISREG(mode):
+            raise OutputError(f"{what} {str(path)!r} exists and is not a regular file ({_kind(mode)}); "
+                              f"refusing to replace it")
+    inputs = list(inputs)
+    for i in input_files(inputs):
+        if _same(path, i):
+            given = next((str(x) for x in inputs if x is not None and (Path(x) == i or Path(x) in i.parents)), str(i))
+            extra = "" if given == str(i) else f" (in {given!r})"
+            raise OutputError(f"{what} {str(path)!r} is an input of this run ({str(i)!r}{extra}); "
+                              f"refusing to overwrite it")
+    for o in outputs:
+        o, owhat = (o if isinstance(o, tuple) else (o, "another output"))
+        if o is not None and _same(path, Path(o)):
+            raise OutputError(f"{what} {str(path)!r} is also {owhat} of this command ({str(o)!r}); "
+                              f"refusing to write one file twice")
+    return path
+
+
+# --------------------------------------------------------------------------- outputs: whole files
+
+_tx_lock = threading.Lock()
+_transactions: Dict[Path, "_Transaction"] = {}
+
+
+def _note_written(path: Path) -> None:
+    """Tell the transaction of the folder holding ``path`` (if any) that this run wrote it."""
+    with _tx_lock:
+        txs = list(_transactions.values())
+    if not txs:
+        return
+    try:
+        p = Path(os.path.abspath(path))
+    except OSError:  # pragma: no cover
+        return
+    for tx in txs:
+        if tx.root == p.parent or tx.root in p.parents:
+            tx.note(p)
+
+
+@contextlib.contextmanager
+def replace_at_end(path, mode: str = "wb", inputs: Iterable = (), what: str = "--out", outputs: Iterable = (),
+                   encoding: Optional[str] = None, newline: Optional[str] = None) -> Iterator[Any]:
+    """A file object for ``path`` that replaces it only when the block succeeds (mkstemp + rename)."""
+    path = check_output(path, inputs, what, outputs)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        kw = {} if "b" in mode else {"encoding": encoding or "utf-8", "newline": newline}
+        with os.fdopen(fd, mode, **kw) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644 & ~_umask())
+        if path.is_symlink() or (path.exists() and not path.is_file()):  # planted while we wrote
+            raise OutputError(f"{what} {str(path)!r} became a symbolic link or a non-regular file while it was "
+                              f"written; refusing to replace it")
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    _note_written(path)
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+def write_bytes(path, data: bytes, inputs: Iterable = (), what: str = "output", outputs: Iterable = ()) -> Path:
+    """``data`` to ``path`` through :func:`replace_at_end`; a write error names the file."""
+    path = Path(path)
+    try:
+        with replace_at_end(path, "wb", inputs, what, outputs) as f:
+            f.write(data)
+    except OutputError:
+        raise
+    except OSError as e:
+        raise OutputError(f"cannot write {what} {str(path)!r}: {e.strerror or e}") from None
+    return path
+
+
+def write_text(path, text: str, inputs: Iterable = (), what: str = "output", outputs: Iterable = ()) -> Path:
+    return write_bytes(path, text.encode("utf-8"), inputs, what, outputs)
+
+
+def write_json(path, data: Any, inputs: Iterable = (), what: str = "output", outputs: Iterable = (), **kw) -> Path:
+    kw.setdefault("indent", 2)
+    return write_text(path, json.dumps(data, **kw) + "\n", inputs, what, outputs)
+
+
+# --------------------------------------------------------------------------- outputs: streamed rows
+
+
+class StreamFile:
+    """A file written as a command goes, in whole rows, under an exclusive non-blocking ``flock``.
+
+    :meth:`write_rows` writes a block of complete lines; if the write fails part-way (a full disk, a
+    quota, an I/O error) the file is cut back to the end of the last block written whole, so the file
+    always ends on a whole row, and :attr:`rows` counts the rows on disk.
+    """
+
+    def __init__(self, path, what: str = "--out", holder=None):
+        self.path = Path(path)
+        self.what = what
+        if self.path.parent and not self.path.parent.exists():
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
+        except OSError as e:
+            if e.errno == errno.ELOOP:
+                raise OutputError(f"{what} {str(self.path)!r} is a symbolic link; refusing to write through it") from None
+            raise OutputError(f"cannot open {what} {str(self.path)!r}: {e.strerror or e}") from None
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            os.close(fd)
+            raise OutputError(f"{what} {str(self.path)!r} exists and is not a regular file ({_kind(mode)}); "
+                              f"refusing to replace it")
+        _flock(fd, self.path, holder)
+        os.set_blocking(fd, True)
+        os.ftruncate(fd, 0)
+        self.fd = fd
+        self.size = 0   #: bytes on disk, always the end of a whole row
+        self.rows = 0   #: rows on disk (lines written by write_rows)
+
+    def _error(self, e: OSError) -> OutputError:
+        err = OutputError(f"cannot write {str(self.path)!r}: {e.strerror or e}")
+        err.errno = e.errno
+        return err
+
+    def write_rows(self, lines: List[str], count: bool = True) -> None:
+        """Write complete lines (each without its newline); all of them or, on an error, none."""
+        if not lines or self.fd is None:
+            return
+        data = ("\n".join(lines) + "\n").encode("utf-8")
+        view, done = memoryview(data), 0
+        try:
+            while done < len(data):
+                done += self._write(view[done:])
+        except OSError as e:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self.fd, self.size)  # back to the last whole row (needs no new space)
+                os.lseek(self.fd, self.size, os.SEEK_SET)
+            raise self._error(e) from None
+        self.size += len(data)
+        if count:
+            self.rows += len(lines)
+
+    def _write(self, buf) -> int:  # one os.write (a test replaces it to simulate a full disk)
+        return os.write(self.fd, buf)
+
+    def sync(self) -> None:
+        if self.fd is not None:
+            with contextlib.suppress(OSError):
+                os.fsync(self.fd)
+
+    def close(self) -> None:
+        if self.fd is not None:
+            fd, self.fd = self.fd, None
+            with contextlib.suppress(OSError):
+                os.close(fd)
+            _note_written(self.path)
+
+    @property
+    def closed(self) -> bool:
+        return self.fd is None
+
+
+def _flock(fd: int, path: Path, holder) -> None:
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+        if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            os.close(fd)
+            who = holder() if holder else "another process"
+            raise OutputError(f"{str(path)!r} is being written by {who}") from None
+        os.close(fd)
+        raise
+
+
+# --------------------------------------------------------------------------- output folders
+
+
+def lock_holder(path) -> str:
+    """'pid N' of the process holding the ``flock`` on ``path`` (Linux: ``/proc/locks``), else 'another process'."""
+    try:
+        st = os.stat(path)
+        want = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+        with open("/proc/locks", encoding="ascii", errors="replace") as f:
+            for line in f:
+                parts = line.split()
+                if len(parts) > 5 and parts[1] == "FLOCK" and parts[5] == want and parts[4].isdigit():
+                    return f"pid {int(parts[4])}"
+    except (OSError, ValueError, IndexError):
+        pass
+    return "another process"
+
+
+def _folder_holder(folder: Path) -> str:
+    return lock_holder(folder)
+
+
+@contextlib.contextmanager
+def lock_folder(folder, what: str = "--out"):
+    """Hold an output folder for one writer: ``flock`` on the folder itself (no lock file to unlink).
+
+    A folder this call created is removed again if it is still empty at the end (nothing was written).
+    """
+    folder = Path(folder)
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        raise OutputError(f"{what} {str(folder)!r} is not a folder (or is a symbolic link)")
+    created = not folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    try:
+        _flock(fd, folder, lambda: _folder_holder(folder))
+    except OutputError:
+        raise
+    try:
+        st, now = os.fstat(fd), os.stat(folder, follow_symlinks=False)
+        if (st.st_dev, st.st_ino) != (now.st_dev, now.st_ino):  # removed or swapped between open and flock
+            raise OutputError(f"{str(folder)!r} is being written by {_folder_holder(folder)}")
+        yield folder
+    finally:
+        if created:
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only when empty: refused before writing anything, no empty folder left
+        os.close(fd)
+
+
+def _safe_member(folder: Path, name: str) -> Optional[Path]:
+    """``folder/name`` if ``name`` (from a journal or manifest on disk) is a plain relative path inside it."""
+    if not isinstance(name, str) or not name or name.startswith("/") or "\\" in name or "\x00" in name:
+        return None
+    parts = name.split("/")
+    if any(p in ("", ".", "..") for p in parts) or parts[0] in (JOURNAL, MANIFEST):
+        return None
+    return folder.joinpath(*parts)
+
+
+def _names_in(path: Path) -> List[str]:
+    try:
+        with open_input(path, what="output folder record", max_bytes=64 * MiB) as f:
+            data = json.loads(f.read().decode("utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return []
+    files = data.get("files", []) if isinstance(data, dict) else []
+    names = [f.get("name") if isinstance(f, dict) else f for f in files]
+    names += data.get("previous", []) if isinstance(data, dict) and isinstance(data.get("previous"), list) else []
+    return [n for n in names if isinstance(n, str)]
+
+
+class _Transaction:
+    def __init__(self, folder: Path, what: str):
+        self.folder = folder
+        self.root = Path(os.path.abspath(folder))
+        self.what = what
+        self.written: Dict[str, None] = {}
+        self.previous: List[str] = []
+        self.t0 = time.time_ns()
+        self._lock = threading.Lock()
+
+    def rel(self, p: Path) -> Optional[str]:
+        try:
+            r = Path(os.path.abspath(p)).relative_to(self.root).as_posix()
+        except ValueError:
+            return None
+        return None if r in (".", JOURNAL, MANIFEST) else r
+
+    def note(self, p: Path) -> None:
+        r = self.rel(p)
+        if r is not None and r not in self.written:
+            with self._lock:
+                self.written[r] = None
+            self.save_journal()
+
+    def save_journal(self) -> None:
+        data = {"state": "incomplete", "pid": os.getpid(), "started_ns": self.t0,
+                "note": "the command writing this folder has not finished (or was interrupted): "
+                        "its files are not a complete result",
+                "files": list(self.written), "previous": self.previous}
+        _plain_write(self.folder / JOURNAL, json.dumps(data, indent=1) + "\n")
+
+    def scan(self) -> None:
+        """Files under the folder changed since the start (written by hands other than this module's)."""
+        n = 0
+        for root, dirs, names in os.walk(self.folder):
+            for nm in names:
+                p = Path(root) / nm
+                n += 1
+                if n > MAX_INPUT_FILES:
+                    return
+                try:
+                    st = os.lstat(p)
+                except OSError:
+                    continue
+                if stat.S_ISREG(st.st_mode) and st.st_mtime_ns >= self.t0 - 2_000_000_000:
+                    r = self.rel(p)
+                    if r is not None and not nm.endswith(".part"):
+                        self.written.setdefault(r, None)
+
+    def remove_stale(self) -> List[str]:
+        removed = []
+        for name in dict.fromkeys(self.previous):
+            if name in self.written:
+                continue
+            p = _safe_member(self.folder, name)
+            if p is None:
+                continue
+            try:
+                if p.is_symlink() or p.is_file():
+                    p.unlink()
+                    removed.append(name)
+            except OSError:
+                pass
+        return removed
+
+    def manifest(self, removed: List[str]) -> str:
+        files = []
+        for name in sorted(self.written):
+            p = self.folder / name
+            try:
+                with open_input(p, what="output", max_bytes=1 << 40) as f:
+                    h, size = hashlib.sha256(), 0
+                    for chunk in iter(lambda: f.read(MiB), b""):
+                        h.update(chunk)
+                        size += len(chunk)
+            except OSError:
+                continue  # written, then removed again by the command itself
+            files.append({"name": name, "bytes": size, "sha256": h.hexdigest()})
+        return json.dumps({"state": "complete", "pid": os.getpid(), "started_ns": self.t0,
+                           "finished_ns": time.time_ns(), "files": files, "removed_stale": removed},
+                          indent=1) + "\n"
+
+
+def _plain_write(path: Path, text: str) -> None:
+    """A small bookkeeping file, replaced whole (mkstemp + rename), not noted in any transaction."""
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise OutputError(f"{str(path)!r} is a symbolic link or not a regular file; refusing to replace it")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def output_folder(folder, what: str = "--out"):
+    """:func:`lock_folder`, transactional: incomplete until the final manifest, no stale files of an earlier run.
+
+    While the block runs the folder holds the journal ``vrtcosim-incomplete.json`` (and no manifest);
+    on success the files of an earlier run that this one did not write again are removed and the
+    manifest ``vrtcosim-manifest.json`` replaces the journal.  On an error or a signal the journal stays
+    (naming what this run wrote), unless nothing was written: then the folder is as it was.
+    """
+    with lock_folder(folder, what) as f:
+        tx = _Transaction(Path(f), what)
+        journal, manifest = tx.folder / JOURNAL, tx.folder / MANIFEST
+        old_manifest = manifest.read_bytes() if manifest.is_file() and not manifest.is_symlink() else None
+        tx.previous = list(dict.fromkeys(_names_in(journal) + _names_in(manifest)))
+        had_journal = journal.exists()
+        tx.save_journal()
+        with contextlib.suppress(OSError):
+            manifest.unlink()
+        with _tx_lock:
+            _transactions[tx.root] = tx
+        try:
+            yield f
+        except BaseException:
+            with _tx_lock:
+                _transactions.pop(tx.root, None)
+            with contextlib.suppress(OSError):
+                tx.scan()
+            if not tx.written:  # nothing written: leave the folder as it was
+                with contextlib.suppress(OSError):
+                    if old_manifest is not None:
+                        _plain_write(manifest, old_manifest.decode("utf-8", "replace"))
+                    if not had_journal:
+                        journal.unlink()
+            else:
+                with contextlib.suppress(OSError):
+                    tx.save_journal()
+            raise
+        with _tx_lock:
+            _transactions.pop(tx.root, None)
+        tx.scan()
+        removed = tx.remove_stale()
+        _plain_write(manifest, tx.manifest(removed))
+        journal.unlink()
+
+
+def folder_state(folder) -> str:
+    """'complete' (a manifest, no journal), 'incomplete' (a journal) or 'unknown' (neither)."""
+    folder = Path(folder)
+    if (folder / JOURNAL).exists():
+        return "incomplete"
+    return "complete" if (folder / MANIFEST).is_file() else "unknown"
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+#: the default bound on a file read whole (an FMU, an SSP, a parameter set, a load-cell record)
+DEFAULT_MAX_BYTES = 4096 * MiB
+
+
+@contextlib.contextmanager
+def open_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES):
+    """A binary file object for a regular file at most ``max_bytes`` long; anything else one clear error.
+
+    Opened non-blocking first (a FIFO never hangs), checked with ``fstat`` on the opened file (no race
+    between the check and the read), then switched back to blocking.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except IsADirectoryError:
+        raise InputError(f"{what} {str(path)!r} is a folder, not a file") from None
+    except FileNotFoundError:
+        raise InputError(f"{what} {str(path)!r} does not exist") from None
+    except OSError as e:
+        raise InputError(f"{what} {str(path)!r} cannot be opened: {e.strerror or e}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InputError(f"{what} {str(path)!r} is {_kind(st.st_mode)}, not a regular file")
+        if st.st_size > max_bytes:
+            raise InputError(f"{what} {str(path)!r} is {st.st_size} bytes, more than the limit {max_bytes}")
+        os.set_blocking(fd, True)
+        f = os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+    with f:
+        yield _Bounded(f, max_bytes, path, what)
+
+
+class _Bounded:
+    """A read-only file that refuses to return more than ``limit`` bytes (a file growing while read)."""
+
+    def __init__(self, f, limit: int, path: Path, what: str):
+        self.f, self.limit, self.n, self.path, self.what = f, limit, 0, path, what
+
+    def read(self, n: int = -1) -> bytes:
+        want = self.limit + 1 - self.n if n is None or n < 0 else min(n, self.limit + 1 - self.n)
+        data = self.f.read(max(want, 0)) if want > 0 else b""
+        self.n += len(data)
+        if self.n > self.limit:
+            raise InputError(f"{self.what} {str(self.path)!r} grew past the limit {self.limit} bytes while read")
+        return data
+
+    def __getattr__(self, k):
+        return getattr(self.f, k)
+
+
+def read_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes`` (see :func:`open_input`)."""
+    with open_input(path, what, max_bytes) as f:
+        try:
+            return f.read()
+        except InputError:
+            raise
+        except OSError as e:
+            raise InputError(f"{what} {str(path)!r} cannot be read: {e.strerror or e}") from None
+
+
+def read_text(path, what: str = "input", max_bytes: int = 256 * MiB) -> str:
+    """A UTF-8 text file (a leading byte-order mark, as Excel's "CSV UTF-8" writes, is dropped)."""
+    data = read_input(path, what, max_bytes)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{what} {str(path)!r} is not UTF-8 text (byte {e.start})") from None
+
+
+def check_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES) -> Path:
+    """Refuse a path that is not a regular file of at most ``max_bytes`` before a library opens it by name."""
+    with open_input(path, what, max_bytes):
+        pass
+    return Path(path)
+
+
+__all__ = ["OutputError", "InputError", "check_output", "input_files", "replace_at_end", "write_bytes",
+           "write_text", "write_json", "StreamFile", "lock_folder", "output_folder", "folder_state",
+           "open_input", "read_input", "read_text", "check_input", "JOURNAL", "MANIFEST"]
