@@ -18,6 +18,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Dict, List, Optional
 
+from vrtcosim.files import InputError, check_input
+
 
 class ArchiveError(ValueError):
     """An archive that is unreadable or unsafe to extract (one line naming the file and member)."""
@@ -34,7 +36,7 @@ class Limits:
     max_member: int = 1024 * MiB       #: VRTCOSIM_ARCHIVE_MAX_MEMBER [bytes]
     max_total: int = 4096 * MiB        #: VRTCOSIM_ARCHIVE_MAX_TOTAL [bytes]
     max_ratio: float = 200.0           #: VRTCOSIM_ARCHIVE_MAX_RATIO (uncompressed / compressed)
-    ratio_floor: int = 1 * MiB         #: members smaller than this are not ratio-checked
+    ratio_floor: int = 1 * MiB         #: members (and archives, in all) smaller than this are not ratio-checked
 
     ENV = {"max_entries": "VRTCOSIM_ARCHIVE_MAX_ENTRIES", "max_member": "VRTCOSIM_ARCHIVE_MAX_MEMBER",
            "max_total": "VRTCOSIM_ARCHIVE_MAX_TOTAL", "max_ratio": "VRTCOSIM_ARCHIVE_MAX_RATIO"}
@@ -83,6 +85,11 @@ class SafeArchive:
         self.path = Path(path)
         self.error = type(self).error or ArchiveError
         self.limits = limits or Limits.from_env(error=self.error)
+        self._streamed = 0
+        try:
+            check_input(self.path, what="archive")  # a regular file: a FIFO or a device is a message, not a hang
+        except InputError as e:
+            raise self.error(str(e)) from None
         try:
             self.zip = zipfile.ZipFile(self.path)
         except (zipfile.BadZipFile, OSError) as e:
@@ -112,6 +119,12 @@ class SafeArchive:
                 raise self.error(f"{self.path}: declared uncompressed total exceeds the limit {lim.max_total} bytes "
                                f"(VRTCOSIM_ARCHIVE_MAX_TOTAL)")
             members[name] = info
+        packed = sum(i.compress_size for i in infos)
+        if total > lim.ratio_floor and total > lim.max_ratio * max(packed, 1):
+            raise self.error(f"{self.path}: its {len(infos)} members expand {total / max(packed, 1):.0f}-fold in all "
+                             f"({total} bytes from {packed}), more than the limit {lim.max_ratio:g} "
+                             f"(VRTCOSIM_ARCHIVE_MAX_RATIO): a zip bomb?")
+        self._packed = packed
         return members
 
     def _check_size(self, info, size: int, compressed: int) -> None:
@@ -130,6 +143,7 @@ class SafeArchive:
     def _stream(self, name: str, sink) -> int:
         info = self.members[name]
         n = 0
+        lim = self.limits
         try:
             with self.zip.open(info) as f:
                 while True:
@@ -141,6 +155,11 @@ class SafeArchive:
                         raise self.error(f"{self.path}: member {info.orig_filename!r} holds more than its declared "
                                        f"{info.file_size} bytes")
                     self._check_size(info, n, info.compress_size)
+                    self._streamed += len(chunk)  # archive-wide, over every member read (a header can lie)
+                    if self._streamed > lim.max_total or (self._streamed > lim.ratio_floor
+                                                          and self._streamed > lim.max_ratio * max(self._packed, 1)):
+                        raise self.error(f"{self.path}: the members read so far hold {self._streamed} bytes, more "
+                                         f"than the limits allow (VRTCOSIM_ARCHIVE_MAX_TOTAL, _MAX_RATIO)")
                     sink(chunk)
         except (zipfile.BadZipFile, OSError, EOFError) as e:
             raise self.error(f"{self.path}: member {info.orig_filename!r} cannot be read: {e}") from None

@@ -61,8 +61,14 @@ def load_system(args) -> "System":  # noqa: F821
     if args.params:
         from vrtcosim.design import load_params
 
-        if not Path(args.params).is_file():
+        if not Path(args.params).exists():
             raise UserError(f"--params: file '{args.params}' not found")
+        from vrtcosim.files import InputError, check_input
+
+        try:  # a FIFO, a device or a folder: named as what it is
+            check_input(args.params, what="--params", max_bytes=64 << 20)
+        except InputError as e:
+            raise UserError(str(e)) from None
         values.update(load_params(args.params))
     if args.set:
         from vrtcosim.design import parse_set

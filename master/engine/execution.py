@@ -822,13 +822,14 @@ class Execution:
         if getattr(self, "_cleaned", False):
             return
         self._cleaned = True
-        self._cleanup_calls(("safe_state", "terminate"), skip=failed)
-        try:
-            self._params_read = self._read_parameters(skip=failed)
-        except Exception as e:  # noqa: BLE001
-            self._params_read = None
-            self.cleanup_errors.append(cleanup_error(None, "read parameters", e))
-        self._free_units()
+        if not self._closed:  # a write error at the very end comes after the units were freed: never call them
+            self._cleanup_calls(("safe_state", "terminate"), skip=failed)
+            try:
+                self._params_read = self._read_parameters(skip=failed)
+            except Exception as e:  # noqa: BLE001
+                self._params_read = None
+                self.cleanup_errors.append(cleanup_error(None, "read parameters", e))
+            self._free_units()
         self.result = to_structured(["time"] + self.record, self._rows) if hasattr(self, "record") else None
         self.wall_time = time.perf_counter() - getattr(self, "_t_start_wall", time.perf_counter())
         if writer is not None:

@@ -201,7 +201,7 @@ class StreamFile:
     """
 
     def __init__(self, path, what: str = "--out", holder=None):
-        self.path = Path(path)
+        self.path = check_output(path, what=what)
         self.what = what
         if self.path.parent and not self.path.parent.exists():
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -273,6 +273,8 @@ def _flock(fd: int, path: Path, holder) -> None:
         if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
             os.close(fd)
             who = holder() if holder else "another process"
+            if who == "another process":
+                who = lock_holder(path)
             raise OutputError(f"{str(path)!r} is being written by {who}") from None
         os.close(fd)
         raise
@@ -358,6 +360,7 @@ class _Transaction:
         self.written: Dict[str, None] = {}
         self.previous: List[str] = []
         self.t0 = time.time_ns()
+        self.t_fs = self.t0  # the file system's clock at the start: the journal's mtime (set when written)
         self._lock = threading.Lock()
 
     def rel(self, p: Path) -> Optional[str]:
@@ -394,7 +397,7 @@ class _Transaction:
                     st = os.lstat(p)
                 except OSError:
                     continue
-                if stat.S_ISREG(st.st_mode) and st.st_mtime_ns >= self.t0 - 2_000_000_000:
+                if stat.S_ISREG(st.st_mode) and st.st_mtime_ns >= self.t_fs:
                     r = self.rel(p)
                     if r is not None and not nm.endswith(".part"):
                         self.written.setdefault(r, None)
@@ -465,6 +468,7 @@ def output_folder(folder, what: str = "--out"):
         tx.previous = list(dict.fromkeys(_names_in(journal) + _names_in(manifest)))
         had_journal = journal.exists()
         tx.save_journal()
+        tx.t_fs = os.stat(journal).st_mtime_ns
         with contextlib.suppress(OSError):
             manifest.unlink()
         with _tx_lock:
@@ -510,13 +514,21 @@ DEFAULT_MAX_BYTES = 4096 * MiB
 
 
 @contextlib.contextmanager
-def open_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES):
+def open_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES, error: type = None):
     """A binary file object for a regular file at most ``max_bytes`` long; anything else one clear error.
 
     Opened non-blocking first (a FIFO never hangs), checked with ``fstat`` on the opened file (no race
-    between the check and the read), then switched back to blocking.
+    between the check and the read), then switched back to blocking.  ``error``: the exception raised
+    (default :class:`InputError`).
     """
     path = Path(path)
+    if error is not None and error is not InputError:
+        try:
+            with open_input(path, what, max_bytes) as f:
+                yield f
+        except InputError as e:
+            raise error(str(e)) from None
+        return
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except IsADirectoryError:
@@ -558,29 +570,34 @@ class _Bounded:
         return getattr(self.f, k)
 
 
-def read_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES) -> bytes:
+def read_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES, error: type = None) -> bytes:
     """The bytes of a regular file of at most ``max_bytes`` (see :func:`open_input`)."""
-    with open_input(path, what, max_bytes) as f:
-        try:
-            return f.read()
-        except InputError:
+    try:
+        with open_input(path, what, max_bytes) as f:
+            try:
+                return f.read()
+            except OSError as e:
+                if isinstance(e, InputError):
+                    raise
+                raise InputError(f"{what} {str(path)!r} cannot be read: {e.strerror or e}") from None
+    except InputError as e:
+        if error is None or error is InputError:
             raise
-        except OSError as e:
-            raise InputError(f"{what} {str(path)!r} cannot be read: {e.strerror or e}") from None
+        raise error(str(e)) from None
 
 
-def read_text(path, what: str = "input", max_bytes: int = 256 * MiB) -> str:
+def read_text(path, what: str = "input", max_bytes: int = 256 * MiB, error: type = None) -> str:
     """A UTF-8 text file (a leading byte-order mark, as Excel's "CSV UTF-8" writes, is dropped)."""
-    data = read_input(path, what, max_bytes)
+    data = read_input(path, what, max_bytes, error)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        raise InputError(f"{what} {str(path)!r} is not UTF-8 text (byte {e.start})") from None
+        raise (error or InputError)(f"{what} {str(path)!r} is not UTF-8 text (byte {e.start})") from None
 
 
-def check_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES) -> Path:
+def check_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES, error: type = None) -> Path:
     """Refuse a path that is not a regular file of at most ``max_bytes`` before a library opens it by name."""
-    with open_input(path, what, max_bytes):
+    with open_input(path, what, max_bytes, error):
         pass
     return Path(path)
 

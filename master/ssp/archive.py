@@ -16,6 +16,7 @@ from urllib.parse import unquote, urlparse
 from vrtcosim.archive import Limits  # noqa: F401 - re-exported
 from vrtcosim.archive import SafeArchive as _SafeArchive
 from vrtcosim.archive import safe_extract as _safe_extract
+from vrtcosim.files import check_input, read_input
 from vrtcosim.ssp.xml import SSD_NAME, SspError
 
 
@@ -38,6 +39,7 @@ class _Source:
         self.dir: Optional[Path] = None
         self.ssd = SSD_NAME
         self.allow_outside = allow_outside
+        self.limits = limits
         if path.is_dir():
             self.dir = path
         elif path.is_file() and path.suffix.lower() == ".ssd":
@@ -49,6 +51,8 @@ class _Source:
                                f"{SSD_NAME})")
             self.zip = SafeArchive(path, limits)
             self.names = self.zip.names
+        elif path.exists():
+            check_input(path, what="SSP", error=SspError)  # a FIFO or a device: named as what it is
         else:
             raise SspError(f"{path}: no such SSP file or folder")
 
@@ -78,9 +82,10 @@ class _Source:
                 raise SspError(f"{self.label(name)}: not in the archive")
             return self.zip.read(name)
         p = self._folder_path(name)
-        if not p.is_file():
+        if not p.exists():
             raise SspError(f"{p}: no such file")
-        return p.read_bytes()
+        lim = self.limits or Limits.from_env(error=SspError)
+        return read_input(p, what="SSP file", max_bytes=lim.max_member, error=SspError)
 
     def file(self, name: str, extract_dir: Optional[Path]) -> Path:
         """A filesystem path of the resource (extracted from a zip archive)."""

@@ -7,7 +7,7 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 
 from lxml import etree
 
-from vrtcosim.files import write_bytes
+from vrtcosim.files import InputError, read_input, write_bytes
 from vrtcosim.ssp.xml import (  # noqa: F401
     NS,
     PARAMETER_SET,
@@ -80,6 +80,10 @@ def _parse_value(typ: str, text: Optional[str], where: str) -> Any:
 
 
 # ============================================================================ .ssv
+#: the largest .ssv read (a parameter set of the project's systems is a few kB)
+MAX_SSV_BYTES = 64 << 20
+
+
 def write_ssv(path, values: Mapping[str, Any], name: str = PARAMETER_SET, description: Optional[str] = None,
               types: Optional[Mapping[str, str]] = None) -> Path:
     """Write an SSP 1.0 parameter set.  ``values``: name -> value or (value, unit)."""
@@ -125,9 +129,13 @@ def read_ssv(path, with_units: bool = False, validate: bool = True) -> Dict[str,
     ``with_units``: {name: (value, unit)}.  Errors name the file and line.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise SspError(f"{path}: no such parameter file")
-    root = _parse_xml(path.read_bytes(), str(path))
+    try:  # a regular file (a FIFO or a device: a message, not a hang), bounded before reading
+        data = read_input(path, what="parameter set", max_bytes=MAX_SSV_BYTES)
+    except InputError as e:
+        raise SspError(str(e)) from None
+    root = _parse_xml(data, str(path))
     if validate:
         _validate(root, "ssv", str(path))
     if root.tag != _q("ssv", "ParameterSet"):
