@@ -152,7 +152,19 @@ def _setup_run(p: argparse.ArgumentParser):
 
         if args.rtf <= 0:
             raise UserError(f"--rtf {args.rtf} must be > 0")
+        if not args.real_time:
+            for opt, given in (("--cpu", args.cpu), ("--priority", args.priority),
+                               ("--rtf", args.rtf != 1.0 or None)):
+                if given is not None:
+                    raise UserError(f"{opt} applies to --real-time runs only; add --real-time or drop {opt}")
         system, fmu_dir = load_system(args)
+        if args.real_time:
+            from vrtcosim.engine.pacing import check_pacing
+
+            try:
+                check_pacing(args.rtf, args.step or system.experiment.step)
+            except ValueError as e:
+                raise UserError(str(e)) from None
         if not args.quiet:
             from vrtcosim.design import check_system
 

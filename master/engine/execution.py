@@ -669,6 +669,8 @@ class Execution:
             self._phase("initialize")
             self.initialize()
             self._pacer = self._make_pacer()
+            if self._pacer is not None and hasattr(self._pacer, "should_stop"):  # a signal ends a pacing sleep
+                self._pacer.should_stop = lambda: bool(self._flag[0])
             run_steps, record = self._make_loop()
             for ob in self.observers:
                 if hasattr(ob, "on_start"):

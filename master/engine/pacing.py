@@ -14,6 +14,25 @@ from typing import Any, Dict, Iterable, Optional, Union
 import numpy as np
 
 POLICIES = ("warn", "skip", "abort")
+#: a pacing sleep is cut into slices of at most this long; between two, ``Pacer.should_stop`` is asked,
+#: so SIGINT/SIGTERM/SIGHUP act within one slice whatever the step and the real-time factor [s]
+SLICE_S = 0.02
+#: the real-time factors a run accepts, and the longest wall time one paced step may take [s]
+RTF_RANGE = (1e-6, 1e6)
+MAX_STEP_WALL_S = 3600.0
+
+
+def check_pacing(rtf: float, step_s: Optional[float] = None, rtf_option: str = "--rtf",
+                 step_option: str = "--step") -> None:
+    """Refuse a real-time factor, or a step at that factor, that no paced run can mean (the option named)."""
+    lo, hi = RTF_RANGE
+    if not (isinstance(rtf, (int, float)) and lo <= rtf <= hi):
+        raise ValueError(f"{rtf_option} {rtf!r} is outside [{lo:g}, {hi:g}] (a factor beyond that paces nothing "
+                         f"or waits for ever)")
+    if step_s is not None and step_s / rtf > MAX_STEP_WALL_S:
+        raise ValueError(f"{step_option} {step_s:g} s at {rtf_option} {rtf:g} makes one paced step last "
+                         f"{step_s / rtf:.3g} s of wall time, more than {MAX_STEP_WALL_S:g} s; "
+                         f"use a shorter {step_option} or a larger {rtf_option}")
 _clock = time.perf_counter_ns  # CLOCK_MONOTONIC on Linux, ns resolution
 
 
@@ -90,6 +109,7 @@ class Pacer:
             raise ValueError(f"real-time factor rtf = {rtf!r} must be a number > 0") from None
         if not (np.isfinite(rtf) and rtf > 0):
             raise ValueError(f"real-time factor rtf = {rtf!r} must be a finite number > 0")
+        check_pacing(rtf, rtf_option="real-time factor rtf =")
         if not (np.isfinite(spin_s) and spin_s >= 0):
             raise ValueError(f"spin_s = {spin_s!r} must be >= 0")
         if overrun_policy not in POLICIES:
@@ -137,6 +157,9 @@ class Pacer:
         self._wall_start = None
         self._wall_stop = None
         self._loadavg = None
+        #: asked between sleep slices; True ends the wait at once (the run's signal flag)
+        self.should_stop = lambda: False
+        self.woken = 0  # waits ended early by should_stop
 
     # ------------------------------------------------------------ lifecycle
     def start(self, t0_ns: int = 0) -> None:
@@ -209,10 +232,13 @@ class Pacer:
         now = _clock()
         rem = target - now
         if rem > 0:
-            coarse = rem - self.spin_ns
-            if coarse > 0:
-                time.sleep(coarse * 1e-9)
-            now = _clock()
+            slice_ns = int(SLICE_S * 1e9)
+            while target - now - self.spin_ns > 0:  # sliced: a signal's flag is seen within one slice
+                if self.should_stop():
+                    self.woken += 1
+                    return 0.0
+                time.sleep(min(target - now - self.spin_ns, slice_ns) * 1e-9)
+                now = _clock()
             while now < target:
                 now = _clock()
         late = now - target

@@ -4,16 +4,44 @@ More: docs/internals.md, section ``vrtcosim.units.isolated``.
 """
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
 import signal
 import sys
+import threading
+import time
 import traceback
+import weakref
 from typing import Any, Callable, Dict, Optional, Sequence
 
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 
 DEFAULT_TIMEOUT = 60.0
+#: how often a child checks that its master is still there [s] (besides PR_SET_PDEATHSIG and the pipe's EOF)
+PARENT_POLL_S = 0.25
+#: the master's ends of every live child's pipe: a new child closes them, so a master's death is each
+#: child's EOF (a child holding a sibling's master end would keep that sibling waiting for ever)
+_parent_ends: "weakref.WeakSet" = weakref.WeakSet()
+
+
+def _die_with_parent(ppid: int, pdeathsig: bool) -> None:  # pragma: no cover - runs in the child
+    """End this child when its master dies: PR_SET_PDEATHSIG (Linux) and a thread watching the parent pid."""
+    if pdeathsig and sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != ppid:  # the master died before the above took effect
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != ppid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="vrtcosim-parent-watch", daemon=True).start()
 
 
 def _signal_name(code: Optional[int]) -> str:
@@ -27,8 +55,15 @@ def _signal_name(code: Optional[int]) -> str:
     return f"exited with status {code}"
 
 
-def _child_main(conn, factory, name):  # pragma: no cover - runs in the child (coverage does not see it)
+def _child_main(conn, factory, name, ppid=None, close_fds=(), pdeathsig=False):  # pragma: no cover - in the child
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for fd in close_fds:  # the master's pipe ends inherited by fork (this child's own and its siblings')
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    if ppid is not None:
+        _die_with_parent(ppid, pdeathsig)
     unit = None
     code = 0
     try:
@@ -120,8 +155,13 @@ class IsolatedUnit(Unit):
             start_method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
         ctx = mp.get_context(start_method)
         self._conn, child = ctx.Pipe(duplex=True)
-        self._proc = ctx.Process(target=_child_main, args=(child, factory, name), name=f"vrtcosim-unit-{name}",
-                                 daemon=True)
+        forked = start_method == "fork"
+        close_fds = [c.fileno() for c in list(_parent_ends) if not c.closed] + [self._conn.fileno()] if forked else []
+        # PR_SET_PDEATHSIG fires when the forking *thread* ends: only from the main thread is that the master's end
+        pdeathsig = threading.current_thread() is threading.main_thread()
+        self._proc = ctx.Process(target=_child_main, args=(child, factory, name, os.getpid(), close_fds, pdeathsig),
+                                 name=f"vrtcosim-unit-{name}", daemon=True)
+        _parent_ends.add(self._conn)
         self._fatal = False
         self._freed = False
         self._t_ns: Optional[int] = None
