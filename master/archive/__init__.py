@@ -10,8 +10,11 @@ streaming (a header can lie).  Limits: :class:`Limits` (environment variables
 from __future__ import annotations
 
 import os
+import platform
 import posixpath
 import stat
+import struct
+import sys
 import tempfile
 import zipfile
 from dataclasses import dataclass, fields
@@ -224,10 +227,6 @@ def check_elf(path, what: Optional[str] = None, error: type = None) -> Path:
     machine (architecture), a shared object, the program and section header tables and every
     segment's file extent inside the file (a truncated binary is mapped past its end: SIGBUS).
     """
-    import platform
-    import struct
-    import sys
-
     error = error or ArchiveError
     path = Path(path)
     where = what or f"shared library {str(path)!r}"  # ``what``: how the caller names the file

@@ -265,6 +265,12 @@ class StreamFile:
     def closed(self) -> bool:
         return self.fd is None
 
+    def __del__(self):  # a writer dropped without close(): release the file and its lock, as a file object does
+        fd, self.fd = getattr(self, "fd", None), None
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
 
 def _flock(fd: int, path: Path, holder) -> None:
     try:
