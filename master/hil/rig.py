@@ -68,13 +68,50 @@ class Sensor:
 
 
 def _typed(var, value):
+    """A HELLO parameter as its variable's type: a JSON number (or bool) only, finite, Integers in 32 bits."""
     if var.type == "Boolean":
-        if isinstance(value, str):
-            return value.strip().lower() in ("1", "true", "yes")
-        return bool(value)
+        if isinstance(value, bool) or (isinstance(value, int) and value in (0, 1)):
+            return bool(value)
+        raise ValueError("not a Boolean")
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError("not a number")
     if var.type == "Integer":
+        if isinstance(value, float) and not value.is_integer():
+            raise ValueError("not an integer")
+        if not -2**31 <= value <= 2**31 - 1:
+            raise ValueError("outside the 32-bit Integer range")
         return int(value)
-    return float(value)
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError("not finite")
+    return value
+
+
+#: a HELLO's start time [ns] must lie within this (about 146 years either way: an int64 with room to add)
+MAX_START_NS = 2**62
+#: the real-time factors a HELLO may ask for
+HELLO_RTF = (1e-6, 1e6)
+#: the most a single COMMAND may advance the rig's time [ns] (its samples are computed at once)
+MAX_ADVANCE_NS = 60 * 10**9
+#: the fastest load-cell sample rate the emulator serves [Hz] (its sample period must not round to 0 ns)
+MAX_SAMPLE_RATE = 1e6
+
+
+def hello_fields(d) -> Tuple[int, float, Dict[str, Any]]:
+    """(start_ns, rtf, parameters) of a HELLO payload, each checked (finite, in range, the right type)."""
+    if not isinstance(d, dict):
+        raise ValueError("HELLO payload must be a JSON object")
+    start_ns = d.get("start_ns", 0)
+    if isinstance(start_ns, bool) or not isinstance(start_ns, int) or not -MAX_START_NS <= start_ns <= MAX_START_NS:
+        raise ValueError(f"start_ns {start_ns!r} must be an integer number of nanoseconds within +-2**62")
+    rtf = d.get("rtf", 1.0)
+    rtf = 1.0 if rtf is None or rtf == 0 else rtf  # 0/None: as fast as possible = the master's clock
+    if isinstance(rtf, bool) or not isinstance(rtf, (int, float)) or not HELLO_RTF[0] <= rtf <= HELLO_RTF[1]:
+        raise ValueError(f"rtf {rtf!r} must be a number in [{HELLO_RTF[0]:g}, {HELLO_RTF[1]:g}]")
+    params = d.get("parameters") or {}
+    if not isinstance(params, dict) or not all(isinstance(k, str) for k in params):
+        raise ValueError("parameters must be a JSON object of name: number")
+    return start_ns, float(rtf), params
 
 
 def _split_params(spec, params: Dict[str, Any]):
@@ -362,8 +399,12 @@ class RigServer:
                 raise ValueError(f"--{k} {v!r} must be a probability in [0, 1]")
         if not (math.isfinite(watchdog) and watchdog > 0):
             raise ValueError(f"--watchdog {watchdog!r} must be > 0 (seconds)")
-        if not (math.isfinite(sample_rate) and sample_rate > 0):
-            raise ValueError(f"--sample-rate {sample_rate!r} must be > 0 (Hz)")
+        if not (math.isfinite(sample_rate) and 0 < sample_rate <= MAX_SAMPLE_RATE):
+            raise ValueError(f"--sample-rate {sample_rate!r} must be in (0, {MAX_SAMPLE_RATE:g}] Hz (a faster "
+                             f"load cell is more samples per step than the emulator's loop serves)")
+        for k, v in (("latency", latency), ("jitter", jitter)):
+            if v > 60.0:
+                raise ValueError(f"--{k} {v!r} s is longer than a minute: no session survives it")
         if timebase not in TIMEBASES:
             raise ValueError(f"--timebase {timebase!r} must be one of {', '.join(TIMEBASES)}")
         if priority is not None:
@@ -461,6 +502,18 @@ class RigServer:
                       key=self.key if version == VERSION else None, version=version)
         self._send_to(data, peer)
 
+    def _answer_failure(self, fr, e: BaseException) -> None:
+        """A frame whose handling failed: ERROR to its sender (the session's token if it is the session's)."""
+        peer = getattr(self._link, "last_addr", None)
+        s = self.session
+        token = s.token if s is not None and getattr(fr, "token", None) == s.token else 0
+        what = {HELLO: "HELLO", COMMAND: "COMMAND", SAFE: "SAFE", STOP: "STOP"}.get(getattr(fr, "type", None), "frame")
+        try:
+            self._error(f"{what} refused: {type(e).__name__}: {str(e)[:200]}", getattr(fr, "seq", 0), peer,
+                        token=token)
+        except Exception as e2:  # noqa: BLE001 - the answer itself failed: logged, the loop goes on
+            self.log(f"could not answer a failed {what}: {e2}")
+
     def _send_to(self, data: bytes, peer):
         """Send to ``peer`` (UDP) without making it the link's peer; the stream's other end otherwise."""
         if peer is not None and hasattr(self._link, "send_to"):
@@ -529,14 +582,14 @@ class RigServer:
                 raise ValueError("HELLO payload must be a JSON object")
             if d.get("protocol") != VERSION:
                 raise ValueError(f"protocol {d.get('protocol')!r}: this rig speaks version {VERSION}")
+            start_ns, rtf, params = hello_fields(d)
             cmap = check_map(self.model, ChannelMap.from_dict(d.get("channels")))
-            start_ns = int(d.get("start_ns", 0))
-            rtf = float(d.get("rtf", 1.0) or 1.0)
             rng = np.random.default_rng([self.seed, 0])
-            rig = make_rig_model(self.model, cmap, d.get("parameters") or {}, self.sensor, rng, start_ns,
-                                 self.sample_rate)
+            rig = make_rig_model(self.model, cmap, params, self.sensor, rng, start_ns, self.sample_rate)
             initial = rig.initial(cmap.safe_values)
-        except (ProtocolError, ValueError, TypeError, KeyError) as e:
+            if not all(math.isfinite(v) for v in initial):
+                raise ValueError("the model's initial outputs are not finite with these parameters")
+        except (ProtocolError, ValueError, TypeError, KeyError, AttributeError, ArithmeticError) as e:
             self._error(f"HELLO rejected: {e}", fr.seq, peer)
             return
         if hasattr(self._link, "last_addr"):
@@ -575,9 +628,15 @@ class RigServer:
         if vals is None or len(vals) != s.n_in or not np.all(np.isfinite(vals)):
             self._reject("malformed", fr, s.peer, "not the session's input values")
             return
+        t_end = fr.t_ns if self.timebase == "sim" else self._rig_time(s, now)
+        if t_end - s.rig.t_ns > MAX_ADVANCE_NS or fr.h_ns < 0 or fr.h_ns > MAX_ADVANCE_NS:
+            self._reject("malformed", fr, s.peer, f"t_ns {fr.t_ns} / h_ns {fr.h_ns}: more than "
+                         f"{MAX_ADVANCE_NS * 1e-9:g} s past the rig's time in one COMMAND")
+            self._error(f"COMMAND refused: t_ns {fr.t_ns} is more than {MAX_ADVANCE_NS * 1e-9:g} s past the rig's "
+                        f"time {s.rig.t_ns} (or h_ns {fr.h_ns} is out of range)", fr.seq, s.peer, token=s.token)
+            return
         if not s.commands:
             s.first_cmd_wall = now
-        t_end = fr.t_ns if self.timebase == "sim" else self._rig_time(s, now)
         out, a, h, flags = self._measure(s, t_end)
         if not (s.tripped or s.safe):
             s.applied = vals.tolist()
@@ -698,7 +757,11 @@ class RigServer:
                 self._flush(now)
                 if fr is not None:
                     last_rx = now
-                    self._handle(fr, now)
+                    try:
+                        self._handle(fr, now)
+                    except Exception as e:  # noqa: BLE001 - one peer's frame never ends the rig: ERROR, keep serving
+                        self.stats["errors"] = self.stats.get("errors", 0) + 1
+                        self._answer_failure(fr, e)
                 self.stats["garbage"] = int(getattr(self._link, "corrupted", 0) or 0)
                 self._check_watchdog(_clock())
                 if self.idle_exit_ns and _clock() - last_rx > self.idle_exit_ns:
