@@ -184,3 +184,46 @@ def test_fuzz_a_live_rig_then_serve_a_good_session(rig):
         s.close()
     log = rig.stop()
     assert n > 500 and "Traceback" not in log, log[-2000:]
+
+
+def test_after_an_outage_longer_than_the_window_the_session_resynchronises():
+    rig = RigProcess("--unit", "thruster", "--watchdog", "5")  # an outage the watchdog rides out
+    s, addr = _udp(rig.url)
+    try:
+        ack = _ask(s, addr, encode(json_frame(HELLO, _hello())))
+        codec = ValuesCodec(1, token=ack.token)
+        for k in range(1, 6):
+            assert _ask(s, addr, codec.encode(COMMAND, [1.0], k, k * MS5, MS5, 0)).seq == k
+        s.settimeout(0.3)
+        s.sendto(codec.encode(COMMAND, [1.0], 1005, 1005 * MS5, MS5, 0), addr)  # one jump: refused, as before
+        with pytest.raises(socket.timeout):
+            s.recvfrom(70000)
+        answers = []
+        for k in range(300, 304):  # 300 steps lost (an outage), then the master's COMMANDs go on in order
+            s.sendto(codec.encode(COMMAND, [1.0], k, k * MS5, MS5, 0), addr)
+            try:
+                answers.append(decode(s.recvfrom(70000)[0]).seq)
+            except socket.timeout:
+                pass
+        assert answers == [302, 303], answers  # the third consecutive frame opens a fresh window
+    finally:
+        s.close()
+        log = rig.stop()
+    assert "resynchronised the session at COMMAND seq 302" in log, log
+
+
+def test_sequence_numbers_wrap_modulo_2_32_on_the_rig():
+    from types import SimpleNamespace
+
+    from vrtcosim.hil.protocol import seq_ahead, seq_next
+
+    assert seq_next(2**32 - 1) == 0 and seq_ahead(0, 2**32 - 1) == 1 and seq_ahead(2**32 - 1, 0) == -1
+    r = RigServer("thruster", "udp://127.0.0.1:0", quiet=True)
+    try:
+        s = SimpleNamespace(peer=None, token=7, last_seq=2**32 - 2, resync=None)
+        fr = SimpleNamespace(type=COMMAND, token=7, seq=1, verify=lambda key: True)
+        assert r._authentic(s, fr, None) is None  # 3 ahead across the wrap: in the window
+        fr.seq = 2**32 - 3  # behind: a replay, refused
+        assert r._authentic(s, fr, None) == "sequence"
+    finally:
+        r.close()

@@ -738,6 +738,57 @@ def test_u_absurd_rig_reading_names_the_hardware_channel(built_fmus, fmu_dir, tm
     assert side["outcome"] == "failed" and side["rows"] == len(read_csv(csv)) >= 1
 
 
+def test_u_hello_ack_initial_values_are_range_checked(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.engine.recording import read_sidecar
+
+    rig = FakeRig(ack={"initial": [1e300]})
+    try:
+        rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, rig.url)
+    finally:
+        rig.close()
+    assert rc == 1 and "initial value of hardware channel 'thrust_step_average' is 1e+300 N, outside its range" in err
+    side = read_sidecar(csv)
+    assert side["outcome"] == "failed" and "1e+300" in side["message"]  # not a "completed" run of garbage
+
+
+def test_u_sequence_numbers_wrap_on_the_master():
+    rig = FakeRig(value=lambda k: 0.01)
+    try:
+        u = _thruster_unit(rig.url)
+        u._seq = 2**32 - 3  # 49.7 days at 1 kHz, compressed
+        out = _drive(u, 6)
+        st = dict(u.stats)
+        u.free()
+    finally:
+        rig.close()
+    assert out == [0.01] * 6 and st["received"] == 6 and st["missed"] == 0 and u._seq == 3, st
+
+
+def test_u_with_a_key_an_unauthenticated_safe_confirmation_is_not_one():
+    from vrtcosim.hil.protocol import FLAG_SAFE, MEASUREMENT, decode, encode, values_frame
+
+    rig = FakeRig()
+    try:
+        u = _thruster_unit(rig.url)
+        forged = decode(encode(values_frame(MEASUREMENT, [0.0], u._seq, 0, 0, 0, flags=FLAG_SAFE, token=u._token)))
+
+        class Link:  # the session's token, no tag: anyone on the path could send it
+            def send(self, data):
+                pass
+
+            def recv(self, timeout):
+                return forged
+
+        real, u._link, u.key = u._link, Link(), b"k" * 32
+        u.safe_state()
+        st = dict(u.stats)
+        u._link, u.key = real, None
+        u.free()
+    finally:
+        rig.close()
+    assert st["safe_acked"] == 0 and st["safe_sent"] == 3, st
+
+
 def test_u_protocol_mismatch_is_named(built_fmus, fmu_dir, tmp_path, capsys):
     rig = FakeRig(v1=True)
     try:

@@ -37,6 +37,20 @@ CRC_SIZE = 4
 TAG_SIZE = 16
 MAX_PAYLOAD = 0xFFFF
 MAX_FRAME = HEADER_SIZE + MAX_PAYLOAD + TAG_SIZE + CRC_SIZE
+#: sequence numbers are 32-bit and wrap (49.7 days at 1 kHz): compare them with seq_ahead, never with <
+SEQ_MOD = 1 << 32
+
+
+def seq_next(seq: int) -> int:
+    return (seq + 1) % SEQ_MOD
+
+
+def seq_ahead(a: int, b: int) -> int:
+    """How far ``a`` is ahead of ``b`` modulo 2**32, in (-2**31, 2**31] (negative: behind)."""
+    d = (a - b) % SEQ_MOD
+    return d - SEQ_MOD if d > SEQ_MOD // 2 else d
+
+
 #: bounds on a HELLO / HELLO_ACK: payload bytes and JSON nesting depth
 MAX_HELLO = 16384
 MAX_JSON_DEPTH = 8

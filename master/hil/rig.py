@@ -41,6 +41,7 @@ from vrtcosim.hil.protocol import (
     ValuesCodec,
     encode,
     json_frame,
+    seq_ahead,
 )
 from vrtcosim.hil.transport import LinkError, TcpServer, listen_link
 from vrtcosim.hil.unit import KNOWN_MODELS, slave_class, spec_variables
@@ -335,6 +336,8 @@ def check_map(model: str, cmap: ChannelMap) -> ChannelMap:
     return ChannelMap(model, ins, outs, cmap.dtype)
 
 
+#: consecutive session COMMANDs beyond the window after which the rig takes up their sequence
+RESYNC_FRAMES = 3
 #: how far ahead of the last COMMAND's sequence number the next may be (lost frames)
 SEQ_WINDOW = 64
 REJECT_REASONS = ("version", "peer", "token", "tag", "sequence", "busy", "no_session", "malformed")
@@ -375,6 +378,7 @@ class _Session:
         self.last_cmd_t = start_ns
         self.first_cmd_wall = now
         self.last_seq = -1
+        self.resync = None  # (seq, run length) of consecutive COMMANDs beyond the window
         self.last_rx = now
         self.commands = 0
         self.ack: bytes = b""
@@ -546,8 +550,21 @@ class RigServer:
             return "token"
         if not fr.verify(self.key):
             return "tag"
-        if fr.type == COMMAND and not (0 < fr.seq - s.last_seq <= self.window):
-            return "sequence"
+        if fr.type == COMMAND:
+            ahead = seq_ahead(fr.seq, s.last_seq)
+            if not 0 < ahead <= self.window:
+                # after an outage longer than the window: RESYNC_FRAMES consecutive COMMANDs of the session
+                # (its peer, token and tag) further ahead open a fresh window; a single jump never does
+                run = s.resync[1] + 1 if s.resync and seq_ahead(fr.seq, s.resync[0]) == 1 else 1
+                s.resync = (fr.seq, run) if ahead > 0 else None
+                if ahead > 0 and run >= RESYNC_FRAMES:
+                    self.log(f"resynchronised the session at COMMAND seq {fr.seq} ({ahead} past the last one: "
+                             f"a link outage)")
+                    self.stats["resyncs"] = self.stats.get("resyncs", 0) + 1
+                    s.resync = None
+                    return None
+                return "sequence"
+            s.resync = None
         return None
 
     # --------------------------------------------------------- handling

@@ -32,6 +32,8 @@ from vrtcosim.hil.protocol import (
     ValuesCodec,
     encode,
     json_frame,
+    seq_ahead,
+    seq_next,
 )
 from vrtcosim.hil.transport import LinkError, open_link
 from vrtcosim.system import suggest
@@ -271,7 +273,13 @@ class HardwareUnit(Unit):
             if initial is not None:
                 if len(initial) != self._n_out:
                     raise ProtocolError(f"HELLO_ACK has {len(initial)} initial values for {self._n_out} outputs")
-                self._out_vals = [float(x) for x in initial]
+                vals = [float(x) for x in initial]
+                for c, r, v in zip(self.channels.outputs, self._ranges, vals):  # as every MEASUREMENT is
+                    if not math.isfinite(v) or (r is not None and not r[0] <= v <= r[1]):
+                        where = f"outside its range [{r[0]:g}, {r[1]:g}]" if r is not None else "not finite"
+                        raise ProtocolError(f"its initial value of hardware channel '{c.name}' is {v!r}"
+                                            f"{' ' + c.unit if c.unit else ''}, {where}: a sensor or rig fault")
+                self._out_vals = vals
         except (ProtocolError, TypeError, ValueError, AttributeError) as e:
             raise self._err("setup (HELLO)", start_ns, f"the rig's HELLO_ACK does not match: {e}") from None
         self._rig = {k: v for k, v in ack.items() if k not in ("channels", "initial")}
@@ -316,7 +324,7 @@ class HardwareUnit(Unit):
         link = self._link
         st = self.stats
         seq = self._seq
-        self._seq = seq + 1
+        self._seq = seq_next(seq)  # 32 bits on the wire: wraps after 2**32 steps
         try:
             # frames that arrived after their deadline (answers to earlier steps)
             while True:
@@ -374,7 +382,7 @@ class HardwareUnit(Unit):
             st["missed"] += 1
             self._missed_seqs.add(seq)
             if len(self._missed_seqs) > 4096:
-                self._missed_seqs = {x for x in self._missed_seqs if x > seq - 1024}
+                self._missed_seqs = {x for x in self._missed_seqs if seq_ahead(x, seq) > -1024}
             self._misses += 1
             if self._misses > self.hold_steps:
                 self.safe_state()
@@ -412,7 +420,7 @@ class HardwareUnit(Unit):
             if fr.seq in self._missed_seqs:
                 self._missed_seqs.discard(fr.seq)
                 self.stats["late"] += 1
-            elif fr.seq < seq:
+            elif seq_ahead(fr.seq, seq) < 0:
                 self.stats["duplicate"] += 1  # answered already (or a repeat): not a late one
             else:
                 self.stats["unexpected"] += 1
@@ -451,7 +459,8 @@ class HardwareUnit(Unit):
                     fr = link.recv(rem)
                     if fr is None:
                         break
-                    if fr.type == MEASUREMENT and fr.flags & FLAG_SAFE and fr.token == self._token:
+                    if (fr.type == MEASUREMENT and fr.flags & FLAG_SAFE and fr.token == self._token
+                            and fr.verify(self.key)):  # with a key, an unauthenticated confirmation is not one
                         self.stats["safe_acked"] += 1
                         self._safe_pending = False
                         return
