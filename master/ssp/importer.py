@@ -15,7 +15,14 @@ from lxml import etree
 
 from vrtcosim.engine.algorithms import ALGORITHMS
 from vrtcosim.ssp.archive import _CLEANUP, _resolve_uri, _Source  # noqa: F401
-from vrtcosim.ssp.values import _parse_value, _read_parameter_set, _ssc_type, _type_of_value  # noqa: F401
+from vrtcosim.ssp.values import (  # noqa: F401
+    _parse_value,
+    _read_parameter_set,
+    _ssc_type,
+    _type_of_value,
+    convert_to_fmu_unit,
+    unit_definition,
+)
 from vrtcosim.ssp.xml import (  # noqa: F401
     _SCHEMAS,
     FMU_TYPE,
@@ -126,6 +133,7 @@ class _LoadState:
         self.check_fmus, self.extract_dir = check_fmus, extract_dir
         self.comp_connectors: Dict[str, Dict[str, Tuple[str, str, str, Any]]] = {}
         self.comp_vars: Dict[str, Dict[str, Any]] = {}
+        self.comp_defs: Dict[str, Dict[str, Dict[str, float]]] = {}  # the FMUs' unit definitions
         self.comp_el: Dict[str, Any] = {}
         self.hints: Dict[str, Tuple[float, Any]] = {}
 
@@ -164,7 +172,7 @@ def _component(st: _LoadState, el) -> None:
     comp_el[name] = el
     if check_fmus:
         try:
-            comp_vars[name], _defs = _read_fmu(fmu_file, name)
+            comp_vars[name], st.comp_defs[name] = _read_fmu(fmu_file, name)
         except SspError as e:
             raise err(el, str(e)) from None
     cons = {}
@@ -184,7 +192,8 @@ def _component(st: _LoadState, el) -> None:
         values = _binding_values(src, pb, label, err)
         for pname, (value, unit, typ, pel, pwhere) in values.items():
             if check_fmus:
-                value = _check_parameter(_errf(pwhere), pel, name, pname, value, unit, typ, comp_vars[name])
+                value = _check_parameter(_errf(pwhere), pel, name, pname, value, unit, typ, comp_vars[name],
+                                         defs=st.comp_defs.get(name))
             decl.parameters[pname] = value
     _component_annotations(st, el, name, decl)
 
@@ -264,7 +273,7 @@ def _system_parameters(st: _LoadState, sysel) -> None:
             pel, pwhere = origin[b.parameter]
             value = _check_parameter(_errf(pwhere), pel, b.unit, b.variable, value,
                                      system.parameters[b.parameter][1], _type_of_value(value), comp_vars[b.unit],
-                                     via=b.parameter)
+                                     via=b.parameter, defs=st.comp_defs.get(b.unit))
         system.units[b.unit].parameters[b.variable] = value
 
 
@@ -510,7 +519,8 @@ def _check_connector(err, el, comp: str, name: str, kind: str, typ: str, unit: s
                       f"{v.unit}")
 
 
-def _check_parameter(err, el, comp: str, name: str, value, unit: str, typ: str, variables, via: str = "") -> Any:
+def _check_parameter(err, el, comp: str, name: str, value, unit: str, typ: str, variables, via: str = "",
+                     defs=None) -> Any:
     src = f" (system parameter {via!r})" if via else ""
     v = variables.get(name)
     if v is None:
@@ -529,4 +539,11 @@ def _check_parameter(err, el, comp: str, name: str, value, unit: str, typ: str, 
     if unit and v.unit and unit != v.unit:
         raise err(el, f"component {comp!r}: parameter {name!r}{src} has unit {unit}, but the FMU's variable has "
                       f"{v.unit}")
+    if unit and el is not None:  # the SSP's own definition of the unit: converted, or refused if incompatible
+        theirs = unit_definition(el, unit)
+        if theirs is not None:
+            try:
+                value = convert_to_fmu_unit(value, typ, unit, theirs, (defs or {}).get(unit))
+            except ValueError as e:
+                raise err(el, f"component {comp!r}: parameter {name!r}{src}: {e}") from None
     return value

@@ -172,6 +172,70 @@ def _read_parameter_set(root, where: str) -> Dict[str, Tuple[Any, str, str]]:
 
 
 
+BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+def unit_definition(el, name: str) -> Optional[Dict[str, float]]:
+    """The SSP's own definition of unit ``name`` as seen from ``el``: the nearest ssv:Units / ssd:Units above it.
+
+    {kg, m, s, A, K, mol, cd, rad, factor, offset} of its ssc:BaseUnit, or None where the SSP defines none.
+    """
+    node = el
+    while node is not None:
+        for tag in (_q("ssv", "Units"), _q("ssd", "Units")):
+            units = node.find(tag)
+            if units is None:
+                continue
+            for u in units.findall(_q("ssc", "Unit")):
+                if u.get("name") != name:
+                    continue
+                b = u.find(_q("ssc", "BaseUnit"))
+                if b is None:
+                    return None
+                where = f"line {b.sourceline}: unit {name!r}"
+                d = {}
+                for k in BASE_UNITS:
+                    d[k] = _parse_value("Integer", b.get(k, "0"), where + f" exponent {k}")
+                for k, default in (("factor", "1"), ("offset", "0")):
+                    d[k] = _parse_value("Real", b.get(k, default), where + f" {k}")
+                if d["factor"] == 0:
+                    raise SspError(f"{where}: factor 0")
+                return d
+        node = node.getparent()
+    return None
+
+
+def _describe(d: Mapping[str, float]) -> str:
+    dims = " ".join(f"{k}^{int(d.get(k, 0))}" for k in BASE_UNITS if d.get(k, 0)) or "1"
+    return f"{dims} (factor {d.get('factor', 1.0):g}, offset {d.get('offset', 0.0):g})"
+
+
+def convert_to_fmu_unit(value, typ: str, name: str, theirs: Mapping[str, float],
+                        fmu: Optional[Mapping[str, float]]) -> Any:
+    """``value`` in the SSP's unit ``name`` as the FMU's unit of that name (BaseUnit factor/offset).
+
+    ``fmu``: the FMU's definition (its modelDescription), else the project's (``vrtcosim_fmus.common.units``);
+    the same dimensions with another factor or offset convert, other dimensions are refused.
+    """
+    ours = fmu if fmu is not None else ({**{"factor": 1.0, "offset": 0.0}, **UNITS[name]} if name in UNITS else None)
+    if ours is None:
+        return value  # nothing to compare with: the name is all there is
+    if any(int(theirs.get(k, 0) or 0) != int(ours.get(k, 0) or 0) for k in BASE_UNITS):
+        raise ValueError(f"the SSP defines unit {name!r} as {_describe(theirs)}, the FMU's {name!r} is "
+                         f"{_describe(ours)}: other dimensions, no conversion")
+    f_s, o_s = float(theirs.get("factor", 1.0)), float(theirs.get("offset", 0.0))
+    f_f, o_f = float(ours.get("factor", 1.0) or 1.0), float(ours.get("offset", 0.0) or 0.0)
+    if (f_s, o_s) == (f_f, o_f):
+        return value
+    if typ != "Real":
+        raise ValueError(f"unit {name!r} is defined differently from the FMU's ({_describe(theirs)} vs "
+                         f"{_describe(ours)}), and a {typ} cannot be converted")
+    out = ((f_s * float(value) + o_s) - o_f) / f_f
+    if not math.isfinite(out):
+        raise ValueError(f"{value!r} {name} is not finite in the FMU's {name!r}")
+    return out
+
+
 def _ssc_type(fmi_type: str) -> str:
     return {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String",
             "Enumeration": "Integer"}.get(fmi_type, fmi_type)
