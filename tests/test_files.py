@@ -368,3 +368,18 @@ def test_a_fifo_as_the_system_or_params_is_named(built_fmus, fmu_dir, tmp_path, 
     rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", tmp_path / "r.csv")
     assert rc == 2 and f"--params '{ssv}' is a FIFO, not a regular file" in err, err
     assert not (tmp_path / "r.csv").exists()
+
+
+def test_the_sidecar_names_the_seed_applied_not_the_annotations(built_fmus, fmu_dir, tmp_path):
+    from vrtcosim.design import default_system
+    from vrtcosim.engine.execution import Execution
+    from vrtcosim.engine.recording import read_sidecar
+
+    system = default_system(fmu_dir, stop=0.05)
+    system.parameters["seed"] = (5, "")  # the bound system parameter and the unit value it sets
+    system.units["ocean"].parameters["seed"] = 5
+    system.seeds["ocean.seed"] = 999  # what an SSP's Seeds annotation may claim
+    csv = tmp_path / "r.csv"
+    with Execution(system, output=csv) as ex:
+        ex.run()
+    assert read_sidecar(csv)["seeds"]["ocean.seed"] == 5

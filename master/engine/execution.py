@@ -905,7 +905,7 @@ class Execution:
         for n, vals in params.items():
             for k, v in vals.items():
                 if "seed" in k.lower():
-                    seeds.setdefault(f"{n}.{k}", v)
+                    seeds[f"{n}.{k}"] = v  # the value applied (read back), not what an annotation claims
         units = {}
         for n, p in self._plans.items():
             try:
