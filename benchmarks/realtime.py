@@ -10,7 +10,12 @@ missed (deadline = half the step) and the load average before and after.
 Target: p99 lateness < 0.5 ms and no overrun > 2 ms at 1 kHz.
 
     python benchmarks/realtime.py [--duration 60] [--rates 1000,500] [--priority 50] [--cpu 1]
-                                  [--fmu-dir build/fmus] [--json out.json]
+                                  [--fmu-dir build/fmus] [--json out.json] [--load N --runs R]
+
+``--load N`` starts N CPU-bound processes beside the run (contention, as on a shared CI machine) and
+``--runs R`` repeats each rate R times; each run then bridges missed frames as ``vrtcosim run`` does
+(``hold`` 10 steps, unless ``--hold``), so a run that aborts on them is counted: the abort rate is
+printed per rate.  Without ``--load`` misses are only counted (``--hold`` 1000000).
 
 ``--priority N`` runs both the master's loop and the rig under SCHED_FIFO
 (needs root or CAP_SYS_NICE); ``--cpu C`` pins the master to CPU C (the rig
@@ -22,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -47,7 +53,22 @@ def _fmus(fmu_dir):
     return d
 
 
-def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args):
+BUSY = "while True: pass"
+
+
+def start_load(n: int):
+    """N CPU-bound processes (ended by stop_load); they run at the default priority, like any other job."""
+    return [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(n)]
+
+
+def stop_load(procs) -> None:
+    for p in procs:
+        p.kill()
+    for p in procs:
+        p.wait()
+
+
+def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args, hold: int = 1_000_000):
     from vrtcosim.design import default_system
     from vrtcosim.engine.execution import Execution
     from vrtcosim.engine.pacing import Pacer
@@ -64,18 +85,26 @@ def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args):
             if others:
                 os.sched_setaffinity(rig.pid, {others[0]})
         system = default_system(str(fmu_dir), stop=duration, step=h)
-        swap(system, "thruster", rig.url, hold_steps=1_000_000)  # count the misses, never stop on them
+        swap(system, "thruster", rig.url, hold_steps=hold)  # default: count the misses, never stop on them
         pacer = Pacer(priority=priority, cpu=cpu)
         load0 = os.getloadavg()
         ex = Execution(system, record=["vehicle.position", "thruster.thrust_step_average"], interval=0.01,
                        pacer=pacer, handle_sigint=True)
         t0 = time.perf_counter()
-        ex.run()
+        aborted = None
+        try:
+            ex.run()
+        except Exception as e:  # noqa: BLE001 - under --load an abort is a result, counted
+            aborted = str(e)
+            pacer.stop()
         wall = time.perf_counter() - t0
         prov = ex.provenance()
         ex.close()
     s = pacer.summary()
     lat = pacer.lateness
+    if aborted is not None:
+        return {"rate_hz": rate, "step_s": h, "aborted": aborted, "wall_s": wall, "steps": s["steps"],
+                "loadavg_before": list(load0), "loadavg_after": s["loadavg"]}
     hw = prov["units"]["thruster"]
     return {
         "rate_hz": rate, "step_s": h, "duration_s": duration, "wall_s": wall, "steps": s["steps"],
@@ -88,7 +117,7 @@ def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args):
         "rtt_max_ms": hw["rtt_s"]["max"] * 1e3 if hw["rtt_s"]["max"] is not None else None,
         "frames": hw["frames"], "deadline_ms": 0.5 * h * 1e3,
         "loadavg_before": list(load0), "loadavg_after": s["loadavg"],
-        "priority": priority, "cpu": cpu,
+        "priority": priority, "cpu": cpu, "aborted": None,
     }
 
 
@@ -101,7 +130,15 @@ def main(argv=None) -> int:
     ap.add_argument("--fmu-dir", default=None, help="folder of the FMUs (built there if missing)")
     ap.add_argument("--noise", type=float, default=0.0, help="rig load-cell noise [N rms per sample]")
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
+    ap.add_argument("--load", type=int, default=0, metavar="N", help="N CPU-bound processes beside the run")
+    ap.add_argument("--runs", type=int, default=1, metavar="R", help="runs per rate (default 1)")
+    ap.add_argument("--hold", type=int, default=None, metavar="STEPS",
+                    help="missed frames bridged before a run aborts (default: 10 with --load, as vrtcosim run; "
+                         "else 1000000, only counted)")
     args = ap.parse_args(argv)
+    if args.load < 0 or args.runs < 1 or (args.hold is not None and args.hold < 0):
+        ap.error("--load must be >= 0, --runs >= 1, --hold >= 0")
+    hold = args.hold if args.hold is not None else (10 if args.load else 1_000_000)
     try:
         rates = [float(r) for r in args.rates.split(",") if r.strip()]
     except ValueError:
@@ -112,10 +149,30 @@ def main(argv=None) -> int:
     rig_args = ["--noise", str(args.noise)] if args.noise else []
     results = []
     print(f"hybrid system (emulated thruster over loopback UDP + ocean/vehicle/controller FMUs), "
-          f"{args.duration:g} s per rate, {os.cpu_count()} CPUs, priority {args.priority}, cpu {args.cpu}")
-    for rate in rates:
-        r = run_rate(fmu_dir, rate, args.duration, args.priority, args.cpu, rig_args)
-        results.append(r)
+          f"{args.duration:g} s per rate, {os.cpu_count()} CPUs, priority {args.priority}, cpu {args.cpu}, "
+          f"{args.load} busy processes beside it, {args.runs} run(s) per rate, hold {hold} steps")
+    load = start_load(args.load)
+    try:
+        for rate in rates:
+            runs = [run_rate(fmu_dir, rate, args.duration, args.priority, args.cpu, rig_args, hold)
+                    for _ in range(args.runs)]
+            results.extend(runs)
+            _report(rate, runs)
+    finally:
+        stop_load(load)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    return 0
+
+
+def _report(rate, runs):
+    aborted = [r for r in runs if r["aborted"] is not None]
+    if len(runs) > 1 or aborted:
+        print(f"{rate:6g} Hz: aborted {len(aborted)} of {len(runs)} runs ({100 * len(aborted) / len(runs):.0f} %)"
+              + "".join(f"\n    abort after {r['steps']} steps: {r['aborted'][:160]}" for r in aborted), flush=True)
+    for r in runs:
+        if r["aborted"] is not None:
+            continue
         f = r["frames"]
         print(f"{rate:6g} Hz: {r['steps']} steps in {r['wall_s']:.2f} s wall | lateness p50 {r['lateness_p50_ms']:.3f} "
               f"p99 {r['lateness_p99_ms']:.3f} max {r['lateness_max_ms']:.3f} ms | overruns >2 ms: "
@@ -124,15 +181,10 @@ def main(argv=None) -> int:
               f"missed {f['missed']}/{f['sent']} (deadline {r['deadline_ms']:g} ms) | load average "
               f"{' '.join(f'{x:.2f}' for x in r['loadavg_before'])} -> "
               f"{' '.join(f'{x:.2f}' for x in r['loadavg_after'])}", flush=True)
-    k = [r for r in results if r["rate_hz"] == 1000.0]
-    if k:
-        r = k[0]
-        ok = r["lateness_p99_ms"] < 0.5 and r["lateness_max_ms"] <= 2.0
-        print(f"target at 1 kHz (p99 < 0.5 ms, no overrun > 2 ms): {'met' if ok else 'NOT met'} "
-              f"(p99 {r['lateness_p99_ms']:.3f} ms, max {r['lateness_max_ms']:.3f} ms)")
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2))
-    return 0
+        if rate == 1000.0:
+            ok = r["lateness_p99_ms"] < 0.5 and r["lateness_max_ms"] <= 2.0
+            print(f"target at 1 kHz (p99 < 0.5 ms, no overrun > 2 ms): {'met' if ok else 'NOT met'} "
+                  f"(p99 {r['lateness_p99_ms']:.3f} ms, max {r['lateness_max_ms']:.3f} ms)")
 
 
 if __name__ == "__main__":
