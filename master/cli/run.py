@@ -9,6 +9,7 @@ from typing import Dict, List, Optional
 
 from vrtcosim.cli import UserError, command
 from vrtcosim.engine.algorithms import ALGORITHMS, DEFAULT_ALGORITHM
+from vrtcosim.files import strict_float
 
 DEFAULT_FMU_DIR = Path("build/fmus")
 
@@ -246,7 +247,7 @@ def time_opt(option: str):
         import math
 
         try:
-            v = float(text)
+            v = strict_float(text)  # '1_2' and full-width digits are not numbers here
         except ValueError:
             raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
         if not (math.isfinite(v) and abs(v) <= MAX_TIME_S):
@@ -260,7 +261,7 @@ def number_opt(option: str, lo: float = -math.inf, hi: float = math.inf, lo_open
     """argparse type: a finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``), the error naming ``option``."""
     def conv(text: str) -> float:
         try:
-            v = float(text)
+            v = strict_float(text)  # '1_2' and full-width digits are not numbers here
         except ValueError:
             raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
         ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
@@ -274,9 +275,14 @@ def number_opt(option: str, lo: float = -math.inf, hi: float = math.inf, lo_open
     return conv
 
 
-def positive_opt(option: str):
-    """argparse type: a finite number > 0, the error naming ``option``."""
-    return number_opt(option, 0.0, lo_open=True)
+#: the largest value a positive option takes (a time, a factor, a timeout: beyond it an integer-nanosecond
+#: clock or a timer overflows, and no run means it)
+MAX_POSITIVE = 1e9
+
+
+def positive_opt(option: str, hi: float = MAX_POSITIVE):
+    """argparse type: a finite number in (0, ``hi``], the error naming ``option``."""
+    return number_opt(option, 0.0, hi, lo_open=True)
 
 
 def locked_out(fn):

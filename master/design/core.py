@@ -12,6 +12,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 from fmpy import read_model_description
 
+from vrtcosim.files import is_integer_text, is_number_text
 from vrtcosim.ssp import read_ssv, write_ssv
 from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
@@ -597,14 +598,11 @@ def parse_value(text: str) -> Any:
     low = s.lower()
     if low in ("true", "false"):
         return low == "true"
-    try:
+    if is_integer_text(s):  # ASCII decimal only: '1_2' and full-width digits stay text (and are refused)
         return int(s)
-    except ValueError:
-        pass
-    try:
+    if is_number_text(s):
         return float(s)
-    except ValueError:
-        return s
+    return s
 
 
 def parse_set(items: Optional[Iterable[str]]) -> Dict[str, Any]:

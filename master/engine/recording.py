@@ -10,6 +10,7 @@ import json
 import os
 import stat
 import time
+import unicodedata
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence
 
@@ -38,11 +39,13 @@ def check_run_output(path, inputs: Iterable = (), what: str = "--out") -> Path:
 
 def check_column(name: str) -> str:
     """Refuse a CSV column name (from a foreign FMU) that would break the CSV or act as a spreadsheet formula."""
-    bad = [c for c in name if c in ',"\r\n' or ord(c) < 32]
+    bad = [c for c in name if c in ',"\r\n' or ord(c) < 32
+           or unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp") or (unicodedata.category(c) == "Zs" and c != " ")]
     parts = [name] + name.split(".")[1:2]
     if bad or not name or any(p[:1] in "=+-@" for p in parts if p):
-        raise ValueError(f"variable name {name!r} cannot be a CSV column (no ',', quotes or control characters, "
-                         f"no leading '=', '+', '-', '@')")
+        raise ValueError(f"variable name {name!r} cannot be a CSV column (no ',', quotes, control or invisible "
+                         f"formatting characters such as bidi controls or no-break spaces, no leading '=', '+', '-', "
+                         f"'@')")
     return name
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from vrtcosim.experiments.common import nozzle_diameter_for, pyplot, save_figure, versions, write_json
-from vrtcosim.files import InputError, check_output, read_text, replace_at_end
+from vrtcosim.files import InputError, check_output, read_text, replace_at_end, strict_float
 from vrtcosim.ssp import write_ssv as _write_ssv
 from vrtcosim_fmus.thruster.physics import ThrusterParams, slug_waveform, thrust_series
 
@@ -114,7 +114,7 @@ def read_loadcell_csv(path, **meta) -> LoadCellRecord:
                 key = {k.lower(): k for k in META_KEYS}.get(m.group(1).lower())
                 if key:
                     try:
-                        file_meta[key] = float(m.group(2))
+                        file_meta[key] = strict_float(m.group(2))
                     except ValueError:
                         raise RecordError(f"{src}, line {lineno}: '{key}' = {m.group(2)!r} is not a number") \
                             from None
@@ -146,7 +146,7 @@ def read_loadcell_csv(path, **meta) -> LoadCellRecord:
         col = np.empty(len(rows))
         for i, row in enumerate(rows):
             try:
-                col[i] = float(row[j])
+                col[i] = strict_float(row[j])
             except ValueError:
                 raise RecordError(f"{src}: '{name}' = {row[j]!r} is not a number (data row {i + 1})") from None
         data[name] = col

@@ -18,6 +18,7 @@ import fcntl
 import hashlib
 import json
 import os
+import re
 import stat
 import tempfile
 import threading
@@ -608,6 +609,36 @@ def check_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES, e
     return Path(path)
 
 
-__all__ = ["OutputError", "InputError", "check_output", "input_files", "replace_at_end", "write_bytes",
+# --------------------------------------------------------------------------- numbers in user text
+
+#: a decimal number as the user typed it: ASCII digits only (no '1_2', no full-width or other digits that
+#: Python's float() and int() accept), an optional sign, fraction and exponent; 'inf' and 'nan' spelled out
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:inf|infinity|nan)", re.I)
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+
+
+def is_number_text(text: str) -> bool:
+    return isinstance(text, str) and _NUMBER.fullmatch(text.strip(" \t")) is not None
+
+
+def is_integer_text(text: str) -> bool:
+    return isinstance(text, str) and _INTEGER.fullmatch(text.strip(" \t")) is not None
+
+
+def strict_float(text: str) -> float:
+    """``float(text)`` for plain ASCII decimal text only; ValueError otherwise (the caller names the option)."""
+    if not is_number_text(text):
+        raise ValueError(f"{text!r} is not a decimal number")
+    return float(text)
+
+
+def strict_int(text: str) -> int:
+    if not is_integer_text(text):
+        raise ValueError(f"{text!r} is not a decimal integer")
+    return int(text)
+
+
+__all__ = ["strict_float", "strict_int", "is_number_text", "is_integer_text",
+           "OutputError", "InputError", "check_output", "input_files", "replace_at_end", "write_bytes",
            "write_text", "write_json", "StreamFile", "lock_folder", "output_folder", "folder_state",
            "open_input", "read_input", "read_text", "check_input", "JOURNAL", "MANIFEST"]

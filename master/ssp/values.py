@@ -7,7 +7,7 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 
 from lxml import etree
 
-from vrtcosim.files import InputError, read_input, write_bytes
+from vrtcosim.files import InputError, read_input, strict_float, strict_int, write_bytes
 from vrtcosim.ssp.xml import (  # noqa: F401
     NS,
     PARAMETER_SET,
@@ -66,12 +66,12 @@ def _parse_value(typ: str, text: Optional[str], where: str) -> Any:
     if typ not in ("Real", "Integer", "Enumeration", "Boolean"):
         raise SspError(f"{where}: parameter type {typ} is not supported")
     try:
-        if typ == "Real":
-            value: Any = float(s)
+        if typ == "Real":  # xs:double's lexical space: ASCII digits ('1_2', full-width digits refused)
+            value: Any = strict_float(s)
         elif typ == "Boolean":
             value = {"true": True, "1": True, "false": False, "0": False}[s]
         else:
-            value = int(s)
+            value = strict_int(s)
     except (ValueError, KeyError):
         raise SspError(f"{where}: value {text!r} is not a valid {typ}") from None
     if typ == "Real" and not math.isfinite(value):
