@@ -7,7 +7,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from vrtcosim.engine.recording import read_csv, read_sidecar
+from vrtcosim.engine.recording import read_csv, read_sidecar, sidecar_path
+from vrtcosim.files import check_output, replace_at_end
 from vrtcosim.system import suggest
 
 
@@ -30,7 +31,8 @@ def select(columns: Sequence[str], wanted: Optional[Sequence[str]]) -> List[str]
 
 
 def plot_results(data: np.ndarray, out, variables: Optional[Sequence[str]] = None,
-                 units: Optional[Dict[str, str]] = None, per: str = "unit", title: Optional[str] = None) -> Path:
+                 units: Optional[Dict[str, str]] = None, per: str = "unit", title: Optional[str] = None,
+                 inputs=()) -> Path:
     """One subplot per unit (or per variable), shared time axis; returns the PNG path."""
     import matplotlib
 
@@ -72,8 +74,11 @@ def plot_results(data: np.ndarray, out, variables: Optional[Sequence[str]] = Non
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    try:
+        with replace_at_end(out, "wb", inputs=inputs, what="--out") as f:
+            fig.savefig(f, dpi=110, format=out.suffix.lstrip(".").lower() or "png")
+    finally:
+        plt.close(fig)
     return out
 
 
@@ -87,4 +92,5 @@ def plot_csv(csv_path, out=None, variables: Optional[Sequence[str]] = None, per:
         title = f"{side.get('system', '')} ({side.get('algorithm', '')}, step {side.get('step', '')} s, " \
                 f"{side.get('outcome', '')})"
     out = Path(out) if out else Path(csv_path).with_suffix(".png")
-    return plot_results(data, out, variables, units, per, title)
+    check_output(out, [csv_path, sidecar_path(csv_path)])  # before the work: never the CSV or its sidecar
+    return plot_results(data, out, variables, units, per, title, inputs=[csv_path, sidecar_path(csv_path)])
