@@ -453,21 +453,15 @@ def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fm
     from vrtcosim.engine.execution import Execution
     from vrtcosim.engine.recording import OutputError, read_csv, read_sidecar
 
-    class Full:
-        def __init__(self, f):
-            self.f = f
-
-        def write(self, text):
-            raise OSError(errno.ENOSPC, "No space left on device")
-
-        def __getattr__(self, k):
-            return getattr(self.f, k)
+    def full(buf):  # the disk fills in the middle of a block of rows: half a row reaches it
+        os.write(ex._writer._f.fd, bytes(buf[: len(buf) // 2 + 7]))
+        raise OSError(errno.ENOSPC, "No space left on device")
 
     def fill_disk(ex, t_end):
-        if t_end >= 300_000_000 and not isinstance(ex.writer._f, Full):
+        if t_end >= 300_000_000 and ex.writer._f._write is not full:
             ex.writer.flush()
-            ex.writer._f = Full(ex.writer._f)
-            ex.writer.flush_rows = 1
+            ex.writer._f._write = full
+            ex.writer.flush_rows = 3
         return False
 
     csv = tmp_path / "r.csv"
@@ -478,8 +472,9 @@ def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fm
     side = read_sidecar(csv)
     assert side["outcome"] == "failed" and "No space left on device" in side["message"]
     assert str(csv) in side["message"]
-    data = read_csv(csv)
+    data = read_csv(csv)  # the project's own reader takes it: the file ends on a whole row
     assert 0.29 <= data["time"][-1] <= 0.31 and np.all(np.diff(data["time"]) > 0)
+    assert csv.read_bytes().endswith(b"\n") and side["rows"] == len(data)  # the sidecar counts the rows on disk
 
 
 # ============================================================ 5. --params units
@@ -741,6 +736,57 @@ def test_u_absurd_rig_reading_names_the_hardware_channel(built_fmus, fmu_dir, tm
     assert "vehicle" not in err.splitlines()[0]
     side = read_sidecar(csv)
     assert side["outcome"] == "failed" and side["rows"] == len(read_csv(csv)) >= 1
+
+
+def test_u_hello_ack_initial_values_are_range_checked(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.engine.recording import read_sidecar
+
+    rig = FakeRig(ack={"initial": [1e300]})
+    try:
+        rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, rig.url)
+    finally:
+        rig.close()
+    assert rc == 1 and "initial value of hardware channel 'thrust_step_average' is 1e+300 N, outside its range" in err
+    side = read_sidecar(csv)
+    assert side["outcome"] == "failed" and "1e+300" in side["message"]  # not a "completed" run of garbage
+
+
+def test_u_sequence_numbers_wrap_on_the_master():
+    rig = FakeRig(value=lambda k: 0.01)
+    try:
+        u = _thruster_unit(rig.url)
+        u._seq = 2**32 - 3  # 49.7 days at 1 kHz, compressed
+        out = _drive(u, 6)
+        st = dict(u.stats)
+        u.free()
+    finally:
+        rig.close()
+    assert out == [0.01] * 6 and st["received"] == 6 and st["missed"] == 0 and u._seq == 3, st
+
+
+def test_u_with_a_key_an_unauthenticated_safe_confirmation_is_not_one():
+    from vrtcosim.hil.protocol import FLAG_SAFE, MEASUREMENT, decode, encode, values_frame
+
+    rig = FakeRig()
+    try:
+        u = _thruster_unit(rig.url)
+        forged = decode(encode(values_frame(MEASUREMENT, [0.0], u._seq, 0, 0, 0, flags=FLAG_SAFE, token=u._token)))
+
+        class Link:  # the session's token, no tag: anyone on the path could send it
+            def send(self, data):
+                pass
+
+            def recv(self, timeout):
+                return forged
+
+        real, u._link, u.key = u._link, Link(), b"k" * 32
+        u.safe_state()
+        st = dict(u.stats)
+        u._link, u.key = real, None
+        u.free()
+    finally:
+        rig.close()
+    assert st["safe_acked"] == 0 and st["safe_sent"] == 3, st
 
 
 def test_u_protocol_mismatch_is_named(built_fmus, fmu_dir, tmp_path, capsys):

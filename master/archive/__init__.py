@@ -10,8 +10,11 @@ streaming (a header can lie).  Limits: :class:`Limits` (environment variables
 from __future__ import annotations
 
 import os
+import platform
 import posixpath
 import stat
+import struct
+import sys
 import tempfile
 import zipfile
 from dataclasses import dataclass, fields
@@ -19,6 +22,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from vrtcosim.errors import VrtcosimError
+from vrtcosim.files import InputError, check_input
 
 
 class ArchiveError(VrtcosimError, ValueError):
@@ -36,7 +40,7 @@ class Limits:
     max_member: int = 1024 * MiB       #: VRTCOSIM_ARCHIVE_MAX_MEMBER [bytes]
     max_total: int = 4096 * MiB        #: VRTCOSIM_ARCHIVE_MAX_TOTAL [bytes]
     max_ratio: float = 200.0           #: VRTCOSIM_ARCHIVE_MAX_RATIO (uncompressed / compressed)
-    ratio_floor: int = 1 * MiB         #: members smaller than this are not ratio-checked
+    ratio_floor: int = 1 * MiB         #: members (and archives, in all) smaller than this are not ratio-checked
 
     ENV = {"max_entries": "VRTCOSIM_ARCHIVE_MAX_ENTRIES", "max_member": "VRTCOSIM_ARCHIVE_MAX_MEMBER",
            "max_total": "VRTCOSIM_ARCHIVE_MAX_TOTAL", "max_ratio": "VRTCOSIM_ARCHIVE_MAX_RATIO"}
@@ -85,6 +89,11 @@ class SafeArchive:
         self.path = Path(path)
         self.error = type(self).error or ArchiveError
         self.limits = limits or Limits.from_env(error=self.error)
+        self._streamed = 0
+        try:
+            check_input(self.path, what="archive")  # a regular file: a FIFO or a device is a message, not a hang
+        except InputError as e:
+            raise self.error(str(e)) from None
         try:
             self.zip = zipfile.ZipFile(self.path)
         except (zipfile.BadZipFile, OSError) as e:
@@ -114,6 +123,12 @@ class SafeArchive:
                 raise self.error(f"{self.path}: declared uncompressed total exceeds the limit {lim.max_total} bytes "
                                f"(VRTCOSIM_ARCHIVE_MAX_TOTAL)")
             members[name] = info
+        packed = sum(i.compress_size for i in infos)
+        if total > lim.ratio_floor and total > lim.max_ratio * max(packed, 1):
+            raise self.error(f"{self.path}: its {len(infos)} members expand {total / max(packed, 1):.0f}-fold in all "
+                             f"({total} bytes from {packed}), more than the limit {lim.max_ratio:g} "
+                             f"(VRTCOSIM_ARCHIVE_MAX_RATIO): a zip bomb?")
+        self._packed = packed
         return members
 
     def _check_size(self, info, size: int, compressed: int) -> None:
@@ -132,6 +147,7 @@ class SafeArchive:
     def _stream(self, name: str, sink) -> int:
         info = self.members[name]
         n = 0
+        lim = self.limits
         try:
             with self.zip.open(info) as f:
                 while True:
@@ -143,6 +159,11 @@ class SafeArchive:
                         raise self.error(f"{self.path}: member {info.orig_filename!r} holds more than its declared "
                                        f"{info.file_size} bytes")
                     self._check_size(info, n, info.compress_size)
+                    self._streamed += len(chunk)  # archive-wide, over every member read (a header can lie)
+                    if self._streamed > lim.max_total or (self._streamed > lim.ratio_floor
+                                                          and self._streamed > lim.max_ratio * max(self._packed, 1)):
+                        raise self.error(f"{self.path}: the members read so far hold {self._streamed} bytes, more "
+                                         f"than the limits allow (VRTCOSIM_ARCHIVE_MAX_TOTAL, _MAX_RATIO)")
                     sink(chunk)
         except (zipfile.BadZipFile, OSError, EOFError) as e:
             raise self.error(f"{self.path}: member {info.orig_filename!r} cannot be read: {e}") from None
@@ -191,3 +212,69 @@ def safe_extract(archive, dest, limits: Optional[Limits] = None, cls: type = Non
         return a.extract_all(Path(dest))
     finally:
         a.close()
+
+
+# --------------------------------------------------------------------------- shared libraries
+
+#: ELF e_machine of the machines a binary can be loaded on, by ``platform.machine()``
+ELF_MACHINES = {"x86_64": 62, "amd64": 62, "aarch64": 183, "arm64": 183, "i386": 3, "i686": 3, "armv7l": 40,
+                "ppc64le": 21, "s390x": 22, "riscv64": 243}
+
+
+def check_elf(path, what: Optional[str] = None, error: type = None) -> Path:
+    """Refuse a shared library that would crash the process when loaded (instead of a message).
+
+    Checked before ``dlopen``: the ELF magic, class (32/64-bit) and byte order of this process, the
+    machine (architecture), a shared object, the program and section header tables and every
+    segment's file extent inside the file (a truncated binary is mapped past its end: SIGBUS).
+    """
+    error = error or ArchiveError
+    path = Path(path)
+    where = what or f"shared library {str(path)!r}"  # ``what``: how the caller names the file
+    try:
+        st = os.stat(path)
+    except OSError as e:
+        raise error(f"{where}: {e.strerror or e}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{where} is not a regular file")
+    size = st.st_size
+    with open(path, "rb") as f:
+        head = f.read(64)
+        if len(head) < 52 or head[:4] != b"\x7fELF":
+            raise error(f"{where} is not an ELF shared library ({size} bytes, no ELF header)")
+        cls, data = head[4], head[5]
+        bits = 8 * struct.calcsize("P")
+        if cls not in (1, 2) or (64 if cls == 2 else 32) != bits:
+            raise error(f"{where} is a {64 if cls == 2 else 32 if cls == 1 else '?'}-bit binary; this "
+                        f"process is {bits}-bit")
+        if data not in (1, 2) or ("little" if data == 1 else "big") != sys.byteorder:
+            raise error(f"{where} has the wrong byte order for this machine")
+        e = "<" if data == 1 else ">"
+        if cls == 2:
+            (e_type, e_machine, _v, _entry, phoff, shoff, _fl, _eh, phentsize, phnum, shentsize,
+             shnum, _shstr) = struct.unpack(e + "HHIQQQIHHHHHH", head[16:64])
+        else:
+            (e_type, e_machine, _v, _entry, phoff, shoff, _fl, _eh, phentsize, phnum, shentsize,
+             shnum, _shstr) = struct.unpack(e + "HHIIIIIHHHHHH", head[16:52])
+        want = ELF_MACHINES.get(platform.machine().lower())
+        if want is not None and e_machine != want:
+            raise error(f"{where} is built for another architecture (ELF machine {e_machine}; this machine "
+                        f"{platform.machine()} is {want})")
+        if e_type != 3:  # ET_DYN
+            raise error(f"{where} is not a shared object (ELF type {e_type})")
+        if phnum == 0 or phentsize < (56 if cls == 2 else 32) or phoff + phnum * phentsize > size:
+            raise error(f"{where} is truncated or corrupt: its program headers end past the file's {size} bytes")
+        if shoff and shnum and shoff + shnum * shentsize > size:
+            raise error(f"{where} is truncated: its section headers end past the file's {size} bytes")
+        f.seek(phoff)
+        table = f.read(phnum * phentsize)
+        for i in range(phnum):
+            ent = table[i * phentsize:(i + 1) * phentsize]
+            if cls == 2:
+                p_type, _flags, p_offset, _va, _pa, p_filesz, p_memsz = struct.unpack(e + "IIQQQQQ", ent[:48])
+            else:
+                p_type, p_offset, _va, _pa, p_filesz, p_memsz = struct.unpack(e + "IIIIII", ent[:24])
+            if p_type == 1 and (p_offset + p_filesz > size or p_filesz > p_memsz):  # PT_LOAD
+                raise error(f"{where} is truncated or corrupt: segment {i} ends at byte {p_offset + p_filesz}, "
+                            f"the file has {size}")
+    return path

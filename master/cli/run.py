@@ -9,6 +9,7 @@ from typing import Dict, List, Optional
 
 from vrtcosim.cli import UserError, command
 from vrtcosim.engine.algorithms import DEFAULT_ALGORITHM, describe
+from vrtcosim.files import strict_float
 
 DEFAULT_FMU_DIR = Path("build/fmus")
 
@@ -43,8 +44,14 @@ def _pairs(text: str) -> int:
 
 def ensure_fmus(fmu_dir: Path) -> None:
     """Build the four FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
+    from vrtcosim.files import check_input
     from vrtcosim.fmu_build.build import ensure_fmus as _ensure
+    from vrtcosim.units.models import MODELS, fmu_file
 
+    for m in MODELS:  # a FIFO or a device named like an FMU: one message, not a hang
+        p = Path(fmu_dir) / fmu_file(m)
+        if p.exists():
+            check_input(p, what="FMU")
     _ensure(Path(fmu_dir), log=lambda msg: print(f"vrtcosim run: {msg}", file=sys.stderr, flush=True))
 
 
@@ -55,8 +62,14 @@ def load_system(args) -> "System":  # noqa: F821
     if args.params:
         from vrtcosim.design import load_params
 
-        if not Path(args.params).is_file():
+        if not Path(args.params).exists():
             raise UserError(f"--params: file '{args.params}' not found")
+        from vrtcosim.files import InputError, check_input
+
+        try:  # a FIFO, a device or a folder: named as what it is
+            check_input(args.params, what="--params", max_bytes=64 << 20)
+        except InputError as e:
+            raise UserError(str(e)) from None
         values.update(load_params(args.params))
     if args.set:
         from vrtcosim.design import parse_set
@@ -145,6 +158,11 @@ def _setup_run(p: argparse.ArgumentParser):
 
         if args.rtf <= 0:
             raise UserError(f"--rtf {args.rtf} must be > 0")
+        if not args.real_time:
+            for opt, given in (("--cpu", args.cpu), ("--priority", args.priority),
+                               ("--rtf", args.rtf != 1.0 or None)):
+                if given is not None:
+                    raise UserError(f"{opt} applies to --real-time runs only; add --real-time or drop {opt}")
         algorithm = None
         if args.algorithm is not None:
             try:
@@ -155,6 +173,13 @@ def _setup_run(p: argparse.ArgumentParser):
                 raise UserError(f"--algorithm {args.algorithm!r} cannot run with --real-time: its iterations per "
                                 f"step are not bounded in time (use gauss-seidel or jacobi)")
         system, fmu_dir = load_system(args)
+        if args.real_time:
+            from vrtcosim.engine.pacing import check_pacing
+
+            try:
+                check_pacing(args.rtf, args.step or system.experiment.step)
+            except ValueError as e:
+                raise UserError(str(e)) from None
         if not args.quiet:
             from vrtcosim.design import check_system
 
@@ -250,7 +275,7 @@ def time_opt(option: str):
         import math
 
         try:
-            v = float(text)
+            v = strict_float(text)  # '1_2' and full-width digits are not numbers here
         except ValueError:
             raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
         if not (math.isfinite(v) and abs(v) <= MAX_TIME_S):
@@ -264,7 +289,7 @@ def number_opt(option: str, lo: float = -math.inf, hi: float = math.inf, lo_open
     """argparse type: a finite number in [lo, hi] (``(lo, hi]`` with ``lo_open``), the error naming ``option``."""
     def conv(text: str) -> float:
         try:
-            v = float(text)
+            v = strict_float(text)  # '1_2' and full-width digits are not numbers here
         except ValueError:
             raise argparse.ArgumentTypeError(f"{option} {text!r} is not a number") from None
         ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
@@ -278,18 +303,33 @@ def number_opt(option: str, lo: float = -math.inf, hi: float = math.inf, lo_open
     return conv
 
 
-def positive_opt(option: str):
-    """argparse type: a finite number > 0, the error naming ``option``."""
-    return number_opt(option, 0.0, lo_open=True)
+#: the largest value a positive option takes (a time, a factor, a timeout: beyond it an integer-nanosecond
+#: clock or a timer overflows, and no run means it)
+MAX_POSITIVE = 1e9
+
+
+def positive_opt(option: str, hi: float = MAX_POSITIVE):
+    """argparse type: a finite number in (0, ``hi``], the error naming ``option``."""
+    return number_opt(option, 0.0, hi, lo_open=True)
 
 
 def locked_out(fn):
-    """Wrap a subcommand writing into the folder ``args.out``: one writer at a time (``... is being written by pid N``)."""
+    """Wrap a subcommand writing into the folder ``args.out``: one writer at a time (``... is being written by pid N``),
+    marked incomplete until its manifest is written, no stale file of an earlier run left (vrtcosim.files)."""
     def run(args):
-        from vrtcosim.engine.recording import lock_folder
+        from vrtcosim.files import output_folder
 
-        with lock_folder(args.out):
-            return fn(args)
+        class Unfinished(Exception):
+            pass
+
+        try:
+            with output_folder(args.out):
+                rc = fn(args)
+                if rc:
+                    raise Unfinished  # the folder stays marked incomplete: no manifest for a failed command
+                return rc
+        except Unfinished:
+            return rc
 
     return run
 

@@ -35,7 +35,7 @@ from vrtcosim.engine.initial import base_inputs, instantiate, propagate
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.engine.plan import StepPlan
 from vrtcosim.engine.provenance import cleanup_error, read_parameters, run_provenance
-from vrtcosim.engine.recording import CsvWriter, Sidecar, check_output, sidecar_path, to_structured
+from vrtcosim.engine.recording import CsvWriter, Sidecar, check_run_output, sidecar_path, to_structured
 from vrtcosim.engine.result import Result
 from vrtcosim.system import Experiment, System, SystemError_
 from vrtcosim.units.api import NS, Unit, UnitError
@@ -368,7 +368,7 @@ class Execution:
             self._phase("open-output")
             if self.output is not None:
                 sources = [d.source for d in self.system.units.values() if getattr(d, "source", None)]
-                check_output(self.output, self.inputs + [Path(x) for x in sources])
+                check_run_output(self.output, self.inputs + [Path(x) for x in sources])
                 self.writer = CsvWriter(self.output, ["time"] + self.record)
                 if self._sidecar is not None:  # a run after a reset: the previous run's file is done
                     self._sidecar.close()
@@ -378,6 +378,8 @@ class Execution:
             self.initialize()
             if self.real_time:
                 self._pacer = self.pacer if self.pacer is not None else Pacer(rtf=self.rtf)
+                if hasattr(self._pacer, "should_stop"):  # a signal ends a pacing sleep
+                    self._pacer.should_stop = lambda: bool(self._flag[0])
             for ob in self.observers:
                 if hasattr(ob, "on_start"):
                     ob.on_start(self)
@@ -480,13 +482,14 @@ class Execution:
         if self._cleaned:
             return
         self._cleaned = True
-        self._cleanup_calls(("safe_state", "terminate"), skip=failed)
-        try:
-            self._params_read = read_parameters(self.bound, self._initialized, skip=failed)
-        except Exception as e:  # noqa: BLE001
-            self._params_read = None
-            self.cleanup_errors.append(cleanup_error(None, "read parameters", e))
-        self._free_units()
+        if not self._closed:  # a write error at the very end comes after the units were freed: never call them
+            self._cleanup_calls(("safe_state", "terminate"), skip=failed)
+            try:
+                self._params_read = read_parameters(self.bound, self._initialized, skip=failed)
+            except Exception as e:  # noqa: BLE001
+                self._params_read = None
+                self.cleanup_errors.append(cleanup_error(None, "read parameters", e))
+            self._free_units()
         self.result = to_structured(["time"] + self.record, self._rows)
         self.wall_time = self._wall()
         if writer is not None:
@@ -535,7 +538,8 @@ class Execution:
     def _write_sidecar(self, outcome: str, message: Optional[str] = None):
         """The sidecar, rewritten in place (its space was reserved before the first step)."""
         d = dict(self.provenance(), outcome=outcome, message=message, cleanup_errors=list(self.cleanup_errors),
-                 pid=os.getpid(), wall_time_s=self._wall(), rows=len(self._rows), csv=Path(self.output).name)
+                 pid=os.getpid(), wall_time_s=self._wall(), csv=Path(self.output).name,
+                 rows=self.writer.rows if self.writer is not None else len(self._rows))  # the rows on disk
         if self._sidecar is None:
             self._sidecar = Sidecar(sidecar_path(self.output))
         self._sidecar.write(d)

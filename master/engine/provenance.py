@@ -154,7 +154,7 @@ def run_provenance(ex, parameters: Dict[str, Dict[str, Any]]) -> Dict[str, Any]:
     for n, vals in parameters.items():
         for k, v in vals.items():
             if "seed" in k.lower():
-                seeds.setdefault(f"{n}.{k}", v)
+                seeds[f"{n}.{k}"] = v  # the value applied (read back), not what an annotation claims
     units = {}
     for n, p in b.units.items():
         try:

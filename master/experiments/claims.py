@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from vrtcosim.errors import VrtcosimError
+from vrtcosim.files import write_text
 
 REGIMES = ("cruising", "transition", "docking")
 KINDS = ("scored", "method check", "paper inconsistent", "interpretation", "retired")
@@ -952,8 +953,8 @@ def write_claims(out, summary: Mapping[str, Any]) -> List[Dict[str, Any]]:
     rows = evaluate(summary)
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
-    (d / "claims.json").write_text(claims_json(summary, rows), encoding="utf-8")
-    (d / "claims.md").write_text(claims_document(summary, rows), encoding="utf-8")
+    write_text(d / "claims.json", claims_json(summary, rows))
+    write_text(d / "claims.md", claims_document(summary, rows))
     return rows
 
 

@@ -29,6 +29,7 @@ from vrtcosim.experiments.registry import EXPERIMENTS
 from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
 from vrtcosim.experiments.sweep import Task, local_cluster, run_sweep
 from vrtcosim.experiments.system_diagram import write_default_diagram
+from vrtcosim.files import write_bytes
 from vrtcosim.fmu_build.build import ensure_fmus
 
 #: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
@@ -96,7 +97,7 @@ def _write_files(d: Path, files: Dict[str, bytes]) -> List[str]:
     for rel, data in files.items():
         p = d / rel
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_bytes(data)
+        write_bytes(p, data)
         out.append(str(p))
     return out
 

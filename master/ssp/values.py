@@ -7,6 +7,7 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 
 from lxml import etree
 
+from vrtcosim.files import InputError, read_input, strict_float, strict_int, write_bytes
 from vrtcosim.ssp.xml import (  # noqa: F401
     NS,
     PARAMETER_SET,
@@ -65,12 +66,12 @@ def _parse_value(typ: str, text: Optional[str], where: str) -> Any:
     if typ not in ("Real", "Integer", "Enumeration", "Boolean"):
         raise SspError(f"{where}: parameter type {typ} is not supported")
     try:
-        if typ == "Real":
-            value: Any = float(s)
+        if typ == "Real":  # xs:double's lexical space: ASCII digits ('1_2', full-width digits refused)
+            value: Any = strict_float(s)
         elif typ == "Boolean":
             value = {"true": True, "1": True, "false": False, "0": False}[s]
         else:
-            value = int(s)
+            value = strict_int(s)
     except (ValueError, KeyError):
         raise SspError(f"{where}: value {text!r} is not a valid {typ}") from None
     if typ == "Real" and not math.isfinite(value):
@@ -79,6 +80,10 @@ def _parse_value(typ: str, text: Optional[str], where: str) -> Any:
 
 
 # ============================================================================ .ssv
+#: the largest .ssv read (a parameter set of the project's systems is a few kB)
+MAX_SSV_BYTES = 64 << 20
+
+
 def write_ssv(path, values: Mapping[str, Any], name: str = PARAMETER_SET, description: Optional[str] = None,
               types: Optional[Mapping[str, str]] = None) -> Path:
     """Write an SSP 1.0 parameter set.  ``values``: name -> value or (value, unit)."""
@@ -88,7 +93,7 @@ def write_ssv(path, values: Mapping[str, Any], name: str = PARAMETER_SET, descri
     if errs:  # pragma: no cover - a bug here, not the user's
         raise SspError(f"{path}: the written parameter set violates the SSV schema: {errs[0]}")
     path = Path(path)
-    path.write_bytes(data)
+    write_bytes(path, data, what="parameter set")
     return path
 
 
@@ -124,9 +129,13 @@ def read_ssv(path, with_units: bool = False, validate: bool = True) -> Dict[str,
     ``with_units``: {name: (value, unit)}.  Errors name the file and line.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise SspError(f"{path}: no such parameter file")
-    root = _parse_xml(path.read_bytes(), str(path))
+    try:  # a regular file (a FIFO or a device: a message, not a hang), bounded before reading
+        data = read_input(path, what="parameter set", max_bytes=MAX_SSV_BYTES)
+    except InputError as e:
+        raise SspError(str(e)) from None
+    root = _parse_xml(data, str(path))
     if validate:
         _validate(root, "ssv", str(path))
     if root.tag != _q("ssv", "ParameterSet"):
@@ -161,6 +170,70 @@ def _read_parameter_set(root, where: str) -> Dict[str, Tuple[Any, str, str]]:
         out[name] = (value, el.get("unit") or "", typ)
     return out
 
+
+
+BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+def unit_definition(el, name: str) -> Optional[Dict[str, float]]:
+    """The SSP's own definition of unit ``name`` as seen from ``el``: the nearest ssv:Units / ssd:Units above it.
+
+    {kg, m, s, A, K, mol, cd, rad, factor, offset} of its ssc:BaseUnit, or None where the SSP defines none.
+    """
+    node = el
+    while node is not None:
+        for tag in (_q("ssv", "Units"), _q("ssd", "Units")):
+            units = node.find(tag)
+            if units is None:
+                continue
+            for u in units.findall(_q("ssc", "Unit")):
+                if u.get("name") != name:
+                    continue
+                b = u.find(_q("ssc", "BaseUnit"))
+                if b is None:
+                    return None
+                where = f"line {b.sourceline}: unit {name!r}"
+                d = {}
+                for k in BASE_UNITS:
+                    d[k] = _parse_value("Integer", b.get(k, "0"), where + f" exponent {k}")
+                for k, default in (("factor", "1"), ("offset", "0")):
+                    d[k] = _parse_value("Real", b.get(k, default), where + f" {k}")
+                if d["factor"] == 0:
+                    raise SspError(f"{where}: factor 0")
+                return d
+        node = node.getparent()
+    return None
+
+
+def _describe(d: Mapping[str, float]) -> str:
+    dims = " ".join(f"{k}^{int(d.get(k, 0))}" for k in BASE_UNITS if d.get(k, 0)) or "1"
+    return f"{dims} (factor {d.get('factor', 1.0):g}, offset {d.get('offset', 0.0):g})"
+
+
+def convert_to_fmu_unit(value, typ: str, name: str, theirs: Mapping[str, float],
+                        fmu: Optional[Mapping[str, float]]) -> Any:
+    """``value`` in the SSP's unit ``name`` as the FMU's unit of that name (BaseUnit factor/offset).
+
+    ``fmu``: the FMU's definition (its modelDescription), else the project's (``vrtcosim_fmus.common.units``);
+    the same dimensions with another factor or offset convert, other dimensions are refused.
+    """
+    ours = fmu if fmu is not None else ({**{"factor": 1.0, "offset": 0.0}, **UNITS[name]} if name in UNITS else None)
+    if ours is None:
+        return value  # nothing to compare with: the name is all there is
+    if any(int(theirs.get(k, 0) or 0) != int(ours.get(k, 0) or 0) for k in BASE_UNITS):
+        raise ValueError(f"the SSP defines unit {name!r} as {_describe(theirs)}, the FMU's {name!r} is "
+                         f"{_describe(ours)}: other dimensions, no conversion")
+    f_s, o_s = float(theirs.get("factor", 1.0)), float(theirs.get("offset", 0.0))
+    f_f, o_f = float(ours.get("factor", 1.0) or 1.0), float(ours.get("offset", 0.0) or 0.0)
+    if (f_s, o_s) == (f_f, o_f):
+        return value
+    if typ != "Real":
+        raise ValueError(f"unit {name!r} is defined differently from the FMU's ({_describe(theirs)} vs "
+                         f"{_describe(ours)}), and a {typ} cannot be converted")
+    out = ((f_s * float(value) + o_s) - o_f) / f_f
+    if not math.isfinite(out):
+        raise ValueError(f"{value!r} {name} is not finite in the FMU's {name!r}")
+    return out
 
 
 def _ssc_type(fmi_type: str) -> str:
