@@ -7,7 +7,7 @@ import zlib
 
 import pytest
 
-from vrtcosim import hil_protocol as P
+from vrtcosim.hil import protocol as P
 from vrtcosim.hil.transport import LinkError, listen_link, open_link
 
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vrtcosim import peers
+from vrtcosim.interop import peers
 
 pytestmark = pytest.mark.interop
 

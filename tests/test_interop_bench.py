@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from vrtcosim import peers
+from vrtcosim.interop import peers
 
 pytestmark = pytest.mark.interop
 
