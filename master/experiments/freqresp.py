@@ -16,6 +16,7 @@ from scipy.integrate import solve_ivp
 
 from vrtcosim.design import Design, default_system
 from vrtcosim.engine.execution import Execution, Manipulator
+from vrtcosim.experiments import claims as cl
 from vrtcosim.experiments.claims import NEAR_F_MAX
 from vrtcosim.experiments.common import (
     REGIME_COLORS,
@@ -960,8 +961,6 @@ def unstated_plan(grid, settings: Optional[FreqSettings] = None, V_max=UNSTATED_
 def unstated_summarize(combos, rows, grid, settings: Optional[FreqSettings] = None) -> Dict[str, Any]:
     """Per combination: the co-simulated and linear closed-loop cutoffs and the verdicts of UNSTATED_CLAIMS
     ('infeasible' where a regime the row needs is)."""
-    from vrtcosim.experiments import claims as cl
-
     s = (settings or FreqSettings()).validate()
     out = []
     for c in combos:
