@@ -133,6 +133,7 @@ def _unit_params():
 UNIT_ONLY = {
     ("thruster", "start_steady"),
     ("controller", "initial_current_estimate"),
+    ("controller", "zero_current_estimate"),  # the observer switched off: closed-loop convention (C)'s switch
     ("controller", "ref_offset"),
 }
 # design values that deliberately differ from a unit's stand-alone default
