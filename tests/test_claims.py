@@ -76,7 +76,7 @@ def test_method_checks_are_counted_apart(summary):
     assert line.startswith(f"paper claims reproduced: {n['reproduced']} of {scored} scored; method checks: "
                            f"{n['check passes']} of {n['check passes'] + n['check fails']}; paper inconsistent: "
                            f"{n['paper inconsistent']}; interpretation: {n['interpretation']}")
-    assert n["check passes"] + n["check fails"] == 4 and scored == 14
+    assert n["check passes"] + n["check fails"] == 4 and scored == 16  # 14, and #40, #41 (the observer variants)
     # a failing method check moves the method-check count, not the claims'
     s = _set(summary, "transient.tau_star_fit", 0.38 * (1 + cl.TAU_REL_TOL) + 1e-3)
     rows2 = cl.evaluate(s)

@@ -68,3 +68,32 @@ def test_bad_settings_are_named():
         dist.run_law({"law": 0, "settings": {"engine": "physics", "duration_s": 1.0025, "discard_s": 0.0}})
     with pytest.raises(RuntimeError, match="law"):
         dist.summarize([None, None], dist.DisturbanceSettings())
+
+
+def test_variants_baseline_without_the_observer_and_the_printed_forms(short_runs, fmu_folder, tmp_path):
+    s, rows = short_runs
+    extra = [dist.run_law({"variant": v, "settings": s.__dict__}, fmu_folder)
+             for v in ("pd_force", "observer_eq17", "observer_eq20", "observer_eq17_eq20")]
+    held = extra[0]
+    # the force-command baseline is the observer law with the estimate held at zero
+    assert held["law"] == 1 and held["variant"] == "pd_force"
+    assert max(abs(x) for x in held["series"]["current_estimate"]) == 0.0
+    summ = dist.summarize(rows + extra, s, out=tmp_path)
+    v = summ["variants"]
+    assert list(v) == list(dist.VARIANTS)  # every variant, in the table's order
+    # the default runs are the summary's own numbers, unchanged by the extra variants
+    assert v["pd_voltage"]["rms_error_m"] == summ["rms_error_pd_m"]
+    assert v["observer"]["rms_error_m"] == summ["rms_error_observer_m"]
+    for name, row in v.items():
+        assert row["ratio_pd_force_over_this"] == v["pd_force"]["rms_error_m"] / row["rms_error_m"]
+        if name.startswith("observer"):
+            # each observer form follows the current and beats the same law with the observer off; the
+            # printed forms differ from ours (a variant that changed nothing would give our number)
+            assert row["estimate_correlation"] > 0.9, name
+            assert row["ratio_pd_force_over_this"] > 1.3, name
+            if name != "observer":
+                assert row["rms_error_m"] != v["observer"]["rms_error_m"], name
+    with pytest.raises(ValueError, match="variant 'bogus'"):
+        dist.run_law({"variant": "bogus", "settings": s.__dict__}, fmu_folder)
+    # the two default runs alone: no variants table
+    assert "variants" not in dist.summarize(rows, s)

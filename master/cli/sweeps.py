@@ -195,6 +195,9 @@ def _setup_disturbance(p: argparse.ArgumentParser):
     p.add_argument("--wind-speed", type=_positive, default=None, help="wind speed [m/s] (default: the design's, 5)")
     p.add_argument("--depth", type=float, default=None, help="depth [m] (default: the design's, 5)")
     p.add_argument("--seed", type=int, default=None, help="wave seed (default: the design's, 1)")
+    p.add_argument("--variants", choices=("all", "laws"), default="all",
+                   help="all: both baselines (PD on voltage, force-command PD without the observer) and the observer "
+                        "law in our form and the paper's printed forms (eqs. 17, 20); laws: PD and observer law only")
     _add_dask(p)
 
     def run(args) -> int:
@@ -209,8 +212,9 @@ def _setup_disturbance(p: argparse.ArgumentParser):
                                      wind_speed=args.wind_speed, depth=args.depth, seed=args.seed).validate()
         d = out_dir(args.out)  # before the sweep
         ensure_fmus(args.fmu_dir, log=_say)
-        tasks = [Task("vrtcosim.experiments.disturbance:run_law", {"law": law, "settings": asdict(s)},
-                      cost=dist.expected_steps(s), key=f"law{law}") for law in (0, 1)]
+        names = list(dist.VARIANTS) if args.variants == "all" else list(dist.DEFAULT_VARIANTS)
+        tasks = [Task("vrtcosim.experiments.disturbance:run_law", {"variant": v, "settings": asdict(s)},
+                      cost=dist.expected_steps(s), key=v) for v in names]
         res = run_sweep(tasks, args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
                         progress=not args.no_progress, desc="disturbance", log=_say)
         if res.failures:
@@ -219,6 +223,8 @@ def _setup_disturbance(p: argparse.ArgumentParser):
         write_json(d / "disturbance.json", summ)
         print(f"RMS position error: PD {1e3 * summ['rms_error_pd_m']:.3f} mm, observer law "
               f"{1e3 * summ['rms_error_observer_m']:.3f} mm (ratio {summ['rms_ratio_pd_over_observer']:.2f})")
+        for v, row in summ.get("variants", {}).items():
+            print(f"  {v}: RMS {1e3 * row['rms_error_m']:.3f} mm ({row['label']})")
         print(f"wrote {d}/disturbance.png, disturbance_timeseries.csv, disturbance.json")
         return 0
 

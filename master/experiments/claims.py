@@ -619,13 +619,16 @@ CLAIMS: List[Claim] = [
               max(p[1] for p in get(s, "closed_loop.gain_db_by_omega.docking"))),
           quote=_S_K4),
     Claim(28, "the observer law (eq. 18) rejects the current disturbance better than PD alone", "Sec. VII, eq. 18",
-          "scored", "RMS position error with the observer law < with PD alone (same sea, seed)",
+          "scored", "RMS position error with the observer law (ours) < with PD on voltage alone (same sea, seed); "
+                    "this mixes the observer with commanding a force: the observer's own improvement, and the "
+                    "paper's printed forms, are #40",
           lambda s: f"RMS {1e3 * get(s, 'disturbance.rms_error_pd_m'):.2f} mm (PD) → "
                     f"{1e3 * get(s, 'disturbance.rms_error_observer_m'):.2f} mm (observer law)",
           _t28, quote="Using this estimate of the relative fluid velocity, a control law can be designed to decouple "
                       "the vehicle system from the drag forces and simplify the dynamics previously observed."),
     Claim(29, "an 8 rad/s low-pass gives \"adequate fluid velocity estimation\"", "Sec. VII, Fig. 16", "scored",
-          f"correlation of the observer's estimate with the current ≥ {ADEQUATE_CORRELATION}",
+          f"correlation of the observer's estimate (ours) with the current ≥ {ADEQUATE_CORRELATION}; every printed "
+          "form: #41",
           lambda s: f"correlation {get(s, 'disturbance.observer_estimate_correlation'):.3f}, RMS error "
                     f"{get(s, 'disturbance.observer_estimate_rms_error_m_s'):.3f} m/s",
           _t29, quote="Using this parameter as an observer-design criterion should provide adequate fluid velocity "
@@ -674,6 +677,33 @@ CLAIMS: List[Claim] = [
           "not scored: τ = τ*/f = τ* sqrt(C_v/T̄) ∝ T̄^(−1/2)",
           _n37, quote="Similar to propeller-type thrusters [2], [29], the VRT has time delays, which are inversely "
                       "proportional to the desired level of thrust."),
+    Claim(40, "the observer's own improvement: each observer law beats the force-command PD without the observer",
+          "Sec. VII, eqs. 17, 18, 20", "scored",
+          "RMS position error of the observer law < that of the same law with the observer held off (u^ = 0, the "
+          "force-command PD: what commanding a force through the inverse steady map gives alone), for our form and "
+          "each printed form (eq. 17's linear C2 inverse, eq. 20's τ, both); the sea (U = 5 m/s at 5 m) is ours, "
+          "the paper states none for this test",
+          lambda s: "RMS [mm] " + ", ".join(
+              f"{k.replace('observer_', '').replace('observer', 'ours')} {1e3 * v['rms_error_m']:.2f}"
+              for k, v in get(s, "disturbance.variants").items() if k.startswith("observer"))
+              + f" vs force-command PD {1e3 * get(s, 'disturbance.variants.pd_force.rms_error_m'):.2f}, PD on "
+                f"voltage {1e3 * get(s, 'disturbance.variants.pd_voltage.rms_error_m'):.2f}",
+          lambda s: [exceeds(f"RMS force-command PD − {k}", get(s, "disturbance.variants.pd_force.rms_error_m"),
+                             v["rms_error_m"], "mm", 1e3)
+                     for k, v in get(s, "disturbance.variants").items() if k.startswith("observer")],
+          quote="Using this estimate of the relative fluid velocity, a control law can be designed to decouple "
+                "the vehicle system from the drag forces and simplify the dynamics previously observed."),
+    Claim(41, "an 8 rad/s low-pass gives \"adequate fluid velocity estimation\", under every observer form",
+          "Sec. VII, eqs. 17, 20, Fig. 16", "scored",
+          f"correlation of the estimate with the current ≥ {ADEQUATE_CORRELATION} for our form and each printed "
+          "form (eq. 17's inverse, eq. 20's τ, both); the sea is ours",
+          lambda s: "correlation " + ", ".join(
+              f"{k.replace('observer_', '').replace('observer', 'ours')} {v['estimate_correlation']:.3f}"
+              for k, v in get(s, "disturbance.variants").items() if k.startswith("observer")),
+          lambda s: [above(f"correlation, {k}", v["estimate_correlation"], ADEQUATE_CORRELATION, "", op=">=")
+                     for k, v in get(s, "disturbance.variants").items() if k.startswith("observer")],
+          quote="Using this parameter as an observer-design criterion should provide adequate fluid velocity "
+                "estimation, as well as signal noise attenuation"),
 ]
 
 

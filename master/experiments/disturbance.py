@@ -17,6 +17,22 @@ from vrtcosim.experiments.common import get_regime, out_dir, pyplot, save_figure
 from vrtcosim.units.python import physics_system
 
 LAWS = {0: "PD (eq. 16)", 1: "observer law (eq. 18)"}
+#: station-keeping variants: name -> (controller law, Design values, controller.zero_current_estimate, label).
+#: The first two are the baselines, "observer" the project's default observer law, the last three the paper's
+#: printed forms (eq. 17's linear C2 inverse, eq. 20's tau = 0.4125/w_c, both).  Every observer variant and the
+#: force-command baseline share the observer law's force gain K_F: the baseline is the observer law with the
+#: observer held off (u^ = 0), so observer/pd_force is the observer's own improvement.
+VARIANTS = {
+    "pd_voltage": (0, {}, False, "PD on voltage (eq. 16), the baseline"),
+    "pd_force": (1, {}, True, "force-command PD, the observer held off (u^ = 0)"),
+    "observer": (1, {}, False, "observer law, ours: quadratic-drag inverse, tau = 1/w_c"),
+    "observer_eq17": (1, {"observer_form": 1}, False, "observer law, eq. 17's linear C2 inverse, tau = 1/w_c"),
+    "observer_eq20": (1, {"paper_time_constant": True}, False,
+                      "observer law, quadratic-drag inverse, eq. 20's tau = 0.4125/w_c"),
+    "observer_eq17_eq20": (1, {"observer_form": 1, "paper_time_constant": True}, False,
+                           "observer law as printed: eq. 17's inverse and eq. 20's tau"),
+}
+DEFAULT_VARIANTS = ("pd_voltage", "observer")  # what reproduce runs (law 0, law 1)
 
 
 @dataclass(frozen=True)
@@ -61,19 +77,28 @@ def expected_steps(settings: DisturbanceSettings) -> int:
 
 
 def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
-    """One station-keeping run (a sweep task): ``params`` = {"law": 0|1, "settings": {...}}."""
-    law = int(params["law"])
-    if law not in LAWS:
-        raise ValueError(f"controller law {law!r} must be 0 (PD) or 1 (observer law)")
+    """One station-keeping run (a sweep task): ``params`` = {"law": 0|1, "settings": {...}} or
+    {"variant": name, "settings": {...}} (a name of VARIANTS; "law" alone means pd_voltage or observer)."""
+    variant = params.get("variant")
+    if variant is None:
+        law = int(params["law"])
+        if law not in LAWS:
+            raise ValueError(f"controller law {law!r} must be 0 (PD) or 1 (observer law)")
+        variant = DEFAULT_VARIANTS[law]
+    if variant not in VARIANTS:
+        raise ValueError(f"disturbance variant {variant!r} must be one of {', '.join(VARIANTS)}")
+    law, values, hold, _label = VARIANTS[variant]
     s = DisturbanceSettings(**dict(params.get("settings") or {})).validate()
     n = int(round(s.duration_s / s.step_s))
     if abs(n * s.step_s - s.duration_s) > 1e-9 * s.duration_s:
         raise ValueError(f"disturbance duration {s.duration_s} s is not a whole number of {s.step_s} s steps")
-    design = Design().replace(law=law, **s.design_values())
+    design = Design().replace(law=law, **values, **s.design_values())
     if fmu_dir is None and s.engine == "fmu":
         raise ValueError("disturbance: give fmu_dir (the folder with the built FMUs)")
     sysm = default_system(fmu_dir or ".", design, stop=n * s.step_s, step=s.step_s, verify=False)
-    sysm.name = f"station_keeping_law{law}"
+    sysm.name = f"station_keeping_{variant}"
+    if hold:
+        sysm.set("controller.zero_current_estimate", True)
     if s.engine == "physics":
 
         sysm = physics_system(sysm)
@@ -102,7 +127,7 @@ def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     every = max(1, int(round(s.record_every_s / s.step_s)))
     ocean = prov.get("parameters", {}).get("ocean", {})
     row = {
-        "law": law, "law_name": LAWS[law],
+        "law": law, "law_name": LAWS[law], "variant": variant, "variant_name": VARIANTS[variant][3],
         "rms_error_m": float(np.sqrt(np.mean(err * err))),
         "max_abs_error_m": float(np.max(np.abs(err))),
         "saturated_fraction": float(np.mean(held | (sat[m][:-1] > 0.5))),
@@ -124,12 +149,13 @@ def run_law(params: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
 
 
 def summarize(rows: List[Dict[str, Any]], settings: DisturbanceSettings, out=None) -> Dict[str, Any]:
-    """Merge the two runs (law 0 and law 1) into the summary; with ``out`` write CSV and PNG."""
-    by = {int(r["law"]): r for r in rows if r is not None}
-    if set(by) != {0, 1}:
-        missing = sorted({0, 1} - set(by))
+    """Merge the runs into the summary (pd_voltage and observer at least, the other VARIANTS where run); with
+    ``out`` write CSV and PNG."""
+    runs = {r.get("variant", DEFAULT_VARIANTS[int(r["law"])]): r for r in rows if r is not None}
+    if not set(DEFAULT_VARIANTS) <= set(runs):
+        missing = sorted({0, 1} - {int(runs[v]["law"]) for v in DEFAULT_VARIANTS if v in runs})
         raise RuntimeError(f"disturbance: the run(s) for law {missing} did not complete")
-    pd, ob = by[0], by[1]
+    pd, ob = runs["pd_voltage"], runs["observer"]
     oc = pd["ocean_parameters"]
     summary = {
         "rms_error_pd_m": pd["rms_error_m"],
@@ -155,6 +181,8 @@ def summarize(rows: List[Dict[str, Any]], settings: DisturbanceSettings, out=Non
             "engine": settings.engine,
         },
     }
+    if len(runs) > len(DEFAULT_VARIANTS):
+        summary["variants"] = variant_table(runs)
     if out is not None:
         d = out_dir(out)
         sp, so = pd["series"], ob["series"]
@@ -168,6 +196,26 @@ def summarize(rows: List[Dict[str, Any]], settings: DisturbanceSettings, out=Non
         _plot(d / "disturbance.png", sp, so, summary)
         summary["files"] = [str(d / "disturbance.png"), str(d / "disturbance_timeseries.csv")]
     return summary
+
+
+def variant_table(runs: Mapping[str, Mapping[str, Any]]) -> Dict[str, Dict[str, Any]]:
+    """Per variant run: its RMS and largest error, time at V_max, the estimate's quality (observer variants),
+    and the ratios of each baseline's RMS error to its own (the observer's own improvement: pd_force / it)."""
+    out = {}
+    for name in VARIANTS:
+        r = runs.get(name)
+        if r is None:
+            continue
+        row = {"label": VARIANTS[name][3], "rms_error_m": r["rms_error_m"], "max_abs_error_m": r["max_abs_error_m"],
+               "saturated_fraction": r["saturated_fraction"]}
+        if name.startswith("observer"):
+            row.update(estimate_correlation=r["estimate_correlation"],
+                       estimate_rms_error_m_s=r["rms_estimate_error_m_s"])
+        for base in ("pd_voltage", "pd_force"):
+            if base in runs and r["rms_error_m"] > 0:
+                row[f"ratio_{base}_over_this"] = runs[base]["rms_error_m"] / r["rms_error_m"]
+        out[name] = row
+    return out
 
 
 def _plot(path, sp, so, summary):
@@ -197,4 +245,4 @@ def _plot(path, sp, so, summary):
     save_figure(fig, path)
 
 
-__all__ = ["DisturbanceSettings", "LAWS", "run_law", "summarize", "expected_steps"]
+__all__ = ["DisturbanceSettings", "LAWS", "VARIANTS", "DEFAULT_VARIANTS", "run_law", "summarize", "variant_table", "expected_steps"]

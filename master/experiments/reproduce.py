@@ -84,9 +84,9 @@ def plan(quick: bool = False, grid=None, conventions=("A", "B", "C")):
     for label in ("A",) + tuple(c for c in ("B", "C") if c in conventions):
         key, scaling = CONVENTION_PARTS[label]
         add(key, fr.sweep_tasks("closed", g, replace(fs, pd_scaling=scaling)))
-    add("disturbance", [Task("vrtcosim.experiments.disturbance:run_law", {"law": law, "settings": asdict(ds)},
-                             cost=dist.expected_steps(ds) * 3.8e-4, key=f"disturbance-law{law}")
-                        for law in (0, 1)])
+    add("disturbance", [Task("vrtcosim.experiments.disturbance:run_law", {"variant": v, "settings": asdict(ds)},
+                             cost=dist.expected_steps(ds) * 3.8e-4, key=f"disturbance-{v}")
+                        for v in dist.VARIANTS])
     return tasks, parts, {"grid": g, "freq": fs, "disturbance": ds}
 
 
