@@ -106,3 +106,24 @@ def test_bad_inputs():
         sliding_response("open", fr.linear_model("docking"), GRID)
     with pytest.raises(ValueError, match="'omega'"):
         sliding_response("open", lm, [0.1, -1.0])
+
+
+def test_docking_trim_readings_and_their_models():
+    from vrtcosim.experiments.scaling import natural_maneuver_frequency
+    from vrtcosim.experiments.sliding import trim_models, trim_velocity_readings
+
+    lm = fr.linear_model("docking", space="physical")
+    w0 = natural_maneuver_frequency(None)
+    rd = trim_velocity_readings(lm, w0)
+    assert rd["velocity_drag"]["v_m_s"] == lm.system.v_trim
+    a_max = lm.system.physical.T_max / lm.m
+    assert rd["peak_velocity_at_max_acceleration"]["v_m_s"] ** 2 / lm.amplitude == pytest.approx(a_max, rel=1e-12)
+    assert rd["unit_scale_peak_velocity_at_omega0"]["v_m_s"] == pytest.approx(
+        lm.system.physical.diameter * w0, rel=1e-12)
+    # the project's own reading gives the project's models exactly; every other one a larger drag
+    ol, cl = trim_models(lm, rd["velocity_drag"]["v_m_s"])
+    np.testing.assert_allclose(fr.freqresp(ol, GRID), fr.freqresp(lm.open_loop_trim(), GRID), rtol=1e-12)
+    np.testing.assert_allclose(fr.freqresp(cl, GRID), fr.linear_response("closed", "docking", GRID), rtol=1e-10)
+    for k, r in rd.items():
+        if k != "velocity_drag":
+            assert r["v_m_s"] > rd["velocity_drag"]["v_m_s"], k

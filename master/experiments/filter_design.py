@@ -8,6 +8,7 @@ import math
 from typing import Any, Callable, Dict, Optional
 
 import numpy as np
+from scipy.integrate import simpson
 from scipy.optimize import brentq
 
 from vrtcosim.experiments.common import PAPER, log_grid, out_dir, pyplot, save_figure, versions, write_json, write_table
@@ -275,8 +276,6 @@ def unit_wind_curves(n_grid: int = 200, omega_range=(0.05, 300.0)) -> Dict[str, 
 def _first_order_curve(omega_c: np.ndarray, kind: str, U: float, tau_factor: float, n: int = 8001) -> np.ndarray:
     """first_order_fraction on a whole grid at once (Simpson in log omega, all cutoffs in one array): for the
     curves only; the tabulated cutoffs use first_order_fraction itself."""
-    from scipy.integrate import simpson
-
     S = _spectrum(kind, U, 0.0)
     lo, hi = _support(U, 0.0)
     lw = np.linspace(math.log(lo), math.log(hi), n)

@@ -1,21 +1,16 @@
 """Sliding models of the thruster-vehicle system (Krieg & Mohseni 2010, Sec. VI-B), beside :mod:`.linear`.
 
-The paper explains where its single-trim linear model fails in the cruising regime: "the linearization about a
-single trim velocity predicts a drag, which is too large in the low frequency maneuvers, and similarly predicts a
-drag, which is too low for high frequency maneuvers … the large velocity range in the Cruising regime requires a
-sliding model".  Two such models, both solved self-consistently at each frequency (harmonic balance on the first
-harmonic), in the physical space (the drag C_d v|v| acts on physical velocities):
+Two models, solved by harmonic balance (first harmonic) at each frequency, in the physical space:
 
-* ``'paper'`` -- the paper's: eqs. 8 and 10 with the drag's linear gain C replaced by the first-harmonic gain of
-  C_d v|v| at the operating velocity amplitude a, C(a) = 8/(3 pi) C_d a; the thruster stays linearised at the
-  trim f0 as in eq. 8.
-* ``'ours'`` -- an extension (not the paper's): the same, and the thruster's secant gain C_v f0 replaced by the
-  first-harmonic gain of C_v f|f| at its operating command amplitude F, including the V_max clip.
+* ``'paper'`` -- the paper's: eqs. 8 and 10 with the drag's gain C the first-harmonic gain of C_d v|v| at the
+  operating velocity amplitude a, C(a) = 8/(3 pi) C_d a; the thruster linearised at f0 (eq. 8).
+* ``'ours'`` -- an extension: the same, and the thruster's gain C_v f0 replaced by the first-harmonic gain of
+  C_v f|f| at its command amplitude, with the V_max clip.
 
-With the amplitude-dependent gains pinned at their trim values (C = C_d v_trim, the thruster gain C_v f0) both
-are the fixed-trim model of eqs. 8 and 10 (``pin=True``; tested).  The open loop is the paper's trim drive
-V = V_trim x_d/A, the closed loop convention (A), V = (K/A)(e + T_D e') with the ideal PD of eq. 16.  A model
-costs no co-simulation.  docs/reproduction.md, *Sliding models*, says what each says about rows #22-#24.
+With the amplitude-dependent gains pinned at their trim values both are eqs. 8 and 10 (``pin=True``).  Also the
+trim velocities docking's "maximum-acceleration relation" admits (:func:`trim_velocity_readings`).
+
+More: docs/internals.md, section ``vrtcosim.experiments.sliding``; the numbers: docs/reproduction.md.
 """
 from __future__ import annotations
 
@@ -26,7 +21,7 @@ import numpy as np
 from scipy.optimize import brentq, root
 
 from vrtcosim.experiments.common import regime_name
-from vrtcosim.experiments.linear import cutoff_from_samples, freqresp
+from vrtcosim.experiments.linear import _tf, cutoff_from_samples, freqresp, g_sub
 
 #: the two sliding models: the paper's (drag only) and ours (drag and thruster)
 MODELS = ("paper", "ours")
@@ -124,9 +119,11 @@ def _solve(lp: _Loop, model: str, pin: bool, guess: Optional[tuple]) -> Dict[str
         return {"H": H, "a": a, "F": lp.F_of(H), "converged": True, "solutions": len(roots)}
 
     def resid2(z):
-        a, F = math.exp(z[0]), math.exp(z[1])
+        a, F = math.exp(min(max(z[0], -60.0), 20.0)), math.exp(min(max(z[1], -60.0), 20.0))
         H = lp.H(a, F, pin_drag, pin_thrust)
-        return [math.log(w * A * abs(H)) - z[0], math.log(max(lp.F_of(H), 1e-300)) - z[1]]
+        if not math.isfinite(abs(H)):
+            return [1e3, 1e3]
+        return [math.log(max(w * A * abs(H), 1e-300)) - z[0], math.log(max(lp.F_of(H), 1e-300)) - z[1]]
 
     starts = []
     if guess is not None:
@@ -262,4 +259,40 @@ def draw_sliding(ax, sliding: Dict[str, Any], regimes, colors) -> None:
         ax.plot([], [], _STYLE[model][0], color="0.3", lw=1.0, label=_STYLE[model][1])
 
 
-__all__ = ["MODELS", "drag_gain", "thrust_gain", "sliding_response", "sliding_summary", "draw_sliding", "applies"]
+# --------------------------------------------------------------------------- docking's trim relation
+
+
+def trim_velocity_readings(lm, omega0: float) -> Dict[str, Dict[str, Any]]:
+    """The trim velocities the sentence "selecting the trim velocity according to a maximum-acceleration relation
+    yields very good results" (Sec. VI-B, docking) admits, beside the velocity-drag relation the project uses in
+    every regime (docs/reproduction.md, *Docking's trim relation*).  ``lm``: the regime's physical-space linear
+    model; ``omega0``: the natural maneuver frequency (eq. 12 in its consistent form)."""
+    sysm = lm.system
+    P = sysm.physical
+    A, d0 = lm.amplitude, float(P.diameter)
+    a_max = float(P.T_max) / lm.m  # Sec. V-A: the thruster's maximum acceleration of the vehicle at rest
+    return {
+        "velocity_drag": {"v_m_s": sysm.v_trim, "relation": "velocity-drag: the terminal velocity at the trim "
+                          "thrust C_v f0^2 (the project's, every regime)"},
+        "peak_velocity_at_max_acceleration": {"v_m_s": math.sqrt(a_max * A), "relation": "the peak velocity of "
+                                              "the regime's maneuver whose peak acceleration A w^2 is a_max"},
+        "peak_velocity_at_omega0": {"v_m_s": A * omega0, "relation": "the peak velocity A w0 of the regime's "
+                                    "maneuver at the natural maneuver frequency (Sec. V-A's criterion)"},
+        "unit_scale_peak_velocity_at_omega0": {"v_m_s": d0 * omega0, "relation": "the peak velocity d0 w0 of the "
+                                               "A* = 1 maneuver whose peak acceleration defines w0"},
+        "drag_deceleration_at_max_acceleration": {"v_m_s": math.sqrt(float(P.T_max) / float(P.C_d)),
+                                                  "relation": "the velocity at which the drag decelerates the "
+                                                  "vehicle at a_max, sqrt(T_max/C_d)"},
+    }
+
+
+def trim_models(lm, v_trim: float):
+    """(open loop under the trim drive, closed loop (A)) of eqs. 8, 10, 16 with the drag linearised at
+    ``v_trim`` (C = C_d v_trim) and everything else as ``lm`` (f0, the drive V_trim, the PD)."""
+    ct = _tf()
+    plant = lm.K_MC * lm.G_VRT() * g_sub(lm.m, float(lm.system.physical.C_d) * float(v_trim))
+    return (lm.V_trim / lm.amplitude) * plant, ct.feedback(lm.D() * plant, 1)
+
+
+__all__ = ["MODELS", "drag_gain", "thrust_gain", "sliding_response", "sliding_summary", "draw_sliding", "applies",
+           "trim_velocity_readings", "trim_models"]
