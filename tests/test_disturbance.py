@@ -97,3 +97,12 @@ def test_variants_baseline_without_the_observer_and_the_printed_forms(short_runs
         dist.run_law({"variant": "bogus", "settings": s.__dict__}, fmu_folder)
     # the two default runs alone: no variants table
     assert "variants" not in dist.summarize(rows, s)
+
+
+def test_variants_option_is_checked_on_the_command_line(tmp_path, capsys):
+    from vrtcosim.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["disturbance", "--out", str(tmp_path / "d"), "--variants", "bogus"])
+    assert e.value.code != 0
+    assert "--variants" in capsys.readouterr().err and not (tmp_path / "d").exists()

@@ -96,3 +96,12 @@ def test_records_per_level_are_independent_draws_and_the_first_is_the_single_rec
         assert len(list(csv.DictReader(f))) == 3
     with pytest.raises(ValueError, match="'records' = 0"):
         transient(None, fmu=thruster_fmu, records=0, **one)
+
+
+def test_records_option_is_checked_on_the_command_line(tmp_path, capsys):
+    from vrtcosim.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["transient", "--out", str(tmp_path / "t"), "--records", "0"])
+    assert e.value.code != 0
+    assert "--records" in capsys.readouterr().err and not (tmp_path / "t").exists()

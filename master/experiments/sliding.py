@@ -239,12 +239,12 @@ def _sliding_summary(loop: str, grid, models: Mapping[str, Any], n: int) -> Dict
     return out
 
 
-_STYLE = {"paper": ("--", "sliding (paper's: drag at the operating amplitude)"),
+_STYLE = {"paper": ((0, (7, 2, 1, 2, 1, 2)), "sliding (paper's: drag at the operating amplitude)"),
           "ours": ("-.", "sliding (ours: drag and thruster at their amplitudes)")}
 
 
 def draw_sliding(ax, sliding: Dict[str, Any], regimes, colors) -> None:
-    """The sliding curves of :func:`sliding_summary` on a gain axis (dashed: the paper's, dash-dot: ours)."""
+    """The sliding curves of :func:`sliding_summary` on a gain axis (dash-dot-dot: the paper's, dash-dot: ours)."""
     if not sliding:
         return
     for model in MODELS:
@@ -255,8 +255,8 @@ def draw_sliding(ax, sliding: Dict[str, Any], regimes, colors) -> None:
                 continue
             c = np.asarray(cur)
             c = c[(c[:, 0] >= sliding["grid_rad_s"][0] * (1 - 1e-9)) & (c[:, 0] <= sliding["grid_rad_s"][1] * (1 + 1e-9))]
-            ax.semilogx(c[:, 0], c[:, 1], _STYLE[model][0], color=colors.get(name, "0.3"), lw=1.0, alpha=0.9)
-        ax.plot([], [], _STYLE[model][0], color="0.3", lw=1.0, label=_STYLE[model][1])
+            ax.semilogx(c[:, 0], c[:, 1], ls=_STYLE[model][0], color=colors.get(name, "0.3"), lw=1.0, alpha=0.9)
+        ax.plot([], [], ls=_STYLE[model][0], color="0.3", lw=1.0, label=_STYLE[model][1])
 
 
 # --------------------------------------------------------------------------- docking's trim relation
