@@ -11,10 +11,10 @@ included: what a user waits for).  Runs alternate between the worker counts
 so a change in the machine's load hits both alike; the 1-minute load average
 before each run is printed beside it (on a shared machine it explains much of
 the spread).  Target: under 3 minutes on a 2-core machine, speedup >= 1.7
-with 2 workers.  Workload (printed): 196 tasks -- the transient, the filter
+with 2 workers.  Workload (printed): 200 tasks -- the transient, the filter
 design, 48 open-loop cases (the paper's trim drive), 48 closed-loop cases for
-each of the conventions (A), (B), (C), 2 disturbance runs -- plus the claims
-scoreboard (100 tasks with ``--conventions A``).  Writes a JSON record with
+each of the conventions (A), (B), (C), 6 disturbance runs (the variants) -- plus the claims
+scoreboard (104 tasks with ``--conventions A``).  Writes a JSON record with
 ``--json``.
 """
 from __future__ import annotations
