@@ -80,6 +80,10 @@ def test_loop_summaries_carry_the_sliding_cutoffs_and_the_figures_their_curves(t
             for reg in REGIMES:
                 assert math.isfinite(sl[model]["cutoff_rad_s"][reg])
                 assert sl[model]["converged_fraction"][reg] == 1.0
+                dg = sl[model]["drag_gain_kg_s"][reg]
+                assert dg["trim"] == fr.linear_model(reg, space="physical").C
+                if loop == "closed":  # row #42: at high frequency the drag's gain falls below the trim's
+                    assert dg["high_omega"] < dg["trim"]
                 # the ends are the curve's values at the grid's ends
                 assert "curve" not in sl[model]  # the curves go to the figures, not into summary.json
                 full = sliding_summary(loop, GRID, s, {r: fr.linear_model(r, space="physical") for r in REGIMES},

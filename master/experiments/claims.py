@@ -704,6 +704,22 @@ CLAIMS: List[Claim] = [
                      for k, v in get(s, "disturbance.variants").items() if k.startswith("observer")],
           quote="Using this parameter as an observer-design criterion should provide adequate fluid velocity "
                 "estimation, as well as signal noise attenuation"),
+    Claim(42, "the single trim \"predicts a drag, which is too low for high frequency maneuvers\" (the mechanism)",
+          "Sec. VI-B", "paper inconsistent",
+          "not scored: the paper's own remedy, the drag's gain at the operating velocity amplitude (its sliding "
+          "model), is below the trim's at high frequency in every regime (the velocity amplitude falls), so it "
+          "does not explain the high-frequency gap #32 measures; the thruster's clip and square law do (our sliding "
+          "model, docs/reproduction.md)",
+          lambda s: "closed loop (A) at the highest grid ω, cruising: drag gain "
+                    f"{get(s, 'closed_loop.sliding.paper.drag_gain_kg_s.cruising.high_omega'):.2f} vs trim "
+                    f"{get(s, 'closed_loop.sliding.paper.drag_gain_kg_s.cruising.trim'):.2f} kg/s; gain "
+                    f"{get(s, 'closed_loop.sliding.paper.gain_db_high_omega.cruising'):.2f} dB (paper's sliding), "
+                    f"{get(s, 'closed_loop.linear_gain_db_high_omega.cruising'):.2f} (eq. 8), "
+                    f"{get(s, 'closed_loop.sliding.ours.gain_db_high_omega.cruising'):.2f} (ours, thruster gain "
+                    f"{get(s, 'closed_loop.sliding.ours.thrust_gain_ratio.cruising.high_omega'):.2f} of eq. 8's), "
+                    f"{get(s, 'closed_loop.gain_db_high_omega.cruising'):.2f} (co-sim)",
+          quote=_S_DRAG + ". Therefore, the accuracy of the drag approximation will decrease as the maneuver scale "
+                          "increases."),
 ]
 
 

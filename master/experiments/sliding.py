@@ -221,7 +221,8 @@ def _sliding_summary(loop: str, grid, models: Mapping[str, Any], n: int) -> Dict
                                               "gain of C_v f|f| with the V_max clip at its operating amplitude"}}
     for model in MODELS:
         res: Dict[str, Dict[str, Any]] = {k: {} for k in ("cutoff_rad_s", "gain_db_low_omega", "gain_db_high_omega",
-                                                          "curve", "converged_fraction")}
+                                                          "curve", "converged_fraction", "drag_gain_kg_s",
+                                                          "thrust_gain_ratio")}
         for reg, lm in models.items():
             name = regime_name(reg)
             r = sliding_response(loop, lm, dense, model)
@@ -231,6 +232,12 @@ def _sliding_summary(loop: str, grid, models: Mapping[str, Any], n: int) -> Dict
             res["gain_db_low_omega"][name] = float(g[i_lo])
             res["gain_db_high_omega"][name] = float(g[i_hi])
             res["converged_fraction"][name] = float(np.mean(r["converged"]))
+            # the amplitude-dependent gains at the grid's ends, beside the trim's (what the sentences speak of)
+            res["drag_gain_kg_s"][name] = {"low_omega": float(r["drag_gain_kg_s"][i_lo]),
+                                           "high_omega": float(r["drag_gain_kg_s"][i_hi]),
+                                           "trim": float(r["drag_gain_trim_kg_s"])}
+            res["thrust_gain_ratio"][name] = {"low_omega": float(r["thrust_gain_ratio"][i_lo]),
+                                              "high_omega": float(r["thrust_gain_ratio"][i_hi])}
             res["curve"][name] = [[float(x), float(y), float(v), float(f)] for x, y, v, f in
                                   zip(dense, g, r["velocity_amplitude_m_s"], r["command_amplitude_Hz"])]
         out[model] = res
