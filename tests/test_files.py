@@ -258,13 +258,13 @@ def test_a_torn_row_never_reaches_the_run_csv_and_the_sidecar_counts_rows_on_dis
     from vrtcosim.engine.recording import read_csv, read_sidecar
 
     def full(buf):
-        os.write(ex._writer._f.fd, bytes(buf[: len(buf) - 3]))  # all but the end of the last row
+        os.write(ex.writer._f.fd, bytes(buf[: len(buf) - 3]))  # all but the end of the last row
         raise OSError(errno.ENOSPC, "No space left on device")
 
     def fill(ex, t_end):
-        if t_end >= 200_000_000 and ex._writer._f._write is not full:
-            ex._writer.flush()
-            ex._writer._f._write = full
+        if t_end >= 200_000_000 and ex.writer._f._write is not full:
+            ex.writer.flush()
+            ex.writer._f._write = full
         return False
 
     csv = tmp_path / "r.csv"

@@ -454,7 +454,7 @@ def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fm
     from vrtcosim.engine.recording import OutputError, read_csv, read_sidecar
 
     def full(buf):  # the disk fills in the middle of a block of rows: half a row reaches it
-        os.write(ex._writer._f.fd, bytes(buf[: len(buf) // 2 + 7]))
+        os.write(ex.writer._f.fd, bytes(buf[: len(buf) // 2 + 7]))
         raise OSError(errno.ENOSPC, "No space left on device")
 
     def fill_disk(ex, t_end):

@@ -18,6 +18,7 @@ from typing import Dict, List, Optional, Tuple
 import fmpy
 
 from vrtcosim.engine.algorithms import ALGORITHMS, algorithm
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.system import System
 from vrtcosim.units.models import MODELS, model_of
 from vrtcosim.units.python import spec_variables
@@ -25,7 +26,7 @@ from vrtcosim.units.python import spec_variables
 FORMATS = ("png", "svg")
 
 
-class DiagramError(ValueError):
+class DiagramError(VrtcosimError, ValueError):
     """A diagram that cannot be made (one line, names what the user gave)."""
 
 

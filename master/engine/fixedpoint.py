@@ -19,9 +19,10 @@ from typing import List, Tuple
 
 from vrtcosim.engine.loops import RunSteps, hooks, override_outputs, run_callbacks
 from vrtcosim.engine.plan import NS, StepPlan
+from vrtcosim.errors import VrtcosimError
 
 
-class NotConverged(RuntimeError):
+class NotConverged(VrtcosimError, RuntimeError):
     """The fixed-point iteration did not make the loop consistent within ``max_iter`` iterations.
 
     ``t``: the communication point [s]; ``residual``: the largest |C(y) - u| over its tolerance;
