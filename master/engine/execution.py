@@ -280,10 +280,8 @@ class Execution:
         return self.bound.step_plan(self._flag, self._base_inputs, self.callbacks, self, pace, self.statistics)
 
     def begin(self, run_steps: Optional[Callable[[int, int], int]] = None, bar=None) -> None:
-        """Prepare stepping from ``k`` (after :meth:`initialize`) and record the row there.
-
-        ``run_steps``: a loop over :meth:`plan` to use instead of the algorithm's (benchmarks).
-        """
+        """Prepare stepping from ``k`` (after :meth:`initialize`) and record the row there; ``run_steps``:
+        a loop over :meth:`plan` to use instead of the algorithm's (benchmarks)."""
         if run_steps is None:
             run_steps = self.master_algorithm.loop(self.plan())
         record = self.bound.recorder(self._rows)
@@ -427,8 +425,12 @@ class Execution:
             self.phase_hook(name)
 
     def _on_sigint(self, signum, frame):
-        """SIGINT/SIGTERM/SIGHUP: stop at the end of the step (at once before the loop or the 2nd time)."""
+        """SIGINT/SIGTERM/SIGHUP: stop at the end of the step (at once before the loop or the 2nd time);
+        only noted while a failure is cleaned up (safe state, terminate, free not cut short)."""
         flag = _FLAG_OF.get(signum, 1)
+        if self.phase == "cleanup":
+            self._flag[0] = self._flag[0] or flag
+            return
         if self._flag[0] or not self._in_loop:
             self._flag[0] = self._flag[0] or flag
             sig, outcome = _SIGNALS[flag]
@@ -479,6 +481,7 @@ class Execution:
         if self._cleaned:
             return
         self._cleaned = True
+        self.phase = "cleanup"  # a signal from here on is noted, not raised (see _on_sigint)
         self._cleanup_calls(("safe_state", "terminate"), skip=failed)
         try:
             self._params_read = read_parameters(self.bound, self._initialized, skip=failed)
@@ -523,7 +526,6 @@ class Execution:
 
     def __exit__(self, *exc):
         self.close()
-        return False
 
     # ------------------------------------------------------------ provenance
     def provenance(self) -> Dict[str, Any]:
