@@ -134,6 +134,17 @@ class NoState(Unit):
         pass
 
 
+def test_hardware_is_refused_by_name(built_fmus, fmu_dir):
+    from vrtcosim.design import default_system
+    from vrtcosim.hil.unit import swap
+
+    s = default_system(fmu_dir, stop=0.01)
+    swap(s, "thruster", "udp://127.0.0.1:9")  # no rig needed: the refusal comes before any exchange
+    with pytest.raises(SystemError_, match=r"^algorithm 'fixed-point' rolls units back to a saved state, but unit "
+                                           r"'thruster' \(hardware\) cannot save and restore its state$"):
+        Execution(s, algorithm="fixed-point")
+
+
 def test_refusals_before_anything_runs():
     s = _loop()
     s.add_unit("plain", factory=NoState)

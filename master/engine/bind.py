@@ -349,6 +349,8 @@ class BoundSystem:
     def _check_capabilities(self):
         """What the algorithm declares it cannot do, refused before anything runs, naming the cause."""
         alg = self.algorithm
+        if alg.needs_state:  # first: hardware is refused for what it cannot do at all, not for its pacing
+            self.check_state_units()
         if self.real_time and not alg.real_time:
             hw = [n for n, p in self.units.items() if getattr(p.unit, "real_time", False)]
             why = f" (unit '{hw[0]}' needs real time)" if hw else ""
@@ -358,8 +360,6 @@ class BoundSystem:
             multi = [f"{n} (step_multiple {p.m})" for n, p in self.units.items() if p.m != 1]
             if multi:
                 raise SystemError_(f"algorithm '{alg.name}' runs single-rate systems only: {', '.join(multi)}")
-        if alg.needs_state:
-            self.check_state_units()
 
     def check_state_units(self):
         """Every unit can save and restore its state (asked again after initialization)."""
