@@ -177,3 +177,33 @@ def test_reproduce_rejects_an_unknown_convention_before_writing(tmp_path, capsys
 
     _tasks, parts, _cfg = plan(quick=True, grid=[0.3, 1.0], conventions=("A",))
     assert "closed_loop" in parts and "closed_loop_trim" not in parts and "closed_loop_force" not in parts
+
+
+#: the variants the quick summary is re-checked under: one kernel of each arithmetic class other than this
+#: machine's (Sandybridge: AVX without FMA; SkylakeX: AVX-512) and numpy without its AVX2 or AVX-512 loops.
+#: (Every OpenBLAS kernel the CPU runs is re-checked by tests/test_fmu_reference.py; a quick reproduction
+#: costs about a minute, so not all of them here.)
+QUICK_VARIANTS = ("openblas-Sandybridge", "openblas-SkylakeX", "numpy-no-avx2", "numpy-no-avx512")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", QUICK_VARIANTS)
+def test_the_quick_summary_holds_under_another_kernel(variant, built_fmus):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from cpu_variants import cpu_model, variants
+
+    env, why = next((e, w) for n, e, w in variants() if n == variant)
+    if why:
+        pytest.skip(f"{variant} cannot run on this CPU ({cpu_model()}): {why}")
+    here = Path(__file__).resolve().parent
+    env = {**os.environ, **env, "VRTCOSIM_FMU_DIR": str(built_fmus["thruster"].parent)}
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(here / "test_reproduce.py"),
+                        "-k", "committed_quick_summary"], env=env, capture_output=True, text=True, cwd=here.parent,
+                       timeout=900)
+    tail = r.stdout.strip().splitlines()[-1:]
+    assert r.returncode == 0, f"{variant}: {r.stdout[-3000:]}{r.stderr[-2000:]}"
+    assert tail and "1 passed" in tail[0], tail
