@@ -751,6 +751,22 @@ def test_u_hello_ack_initial_values_are_range_checked(built_fmus, fmu_dir, tmp_p
     assert side["outcome"] == "failed" and "1e+300" in side["message"]  # not a "completed" run of garbage
 
 
+def test_u_a_deadline_shorter_than_the_measured_round_trip_is_refused_before_the_first_step(
+        built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.engine.recording import read_sidecar
+
+    rig = FakeRig(value=lambda k: 0.01)
+    try:
+        rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, rig.url + "?deadline=0.000001")
+    finally:
+        rig.close()
+    assert rc == 1 and "the rig's round trip is" in err and "no shorter than the deadline 0.001 ms" in err, err
+    assert "Use a longer --step, a longer deadline (?deadline= in the rig URL) or --priority" in err
+    side = read_sidecar(csv)
+    hw = side["units"]["thruster"]
+    assert side["outcome"] == "failed" and hw["frames"]["sent"] == 0 and len(hw["hello_rtt_s"]) == 5, hw
+
+
 def test_u_sequence_numbers_wrap_on_the_master():
     rig = FakeRig(value=lambda k: 0.01)
     try:

@@ -95,7 +95,8 @@ def test_a_signal_during_a_long_pacing_sleep_acts_within_a_slice(built_fmus, fmu
 
 @pytest.mark.parametrize("args, msg", [
     (["--rtf", "1e-9"], "--rtf 1e-09 is outside [1e-06, 1e+06]"),
-    (["--rtf", "1e300"], "--rtf 1e+300 is outside [1e-06, 1e+06]"),
+    (["--rtf", "1e8"], "--rtf 100000000.0 is outside [1e-06, 1e+06]"),
+    (["--rtf", "1e300"], "--rtf '1e300' must be a finite number > 0 and <= 1e+09"),
     (["--rtf", "1e-6", "--step", "0.2"], "--step 0.2 s at --rtf 1e-06 makes one paced step last 2e+05 s"),
 ])
 def test_extreme_rtf_and_step_refused_naming_the_option(built_fmus, fmu_dir, tmp_path, capsys, args, msg):

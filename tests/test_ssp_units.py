@@ -64,3 +64,22 @@ def test_conversion_arithmetic_factor_and_offset():
     assert convert_to_fmu_unit(20.0, "Real", "T", kelvin, kelvin) == 20.0
     with pytest.raises(ValueError, match="a Integer cannot be converted"):
         convert_to_fmu_unit(3, "Integer", "T", degc, kelvin)
+
+
+def test_params_file_units_are_read_too(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.ssp import read_ssv
+
+    ssv = tmp_path / "p.ssv"
+    ssv.write_text('<?xml version="1.0" encoding="UTF-8"?>\n'
+                   '<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
+                   'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" version="1.0" name="p">'
+                   '<ssv:Parameters><ssv:Parameter name="vehicle.mass"><ssv:Real value="12000" unit="kg"/>'
+                   '</ssv:Parameter></ssv:Parameters><ssv:Units><ssc:Unit name="kg">'
+                   '<ssc:BaseUnit kg="1" factor="0.001"/></ssc:Unit></ssv:Units></ssv:ParameterSet>\n')
+    assert read_ssv(ssv)["vehicle.mass"] == pytest.approx(12.0)
+    ssv.write_text(ssv.read_text().replace('kg="1" factor="0.001"', 's="1"'))
+    csv = tmp_path / "r.csv"
+    rc = main(["run", "--params", str(ssv), "--fmu-dir", str(fmu_dir), "--stop", "0.1", "--out", str(csv)])
+    err = capsys.readouterr().err
+    assert rc != 0 and "p.ssv: parameter 'vehicle.mass': the SSP defines unit 'kg' as s^1" in err, err
+    assert not csv.exists()

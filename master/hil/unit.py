@@ -8,6 +8,7 @@ import math
 import secrets
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 from urllib.parse import parse_qsl, urlencode, urlsplit
@@ -143,6 +144,8 @@ class HardwareUnit(Unit):
         self._out_idx: List[int] = []
         self._link = None
         self._seq = 0
+        self._margin_checked = False
+        self._hello_rtt: List[float] = []
         self._session = 0
         self._misses = 0
         self._last_good_t: Optional[float] = None
@@ -253,9 +256,49 @@ class HardwareUnit(Unit):
                         self.stats["rejected"] += 1
                         continue
                     self._accept_ack(fr, start_ns)
+                    self._hello_rtt = self._measure_rtt(data)
                     return
         except LinkError as e:
             raise self._err("setup (HELLO)", start_ns, str(e)) from None
+
+    #: HELLO repeats after the HELLO_ACK whose round trips the first step compares with its deadline
+    RTT_PROBES = 5
+
+    def _measure_rtt(self, hello: bytes) -> List[float]:
+        """Round trips [s] of the HELLO sent again (a rig answers a repeat with the same HELLO_ACK, state kept)."""
+        rtts: List[float] = []
+        link = self._link
+        for _ in range(self.RTT_PROBES):
+            t0 = time.perf_counter()
+            link.send(hello)
+            end = t0 + 0.2
+            while True:
+                rem = end - time.perf_counter()
+                fr = link.recv(rem) if rem > 0 else None
+                if fr is None:
+                    return rtts  # a rig that does not answer repeats: nothing measured, nothing refused
+                if (fr.type == HELLO_ACK and fr.seq == self._session and fr.token == self._token
+                        and fr.verify(self.key)):
+                    rtts.append(time.perf_counter() - t0)
+                    break
+        return rtts
+
+    def _check_margin(self, t_ns: int, dl: float) -> None:
+        """Before the first COMMAND: a deadline shorter than the measured round trip cannot be met."""
+        rtts = sorted(getattr(self, "_hello_rtt", None) or [])
+        if not rtts:
+            return
+        med = rtts[len(rtts) // 2]
+        if med >= dl:
+            raise self._err("step", t_ns, f"the rig's round trip is {med * 1e3:.3g} ms (median of {len(rtts)} "
+                                          f"at the HELLO), no shorter than the deadline {dl * 1e3:.3g} ms: every "
+                                          f"step would miss it. Use a longer --step, a longer deadline "
+                                          f"(?deadline= in the rig URL) or --priority; nothing was sent to the rig")
+        if med > 0.5 * dl:
+            warnings.warn(f"unit '{self.name}': the rig's round trip ({med * 1e3:.3g} ms, median at the HELLO) "
+                          f"leaves less than half the deadline ({dl * 1e3:.3g} ms) as margin: expect missed "
+                          f"frames under load (a longer --step, ?deadline= or --priority helps)", RuntimeWarning,
+                          stacklevel=2)
 
     def _accept_ack(self, fr, start_ns) -> None:
         try:
@@ -335,11 +378,14 @@ class HardwareUnit(Unit):
                     st["rejected"] += 1
                     continue
                 self._other_frame(fr, seq, t_ns)
+            dl = self.deadline_s if self.deadline_s is not None else 0.5 * h_ns / NS / self.rtf
+            if not self._margin_checked:  # before the first COMMAND
+                self._margin_checked = True
+                self._check_margin(t_ns, dl)
             sent = _clock()
             link.send(self._codec.encode(COMMAND, self._in_vals, seq, t_ns, h_ns, sent))
             st["sent"] += 1
             self._safe_pending = True
-            dl = self.deadline_s if self.deadline_s is not None else 0.5 * h_ns / NS / self.rtf
             deadline = sent + int(dl * NS)
             got = None
             while True:
@@ -511,6 +557,7 @@ class HardwareUnit(Unit):
         rtt = self._rtt.stats()
         return {"kind": "HardwareUnit", "url": self.url, "channels": self.channels.to_dict(),
                 "deadline_s": self.deadline_s, "hold_steps": self.hold_steps, "rig": self._rig,
+                "hello_rtt_s": list(self._hello_rtt),
                 "frames": st, "rtt_s": rtt, "watchdog_tripped": self.watchdog_tripped,
                 "transport_delay": "one step: the outputs after step k are the rig's measurement over step k-1",
                 "authenticated": bool(self.key)}

@@ -141,6 +141,14 @@ def read_ssv(path, with_units: bool = False, validate: bool = True) -> Dict[str,
     if root.tag != _q("ssv", "ParameterSet"):
         raise SspError(f"{path} line {root.sourceline}: expected an ssv:ParameterSet, found {_local(root)}")
     out = _read_parameter_set(root, str(path))
+    params = root.find(_q("ssv", "Parameters"))
+    for k, (v, u, t) in list(out.items()):  # a unit the file defines its own way: into the project's unit
+        theirs = unit_definition(params, u) if u else None
+        if theirs is not None:
+            try:
+                out[k] = (convert_to_fmu_unit(v, t, u, theirs, None), u, t)
+            except ValueError as e:
+                raise SspError(f"{path}: parameter {k!r}: {e}") from None
     if with_units:
         return {k: (v, u) for k, (v, u, _t) in out.items()}
     return {k: v for k, (v, _u, _t) in out.items()}
