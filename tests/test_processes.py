@@ -18,7 +18,10 @@ VRT = [sys.executable, "-m", "vrtcosim"]
 
 
 def rc_of(capsys, *argv):
-    rc = main([str(a) for a in argv])
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as e:  # argparse
+        rc = e.code
     return rc, capsys.readouterr().err
 
 
