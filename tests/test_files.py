@@ -383,3 +383,15 @@ def test_the_sidecar_names_the_seed_applied_not_the_annotations(built_fmus, fmu_
     with Execution(system, output=csv) as ex:
         ex.run()
     assert read_sidecar(csv)["seeds"]["ocean.seed"] == 5
+
+
+def test_an_input_inside_the_output_folder_is_never_written_or_removed(tmp_path):
+    d = tmp_path / "out"
+    with output_folder(d):
+        write_text(d / "designs.csv", "V_max\n5\n")  # an earlier run's output ...
+    designs = d / "designs.csv"
+    with output_folder(d, inputs=[designs]):  # ... is this run's input
+        with pytest.raises(OutputError, match=r"'.*designs\.csv' is an input of this run"):
+            write_text(designs, "x\n")
+        write_text(d / "explore.csv", "1\n")
+    assert designs.read_text() == "V_max\n5\n"  # not removed as a stale file either

@@ -295,7 +295,8 @@ def locked_out(fn):
             pass
 
         try:
-            with output_folder(args.out):
+            inputs = [getattr(args, k, None) for k in ("designs", "params", "system", "csv", "summary")]
+            with output_folder(args.out, inputs=[i for i in inputs if isinstance(i, (str, Path))]):
                 rc = fn(args)
                 if rc:
                     raise Unfinished  # the folder stays marked incomplete: no manifest for a failed command

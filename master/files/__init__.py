@@ -122,6 +122,14 @@ _tx_lock = threading.Lock()
 _transactions: Dict[Path, "_Transaction"] = {}
 
 
+def _transaction_inputs(path: Path) -> List[Path]:
+    """The inputs declared by the transactions of the folders holding ``path`` (never written, never removed)."""
+    with _tx_lock:
+        txs = list(_transactions.values())
+    p = Path(os.path.abspath(path))
+    return [i for tx in txs if tx.root == p.parent or tx.root in p.parents for i in tx.inputs]
+
+
 def _note_written(path: Path) -> None:
     """Tell the transaction of the folder holding ``path`` (if any) that this run wrote it."""
     with _tx_lock:
@@ -141,7 +149,7 @@ def _note_written(path: Path) -> None:
 def replace_at_end(path, mode: str = "wb", inputs: Iterable = (), what: str = "--out", outputs: Iterable = (),
                    encoding: Optional[str] = None, newline: Optional[str] = None) -> Iterator[Any]:
     """A file object for ``path`` that replaces it only when the block succeeds (mkstemp + rename)."""
-    path = check_output(path, inputs, what, outputs)
+    path = check_output(path, list(inputs) + _transaction_inputs(path), what, outputs)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
     try:
@@ -365,6 +373,7 @@ class _Transaction:
         self.root = Path(os.path.abspath(folder))
         self.what = what
         self.written: Dict[str, None] = {}
+        self.inputs: List[Path] = []  # the command's input files: never written over, never removed as stale
         self.previous: List[str] = []
         self.t0 = time.time_ns()
         self.t_fs = self.t0  # the file system's clock at the start: the journal's mtime (set when written)
@@ -411,11 +420,12 @@ class _Transaction:
 
     def remove_stale(self) -> List[str]:
         removed = []
+        inputs = input_files(self.inputs)
         for name in dict.fromkeys(self.previous):
             if name in self.written:
                 continue
             p = _safe_member(self.folder, name)
-            if p is None:
+            if p is None or any(_same(p, i) for i in inputs):
                 continue
             try:
                 if p.is_symlink() or p.is_file():
@@ -460,16 +470,18 @@ def _plain_write(path: Path, text: str) -> None:
 
 
 @contextlib.contextmanager
-def output_folder(folder, what: str = "--out"):
+def output_folder(folder, what: str = "--out", inputs: Iterable = ()):
     """:func:`lock_folder`, transactional: incomplete until the final manifest, no stale files of an earlier run.
 
     While the block runs the folder holds the journal ``vrtcosim-incomplete.json`` (and no manifest);
     on success the files of an earlier run that this one did not write again are removed and the
     manifest ``vrtcosim-manifest.json`` replaces the journal.  On an error or a signal the journal stays
     (naming what this run wrote), unless nothing was written: then the folder is as it was.
+    ``inputs``: the command's input files; one inside the folder is never written over nor removed.
     """
     with lock_folder(folder, what) as f:
         tx = _Transaction(Path(f), what)
+        tx.inputs = [Path(i) for i in inputs if i is not None]
         journal, manifest = tx.folder / JOURNAL, tx.folder / MANIFEST
         old_manifest = manifest.read_bytes() if manifest.is_file() and not manifest.is_symlink() else None
         tx.previous = list(dict.fromkeys(_names_in(journal) + _names_in(manifest)))
