@@ -395,3 +395,26 @@ def test_an_input_inside_the_output_folder_is_never_written_or_removed(tmp_path)
             write_text(designs, "x\n")
         write_text(d / "explore.csv", "1\n")
     assert designs.read_text() == "V_max\n5\n"  # not removed as a stale file either
+
+
+def test_a_killed_experiment_command_leaves_its_folder_marked_incomplete(tmp_path):
+    import time
+
+    d = tmp_path / "fd"
+    p = subprocess.Popen([PY, "-m", "vrtcosim", "filter-design", "--out", str(d)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    try:
+        t0 = time.monotonic()
+        while not (d / JOURNAL).exists() and time.monotonic() - t0 < 60 and p.poll() is None:
+            time.sleep(0.05)
+        p.send_signal(signal.SIGKILL)  # mid-run (it takes several seconds)
+        p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == -signal.SIGKILL
+    assert folder_state(d) == "incomplete" and not (d / MANIFEST).exists()
+    assert main(["filter-design", "--out", str(d)]) == 0  # the next run completes it
+    assert folder_state(d) == "complete" and not (d / JOURNAL).exists()
+    names = {f["name"] for f in json.loads((d / MANIFEST).read_text())["files"]}
+    assert names == {"filter_design.png", "filter_design.csv", "filter_design.json"}
