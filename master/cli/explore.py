@@ -50,7 +50,7 @@ def _setup_explore(p: argparse.ArgumentParser):
                 raise UserError(str(e)) from None
         s = explore(args.out, quick=args.quick, designs=designs, workers=args.workers, scheduler=args.scheduler,
                     fmu_dir=args.fmu_dir, progress=not args.no_progress, log=_say)
-        print(f"wrote {args.out}/explore.csv, explore.json, explore_cases.csv and the figures beside them")
+        print(f"wrote {', '.join(Path(f).name for f in s.get('files', []))} in {args.out}")  # what was written
         for line in headline(s):
             print(line)
         bad = len(s["failed_designs"]) + len(s["case_failures"])
