@@ -248,7 +248,9 @@ def test_held_value_bridges_short_gaps():
 
 
 def test_corrupted_frames_are_rejected_and_counted():
-    with RigProcess("--unit", "thruster", "--corrupt", "0.25", "--seed", "1") as rig:
+    # the watchdog is not what this test is about: 2 s rides out a loaded machine's stalls (0.1 s did not
+    # at load 8 on 2 cores: a stall between two COMMANDs tripped it)
+    with RigProcess("--unit", "thruster", "--corrupt", "0.25", "--seed", "1", "--watchdog", "2") as rig:
         u = thruster_unit(rig.url, deadline_s=0.02, hold_steps=100)
         start(u)
         rows = drive(u, 200)
