@@ -767,6 +767,41 @@ def test_u_a_deadline_shorter_than_the_measured_round_trip_is_refused_before_the
     assert side["outcome"] == "failed" and hw["frames"]["sent"] == 0 and len(hw["hello_rtt_s"]) == 5, hw
 
 
+def test_u_with_a_key_an_unauthenticated_error_does_not_end_the_hello():
+    import socket
+    import threading
+
+    from vrtcosim.hil.protocol import ERROR, Channel, ChannelMap, decode, encode, json_frame
+    from vrtcosim.hil.unit import HardwareUnit, spec_variables
+    from vrtcosim.units.api import UnitError
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(3)
+
+    def spoof():  # answers the HELLO with an ERROR carrying no tag: anyone on the path could send it
+        try:
+            data, addr = sock.recvfrom(65536)
+            sock.sendto(encode(json_frame(ERROR, {"message": "go away"}, seq=decode(data).seq)), addr)
+        except OSError:
+            pass
+
+    t = threading.Thread(target=spoof, daemon=True)
+    t.start()
+    cmap = ChannelMap("thruster", [Channel("voltage", "V", 0.0)], [Channel("mean_thrust", "N")])
+    u = HardwareUnit("thruster", f"udp://127.0.0.1:{sock.getsockname()[1]}", cmap,
+                     variables=spec_variables("thruster"), hello_timeout_s=0.5, key=b"k" * 32)
+    try:
+        with pytest.raises(UnitError, match=r"no answer from the rig .* within 0.5 s \(an ERROR without a valid "
+                                            r"tag said: go away\)"):
+            u.setup({}, 0, None)
+        assert u.stats["rejected"] >= 1
+    finally:
+        t.join(3)
+        sock.close()
+        u.free()
+
+
 def test_u_sequence_numbers_wrap_on_the_master():
     rig = FakeRig(value=lambda k: 0.01)
     try:

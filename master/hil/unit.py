@@ -227,12 +227,14 @@ class HardwareUnit(Unit):
             raise self._err("setup (HELLO)", start_ns, f"cannot encode the HELLO: {e}") from None
         t_end = time.perf_counter() + self.hello_timeout_s
         resend = min(0.25, self.hello_timeout_s / 4)
+        unauthenticated = None
         try:
             while True:
                 now = time.perf_counter()
                 if now >= t_end:
+                    seen = (f" (an ERROR without a valid tag said: {unauthenticated})" if unauthenticated else "")
                     raise self._err("setup (HELLO)", start_ns,
-                                    f"no answer from the rig at {self.url} within {self.hello_timeout_s:g} s "
+                                    f"no answer from the rig at {self.url} within {self.hello_timeout_s:g} s{seen} "
                                     "(is the rig, or `vrtcosim rig`, running and listening there? A rig that "
                                     f"speaks another protocol version than {VERSION} drops our frames unanswered)")
                 self._send(data)
@@ -249,6 +251,10 @@ class HardwareUnit(Unit):
                                         f"the rig at {self.url} speaks protocol version {fr.version}; this master "
                                         f"speaks version {VERSION} (update the rig's firmware: docs/hil.md)")
                     if fr.type == ERROR:
+                        if not fr.verify(self.key):  # with a key, an unauthenticated ERROR ends nothing
+                            self.stats["rejected"] += 1
+                            unauthenticated = _error_text(fr)
+                            continue
                         raise self._err("setup (HELLO)", start_ns, f"the rig refused the session: {_error_text(fr)}")
                     if fr.type != HELLO_ACK or fr.seq != self._session:
                         continue  # a stale frame of an earlier session
