@@ -570,11 +570,13 @@ class HardwareUnit(Unit):
 
 
 def _error_text(fr) -> str:
+    """An ERROR frame's message (the rig's text: control characters escaped, at most 500 characters)."""
     try:
         d = fr.json()
-        return str(d.get("message", d))
     except ProtocolError:
         return "(unreadable ERROR frame)"
+    text = str(d.get("message", d) if isinstance(d, dict) else d)[:500]
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def _start_of(variables: Dict[str, VarInfo], name: str) -> float:
