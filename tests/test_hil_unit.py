@@ -268,7 +268,8 @@ def test_corrupted_frames_are_rejected_and_counted():
 
 def test_late_frames_count_and_end_in_safe_state():
     with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
-        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=20)
+        # the deadline is below the rig's latency on purpose: no margin check, the late frames are the test
+        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=20, check_margin=False)
         start(u)
         with pytest.raises(UnitError, match=r"21 consecutive steps \(deadline 0\.5 ms, hold_steps=20"):
             drive(u, 100, pace=True)

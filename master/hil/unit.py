@@ -16,6 +16,7 @@ from urllib.parse import parse_qsl, urlencode, urlsplit
 from vrtcosim import __version__
 from vrtcosim.engine.pacing import Series
 from vrtcosim.engine.provenance import jsonable
+from vrtcosim.files import InputError, read_input
 from vrtcosim.hil.protocol import (
     COMMAND,
     ERROR,
@@ -100,15 +101,17 @@ class HardwareUnit(Unit):
     def __init__(self, name: str, url: str, channels, *, variables: Optional[Dict[str, VarInfo]] = None,
                  deadline_s: Optional[float] = None, hold_steps: int = 10, hello_timeout_s: float = 2.0,
                  safe_ack_s: float = 0.05, dtype: Optional[str] = None, rtf: float = 1.0,
-                 key: Optional[bytes] = None, key_file: Optional[str] = None):
+                 key: Optional[bytes] = None, key_file: Optional[str] = None, check_margin: bool = True):
         self.name = name
+        #: refuse, before the first COMMAND, a deadline no longer than the round trip measured at the HELLO
+        self.check_margin = bool(check_margin)
         url, url_opts = split_url_options(url)
         key_file = url_opts.get("key_file", key_file)
         if key is None and key_file:
             try:
-                key = Path(key_file).read_bytes().strip()
-            except OSError as e:
-                raise ValueError(f"unit '{name}': key_file {key_file!r}: {e.strerror or e}") from None
+                key = read_input(key_file, what=f"unit '{name}': key_file", max_bytes=64 << 10).strip()
+            except InputError as e:
+                raise ValueError(str(e)) from None
             if not key:
                 raise ValueError(f"unit '{name}': key_file {key_file!r} is empty")
         self.key = key or None
@@ -385,7 +388,7 @@ class HardwareUnit(Unit):
                     continue
                 self._other_frame(fr, seq, t_ns)
             dl = self.deadline_s if self.deadline_s is not None else 0.5 * h_ns / NS / self.rtf
-            if not self._margin_checked:  # before the first COMMAND
+            if not self._margin_checked and self.check_margin:  # before the first COMMAND
                 self._margin_checked = True
                 self._check_margin(t_ns, dl)
             sent = _clock()
@@ -678,7 +681,8 @@ class HardwareFactory:
         return f"HardwareFactory({self.name!r}, {self.url!r})"
 
 
-_UNIT_OPTIONS = ("deadline_s", "hold_steps", "hello_timeout_s", "safe_ack_s", "dtype", "rtf", "key", "key_file")
+_UNIT_OPTIONS = ("deadline_s", "hold_steps", "hello_timeout_s", "safe_ack_s", "dtype", "rtf", "key", "key_file",
+                 "check_margin")
 
 
 def swap(system, unit_name: str, url: str, *, model: Optional[str] = None, inputs: Iterable[str] = (),
