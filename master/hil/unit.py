@@ -293,13 +293,14 @@ class HardwareUnit(Unit):
         return rtts
 
     def _check_margin(self, t_ns: int, dl: float) -> None:
-        """Before the first COMMAND: a deadline shorter than the measured round trip cannot be met."""
+        """Before the first COMMAND: a deadline shorter than every measured round trip cannot be met (refused);
+        one leaving less than half of it beside the median round trip is warned."""
         rtts = sorted(getattr(self, "_hello_rtt", None) or [])
         if not rtts:
             return
-        med = rtts[len(rtts) // 2]
-        if med >= dl:
-            raise self._err("step", t_ns, f"the rig's round trip is {med * 1e3:.3g} ms (median of {len(rtts)} "
+        med, best = rtts[len(rtts) // 2], rtts[0]
+        if best >= dl:  # even the fastest of the probes: not a passing stall
+            raise self._err("step", t_ns, f"the rig's round trip is {best * 1e3:.3g} ms (the fastest of {len(rtts)} "
                                           f"at the HELLO), no shorter than the deadline {dl * 1e3:.3g} ms: every "
                                           f"step would miss it. Use a longer --step, a longer deadline "
                                           f"(?deadline= in the rig URL) or --priority; nothing was sent to the rig")
