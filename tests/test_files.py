@@ -418,3 +418,21 @@ def test_a_killed_experiment_command_leaves_its_folder_marked_incomplete(tmp_pat
     assert folder_state(d) == "complete" and not (d / JOURNAL).exists()
     names = {f["name"] for f in json.loads((d / MANIFEST).read_text())["files"]}
     assert names == {"filter_design.png", "filter_design.csv", "filter_design.json"}
+
+
+def test_the_python_api_writes_its_folder_transactionally_too(tmp_path):
+    from vrtcosim.files import transactional
+
+    @transactional("out")
+    def experiment(out, fail=False):
+        write_text(Path(out) / "table.csv", "1\n")
+        if fail:
+            raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError):
+        experiment(tmp_path / "e", fail=True)
+    assert folder_state(tmp_path / "e") == "incomplete"
+    with output_folder(tmp_path / "e"):  # the command's transaction around the API's: one manifest, at the end
+        experiment(tmp_path / "e")
+        assert folder_state(tmp_path / "e") == "incomplete"
+    assert folder_state(tmp_path / "e") == "complete"

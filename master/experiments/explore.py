@@ -38,6 +38,7 @@ from vrtcosim.experiments.common import (
 )
 from vrtcosim.experiments.scaling import natural_maneuver_frequency
 from vrtcosim.experiments.sweep import Task, run_sweep
+from vrtcosim.files import transactional
 from vrtcosim.fmu_build.build import ensure_fmus
 
 #: the design space: factor -> default grid's levels (each holds the prototype's value; docs/explore.md says why)
@@ -423,6 +424,7 @@ def table_rows(results: Sequence[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     return rows
 
 
+@transactional("out")  # incomplete until its manifest; no stale file of an earlier run
 def explore(out, quick: bool = False, designs: Optional[Sequence[Mapping[str, float]]] = None, workers: int = 2,
             scheduler: Optional[str] = None, client=None, fmu_dir=None, progress: bool = True,
             log: Optional[Callable[[str], None]] = None, grid=None, engine: str = "fmu",

@@ -27,7 +27,7 @@ from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, version
 from vrtcosim.experiments.registry import EXPERIMENTS
 from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
 from vrtcosim.experiments.sweep import Task, local_cluster, run_sweep
-from vrtcosim.files import write_bytes
+from vrtcosim.files import transactional, write_bytes
 from vrtcosim.fmu_build.build import ensure_fmus
 
 #: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
@@ -117,6 +117,7 @@ def model_numbers(design=None) -> Dict[str, Any]:
     return out
 
 
+@transactional("out")  # incomplete until its manifest; no stale file of an earlier run
 def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: bool = False, fmu_dir=None,
               progress: bool = True, client=None, log: Optional[Callable[[str], None]] = None,
               grid=None) -> Dict[str, Any]:

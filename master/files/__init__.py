@@ -15,7 +15,9 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import functools
 import hashlib
+import inspect
 import json
 import os
 import re
@@ -329,13 +331,15 @@ def lock_folder(folder, what: str = "--out"):
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    st = os.fstat(fd)
+    key = (st.st_dev, st.st_ino)
     try:
         _flock(fd, folder, lambda: _folder_holder(folder))
     except OutputError:
         raise
     try:
-        st, now = os.fstat(fd), os.stat(folder, follow_symlinks=False)
-        if (st.st_dev, st.st_ino) != (now.st_dev, now.st_ino):  # removed or swapped between open and flock
+        now = os.stat(folder, follow_symlinks=False)
+        if key != (now.st_dev, now.st_ino):  # removed or swapped between open and flock
             raise OutputError(f"{str(folder)!r} is being written by {_folder_holder(folder)}")
         yield folder
     finally:
@@ -479,6 +483,12 @@ def output_folder(folder, what: str = "--out", inputs: Iterable = ()):
     (naming what this run wrote), unless nothing was written: then the folder is as it was.
     ``inputs``: the command's input files; one inside the folder is never written over nor removed.
     """
+    with _tx_lock:
+        outer = _transactions.get(Path(os.path.abspath(folder)))
+    if outer is not None:  # nested (the command's transaction around the API's): the outer one commits
+        outer.inputs += [Path(i) for i in inputs if i is not None]
+        yield Path(folder)
+        return
     with lock_folder(folder, what) as f:
         tx = _Transaction(Path(f), what)
         tx.inputs = [Path(i) for i in inputs if i is not None]
@@ -515,6 +525,22 @@ def output_folder(folder, what: str = "--out", inputs: Iterable = ()):
         removed = tx.remove_stale()
         _plain_write(manifest, tx.manifest(removed))
         journal.unlink()
+
+
+def transactional(arg: str = "out", what: str = "out"):
+    """Decorate a function writing into the folder named by its argument ``arg``: it runs in :func:`output_folder`."""
+    def deco(fn):
+        sig = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def run(*a, **kw):
+            folder = sig.bind(*a, **kw).arguments[arg]
+            with output_folder(folder, what):
+                return fn(*a, **kw)
+
+        return run
+
+    return deco
 
 
 def folder_state(folder) -> str:
@@ -650,7 +676,7 @@ def strict_int(text: str) -> int:
     return int(text)
 
 
-__all__ = ["strict_float", "strict_int", "is_number_text", "is_integer_text",
+__all__ = ["transactional", "strict_float", "strict_int", "is_number_text", "is_integer_text",
            "OutputError", "InputError", "check_output", "input_files", "replace_at_end", "write_bytes",
            "write_text", "write_json", "StreamFile", "lock_folder", "output_folder", "folder_state",
            "open_input", "read_input", "read_text", "check_input", "JOURNAL", "MANIFEST"]
