@@ -383,3 +383,56 @@ def test_the_sidecar_names_the_seed_applied_not_the_annotations(built_fmus, fmu_
     with Execution(system, output=csv) as ex:
         ex.run()
     assert read_sidecar(csv)["seeds"]["ocean.seed"] == 5
+
+
+def test_an_input_inside_the_output_folder_is_never_written_or_removed(tmp_path):
+    d = tmp_path / "out"
+    with output_folder(d):
+        write_text(d / "designs.csv", "V_max\n5\n")  # an earlier run's output ...
+    designs = d / "designs.csv"
+    with output_folder(d, inputs=[designs]):  # ... is this run's input
+        with pytest.raises(OutputError, match=r"'.*designs\.csv' is an input of this run"):
+            write_text(designs, "x\n")
+        write_text(d / "explore.csv", "1\n")
+    assert designs.read_text() == "V_max\n5\n"  # not removed as a stale file either
+
+
+def test_a_killed_experiment_command_leaves_its_folder_marked_incomplete(tmp_path):
+    import time
+
+    d = tmp_path / "fd"
+    p = subprocess.Popen([PY, "-m", "vrtcosim", "filter-design", "--out", str(d)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    try:
+        t0 = time.monotonic()
+        while not (d / JOURNAL).exists() and time.monotonic() - t0 < 60 and p.poll() is None:
+            time.sleep(0.05)
+        p.send_signal(signal.SIGKILL)  # mid-run (it takes several seconds)
+        p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == -signal.SIGKILL
+    assert folder_state(d) == "incomplete" and not (d / MANIFEST).exists()
+    assert main(["filter-design", "--out", str(d)]) == 0  # the next run completes it
+    assert folder_state(d) == "complete" and not (d / JOURNAL).exists()
+    names = {f["name"] for f in json.loads((d / MANIFEST).read_text())["files"]}
+    assert names == {"filter_design.png", "filter_design.csv", "filter_design.json"}
+
+
+def test_the_python_api_writes_its_folder_transactionally_too(tmp_path):
+    from vrtcosim.files import transactional
+
+    @transactional("out")
+    def experiment(out, fail=False):
+        write_text(Path(out) / "table.csv", "1\n")
+        if fail:
+            raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError):
+        experiment(tmp_path / "e", fail=True)
+    assert folder_state(tmp_path / "e") == "incomplete"
+    with output_folder(tmp_path / "e"):  # the command's transaction around the API's: one manifest, at the end
+        experiment(tmp_path / "e")
+        assert folder_state(tmp_path / "e") == "incomplete"
+    assert folder_state(tmp_path / "e") == "complete"

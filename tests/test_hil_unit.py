@@ -248,7 +248,9 @@ def test_held_value_bridges_short_gaps():
 
 
 def test_corrupted_frames_are_rejected_and_counted():
-    with RigProcess("--unit", "thruster", "--corrupt", "0.25", "--seed", "1") as rig:
+    # the watchdog is not what this test is about: 2 s rides out a loaded machine's stalls (0.1 s did not
+    # at load 8 on 2 cores: a stall between two COMMANDs tripped it)
+    with RigProcess("--unit", "thruster", "--corrupt", "0.25", "--seed", "1", "--watchdog", "2") as rig:
         u = thruster_unit(rig.url, deadline_s=0.02, hold_steps=100)
         start(u)
         rows = drive(u, 200)
@@ -266,7 +268,8 @@ def test_corrupted_frames_are_rejected_and_counted():
 
 def test_late_frames_count_and_end_in_safe_state():
     with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
-        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=20)
+        # the deadline is below the rig's latency on purpose: no margin check, the late frames are the test
+        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=20, check_margin=False)
         start(u)
         with pytest.raises(UnitError, match=r"21 consecutive steps \(deadline 0\.5 ms, hold_steps=20"):
             drive(u, 100, pace=True)

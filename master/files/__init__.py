@@ -15,7 +15,9 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import functools
 import hashlib
+import inspect
 import json
 import os
 import re
@@ -124,6 +126,14 @@ _tx_lock = threading.Lock()
 _transactions: Dict[Path, "_Transaction"] = {}
 
 
+def _transaction_inputs(path: Path) -> List[Path]:
+    """The inputs declared by the transactions of the folders holding ``path`` (never written, never removed)."""
+    with _tx_lock:
+        txs = list(_transactions.values())
+    p = Path(os.path.abspath(path))
+    return [i for tx in txs if tx.root == p.parent or tx.root in p.parents for i in tx.inputs]
+
+
 def _note_written(path: Path) -> None:
     """Tell the transaction of the folder holding ``path`` (if any) that this run wrote it."""
     with _tx_lock:
@@ -143,7 +153,7 @@ def _note_written(path: Path) -> None:
 def replace_at_end(path, mode: str = "wb", inputs: Iterable = (), what: str = "--out", outputs: Iterable = (),
                    encoding: Optional[str] = None, newline: Optional[str] = None) -> Iterator[Any]:
     """A file object for ``path`` that replaces it only when the block succeeds (mkstemp + rename)."""
-    path = check_output(path, inputs, what, outputs)
+    path = check_output(path, list(inputs) + _transaction_inputs(path), what, outputs)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
     try:
@@ -323,13 +333,15 @@ def lock_folder(folder, what: str = "--out"):
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    st = os.fstat(fd)
+    key = (st.st_dev, st.st_ino)
     try:
         _flock(fd, folder, lambda: _folder_holder(folder))
     except OutputError:
         raise
     try:
-        st, now = os.fstat(fd), os.stat(folder, follow_symlinks=False)
-        if (st.st_dev, st.st_ino) != (now.st_dev, now.st_ino):  # removed or swapped between open and flock
+        now = os.stat(folder, follow_symlinks=False)
+        if key != (now.st_dev, now.st_ino):  # removed or swapped between open and flock
             raise OutputError(f"{str(folder)!r} is being written by {_folder_holder(folder)}")
         yield folder
     finally:
@@ -367,6 +379,7 @@ class _Transaction:
         self.root = Path(os.path.abspath(folder))
         self.what = what
         self.written: Dict[str, None] = {}
+        self.inputs: List[Path] = []  # the command's input files: never written over, never removed as stale
         self.previous: List[str] = []
         self.t0 = time.time_ns()
         self.t_fs = self.t0  # the file system's clock at the start: the journal's mtime (set when written)
@@ -413,11 +426,12 @@ class _Transaction:
 
     def remove_stale(self) -> List[str]:
         removed = []
+        inputs = input_files(self.inputs)
         for name in dict.fromkeys(self.previous):
             if name in self.written:
                 continue
             p = _safe_member(self.folder, name)
-            if p is None:
+            if p is None or any(_same(p, i) for i in inputs):
                 continue
             try:
                 if p.is_symlink() or p.is_file():
@@ -462,16 +476,24 @@ def _plain_write(path: Path, text: str) -> None:
 
 
 @contextlib.contextmanager
-def output_folder(folder, what: str = "--out"):
+def output_folder(folder, what: str = "--out", inputs: Iterable = ()):
     """:func:`lock_folder`, transactional: incomplete until the final manifest, no stale files of an earlier run.
 
     While the block runs the folder holds the journal ``vrtcosim-incomplete.json`` (and no manifest);
     on success the files of an earlier run that this one did not write again are removed and the
     manifest ``vrtcosim-manifest.json`` replaces the journal.  On an error or a signal the journal stays
     (naming what this run wrote), unless nothing was written: then the folder is as it was.
+    ``inputs``: the command's input files; one inside the folder is never written over nor removed.
     """
+    with _tx_lock:
+        outer = _transactions.get(Path(os.path.abspath(folder)))
+    if outer is not None:  # nested (the command's transaction around the API's): the outer one commits
+        outer.inputs += [Path(i) for i in inputs if i is not None]
+        yield Path(folder)
+        return
     with lock_folder(folder, what) as f:
         tx = _Transaction(Path(f), what)
+        tx.inputs = [Path(i) for i in inputs if i is not None]
         journal, manifest = tx.folder / JOURNAL, tx.folder / MANIFEST
         old_manifest = manifest.read_bytes() if manifest.is_file() and not manifest.is_symlink() else None
         tx.previous = list(dict.fromkeys(_names_in(journal) + _names_in(manifest)))
@@ -505,6 +527,22 @@ def output_folder(folder, what: str = "--out"):
         removed = tx.remove_stale()
         _plain_write(manifest, tx.manifest(removed))
         journal.unlink()
+
+
+def transactional(arg: str = "out", what: str = "out"):
+    """Decorate a function writing into the folder named by its argument ``arg``: it runs in :func:`output_folder`."""
+    def deco(fn):
+        sig = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def run(*a, **kw):
+            folder = sig.bind(*a, **kw).arguments[arg]
+            with output_folder(folder, what):
+                return fn(*a, **kw)
+
+        return run
+
+    return deco
 
 
 def folder_state(folder) -> str:
@@ -640,7 +678,7 @@ def strict_int(text: str) -> int:
     return int(text)
 
 
-__all__ = ["strict_float", "strict_int", "is_number_text", "is_integer_text",
+__all__ = ["transactional", "strict_float", "strict_int", "is_number_text", "is_integer_text",
            "OutputError", "InputError", "check_output", "input_files", "replace_at_end", "write_bytes",
            "write_text", "write_json", "StreamFile", "lock_folder", "output_folder", "folder_state",
            "open_input", "read_input", "read_text", "check_input", "JOURNAL", "MANIFEST"]

@@ -8,6 +8,7 @@ import math
 import secrets
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 from urllib.parse import parse_qsl, urlencode, urlsplit
@@ -15,6 +16,7 @@ from urllib.parse import parse_qsl, urlencode, urlsplit
 from vrtcosim import __version__
 from vrtcosim.engine.pacing import Series
 from vrtcosim.engine.provenance import jsonable
+from vrtcosim.files import InputError, read_input
 from vrtcosim.hil.protocol import (
     COMMAND,
     ERROR,
@@ -99,15 +101,17 @@ class HardwareUnit(Unit):
     def __init__(self, name: str, url: str, channels, *, variables: Optional[Dict[str, VarInfo]] = None,
                  deadline_s: Optional[float] = None, hold_steps: int = 10, hello_timeout_s: float = 2.0,
                  safe_ack_s: float = 0.05, dtype: Optional[str] = None, rtf: float = 1.0,
-                 key: Optional[bytes] = None, key_file: Optional[str] = None):
+                 key: Optional[bytes] = None, key_file: Optional[str] = None, check_margin: bool = True):
         self.name = name
+        #: refuse, before the first COMMAND, a deadline no longer than the round trip measured at the HELLO
+        self.check_margin = bool(check_margin)
         url, url_opts = split_url_options(url)
         key_file = url_opts.get("key_file", key_file)
         if key is None and key_file:
             try:
-                key = Path(key_file).read_bytes().strip()
-            except OSError as e:
-                raise ValueError(f"unit '{name}': key_file {key_file!r}: {e.strerror or e}") from None
+                key = read_input(key_file, what=f"unit '{name}': key_file", max_bytes=64 << 10).strip()
+            except InputError as e:
+                raise ValueError(str(e)) from None
             if not key:
                 raise ValueError(f"unit '{name}': key_file {key_file!r} is empty")
         self.key = key or None
@@ -143,6 +147,8 @@ class HardwareUnit(Unit):
         self._out_idx: List[int] = []
         self._link = None
         self._seq = 0
+        self._margin_checked = False
+        self._hello_rtt: List[float] = []
         self._session = 0
         self._misses = 0
         self._last_good_t: Optional[float] = None
@@ -224,12 +230,14 @@ class HardwareUnit(Unit):
             raise self._err("setup (HELLO)", start_ns, f"cannot encode the HELLO: {e}") from None
         t_end = time.perf_counter() + self.hello_timeout_s
         resend = min(0.25, self.hello_timeout_s / 4)
+        unauthenticated = None
         try:
             while True:
                 now = time.perf_counter()
                 if now >= t_end:
+                    seen = (f" (an ERROR without a valid tag said: {unauthenticated})" if unauthenticated else "")
                     raise self._err("setup (HELLO)", start_ns,
-                                    f"no answer from the rig at {self.url} within {self.hello_timeout_s:g} s "
+                                    f"no answer from the rig at {self.url} within {self.hello_timeout_s:g} s{seen} "
                                     "(is the rig, or `vrtcosim rig`, running and listening there? A rig that "
                                     f"speaks another protocol version than {VERSION} drops our frames unanswered)")
                 self._send(data)
@@ -246,6 +254,10 @@ class HardwareUnit(Unit):
                                         f"the rig at {self.url} speaks protocol version {fr.version}; this master "
                                         f"speaks version {VERSION} (update the rig's firmware: docs/hil.md)")
                     if fr.type == ERROR:
+                        if not fr.verify(self.key):  # with a key, an unauthenticated ERROR ends nothing
+                            self.stats["rejected"] += 1
+                            unauthenticated = _error_text(fr)
+                            continue
                         raise self._err("setup (HELLO)", start_ns, f"the rig refused the session: {_error_text(fr)}")
                     if fr.type != HELLO_ACK or fr.seq != self._session:
                         continue  # a stale frame of an earlier session
@@ -253,9 +265,50 @@ class HardwareUnit(Unit):
                         self.stats["rejected"] += 1
                         continue
                     self._accept_ack(fr, start_ns)
+                    self._hello_rtt = self._measure_rtt(data)
                     return
         except LinkError as e:
             raise self._err("setup (HELLO)", start_ns, str(e)) from None
+
+    #: HELLO repeats after the HELLO_ACK whose round trips the first step compares with its deadline
+    RTT_PROBES = 5
+
+    def _measure_rtt(self, hello: bytes) -> List[float]:
+        """Round trips [s] of the HELLO sent again (a rig answers a repeat with the same HELLO_ACK, state kept)."""
+        rtts: List[float] = []
+        link = self._link
+        for _ in range(self.RTT_PROBES):
+            t0 = time.perf_counter()
+            link.send(hello)
+            end = t0 + 0.2
+            while True:
+                rem = end - time.perf_counter()
+                fr = link.recv(rem) if rem > 0 else None
+                if fr is None:
+                    return rtts  # a rig that does not answer repeats: nothing measured, nothing refused
+                if (fr.type == HELLO_ACK and fr.seq == self._session and fr.token == self._token
+                        and fr.verify(self.key)):
+                    rtts.append(time.perf_counter() - t0)
+                    break
+        return rtts
+
+    def _check_margin(self, t_ns: int, dl: float) -> None:
+        """Before the first COMMAND: a deadline shorter than every measured round trip cannot be met (refused);
+        one leaving less than half of it beside the median round trip is warned."""
+        rtts = sorted(getattr(self, "_hello_rtt", None) or [])
+        if not rtts:
+            return
+        med, best = rtts[len(rtts) // 2], rtts[0]
+        if best >= dl:  # even the fastest of the probes: not a passing stall
+            raise self._err("step", t_ns, f"the rig's round trip is {best * 1e3:.3g} ms (the fastest of {len(rtts)} "
+                                          f"at the HELLO), no shorter than the deadline {dl * 1e3:.3g} ms: every "
+                                          f"step would miss it. Use a longer --step, a longer deadline "
+                                          f"(?deadline= in the rig URL) or --priority; nothing was sent to the rig")
+        if med > 0.5 * dl:
+            warnings.warn(f"unit '{self.name}': the rig's round trip ({med * 1e3:.3g} ms, median at the HELLO) "
+                          f"leaves less than half the deadline ({dl * 1e3:.3g} ms) as margin: expect missed "
+                          f"frames under load (a longer --step, ?deadline= or --priority helps)", RuntimeWarning,
+                          stacklevel=2)
 
     def _accept_ack(self, fr, start_ns) -> None:
         try:
@@ -335,11 +388,14 @@ class HardwareUnit(Unit):
                     st["rejected"] += 1
                     continue
                 self._other_frame(fr, seq, t_ns)
+            dl = self.deadline_s if self.deadline_s is not None else 0.5 * h_ns / NS / self.rtf
+            if not self._margin_checked and self.check_margin:  # before the first COMMAND
+                self._margin_checked = True
+                self._check_margin(t_ns, dl)
             sent = _clock()
             link.send(self._codec.encode(COMMAND, self._in_vals, seq, t_ns, h_ns, sent))
             st["sent"] += 1
             self._safe_pending = True
-            dl = self.deadline_s if self.deadline_s is not None else 0.5 * h_ns / NS / self.rtf
             deadline = sent + int(dl * NS)
             got = None
             while True:
@@ -511,17 +567,20 @@ class HardwareUnit(Unit):
         rtt = self._rtt.stats()
         return {"kind": "HardwareUnit", "url": self.url, "channels": self.channels.to_dict(),
                 "deadline_s": self.deadline_s, "hold_steps": self.hold_steps, "rig": self._rig,
+                "hello_rtt_s": list(self._hello_rtt),
                 "frames": st, "rtt_s": rtt, "watchdog_tripped": self.watchdog_tripped,
                 "transport_delay": "one step: the outputs after step k are the rig's measurement over step k-1",
                 "authenticated": bool(self.key)}
 
 
 def _error_text(fr) -> str:
+    """An ERROR frame's message (the rig's text: control characters escaped, at most 500 characters)."""
     try:
         d = fr.json()
-        return str(d.get("message", d))
     except ProtocolError:
         return "(unreadable ERROR frame)"
+    text = str(d.get("message", d) if isinstance(d, dict) else d)[:500]
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def _start_of(variables: Dict[str, VarInfo], name: str) -> float:
@@ -623,7 +682,8 @@ class HardwareFactory:
         return f"HardwareFactory({self.name!r}, {self.url!r})"
 
 
-_UNIT_OPTIONS = ("deadline_s", "hold_steps", "hello_timeout_s", "safe_ack_s", "dtype", "rtf", "key", "key_file")
+_UNIT_OPTIONS = ("deadline_s", "hold_steps", "hello_timeout_s", "safe_ack_s", "dtype", "rtf", "key", "key_file",
+                 "check_margin")
 
 
 def swap(system, unit_name: str, url: str, *, model: Optional[str] = None, inputs: Iterable[str] = (),
