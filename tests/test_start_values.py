@@ -171,3 +171,19 @@ def test_controller_input_example(controller_fmu):
     assert np.allclose(r["reference"][late], 0.075)
     assert np.allclose(r["voltage"][late], min(K * 0.075, 6.0), rtol=1e-6)
     assert np.allclose(r["voltage"][t > 19.0], -K * 0.02, rtol=1e-6)
+
+
+def test_ecos_without_the_parameter_set_runs_the_same_system(default_ssp):
+    """ecos applies an SSP's parameter set only when it is named at init; unnamed, it runs the start values:
+    the same trajectory to the bit (2 s of the default SSP at its 1 ms step)."""
+    ok, why = peers.available("ecos")
+    if not ok:
+        pytest.skip(why)
+    stop, h = 2.0, 1e-3
+    named = peers.run_ecos_ssp(default_ssp, stop, h, SIGNALS, parameter_set="auto")
+    unnamed = peers.run_ecos_ssp(default_ssp, stop, h, SIGNALS, parameter_set=None)
+    k = peers.common_steps(named, unnamed)
+    assert len(k) >= 2000
+    for v in SIGNALS:
+        assert np.array_equal(named.at(v, k), unnamed.at(v, k)), v
+    assert np.ptp(named.at("vehicle.position", k)) > 1e-4  # the vehicle moved: not a trivial match
