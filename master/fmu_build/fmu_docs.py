@@ -87,8 +87,10 @@ Failures and what they mean
   {libpython} was not found by the dynamic linker (install it or set LD_LIBRARY_PATH).
 - "Fatal Python error ... No module named 'encodings'": the interpreter found no standard
   library (set PYTHONHOME=<prefix> of that libpython).
-- "{model_id} FMU: cannot import numpy ...": logged by the FMU with the interpreter's version
-  and sys.prefix; instantiation fails. Install numpy for that interpreter or set PYTHONPATH.
+- "{model_id} FMU: cannot import numpy ...": written by the FMU to stderr (whether logging is on
+  or not) and, with logging on, logged after PythonFMU's own "Fatal py exception encountered"
+  line; it names the interpreter's version and sys.prefix; instantiation fails. Install numpy for
+  that interpreter or set PYTHONPATH.
 """
 
 
