@@ -134,6 +134,7 @@ UNIT_ONLY = {
     ("thruster", "start_steady"),
     ("controller", "initial_current_estimate"),
     ("controller", "ref_offset"),
+    ("controller", "zero_current_estimate"),  # an experiment's switch (the force-command PD), not a quantity
 }
 # design values that deliberately differ from a unit's stand-alone default
 DESIGN_OVERRIDES = {"K", "K_force", "trim_velocity", "ref_amplitude"}

@@ -15,7 +15,8 @@ from typing import Callable, Dict
 
 from vrtcosim import __version__
 from vrtcosim.errors import VrtcosimError
-from vrtcosim.units.models import MODELS
+from vrtcosim.units.models import MODELS, ModelRegistryError
+from vrtcosim_fmus import MODELS as PRODUCT_MODELS
 
 
 class UserError(VrtcosimError):
@@ -56,11 +57,13 @@ def command(name: str, help: str):
     return deco
 
 
-@command("build", "build the four FMUs (Thruster, Vehicle, Controller, Ocean) and validate them")
+@command("build", f"build the FMUs of the product's models ({', '.join(PRODUCT_MODELS.values())}) and validate "
+                  f"them; --unit NAME builds one model, a registered one too")
 def _setup_build(p: argparse.ArgumentParser):
     p.add_argument("--out", type=Path, default=Path("build/fmus"), help="output folder (default build/fmus)")
     p.add_argument("--unit", action="append", choices=list(MODELS),
-                   help="build only this unit (repeatable)")
+                   help="build only this model (repeatable; the registry's models: the product's, then those "
+                        "registered by the 'vrtcosim.models' entry points and VRTCOSIM_MODELS)")
     p.add_argument("--no-validate", action="store_true", help="skip fmpy validation")
     p.add_argument("--libpython", default="default", metavar="NAME",
                    help="shared libpython the FMUs load in C/C++ hosts (default libpython3.<this minor>.so.1.0)")
@@ -100,7 +103,11 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = make_parser()
+    try:  # the parser lists the registered models: a bad registration is one line, not a traceback
+        parser = make_parser()
+    except ModelRegistryError as e:
+        print(f"vrtcosim: error: {e}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     if not args.command:
         parser.print_help()

@@ -43,7 +43,7 @@ def _pairs(text: str) -> int:
 
 
 def ensure_fmus(fmu_dir: Path) -> None:
-    """Build the four FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
+    """Build the product's FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
     from vrtcosim.files import check_input
     from vrtcosim.fmu_build.build import ensure_fmus as _ensure
     from vrtcosim.units.models import MODELS, fmu_file

@@ -16,7 +16,7 @@ from vrtcosim.errors import VrtcosimError
 from vrtcosim.files import is_integer_text, is_number_text
 from vrtcosim.ssp import read_ssv, write_ssv
 from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
-from vrtcosim.units.models import MODELS, fmu_file, instance_name, model_of
+from vrtcosim.units.models import fmu_file, instance_name, model_of
 from vrtcosim.units.python import spec_variables
 from vrtcosim_fmus.common.formulas import drag_constant, steady_thrust_coefficient
 from vrtcosim_fmus.controller.physics import equivalent_force_gain, trim_velocity
@@ -36,7 +36,6 @@ def _q(default, unit: str, description: str, group: str):
 # The FMUs' model identifiers, in declaration order of the default system:
 # ocean -> thruster -> vehicle -> controller (the engine's Gauss-Seidel order).
 UNIT_ORDER = ("ocean", "thruster", "vehicle", "controller")
-assert sorted(UNIT_ORDER) == sorted(MODELS), "the default system declares each model once"
 #: a sanity bound on --thruster-pairs (each pair is one more FMU instance)
 MAX_THRUSTER_PAIRS = 64
 
@@ -544,31 +543,26 @@ def band_energy_fraction(design: Design) -> float:
 
 
 # ---------------------------------------------------------------------- bindings
-_CTRL_THRUSTER = ("rho", "nozzle_diameter", "stroke_ratio", "K_MC", "V_max", "thruster_pairs")
-_CTRL_VEHICLE = ("mass", "diameter", "aspect_ratio", "drag_coefficient")
-_CTRL_OWN = ("law", "K", "T_D", "derivative_filter", "K_force", "filter_cutoff", "paper_time_constant",
-             "velocity_filter_bandwidth", "observer_form", "linearization", "trim_velocity",
-             "use_reference", "ref_amplitude", "ref_omega", "position_setpoint")
-_OCEAN = ("mode", "wind_speed", "depth", "mean_current", "seed", "n_components", "omega_min", "omega_max",
-          "sine_amplitude", "sine_omega")
+#: the models the design describes (its quantities are their variables); a registered model's
+#: variables are its own (``sensor.seed``), never bound to a same-named quantity
+DESIGN_MODELS = ("thruster", "vehicle", "controller", "ocean")
+#: the exceptions to "a quantity binds every settable variable of the same name": (model, variable)
+#: -> quantity where the names differ, and None where a same-named variable is not the quantity
+#: (none today; each would be written here with its reason)
+BINDING_EXCEPTIONS: Dict[Tuple[str, str], Optional[str]] = {}
 
 
 def _binding_table() -> Dict[str, Tuple[Tuple[str, str], ...]]:
-    t: Dict[str, List[Tuple[str, str]]] = {}
-
-    def add(q, unit, var=None):
-        t.setdefault(q, []).append((unit, var or q))
-
-    for q in ("rho", "nozzle_diameter", "stroke_ratio", "tau_star", "eta", "K_MC", "V_max", "pulsation",
-              "waveform"):
-        add(q, "thruster")
-    for q in ("rho", "diameter", "aspect_ratio", "drag_coefficient", "mass", "inertia_coefficient", "x0", "v0"):
-        add(q, "vehicle")
-    for q in _CTRL_THRUSTER + _CTRL_VEHICLE + _CTRL_OWN:
-        add(q, "controller")
-    for q in _OCEAN:
-        add(q, "ocean")
+    """Each design model's settable variables (its SPEC: parameters and inputs) that are design quantities."""
     order = Design.names()
+    t: Dict[str, List[Tuple[str, str]]] = {}
+    for model in DESIGN_MODELS:
+        for var, info in spec_variables(model).items():
+            if info.causality not in ("parameter", "input"):
+                continue
+            q = BINDING_EXCEPTIONS.get((model, var), var)
+            if q in order:
+                t.setdefault(q, []).append((model, var))
     return {q: tuple(t[q]) for q in sorted(t, key=order.index)}
 
 
@@ -794,7 +788,7 @@ def apply_values(target: Union[Design, System], values: Mapping[str, Any], *, de
     if isinstance(target, Design):
         design_vals, unit_vals = _split_values(values, decouple=decouple)
         if unit_vals:
-            k = next(iter(unit_vals))
+            k = ".".join(next(iter(unit_vals)))
             raise DesignError(f"'{k}' is not bound to a design quantity; it can only be set on a system")
         return target.update(design_vals)
     if not isinstance(target, System):

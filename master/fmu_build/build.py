@@ -1,4 +1,4 @@
-"""``vrtcosim build``: package the four units as validated FMI 2.0 CS FMUs.
+"""``vrtcosim build``: package the product's four models (or any registered model) as validated FMI 2.0 CS FMUs.
 
 More: docs/internals.md, section ``vrtcosim.fmu_build.build``.
 """
@@ -22,13 +22,12 @@ from vrtcosim import __version__
 from vrtcosim.errors import VrtcosimError
 from vrtcosim.fmu_build import fmu_docs, reference
 from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython, patch_members, requirements
-from vrtcosim.units.models import MODELS, slave_class
+from vrtcosim.units.models import MODELS, model_folder, product_models, slave_class
 from vrtcosim_fmus.common.units import UNITS
 
-FMUS_DIR = Path(__file__).resolve().parents[2] / "fmus"
-
-# unit folder -> (FMU model identifier, slave class name)
-FMU_NAMES = MODELS  # model -> FMU model identifier (vrtcosim.units.registry)
+#: model -> FMU model identifier: the registry's mapping under the name the tests know
+#: (:data:`vrtcosim.units.models.MODELS`; the registry is the one source)
+FMU_NAMES = MODELS
 
 
 # The FMU's entry module.  pythonfmu 0.7.0's C loader (findClass) imports this
@@ -93,9 +92,10 @@ BUILD_INFO = "resources/vrtcosim_build.json"
 def source_hash(unit: str) -> str:
     """SHA-256 of everything that determines a unit's FMU: its code, the common glue, the build step."""
     src = _fmus_source()
+    folder = model_folder(unit)  # the registry's folder: under fmus/ or anywhere
     here = Path(__file__).resolve().parent
-    files = sorted((src / "common").glob("*.py")) + sorted((src / unit).glob("*.py"))
-    files += [f for f in [src / unit / "README.md"] if f.is_file()]  # in documentation/index.html
+    files = sorted((src / "common").glob("*.py")) + sorted(folder.glob("*.py"))
+    files += [f for f in [folder / "README.md"] if f.is_file()]  # in documentation/index.html
     files += [here / "build.py", here / "pythonfmu_patch.py", here / "fmu_prelude.py", here / "fmu_docs.py",
               here / "reference.py"]
     h = hashlib.sha256()
@@ -123,7 +123,7 @@ def ensure_fmus(fmu_dir: Path, units: Optional[Iterable[str]] = None, log=print)
     """Build the FMUs that are missing from ``fmu_dir`` or older than the source; return their paths."""
     fmu_dir = Path(fmu_dir)
     out = {}
-    for unit in units or FMU_NAMES:
+    for unit in units or product_models():
         path = fmu_dir / f"{FMU_NAMES[unit]}.fmu"
         if not path.exists():
             log(f"building {path} (missing)")
@@ -278,6 +278,7 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     if unit not in FMU_NAMES:
         raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(FMU_NAMES)})")
     src = _fmus_source()
+    folder = model_folder(unit)
     cls = slave_class(unit)
     model_id = FMU_NAMES[unit]
     libpython = resolve_libpython(libpython)
@@ -293,7 +294,7 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
         root.mkdir()
         (root / "__init__.py").write_text(f'"""vrtcosim {unit} FMU code (v{__version__})."""\n')
         _copy_py(src / "common", root / "common")
-        _copy_py(src / unit, root / unit)
+        _copy_py(folder, root / unit)
         entry = td / f"{pkg}_entry.py"
         template = PLAIN_ENTRY_TEMPLATE if libpython is None else ENTRY_TEMPLATE
         if libpython is not None:
@@ -344,7 +345,7 @@ def build_all(out_dir: Path = Path("build/fmus"), units: Optional[Iterable[str]]
     log(f"recording libpython {name} (DT_AUXILIARY: loaded when present) for C/C++ hosts" if name
         else "recording no libpython (Python hosts only)")
     result = {}
-    for unit in units or FMU_NAMES:
+    for unit in units or product_models():
         path = build_unit(unit, Path(out_dir), validate=validate, libpython=libpython)
         log(f"built {path} ({'validated' if validate else 'not validated'})")
         result[unit] = path

@@ -14,10 +14,9 @@ from importlib.metadata import PackageNotFoundError, distribution
 from pathlib import Path
 from typing import Dict
 
-import vrtcosim_fmus
 from vrtcosim.fmu_build.docs_gen import ORDER, _fmt_start
 from vrtcosim.fmu_build.reference import LS_VERSION, MANIFEST, result_name
-from vrtcosim.units.models import MODELS as FMU_NAMES
+from vrtcosim.units.models import MODELS, model_folder
 
 # Interpreters and numpy versions the C-host tests have run the FMUs with (tests/test_c_hosts.py);
 # the numpy floor is the project's own (pyproject.toml).
@@ -95,7 +94,7 @@ Failures and what they mean
 
 
 def _notes(unit: str) -> str:
-    src = Path(vrtcosim_fmus.__file__).resolve().parent / unit
+    src = model_folder(unit)
     out = []
     try:
         doc = ast.get_docstring(ast.parse((src / "physics.py").read_text()))
@@ -110,7 +109,7 @@ def _notes(unit: str) -> str:
 
 
 def index_html(unit: str, cls, libpython: str, ext_deps: str) -> str:
-    model_id = FMU_NAMES[unit]
+    model_id = MODELS[unit]
     ls_ref = result_name(model_id)
     rows = []
     for v in sorted(cls.SPEC, key=lambda v: ORDER.get(v.causality, 9)):
@@ -183,7 +182,7 @@ def _pythonfmu_licence() -> bytes:
 
 def documentation(unit: str, cls, libpython: str, reqs: Dict[str, str], info: dict) -> Dict[str, bytes]:
     """FMU members: documentation/{index.html, externalDependencies.txt, licenses/license.txt and the two licences}, model.png."""
-    model_id = FMU_NAMES[unit]
+    model_id = MODELS[unit]
     deps = external_dependencies(model_id, libpython, reqs)
     info.update({"requires": reqs, "build_platform": sys.platform})
     return {
