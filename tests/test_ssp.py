@@ -11,7 +11,7 @@ from lxml import etree
 
 from vrtcosim.cli import main
 from vrtcosim.design import default_system
-from vrtcosim.ssp import NS, PARAMETER_SET, SspError, export_ssp, load_ssp, read_ssv, schema_errors, write_ssv
+from vrtcosim.ssp import PARAMETER_SET, XMLNS, SspError, export_ssp, load_ssp, read_ssv, schema_errors, write_ssv
 
 
 @pytest.fixture(scope="module")
@@ -73,28 +73,28 @@ def test_what_the_peers_need(ssp, system):
     root = etree.fromstring(_ssd(ssp))
     # exact prefixes (libcosim/ecos match prefixed names literally), version 1.0
     assert root.prefix == "ssd" and root.get("version") == "1.0"
-    assert {k: root.nsmap[k] for k in ("ssd", "ssc", "ssv", "osp")} == {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp")}
+    assert {k: root.nsmap[k] for k in ("ssd", "ssc", "ssv", "osp")} == {k: XMLNS[k] for k in ("ssd", "ssc", "ssv", "osp")}
     # the OSP step-size annotation libcosim reads
     fs = root.findall("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation[@type='com.opensimulationplatform']"
-                      "/osp:Algorithm/osp:FixedStepAlgorithm", namespaces=NS)
+                      "/osp:Algorithm/osp:FixedStepAlgorithm", namespaces=XMLNS)
     assert len(fs) == 1 and float(fs[0].get("baseStepSize")) == system.experiment.step
-    de = root.find("ssd:DefaultExperiment", namespaces=NS)
+    de = root.find("ssd:DefaultExperiment", namespaces=XMLNS)
     assert float(de.get("startTime")) == 0.0 and float(de.get("stopTime")) == 60.0
     connected_inputs = {(c.dst_unit, c.dst_var) for c in system.connections}
     with zipfile.ZipFile(ssp) as z:
-        for comp in root.iterfind(".//ssd:Component", namespaces=NS):
+        for comp in root.iterfind(".//ssd:Component", namespaces=XMLNS):
             name = comp.get("name")
             # every input connector is connected (fmpy's resolver breaks on an unconnected one)
-            for con in comp.iterfind("ssd:Connectors/ssd:Connector", namespaces=NS):
+            for con in comp.iterfind("ssd:Connectors/ssd:Connector", namespaces=XMLNS):
                 assert len(con) == 1  # a type child
                 if con.get("kind") == "input":
                     assert (name, con.get("name")) in connected_inputs
             # one binding, by source, whose set has the same name everywhere (ecos applies it by name)
-            pbs = comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", namespaces=NS)
-            assert len(pbs) == 1 and pbs[0].find("ssd:ParameterMapping", namespaces=NS) is None
+            pbs = comp.findall("ssd:ParameterBindings/ssd:ParameterBinding", namespaces=XMLNS)
+            assert len(pbs) == 1 and pbs[0].find("ssd:ParameterMapping", namespaces=XMLNS) is None
             ps = etree.fromstring(z.read(pbs[0].get("source")))
             assert ps.get("name") == PARAMETER_SET
-            names = [p.get("name") for p in ps.iterfind("ssv:Parameters/ssv:Parameter", namespaces=NS)]
+            names = [p.get("name") for p in ps.iterfind("ssv:Parameters/ssv:Parameter", namespaces=XMLNS)]
             assert names == list(system.units[name].parameters)
 
 
@@ -125,7 +125,7 @@ def test_round_trip_of_a_modified_system(system, tmp_path):
     p = export_ssp(s, tmp_path / "mod.ssp")
     root = etree.fromstring(_ssd(p))
     hint = root.find(".//ssd:Component[@name='vehicle']/ssd:Annotations/ssc:Annotation/osp:StepSizeHint",
-                     namespaces=NS)
+                     namespaces=XMLNS)
     assert float(hint.get("value")) == 1e-3  # libcosim's per-component step
     _same_structure(s, load_ssp(p))
 

@@ -13,7 +13,7 @@ from vrtcosim.units.models import MODELS, slave_class
 ORDER = {"input": 0, "output": 1, "parameter": 2, "calculatedParameter": 3, "local": 4}
 
 
-def _fmt_start(v) -> str:
+def fmt_start(v) -> str:
     if v.causality in ("output", "calculatedParameter"):
         return ""
     if isinstance(v.start, bool):
@@ -34,7 +34,7 @@ def unit_table(unit: str) -> str:
         deps = ", ".join(v.depends) if v.causality == "output" and v.depends else ("—" if v.causality == "output" else "")
         unit_s = v.unit if v.type == "Real" else ""
         desc = v.description.replace("|", "\\|")
-        lines.append(f"| `{v.name}` | {v.causality} | {v.type} | {unit_s} | {_fmt_start(v)} | {deps} | {desc} |")
+        lines.append(f"| `{v.name}` | {v.causality} | {v.type} | {unit_s} | {fmt_start(v)} | {deps} | {desc} |")
     return "\n".join(lines) + "\n"
 
 

@@ -14,7 +14,7 @@ from importlib.metadata import PackageNotFoundError, distribution
 from pathlib import Path
 from typing import Dict
 
-from vrtcosim.fmu_build.docs_gen import ORDER, _fmt_start
+from vrtcosim.fmu_build.docs_gen import ORDER, fmt_start
 from vrtcosim.fmu_build.reference import LS_VERSION, MANIFEST, result_name
 from vrtcosim.units.models import MODELS, model_folder
 
@@ -114,7 +114,7 @@ def index_html(unit: str, cls, libpython: str, ext_deps: str) -> str:
     rows = []
     for v in sorted(cls.SPEC, key=lambda v: ORDER.get(v.causality, 9)):
         deps = ", ".join(v.depends) if v.causality == "output" else ""
-        cells = [v.name, v.causality, v.type, v.unit if v.type == "Real" else "", _fmt_start(v), deps, v.description]
+        cells = [v.name, v.causality, v.type, v.unit if v.type == "Real" else "", fmt_start(v), deps, v.description]
         rows.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
     start, stop, step = cls.DEFAULT_EXPERIMENT
     return f"""<!DOCTYPE html>

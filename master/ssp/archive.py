@@ -30,7 +30,7 @@ def safe_extract(archive, dest, limits=None):
     return _safe_extract(archive, dest, limits, SafeArchive)
 
 
-class _Source:
+class SspSource:
     """The files of an SSP: a zip archive, an unzipped folder, or the folder of a bare .ssd."""
 
     def __init__(self, path: Path, limits: Optional[Limits] = None, allow_outside: bool = False):
@@ -99,7 +99,7 @@ class _Source:
             self.zip.close()
 
 
-def _resolve_uri(base: str, uri: str, allow_outside: bool = False) -> str:
+def resolve_uri(base: str, uri: str, allow_outside: bool = False) -> str:
     """An SSP resource URI relative to the SSD's folder -> a normalised archive name.
 
     ``file:`` URIs are taken as relative paths (``file:x``, ``file:./x``); an absolute one, a host,
@@ -129,11 +129,11 @@ def _resolve_uri(base: str, uri: str, allow_outside: bool = False) -> str:
     return name
 
 
-_CLEANUP: List[Path] = []
+CLEANUP: List[Path] = []
 
 
 def _cleanup():  # pragma: no cover - at interpreter exit
-    for d in _CLEANUP:
+    for d in CLEANUP:
         shutil.rmtree(d, ignore_errors=True)
 
 

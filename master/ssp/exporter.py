@@ -12,22 +12,22 @@ from lxml import etree
 from vrtcosim import __version__
 from vrtcosim.engine.algorithms import make_algorithm
 from vrtcosim.engine.recording import replace_at_end
-from vrtcosim.ssp.importer import _read_fmu  # noqa: F401
-from vrtcosim.ssp.values import _ssc_type, _ssv_element, _text, _type_of_value, _units_element  # noqa: F401
+from vrtcosim.ssp.importer import read_fmu  # noqa: F401
+from vrtcosim.ssp.values import ssc_type, ssv_element, type_of_value, units_element, value_text  # noqa: F401
 from vrtcosim.ssp.xml import (  # noqa: F401
     DESIGN_SSM,
     DESIGN_SSV,
     FMU_TYPE,
-    NS,
     OSP_ANNOTATION,
     PARAMETER_SET,
     SSD_NAME,
     VRT_ANNOTATION,
+    XMLNS,
     SspError,
-    _checked,
-    _local,
-    _q,
-    _xml_bytes,
+    checked_bytes,
+    local_name,
+    qname,
+    to_xml_bytes,
 )
 from vrtcosim.system import System, SystemError_, suggest
 
@@ -87,7 +87,7 @@ class _Export:
             src = Path(src)
             if not src.is_file():
                 raise SspError(f"unit {decl.name!r}: FMU {src} does not exist (build it with 'vrtcosim build')")
-            self.md_vars[decl.name], defs = _read_fmu(src, decl.name)
+            self.md_vars[decl.name], defs = read_fmu(src, decl.name)
             self.md_units.update(defs)
             arc = f"resources/{src.name}"
             if arc in self.resources and self.resources[arc].resolve() != src.resolve():
@@ -136,36 +136,36 @@ class _Export:
     def ssd(self) -> bytes:
         """The SystemStructure.ssd (and, into ``files``, the parameter sets and mapping)."""
         system = self.system
-        nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "vrt")}
-        root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap)
+        nsmap = {k: XMLNS[k] for k in ("ssd", "ssc", "ssv", "osp", "vrt")}
+        root = etree.Element(qname("ssd", "SystemStructureDescription"), nsmap=nsmap)
         root.set("version", "1.0")
         root.set("name", system.name)
         root.set("generationTool", f"vrtcosim {__version__}")
         if system.description:
             root.set("description", system.description)
-        sysel = etree.SubElement(root, _q("ssd", "System"), name=system.name)
+        sysel = etree.SubElement(root, qname("ssd", "System"), name=system.name)
         if system.description:
             sysel.set("description", system.description)
         if system.parameters:
             self.system_parameters(sysel)
-        elements = etree.SubElement(sysel, _q("ssd", "Elements"))
+        elements = etree.SubElement(sysel, qname("ssd", "Elements"))
         for decl in self.units:
             self.component(elements, decl)
         if system.connections:
-            conns = etree.SubElement(sysel, _q("ssd", "Connections"))
+            conns = etree.SubElement(sysel, qname("ssd", "Connections"))
             for c in system.connections:
-                etree.SubElement(conns, _q("ssd", "Connection"), startElement=c.src_unit, startConnector=c.src_var,
+                etree.SubElement(conns, qname("ssd", "Connection"), startElement=c.src_unit, startConnector=c.src_var,
                                  endElement=c.dst_unit, endConnector=c.dst_var)
         if system.seeds:
-            anns = etree.SubElement(sysel, _q("ssd", "Annotations"))
-            a = etree.SubElement(anns, _q("ssc", "Annotation"), type=VRT_ANNOTATION)
-            s = etree.SubElement(a, _q("vrt", "Seeds"))
+            anns = etree.SubElement(sysel, qname("ssd", "Annotations"))
+            a = etree.SubElement(anns, qname("ssc", "Annotation"), type=VRT_ANNOTATION)
+            s = etree.SubElement(a, qname("vrt", "Seeds"))
             for k, v in system.seeds.items():
-                etree.SubElement(s, _q("vrt", "Seed"), name=str(k), value=str(int(v)))
+                etree.SubElement(s, qname("vrt", "Seed"), name=str(k), value=str(int(v)))
         if self.used_units:
-            _units_element(root, self.used_units, _q("ssd", "Units"), self.md_units)
+            units_element(root, self.used_units, qname("ssd", "Units"), self.md_units)
         self.experiment(root)
-        return _checked(root, "ssd", SSD_NAME)
+        return checked_bytes(root, "ssd", SSD_NAME)
 
     def system_parameters(self, sysel) -> None:
         """The design once, as a system-level parameter set plus its mapping to the unit variables."""
@@ -180,33 +180,33 @@ class _Export:
         types = {}
         for n, (v, _u) in system.parameters.items():
             try:
-                types[n] = _type_of_value(v)
+                types[n] = type_of_value(v)
             except SspError as e:
                 raise SspError(f"system parameter {n!r}: {e}") from None
         pvals = {n: (v, u if types[n] == "Real" else "") for n, (v, u) in system.parameters.items()}
-        ssv = _ssv_element(pvals, name=PARAMETER_SET, description=f"system-level parameters of {system.name}: "
+        ssv = ssv_element(pvals, name=PARAMETER_SET, description=f"system-level parameters of {system.name}: "
                            "each physical quantity once (vrtcosim.design)", types=types, units_table=self.md_units,
                            where=DESIGN_SSV)
-        self.files[DESIGN_SSV] = _checked(ssv, "ssv", DESIGN_SSV)
-        pbs = etree.SubElement(sysel, _q("ssd", "ParameterBindings"))
-        pb = etree.SubElement(pbs, _q("ssd", "ParameterBinding"), source=DESIGN_SSV)
+        self.files[DESIGN_SSV] = checked_bytes(ssv, "ssv", DESIGN_SSV)
+        pbs = etree.SubElement(sysel, qname("ssd", "ParameterBindings"))
+        pb = etree.SubElement(pbs, qname("ssd", "ParameterBinding"), source=DESIGN_SSV)
         if system.bindings:
-            ssm = etree.Element(_q("ssm", "ParameterMapping"), nsmap={"ssm": NS["ssm"], "ssc": NS["ssc"]})
+            ssm = etree.Element(qname("ssm", "ParameterMapping"), nsmap={"ssm": XMLNS["ssm"], "ssc": XMLNS["ssc"]})
             ssm.set("version", "1.0")
             for b in system.bindings:
-                etree.SubElement(ssm, _q("ssm", "MappingEntry"), source=b.parameter, target=f"{b.unit}.{b.variable}")
-            self.files[DESIGN_SSM] = _checked(ssm, "ssm", DESIGN_SSM)
-            etree.SubElement(pb, _q("ssd", "ParameterMapping"), source=DESIGN_SSM)
+                etree.SubElement(ssm, qname("ssm", "MappingEntry"), source=b.parameter, target=f"{b.unit}.{b.variable}")
+            self.files[DESIGN_SSM] = checked_bytes(ssm, "ssm", DESIGN_SSM)
+            etree.SubElement(pb, qname("ssd", "ParameterMapping"), source=DESIGN_SSM)
 
     def component(self, elements, decl) -> None:
         """One ssd:Component: connectors, its own parameter set, annotations."""
-        comp = etree.SubElement(elements, _q("ssd", "Component"), name=decl.name, type=FMU_TYPE,
+        comp = etree.SubElement(elements, qname("ssd", "Component"), name=decl.name, type=FMU_TYPE,
                                 source=self.comp_source[decl.name], implementation="CoSimulation")
         if self.connectors[decl.name]:
-            cons = etree.SubElement(comp, _q("ssd", "Connectors"))
+            cons = etree.SubElement(comp, qname("ssd", "Connectors"))
             for name, v in self.connectors[decl.name].items():
-                con = etree.SubElement(cons, _q("ssd", "Connector"), name=name, kind=v.causality)
-                t = etree.SubElement(con, _q("ssc", _ssc_type(v.type)))
+                con = etree.SubElement(cons, qname("ssd", "Connector"), name=name, kind=v.causality)
+                t = etree.SubElement(con, qname("ssc", ssc_type(v.type)))
                 if v.type == "Real" and v.unit:
                     t.set("unit", v.unit)
                     self.used_units.append(v.unit)
@@ -219,14 +219,14 @@ class _Export:
             arc = f"resources/{decl.name}.ssv"
             if arc in self.files or arc in self.resources:
                 raise SspError(f"unit {decl.name!r}: resource name {arc} collides")
-            ssv = _ssv_element(vals, name=PARAMETER_SET, description=f"parameters of component {decl.name}",
+            ssv = ssv_element(vals, name=PARAMETER_SET, description=f"parameters of component {decl.name}",
                                types=types, units_table=self.md_units, where=arc)
-            self.files[arc] = _checked(ssv, "ssv", arc)
-            pbs = etree.SubElement(comp, _q("ssd", "ParameterBindings"))
-            etree.SubElement(pbs, _q("ssd", "ParameterBinding"), source=arc)
+            self.files[arc] = checked_bytes(ssv, "ssv", arc)
+            pbs = etree.SubElement(comp, qname("ssd", "ParameterBindings"))
+            etree.SubElement(pbs, qname("ssd", "ParameterBinding"), source=arc)
         ann = self.annotations(decl)
         if ann:
-            anns = etree.SubElement(comp, _q("ssd", "Annotations"))
+            anns = etree.SubElement(comp, qname("ssd", "Annotations"))
             for a in ann:
                 anns.append(a)
 
@@ -234,8 +234,8 @@ class _Export:
         """OSP StepSizeHint and the vrtcosim Unit annotation (step multiple, isolation, options)."""
         ann = []
         if decl.step_multiple != 1:
-            a = etree.Element(_q("ssc", "Annotation"), type=OSP_ANNOTATION)
-            etree.SubElement(a, _q("osp", "StepSizeHint"),
+            a = etree.Element(qname("ssc", "Annotation"), type=OSP_ANNOTATION)
+            etree.SubElement(a, qname("osp", "StepSizeHint"),
                              value=repr(self.system.experiment.step * decl.step_multiple))
             ann.append(a)
         extra = {}
@@ -249,8 +249,8 @@ class _Export:
             except TypeError:
                 raise SspError(f"unit {decl.name!r}: options {decl.options!r} cannot be written to SSP") from None
         if extra:
-            a = etree.Element(_q("ssc", "Annotation"), type=VRT_ANNOTATION)
-            etree.SubElement(a, _q("vrt", "Unit"), **extra)
+            a = etree.Element(qname("ssc", "Annotation"), type=VRT_ANNOTATION)
+            etree.SubElement(a, qname("vrt", "Unit"), **extra)
             ann.append(a)
         return ann
 
@@ -261,14 +261,14 @@ class _Export:
             algorithm = make_algorithm(ex.algorithm)
         except SystemError_ as e:
             raise SspError(f"experiment algorithm: {e}") from None
-        de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(float(ex.start)),
+        de = etree.SubElement(root, qname("ssd", "DefaultExperiment"), startTime=repr(float(ex.start)),
                               stopTime=repr(float(ex.stop)))
-        anns = etree.SubElement(de, _q("ssd", "Annotations"))
-        a = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
-        alg = etree.SubElement(a, _q("osp", "Algorithm"))
-        etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=repr(float(ex.step)))
-        a = etree.SubElement(anns, _q("ssc", "Annotation"), type=VRT_ANNOTATION)
-        vex = etree.SubElement(a, _q("vrt", "Experiment"), stepSize=repr(float(ex.step)), algorithm=algorithm.name)
+        anns = etree.SubElement(de, qname("ssd", "Annotations"))
+        a = etree.SubElement(anns, qname("ssc", "Annotation"), type=OSP_ANNOTATION)
+        alg = etree.SubElement(a, qname("osp", "Algorithm"))
+        etree.SubElement(alg, qname("osp", "FixedStepAlgorithm"), baseStepSize=repr(float(ex.step)))
+        a = etree.SubElement(anns, qname("ssc", "Annotation"), type=VRT_ANNOTATION)
+        vex = etree.SubElement(a, qname("vrt", "Experiment"), stepSize=repr(float(ex.step)), algorithm=algorithm.name)
         options = algorithm.changed_options()  # those at their defaults are not written (read back the same)
         if options:
             vex.set("algorithmOptions", ",".join(f"{k}={v!r}" for k, v in options.items()))

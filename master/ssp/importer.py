@@ -14,35 +14,35 @@ from fmpy import read_model_description
 from lxml import etree
 
 from vrtcosim.engine.algorithms import make_algorithm, parse_spec
-from vrtcosim.ssp.archive import _CLEANUP, _resolve_uri, _Source  # noqa: F401
+from vrtcosim.ssp.archive import CLEANUP, SspSource, resolve_uri  # noqa: F401
 from vrtcosim.ssp.values import (  # noqa: F401
-    _parse_value,
-    _read_parameter_set,
-    _ssc_type,
-    _type_of_value,
     convert_to_fmu_unit,
+    parse_ssv_value,
+    read_parameter_set,
+    ssc_type,
+    type_of_value,
     unit_definition,
 )
 from vrtcosim.ssp.xml import (  # noqa: F401
-    _SCHEMAS,
     FMU_TYPE,
-    NS,
     OSP_ANNOTATION,
+    SCHEMAS,
     SSM_TYPE,
     SSV_TYPE,
     VRT_ANNOTATION,
+    XMLNS,
     SspError,
-    _local,
-    _parse_xml,
-    _q,
-    _schema,
-    _short,
-    _validate,
+    local_name,
+    parse_xml,
+    qname,
+    schema_for,
+    short_names,
+    validate_xml,
 )
 from vrtcosim.system import Binding, Experiment, System, SystemError_, suggest
 
 
-def _read_fmu(path: Path, unit: str) -> Tuple[Dict[str, Any], Dict[str, Dict[str, float]]]:
+def read_fmu(path: Path, unit: str) -> Tuple[Dict[str, Any], Dict[str, Dict[str, float]]]:
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as e:  # noqa: BLE001
@@ -74,26 +74,26 @@ def load_ssp(path, *, validate: bool = True, check_fmus: bool = True, extract_di
     the folder unless ``allow_outside``.
     """
     path = Path(path)
-    src = _Source(path, limits=limits, allow_outside=allow_outside)
+    src = SspSource(path, limits=limits, allow_outside=allow_outside)
     try:
         return _load(src, validate=validate, check_fmus=check_fmus, extract_dir=extract_dir)
     finally:
         src.close()
 
 
-def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> System:
+def _load(src: SspSource, *, validate: bool, check_fmus: bool, extract_dir) -> System:
     if not src.exists(src.ssd):
         found = sorted(src.names)[:5] if src.zip is not None else []
         hint = f" (found: {', '.join(found)}{' ...' if len(src.names) > 5 else ''})" if found else ""
         where = f"{src.path}" if src.zip is not None else f"{src.dir}"
         raise SspError(f"{where}: no {src.ssd}{' in the archive' if src.zip is not None else ''}{hint}")
     label = src.label(src.ssd)
-    root = _parse_xml(src.read(src.ssd), label)
-    if root.tag != _q("ssd", "SystemStructureDescription"):
+    root = parse_xml(src.read(src.ssd), label)
+    if root.tag != qname("ssd", "SystemStructureDescription"):
         raise SspError(f"{label} line {root.sourceline}: the root element is {root.tag}, not "
                        f"ssd:SystemStructureDescription (SSP 1.0)")
     if validate:
-        _validate(root, "ssd", label)
+        validate_xml(root, "ssd", label)
     version = root.get("version", "")
     if not version.startswith("1."):
         raise SspError(f"{label} line {root.sourceline}: SSD version {version!r} is not SSP 1.x")
@@ -101,20 +101,20 @@ def _load(src: _Source, *, validate: bool, check_fmus: bool, extract_dir) -> Sys
     def err(el, msg):
         return SspError(f"{label} line {el.sourceline}: {msg}")
 
-    sysel = root.find(_q("ssd", "System"))
+    sysel = root.find(qname("ssd", "System"))
     if sysel is None:
         raise err(root, "no ssd:System")
     system = System(name=sysel.get("name") or root.get("name") or "system",
                     description=sysel.get("description") or root.get("description") or "")
     if extract_dir is None and src.zip is not None:
         extract_dir = Path(tempfile.mkdtemp(prefix="vrtcosim_ssp_"))
-        _CLEANUP.append(extract_dir)
+        CLEANUP.append(extract_dir)
     elif extract_dir is not None:
         extract_dir = Path(extract_dir)
         extract_dir.mkdir(parents=True, exist_ok=True)
 
     st = _LoadState(src, label, err, system, check_fmus, extract_dir)
-    elements = sysel.find(_q("ssd", "Elements"))
+    elements = sysel.find(qname("ssd", "Elements"))
     for el in (list(elements) if elements is not None else []):
         if isinstance(el.tag, str):
             _component(st, el)
@@ -142,7 +142,7 @@ def _component(st: _LoadState, el) -> None:
     """One ssd:Component: its FMU (extracted safely), connectors, parameter bindings, annotations."""
     src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
     comp_connectors, comp_vars, comp_el, extract_dir = st.comp_connectors, st.comp_vars, st.comp_el, st.extract_dir
-    kind = _local(el)
+    kind = local_name(el)
     if kind != "Component":
         raise err(el, f"ssd:{kind} {el.get('name')!r} is not supported (only FMU components, no nested "
                       f"systems or signal dictionaries)")
@@ -158,7 +158,7 @@ def _component(st: _LoadState, el) -> None:
     if not source:
         raise err(el, f"component {name!r} has no source")
     try:
-        arc = _resolve_uri(src.ssd, source, src.zip is None and src.allow_outside)
+        arc = resolve_uri(src.ssd, source, src.zip is None and src.allow_outside)
     except SspError as e:
         raise err(el, f"component {name!r}: source {source!r}: {e}") from None
     if not src.exists(arc):
@@ -172,14 +172,14 @@ def _component(st: _LoadState, el) -> None:
     comp_el[name] = el
     if check_fmus:
         try:
-            comp_vars[name], st.comp_defs[name] = _read_fmu(fmu_file, name)
+            comp_vars[name], st.comp_defs[name] = read_fmu(fmu_file, name)
         except SspError as e:
             raise err(el, str(e)) from None
     cons = {}
-    for c in el.findall(f"{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}"):
+    for c in el.findall(f"{qname('ssd', 'Connectors')}/{qname('ssd', 'Connector')}"):
         cname = c.get("name")
-        typed = [t for t in c if isinstance(t.tag, str) and t.tag.startswith("{" + NS["ssc"])]
-        ctyp = _local(typed[0]) if typed else ""
+        typed = [t for t in c if isinstance(t.tag, str) and t.tag.startswith("{" + XMLNS["ssc"])]
+        ctyp = local_name(typed[0]) if typed else ""
         unit = typed[0].get("unit", "") if typed else ""
         if cname in cons:
             raise err(c, f"component {name!r}: connector {cname!r} is declared twice")
@@ -188,7 +188,7 @@ def _component(st: _LoadState, el) -> None:
             _check_connector(err, c, name, cname, c.get("kind"), ctyp, unit, comp_vars[name])
     comp_connectors[name] = cons
     # parameter bindings of the component
-    for pb in el.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
+    for pb in el.findall(f"{qname('ssd', 'ParameterBindings')}/{qname('ssd', 'ParameterBinding')}"):
         values = _binding_values(src, pb, label, err)
         for pname, (value, unit, typ, pel, pwhere) in values.items():
             if check_fmus:
@@ -201,13 +201,13 @@ def _component(st: _LoadState, el) -> None:
 def _component_annotations(st: _LoadState, el, name: str, decl) -> None:
     """The OSP StepSizeHint and the vrtcosim Unit annotation of a component."""
     err, hints = st.err, st.hints
-    for a in el.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+    for a in el.findall(f"{qname('ssd', 'Annotations')}/{qname('ssc', 'Annotation')}"):
         if a.get("type") == OSP_ANNOTATION:
-            h = a.find(_q("osp", "StepSizeHint"))
+            h = a.find(qname("osp", "StepSizeHint"))
             if h is not None:
                 hints[name] = (_float_attr(err, h, "value"), h)
         elif a.get("type") == VRT_ANNOTATION:
-            u = a.find(_q("vrt", "Unit"))
+            u = a.find(qname("vrt", "Unit"))
             if u is not None:
                 if u.get("stepMultiple"):
                     try:
@@ -229,8 +229,8 @@ def _connections(st: _LoadState, sysel) -> None:
     """ssd:Connections: output -> input, units and types checked."""
     err, system = st.err, st.system
     comp_connectors = st.comp_connectors
-    conns = sysel.find(_q("ssd", "Connections"))
-    for c in (conns.findall(_q("ssd", "Connection")) if conns is not None else []):
+    conns = sysel.find(qname("ssd", "Connections"))
+    for c in (conns.findall(qname("ssd", "Connection")) if conns is not None else []):
         se, sc, ee, ec = c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector")
         text = f"connection {se or '<system>'}.{sc} -> {ee or '<system>'}.{ec}"
         if not se or not ee:
@@ -250,9 +250,9 @@ def _connections(st: _LoadState, sysel) -> None:
             raise err(c, f"{text}: unit mismatch ({s_unit} -> {e_unit})")
         if comp_connectors[se][sc][1] != comp_connectors[ee][ec][1]:
             raise err(c, f"{text}: type mismatch ({comp_connectors[se][sc][1]} -> {comp_connectors[ee][ec][1]})")
-        tr = [t for t in c if isinstance(t.tag, str) and _local(t).endswith("Transformation")]
+        tr = [t for t in c if isinstance(t.tag, str) and local_name(t).endswith("Transformation")]
         if tr:
-            raise err(tr[0], f"{text}: ssc:{_local(tr[0])} is not supported")
+            raise err(tr[0], f"{text}: ssc:{local_name(tr[0])} is not supported")
         try:
             system.connect(f"{se}.{sc}", f"{ee}.{ec}")
         except SystemError_ as e:
@@ -265,14 +265,14 @@ def _system_parameters(st: _LoadState, sysel) -> None:
     src, err, system, label, check_fmus = st.src, st.err, st.system, st.label, st.check_fmus
     comp_vars = st.comp_vars
     origin: Dict[str, Tuple[Any, str]] = {}
-    for pb in sysel.findall(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}"):
+    for pb in sysel.findall(f"{qname('ssd', 'ParameterBindings')}/{qname('ssd', 'ParameterBinding')}"):
         origin.update(_system_binding(src, pb, label, err, system, comp_vars if check_fmus else None))
     for b in system.bindings:
         value = system.parameters[b.parameter][0]
         if check_fmus:
             pel, pwhere = origin[b.parameter]
             value = _check_parameter(_errf(pwhere), pel, b.unit, b.variable, value,
-                                     system.parameters[b.parameter][1], _type_of_value(value), comp_vars[b.unit],
+                                     system.parameters[b.parameter][1], type_of_value(value), comp_vars[b.unit],
                                      via=b.parameter, defs=st.comp_defs.get(b.unit))
         system.units[b.unit].parameters[b.variable] = value
 
@@ -281,9 +281,9 @@ def _system_parameters(st: _LoadState, sysel) -> None:
 def _seeds(st: _LoadState, sysel) -> None:
     """The vrtcosim Seeds annotation of the system."""
     err, system = st.err, st.system
-    for a in sysel.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+    for a in sysel.findall(f"{qname('ssd', 'Annotations')}/{qname('ssc', 'Annotation')}"):
         if a.get("type") == VRT_ANNOTATION:
-            for s in a.findall(f"{_q('vrt', 'Seeds')}/{_q('vrt', 'Seed')}"):
+            for s in a.findall(f"{qname('vrt', 'Seeds')}/{qname('vrt', 'Seed')}"):
                 try:
                     system.seeds[s.get("name")] = int(s.get("value"))
                 except (TypeError, ValueError):
@@ -296,20 +296,20 @@ def _experiment(st: _LoadState, root) -> None:
     err, system = st.err, st.system
     hints = st.hints
     ex = Experiment()
-    de = root.find(_q("ssd", "DefaultExperiment"))
+    de = root.find(qname("ssd", "DefaultExperiment"))
     osp_step = vrt_step = None
     if de is not None:
         if de.get("startTime") is not None:
             ex.start = _float_attr(err, de, "startTime")
         if de.get("stopTime") is not None:
             ex.stop = _float_attr(err, de, "stopTime")
-        for a in de.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+        for a in de.findall(f"{qname('ssd', 'Annotations')}/{qname('ssc', 'Annotation')}"):
             if a.get("type") == OSP_ANNOTATION:
-                fs = a.find(f"{_q('osp', 'Algorithm')}/{_q('osp', 'FixedStepAlgorithm')}")
+                fs = a.find(f"{qname('osp', 'Algorithm')}/{qname('osp', 'FixedStepAlgorithm')}")
                 if fs is not None:
                     osp_step = _float_attr(err, fs, "baseStepSize")
             elif a.get("type") == VRT_ANNOTATION:
-                v = a.find(_q("vrt", "Experiment"))
+                v = a.find(qname("vrt", "Experiment"))
                 if v is None:
                     continue
                 if v.get("stepSize") is not None:
@@ -350,38 +350,38 @@ def _float_attr(err, el, name: str) -> float:
     try:
         v = float(el.get(name))
     except (TypeError, ValueError):
-        raise err(el, f"{_local(el)}@{name} = {el.get(name)!r} is not a number") from None
+        raise err(el, f"{local_name(el)}@{name} = {el.get(name)!r} is not a number") from None
     if not math.isfinite(v):
-        raise err(el, f"{_local(el)}@{name} = {el.get(name)!r} is not finite")
+        raise err(el, f"{local_name(el)}@{name} = {el.get(name)!r} is not finite")
     return v
 
 
-def _load_ref(src: _Source, uri: str, label: str, el, err, kind: str):
+def _load_ref(src: SspSource, uri: str, label: str, el, err, kind: str):
     try:
-        arc = _resolve_uri(src.ssd, uri, src.zip is None and src.allow_outside)
+        arc = resolve_uri(src.ssd, uri, src.zip is None and src.allow_outside)
     except SspError as e:
         raise err(el, f"source {uri}: {e}") from None
     if not src.exists(arc):
         raise err(el, f"{'parameter set' if kind == 'ssv' else 'parameter mapping'} {uri!r} is missing"
                       f"{' from the archive' if src.zip is not None else ''}")
     lab = src.label(arc)
-    root = _parse_xml(src.read(arc), lab)
-    _validate(root, kind, lab)
+    root = parse_xml(src.read(arc), lab)
+    validate_xml(root, kind, lab)
     return root, lab
 
 
-def _binding_raw(src: _Source, pb, label: str, err):
+def _binding_raw(src: SspSource, pb, label: str, err):
     """The parameter set of one ParameterBinding (inline or by source, prefix applied) and its mapping."""
     ptype = pb.get("type", SSV_TYPE)
     if ptype != SSV_TYPE:
         raise err(pb, f"ParameterBinding of type {ptype!r} is not supported (only {SSV_TYPE})")
     if pb.get("sourceBase", "SSD") != "SSD":
         raise err(pb, "ParameterBinding sourceBase='component' is not supported")
-    inline = pb.find(_q("ssd", "ParameterValues"))
+    inline = pb.find(qname("ssd", "ParameterValues"))
     if pb.get("source"):
         ps, where = _load_ref(src, pb.get("source"), label, pb, err, "ssv")
     elif inline is not None:
-        ps = inline.find(_q("ssv", "ParameterSet"))
+        ps = inline.find(qname("ssv", "ParameterSet"))
         if ps is None:
             raise err(inline, "ssd:ParameterValues holds no ssv:ParameterSet")
         _validate_fragment(ps, "ssv", label, err)
@@ -395,7 +395,7 @@ def _binding_raw(src: _Source, pb, label: str, err):
     return raw, _mapping(src, pb, label, err)
 
 
-def _binding_values(src: _Source, pb, label: str, err) -> Dict[str, Tuple[Any, str, str, Any]]:
+def _binding_values(src: SspSource, pb, label: str, err) -> Dict[str, Tuple[Any, str, str, Any]]:
     """name -> (value, unit, type, element) of one ParameterBinding (mapping and prefix applied)."""
     raw, mapping = _binding_raw(src, pb, label, err)
     if mapping is None:
@@ -417,8 +417,8 @@ def _binding_values(src: _Source, pb, label: str, err) -> Dict[str, Tuple[Any, s
 
 
 def _read_parameter_set_el(ps, where: str) -> Dict[str, Tuple[Any, str, str, Any]]:
-    vals = _read_parameter_set(ps, where)
-    els = {p.get("name"): p for p in ps.iter(_q("ssv", "Parameter"))}
+    vals = read_parameter_set(ps, where)
+    els = {p.get("name"): p for p in ps.iter(qname("ssv", "Parameter"))}
     return {k: (v, u, t, els[k], where) for k, (v, u, t) in vals.items()}
 
 
@@ -432,16 +432,16 @@ def _errf(where: str):
 
 def _validate_fragment(el, kind: str, label: str, err) -> None:
     """Validate an inline ssv/ssm element (SSP 1.0's XSD admits it only as lax xs:any)."""
-    schema = _schema(_SCHEMAS[kind])
+    schema = schema_for(SCHEMAS[kind])
     copy = etree.fromstring(etree.tostring(el))
     if not schema.validate(copy):
         e = schema.error_log[0]
-        raise err(el, f"inline {etree.QName(el).localname}: SSP 1.0 schema violation: {_short(e.message)}")
+        raise err(el, f"inline {etree.QName(el).localname}: SSP 1.0 schema violation: {short_names(e.message)}")
 
 
-def _mapping(src: _Source, pb, label: str, err) -> Optional[Dict[str, List[Tuple[str, Tuple[float, float], Any, str]]]]:
+def _mapping(src: SspSource, pb, label: str, err) -> Optional[Dict[str, List[Tuple[str, Tuple[float, float], Any, str]]]]:
     """source name -> [(target, (factor, offset), entry element, file label)] of a binding's mapping."""
-    pm = pb.find(_q("ssd", "ParameterMapping"))
+    pm = pb.find(qname("ssd", "ParameterMapping"))
     if pm is None:
         return None
     mtype = pm.get("type", SSM_TYPE)
@@ -450,24 +450,24 @@ def _mapping(src: _Source, pb, label: str, err) -> Optional[Dict[str, List[Tuple
     if pm.get("source"):
         root, where = _load_ref(src, pm.get("source"), label, pm, err, "ssm")
     else:
-        root = pm.find(_q("ssm", "ParameterMapping"))
+        root = pm.find(qname("ssm", "ParameterMapping"))
         if root is None:
             raise err(pm, "ssd:ParameterMapping has neither a source nor an inline ssm:ParameterMapping")
         _validate_fragment(root, "ssm", label, err)
         where = label
     out: Dict[str, List[Tuple[str, Tuple[float, float], Any, str]]] = {}
-    for me in root.findall(_q("ssm", "MappingEntry")):
+    for me in root.findall(qname("ssm", "MappingEntry")):
         tr = (1.0, 0.0)
-        lt = me.find(_q("ssc", "LinearTransformation"))
+        lt = me.find(qname("ssc", "LinearTransformation"))
         if lt is not None:
             tr = (float(lt.get("factor", 1.0)), float(lt.get("offset", 0.0)))
-        elif [t for t in me if isinstance(t.tag, str) and _local(t).endswith("Transformation")]:
+        elif [t for t in me if isinstance(t.tag, str) and local_name(t).endswith("Transformation")]:
             raise _at(where, me, f"mapping of '{me.get('source')}': only ssc:LinearTransformation is supported")
         out.setdefault(me.get("source"), []).append((me.get("target"), tr, me, where))
     return out
 
 
-def _system_binding(src: _Source, pb, label: str, err, system: System, comp_vars) -> Dict[str, Tuple[Any, str]]:
+def _system_binding(src: SspSource, pb, label: str, err, system: System, comp_vars) -> Dict[str, Tuple[Any, str]]:
     """A system-level binding: its values become system parameters bound to unit variables.
 
     Returns name -> (element, file label) of each parameter, for later messages.
@@ -516,7 +516,7 @@ def _check_connector(err, el, comp: str, name: str, kind: str, typ: str, unit: s
     if kind != v.causality and not (kind == "parameter" and v.causality == "input"):
         raise err(el, f"component {comp!r}: connector {name!r} has kind {kind}, but the FMU's variable has "
                       f"causality {v.causality}")
-    if typ and _ssc_type(v.type) != typ:
+    if typ and ssc_type(v.type) != typ:
         raise err(el, f"component {comp!r}: connector {name!r} is {typ}, but the FMU's variable is {v.type}")
     if unit and v.unit and unit != v.unit:
         raise err(el, f"component {comp!r}: connector {name!r} has unit {unit}, but the FMU's variable has "

@@ -9,22 +9,22 @@ from lxml import etree
 
 from vrtcosim.files import InputError, read_input, strict_float, strict_int, write_bytes
 from vrtcosim.ssp.xml import (  # noqa: F401
-    NS,
     PARAMETER_SET,
+    XMLNS,
     SspError,
-    _checked,
-    _local,
-    _parse_xml,
-    _q,
-    _validate,
-    _xml_bytes,
+    checked_bytes,
+    local_name,
+    parse_xml,
+    qname,
     schema_errors,
+    to_xml_bytes,
+    validate_xml,
 )
 from vrtcosim_fmus.common.units import UNITS
 
 
 # ============================================================================ values
-def _type_of_value(value: Any) -> str:
+def type_of_value(value: Any) -> str:
     if isinstance(value, bool):
         return "Boolean"
     if isinstance(value, int):
@@ -36,7 +36,7 @@ def _type_of_value(value: Any) -> str:
     raise SspError(f"value {value!r} of type {type(value).__name__} cannot be written to SSP")
 
 
-def _text(value: Any, typ: str, where: str) -> str:
+def value_text(value: Any, typ: str, where: str) -> str:
     if typ == "Real":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise SspError(f"{where}: {value!r} is not a Real value")
@@ -57,7 +57,7 @@ def _text(value: Any, typ: str, where: str) -> str:
     raise SspError(f"{where}: type {typ} is not supported")
 
 
-def _parse_value(typ: str, text: Optional[str], where: str) -> Any:
+def parse_ssv_value(typ: str, text: Optional[str], where: str) -> Any:
     if text is None:
         raise SspError(f"{where}: missing value")
     s = text.strip()
@@ -87,8 +87,8 @@ MAX_SSV_BYTES = 64 << 20
 def write_ssv(path, values: Mapping[str, Any], name: str = PARAMETER_SET, description: Optional[str] = None,
               types: Optional[Mapping[str, str]] = None) -> Path:
     """Write an SSP 1.0 parameter set.  ``values``: name -> value or (value, unit)."""
-    root = _ssv_element(values, name=name, description=description, types=types, where=str(path))
-    data = _xml_bytes(root)
+    root = ssv_element(values, name=name, description=description, types=types, where=str(path))
+    data = to_xml_bytes(root)
     errs = schema_errors(root, "ssv")
     if errs:  # pragma: no cover - a bug here, not the user's
         raise SspError(f"{path}: the written parameter set violates the SSV schema: {errs[0]}")
@@ -97,29 +97,29 @@ def write_ssv(path, values: Mapping[str, Any], name: str = PARAMETER_SET, descri
     return path
 
 
-def _ssv_element(values: Mapping[str, Any], name: str, description: Optional[str] = None,
+def ssv_element(values: Mapping[str, Any], name: str, description: Optional[str] = None,
                  types: Optional[Mapping[str, str]] = None, units_table: Optional[Mapping[str, Any]] = None,
                  where: str = "parameter set"):
-    root = etree.Element(_q("ssv", "ParameterSet"), nsmap={"ssv": NS["ssv"], "ssc": NS["ssc"]})
+    root = etree.Element(qname("ssv", "ParameterSet"), nsmap={"ssv": XMLNS["ssv"], "ssc": XMLNS["ssc"]})
     root.set("version", "1.0")
     root.set("name", name)
     if description:
         root.set("description", description)
-    params = etree.SubElement(root, _q("ssv", "Parameters"))
+    params = etree.SubElement(root, qname("ssv", "Parameters"))
     used_units = []
     for pname, val in values.items():
         unit = ""
         if isinstance(val, tuple):
             val, unit = val
-        typ = (types or {}).get(pname) or _type_of_value(val)
-        p = etree.SubElement(params, _q("ssv", "Parameter"), name=pname)
-        el = etree.SubElement(p, _q("ssv", typ))
-        el.set("value", _text(val, typ, f"{where}: parameter {pname!r}"))
+        typ = (types or {}).get(pname) or type_of_value(val)
+        p = etree.SubElement(params, qname("ssv", "Parameter"), name=pname)
+        el = etree.SubElement(p, qname("ssv", typ))
+        el.set("value", value_text(val, typ, f"{where}: parameter {pname!r}"))
         if typ == "Real" and unit:
             el.set("unit", unit)
             used_units.append(unit)
     if used_units:
-        _units_element(root, used_units, _q("ssv", "Units"), units_table)
+        units_element(root, used_units, qname("ssv", "Units"), units_table)
     return root
 
 
@@ -135,36 +135,36 @@ def read_ssv(path, with_units: bool = False, validate: bool = True) -> Dict[str,
         data = read_input(path, what="parameter set", max_bytes=MAX_SSV_BYTES)
     except InputError as e:
         raise SspError(str(e)) from None
-    root = _parse_xml(data, str(path))
+    root = parse_xml(data, str(path))
     if validate:
-        _validate(root, "ssv", str(path))
-    if root.tag != _q("ssv", "ParameterSet"):
-        raise SspError(f"{path} line {root.sourceline}: expected an ssv:ParameterSet, found {_local(root)}")
-    out = _read_parameter_set(root, str(path))
+        validate_xml(root, "ssv", str(path))
+    if root.tag != qname("ssv", "ParameterSet"):
+        raise SspError(f"{path} line {root.sourceline}: expected an ssv:ParameterSet, found {local_name(root)}")
+    out = read_parameter_set(root, str(path))
     if with_units:
         return {k: (v, u) for k, (v, u, _t) in out.items()}
     return {k: v for k, (v, _u, _t) in out.items()}
 
 
-def _read_parameter_set(root, where: str) -> Dict[str, Tuple[Any, str, str]]:
+def read_parameter_set(root, where: str) -> Dict[str, Tuple[Any, str, str]]:
     """name -> (value, unit, type) of an ssv:ParameterSet element."""
     out: Dict[str, Tuple[Any, str, str]] = {}
-    params = root.find(_q("ssv", "Parameters"))
+    params = root.find(qname("ssv", "Parameters"))
     if params is None:
         raise SspError(f"{where} line {root.sourceline}: ssv:ParameterSet has no ssv:Parameters")
-    for p in params.findall(_q("ssv", "Parameter")):
+    for p in params.findall(qname("ssv", "Parameter")):
         name = p.get("name")
         if not name:
             raise SspError(f"{where} line {p.sourceline}: ssv:Parameter without a name")
-        typed = [c for c in p if isinstance(c.tag, str) and c.tag.startswith("{" + NS["ssv"]) and
-                 _local(c) != "Annotations"]
+        typed = [c for c in p if isinstance(c.tag, str) and c.tag.startswith("{" + XMLNS["ssv"]) and
+                 local_name(c) != "Annotations"]
         if not typed:
             raise SspError(f"{where} line {p.sourceline}: parameter {name!r} has no value element")
         el = typed[0]
-        typ = _local(el)
+        typ = local_name(el)
         if typ == "Binary":
             raise SspError(f"{where} line {el.sourceline}: parameter {name!r}: Binary values are not supported")
-        value = _parse_value(typ, el.get("value"), f"{where} line {el.sourceline}: parameter {name!r}")
+        value = parse_ssv_value(typ, el.get("value"), f"{where} line {el.sourceline}: parameter {name!r}")
         if name in out:
             raise SspError(f"{where} line {p.sourceline}: parameter {name!r} is given twice")
         out[name] = (value, el.get("unit") or "", typ)
@@ -182,22 +182,22 @@ def unit_definition(el, name: str) -> Optional[Dict[str, float]]:
     """
     node = el
     while node is not None:
-        for tag in (_q("ssv", "Units"), _q("ssd", "Units")):
+        for tag in (qname("ssv", "Units"), qname("ssd", "Units")):
             units = node.find(tag)
             if units is None:
                 continue
-            for u in units.findall(_q("ssc", "Unit")):
+            for u in units.findall(qname("ssc", "Unit")):
                 if u.get("name") != name:
                     continue
-                b = u.find(_q("ssc", "BaseUnit"))
+                b = u.find(qname("ssc", "BaseUnit"))
                 if b is None:
                     return None
                 where = f"line {b.sourceline}: unit {name!r}"
                 d = {}
                 for k in BASE_UNITS:
-                    d[k] = _parse_value("Integer", b.get(k, "0"), where + f" exponent {k}")
+                    d[k] = parse_ssv_value("Integer", b.get(k, "0"), where + f" exponent {k}")
                 for k, default in (("factor", "1"), ("offset", "0")):
-                    d[k] = _parse_value("Real", b.get(k, default), where + f" {k}")
+                    d[k] = parse_ssv_value("Real", b.get(k, default), where + f" {k}")
                 if d["factor"] == 0:
                     raise SspError(f"{where}: factor 0")
                 return d
@@ -236,15 +236,15 @@ def convert_to_fmu_unit(value, typ: str, name: str, theirs: Mapping[str, float],
     return out
 
 
-def _ssc_type(fmi_type: str) -> str:
+def ssc_type(fmi_type: str) -> str:
     return {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String",
             "Enumeration": "Integer"}.get(fmi_type, fmi_type)
 
 
-def _units_element(parent, names: Iterable[str], tag: str, table: Optional[Mapping[str, Any]] = None):
+def units_element(parent, names: Iterable[str], tag: str, table: Optional[Mapping[str, Any]] = None):
     node = etree.SubElement(parent, tag)
     for name in sorted(set(names)):
-        bu = etree.SubElement(etree.SubElement(node, _q("ssc", "Unit"), name=name), _q("ssc", "BaseUnit"))
+        bu = etree.SubElement(etree.SubElement(node, qname("ssc", "Unit"), name=name), qname("ssc", "BaseUnit"))
         if table and name in table:
             exps = table[name]
         elif name in UNITS:

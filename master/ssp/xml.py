@@ -10,7 +10,7 @@ from lxml import etree
 
 from vrtcosim.errors import VrtcosimError
 
-NS = {
+XMLNS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
@@ -35,8 +35,8 @@ class SspError(VrtcosimError, ValueError):
     """A malformed or unsupported SSP (one line naming the file, element and line)."""
 
 
-def _q(prefix: str, tag: str) -> str:
-    return f"{{{NS[prefix]}}}{tag}"
+def qname(prefix: str, tag: str) -> str:
+    return f"{{{XMLNS[prefix]}}}{tag}"
 
 
 # ============================================================================ schemas
@@ -45,11 +45,11 @@ def schema_dir() -> Path:
 
 
 @lru_cache(maxsize=None)
-def _schema(name: str) -> etree.XMLSchema:
+def schema_for(name: str) -> etree.XMLSchema:
     return etree.XMLSchema(etree.parse(str(schema_dir() / name)))
 
 
-_SCHEMAS = {"ssd": "SystemStructureDescription.xsd", "ssv": "SystemStructureParameterValues.xsd",
+SCHEMAS = {"ssd": "SystemStructureDescription.xsd", "ssv": "SystemStructureParameterValues.xsd",
             "ssm": "SystemStructureParameterMapping.xsd"}
 
 
@@ -59,7 +59,7 @@ def schema_errors(root, kind: str = "ssd") -> List[str]:
         root = etree.parse(str(root)).getroot()
     elif isinstance(root, bytes):
         root = etree.fromstring(root)
-    schema = _schema(_SCHEMAS[kind])
+    schema = schema_for(SCHEMAS[kind])
     if schema.validate(root):
         return []
     return [f"line {e.line}: {e.message}" for e in schema.error_log]
@@ -67,19 +67,19 @@ def schema_errors(root, kind: str = "ssd") -> List[str]:
 
 
 
-def _xml_bytes(root) -> bytes:
+def to_xml_bytes(root) -> bytes:
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
 
-def _checked(root, kind: str, name: str) -> bytes:
+def checked_bytes(root, kind: str, name: str) -> bytes:
     errs = schema_errors(root, kind)
     if errs:  # pragma: no cover - a bug here, not the user's
         raise SspError(f"{name}: the written document violates the SSP 1.0 schema: {errs[0]}")
-    return _xml_bytes(root)
+    return to_xml_bytes(root)
 
 
 
-def _parse_xml(data: bytes, label: str):
+def parse_xml(data: bytes, label: str):
     parser = etree.XMLParser(remove_comments=True, resolve_entities=False, no_network=True)
     try:
         return etree.fromstring(data, parser)
@@ -89,24 +89,24 @@ def _parse_xml(data: bytes, label: str):
         raise SspError(f"{label} line {line}: XML syntax error: {msg}") from None
 
 
-def _validate(root, kind: str, label: str) -> None:
-    schema = _schema(_SCHEMAS[kind])
+def validate_xml(root, kind: str, label: str) -> None:
+    schema = schema_for(SCHEMAS[kind])
     if not schema.validate(root):
         e = schema.error_log[0] if len(schema.error_log) else None
         if e is None:  # pragma: no cover
             raise SspError(f"{label}: violates the SSP 1.0 schema")
         more = f" (and {len(schema.error_log) - 1} more)" if len(schema.error_log) > 1 else ""
-        raise SspError(f"{label} line {e.line}: SSP 1.0 schema violation: {_short(e.message)}{more}")
+        raise SspError(f"{label} line {e.line}: SSP 1.0 schema violation: {short_names(e.message)}{more}")
 
 
-def _short(message: str) -> str:
+def short_names(message: str) -> str:
     """'{http://ssp-standard.org/SSP1/SystemStructureDescription}Connector' -> 'ssd:Connector'."""
-    for prefix, uri in NS.items():
+    for prefix, uri in XMLNS.items():
         message = message.replace("{" + uri + "}", prefix + ":")
     return message
 
 
-def _local(el) -> str:
+def local_name(el) -> str:
     return etree.QName(el).localname
 
 
