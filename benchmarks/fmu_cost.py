@@ -29,9 +29,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from vrtcosim.units.api import NS
+from vrtcosim_fmus import UNITS
+
 ROOT = Path(__file__).resolve().parent.parent
-UNITS = ("thruster", "vehicle", "controller", "ocean")
-NS = 1_000_000_000
 
 PLAIN_TEMPLATE = '''"""A null FMU: plain pythonfmu attributes, do_step returns at once (benchmark floor)."""
 from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real
@@ -117,42 +118,44 @@ def _io_spec(unit):
 
 
 def build_nulls(out_dir: Path) -> dict:
-    """Build the plain and glue null FMUs of every unit into out_dir; {(kind, unit): path}."""
-    import importlib
+    """Build the plain and glue null FMUs of every unit into out_dir; {(kind, unit): path}.
 
+    The null models are registered as any model from outside the product is (a module holding
+    ``VRTCOSIM_MODELS``, named by the variable), then built by the project's own build."""
     import vrtcosim.fmu_build.build as B
+    from vrtcosim.units import models as M
 
-    src_tmp = Path(tempfile.mkdtemp(prefix="vrtcosim_null_src_"))
-    pkg = "vrtnull_" + str(os.getpid())
-    src = src_tmp / pkg
-    shutil.copytree(Path(B._fmus_source()) / "common", src / "common",
-                    ignore=shutil.ignore_patterns("__pycache__"))
-    (src / "__init__.py").write_text("")
+    src = Path(tempfile.mkdtemp(prefix="vrtcosim_null_src_"))
+    registering = f"vrtnull_models_{os.getpid()}"
+    entries = []
     names = {}
     for unit in UNITS:
         spec = "(\n    " + ",\n    ".join(repr(v) for v in _io_spec(unit)) + ",\n)"
         for kind, tmpl in (("plain", PLAIN_TEMPLATE), ("glue", GLUE_TEMPLATE)):
             folder = f"null{kind}_{unit}"
-            cls = f"Null{kind.capitalize()}{B.FMU_NAMES[unit]}"
+            cls = f"Null{kind.capitalize()}{M.MODELS[unit]}"
             (src / folder).mkdir()
             (src / folder / "__init__.py").write_text("")
             (src / folder / "slave.py").write_text(tmpl.format(spec=spec, cls=cls, unit=unit))
-            names[(kind, unit)] = (folder, cls)
-    saved = (B._fmus_source, B.slave_class, dict(B.FMU_NAMES))
-    sys.path.insert(0, str(src_tmp))
+            entries.append(f"Model({folder!r}, {cls!r}, HERE / {folder!r})")
+            names[(kind, unit)] = folder
+    (src / f"{registering}.py").write_text(
+        "from pathlib import Path\nfrom vrtcosim.units.models import Model\nHERE = Path(__file__).parent\n"
+        f"VRTCOSIM_MODELS = [{', '.join(entries)}]\n")
+    saved = os.environ.get(M.ENV_VAR)
+    os.environ[M.ENV_VAR] = ",".join(filter(None, [saved, registering]))
+    sys.path.insert(0, str(src))
     out = {}
     try:
-        B._fmus_source = lambda: src
-        B.slave_class = lambda u: getattr(importlib.import_module(f"{pkg}.{u}.slave"), B.FMU_NAMES[u])
-        for (kind, unit), (folder, cls) in names.items():
-            B.FMU_NAMES[folder] = cls
+        for (kind, unit), folder in names.items():
             out[(kind, unit)] = B.build_unit(folder, out_dir, validate=False)
     finally:
-        B._fmus_source, B.slave_class = saved[0], saved[1]
-        B.FMU_NAMES.clear()
-        B.FMU_NAMES.update(saved[2])
-        sys.path.remove(str(src_tmp))
-        shutil.rmtree(src_tmp, ignore_errors=True)
+        if saved is None:
+            os.environ.pop(M.ENV_VAR, None)
+        else:
+            os.environ[M.ENV_VAR] = saved
+        sys.path.remove(str(src))
+        shutil.rmtree(src, ignore_errors=True)
     return out
 
 
@@ -250,12 +253,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.steps < 1 or args.chunk < 1:
         ap.error("--steps and --chunk must be >= 1")
-    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
+    from vrtcosim.fmu_build.build import build_unit
+    from vrtcosim.units.models import MODELS
 
     old_dir = None
     if args.compare:
         old_dir = Path(args.compare)
-        missing = [FMU_NAMES[u] + ".fmu" for u in UNITS if not (old_dir / f"{FMU_NAMES[u]}.fmu").is_file()]
+        missing = [MODELS[u] + ".fmu" for u in UNITS if not (old_dir / f"{MODELS[u]}.fmu").is_file()]
         if missing:
             print(f"error: --compare {args.compare}: no {', '.join(missing)} there", file=sys.stderr)
             return 2
@@ -267,11 +271,11 @@ def main(argv=None) -> int:
         ours_dir = Path(args.fmu_dir) if args.fmu_dir else tmp / "ours"
         paths = {}
         for u in UNITS:
-            p = ours_dir / f"{FMU_NAMES[u]}.fmu"
+            p = ours_dir / f"{MODELS[u]}.fmu"
             paths[("ours", u)] = p if p.is_file() else build_unit(u, ours_dir, validate=False)
             paths[("plain", u)], paths[("glue", u)] = nulls[("plain", u)], nulls[("glue", u)]
             if old_dir:
-                paths[("old", u)] = old_dir / f"{FMU_NAMES[u]}.fmu"
+                paths[("old", u)] = old_dir / f"{MODELS[u]}.fmu"
         inputs = record_inputs(min(args.steps, 20000), h)
         load0 = os.getloadavg()
         kinds = ["plain", "glue", "ours"] + (["old"] if old_dir else [])

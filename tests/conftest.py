@@ -6,14 +6,15 @@ from pathlib import Path
 
 import pytest
 
-UNITS = ("thruster", "vehicle", "controller", "ocean")
+from vrtcosim_fmus import UNITS  # the product's models, written once
 
 
 def _build(unit: str, out: Path) -> Path:
     """Build once per session (the folder is fresh per session unless VRTCOSIM_FMU_DIR is set)."""
-    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
+    from vrtcosim.fmu_build.build import build_unit
+    from vrtcosim.units.models import fmu_file
 
-    path = out / f"{FMU_NAMES[unit]}.fmu"
+    path = out / fmu_file(unit)
     if path.exists():
         return path
     return build_unit(unit, out)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
-NS = 1_000_000_000
+from vrtcosim.units.api import NS  # the one definition (loops and fixedpoint take it from here)
 
 
 @dataclass(frozen=True)
