@@ -190,3 +190,18 @@ def test_a_missing_registering_module_is_named():
     r = _cli(["--help"], _env(models="no_such_models"))
     assert r.returncode == 2
     assert "VRTCOSIM_MODELS=no_such_models: cannot import 'no_such_models'" in r.stderr
+
+
+def test_an_entry_point_registers_the_model(tmp_path):
+    """The other mechanism: a distribution's entry point in the group 'vrtcosim.models'."""
+    dist = tmp_path / "sensor_pkg-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: sensor-pkg\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[vrtcosim.models]\nsensor = sensor_models\n")
+    env = _env([tmp_path], models="")
+    r = _cli(["build", "--help"], env)
+    assert r.returncode == 0, r.stderr
+    assert "sensor}" in " ".join(r.stdout.split())
+    r = subprocess.run([sys.executable, "-c", "from vrtcosim.units.models import registry; "
+                        "print(registry()['sensor'].origin)"], env=env, capture_output=True, text=True, timeout=60)
+    assert r.stdout.strip() == "entry point vrtcosim.models:sensor", r.stderr
