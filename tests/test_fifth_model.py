@@ -205,3 +205,28 @@ def test_an_entry_point_registers_the_model(tmp_path):
     r = subprocess.run([sys.executable, "-c", "from vrtcosim.units.models import registry; "
                         "print(registry()['sensor'].origin)"], env=env, capture_output=True, text=True, timeout=60)
     assert r.stdout.strip() == "entry point vrtcosim.models:sensor", r.stderr
+
+
+@pytest.mark.slow
+def test_the_fifth_model_as_a_physics_unit_equals_its_fmu(registered, fmu_dir, built_fmus, tmp_path):
+    """The registered model runs in the master's model runner too (kind ``physics``), to the bit as its FMU."""
+    import numpy as np
+
+    from vrtcosim.design import apply_values
+    from vrtcosim.engine.execution import simulate
+    from vrtcosim.fmu_build.build import build_unit
+
+    out = tmp_path / "fmus"
+    for unit in vrtcosim_fmus.UNITS:
+        out.mkdir(exist_ok=True)
+        shutil.copy2(built_fmus[unit], out / built_fmus[unit].name)
+    build_unit("sensor", out)
+    system = apply_values(_sensor_system(out), {"sensor.seed": 11, "sensor.noise_level": 0.005})
+    assert system.units["sensor"].parameters == {"noise_level": 0.005, "seed": 11}
+    record = ["sensor.measured_position", "sensor.noise", "controller.voltage"]
+    fmu = simulate(system.copy(), stop=0.05, record=record)
+    system.replace_unit("sensor", kind="physics", source="sensor")
+    physics = simulate(system, stop=0.05, record=record)
+    for name in record:
+        assert np.array_equal(fmu[name], physics[name]), name
+    assert np.std(fmu["sensor.noise"]) > 0.001
