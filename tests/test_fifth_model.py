@@ -135,12 +135,18 @@ def test_fifth_model_built_declared_set_exported_reimported_run(registered, fmu_
 
 
 def _six_models_module(tmp_path: Path) -> Path:
-    """A registering module naming two more models (six in all): one with an '_' in its name."""
+    """A registering module naming two more models (six in all): the sensor, and a copy of it named
+    with an '_' in a folder without ``__init__.py``."""
+    folder = tmp_path / "depth"
+    folder.mkdir()
+    shutil.copy2(FIXTURE / "position_sensor" / "physics.py", folder / "physics.py")
+    slave = (FIXTURE / "position_sensor" / "slave.py").read_text()
+    (folder / "slave.py").write_text(slave.replace("class PositionSensor(", "class DepthSensor("))
     (tmp_path / "six_models.py").write_text(textwrap.dedent(f"""
         from pathlib import Path
         from vrtcosim.units.models import Model
-        FOLDER = Path({str(FIXTURE / 'position_sensor')!r})
-        VRTCOSIM_MODELS = [Model("sensor", "PositionSensor", FOLDER), Model("depth_sensor", "DepthSensor", FOLDER)]
+        VRTCOSIM_MODELS = [Model("sensor", "PositionSensor", Path({str(FIXTURE / 'position_sensor')!r})),
+                           Model("depth_sensor", "DepthSensor", Path({str(folder)!r}))]
     """))
     return tmp_path
 
@@ -148,10 +154,10 @@ def _six_models_module(tmp_path: Path) -> Path:
 def test_import_design_and_help_with_a_sixth_model(tmp_path):
     env = _env([_six_models_module(tmp_path)], models="six_models")
     r = subprocess.run([sys.executable, "-c", "import vrtcosim.design as d; from vrtcosim.units.models import "
-                        "MODELS; print(len(MODELS), MODELS['depth_sensor'], sorted(d.UNIT_ORDER))"],
+                        "MODELS, slave_class; print(len(MODELS), MODELS['depth_sensor'], slave_class('depth_sensor').__name__)"],
                        env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split()[:2] == ["6", "DepthSensor"]
+    assert r.stdout.split() == ["6", "DepthSensor", "DepthSensor"]
     for args in (["--help"], ["build", "--help"]):
         r = _cli(args, env)
         assert r.returncode == 0, r.stderr

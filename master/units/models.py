@@ -12,6 +12,7 @@ one-line :class:`ModelRegistryError` naming the module and the model.  Recipe: d
 from __future__ import annotations
 
 import importlib
+import importlib.machinery
 import importlib.util
 import keyword
 import os
@@ -189,11 +190,14 @@ def import_model_package(model: str):
     name = m.module
     if name in sys.modules:
         return sys.modules[name]
+    if m.folder.parent == Path(vrtcosim_fmus.__file__).resolve().parent:  # the product's: a plain import
+        return importlib.import_module(name)
     init = m.folder / "__init__.py"
-    spec = importlib.util.spec_from_file_location(name, init if init.is_file() else None,
-                                                  submodule_search_locations=[str(m.folder)])
-    if spec is None:  # pragma: no cover - a folder with slave.py always gives a spec
-        raise ModelRegistryError(f"model {model!r}: cannot import {str(m.folder)!r}")
+    if init.is_file():
+        spec = importlib.util.spec_from_file_location(name, init, submodule_search_locations=[str(m.folder)])
+    else:  # a folder without __init__.py: a package of its modules (the build adds an empty one)
+        spec = importlib.machinery.ModuleSpec(name, None, is_package=True)
+        spec.submodule_search_locations = [str(m.folder)]
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
     try:
@@ -202,6 +206,7 @@ def import_model_package(model: str):
     except BaseException:
         del sys.modules[name]
         raise
+    setattr(vrtcosim_fmus, m.name, mod)
     return mod
 
 
