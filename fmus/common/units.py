@@ -5,7 +5,7 @@ matching ``<UnitDefinitions>`` into each modelDescription.xml.
 """
 
 # unit -> exponents of (kg, m, s, A, K, mol, cd, rad); factor 1, offset 0
-UNITS = {
+UNIT_DEFINITIONS = {
     "1": {},
     "m": {"m": 1},
     "s": {"s": 1},

@@ -23,7 +23,7 @@ from vrtcosim.errors import VrtcosimError
 from vrtcosim.fmu_build import fmu_docs, reference
 from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython, patch_members, requirements
 from vrtcosim.units.models import MODELS, model_folder, product_models, slave_class
-from vrtcosim_fmus.common.units import UNITS
+from vrtcosim_fmus.common.units import UNIT_DEFINITIONS
 
 #: model -> FMU model identifier: the registry's mapping under the name the tests know
 #: (:data:`vrtcosim.units.models.MODELS`; the registry is the one source)
@@ -150,10 +150,10 @@ def _copy_py(src: Path, dst: Path):
 def _unit_definitions(used: Iterable[str]) -> ET.Element:
     node = ET.Element("UnitDefinitions")
     for name in sorted(set(used)):
-        if name not in UNITS:
+        if name not in UNIT_DEFINITIONS:
             raise BuildError(f"unit '{name}' is not in fmus/common/units.py")
         u = ET.SubElement(node, "Unit", name=name)
-        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNIT_DEFINITIONS[name].items()})
     return node
 
 

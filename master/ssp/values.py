@@ -20,7 +20,7 @@ from vrtcosim.ssp.xml import (  # noqa: F401
     to_xml_bytes,
     validate_xml,
 )
-from vrtcosim_fmus.common.units import UNITS
+from vrtcosim_fmus.common.units import UNIT_DEFINITIONS
 
 
 # ============================================================================ values
@@ -217,7 +217,7 @@ def convert_to_fmu_unit(value, typ: str, name: str, theirs: Mapping[str, float],
     ``fmu``: the FMU's definition (its modelDescription), else the project's (``vrtcosim_fmus.common.units``);
     the same dimensions with another factor or offset convert, other dimensions are refused.
     """
-    ours = fmu if fmu is not None else ({**{"factor": 1.0, "offset": 0.0}, **UNITS[name]} if name in UNITS else None)
+    ours = fmu if fmu is not None else ({**{"factor": 1.0, "offset": 0.0}, **UNIT_DEFINITIONS[name]} if name in UNIT_DEFINITIONS else None)
     if ours is None:
         return value  # nothing to compare with: the name is all there is
     if any(int(theirs.get(k, 0) or 0) != int(ours.get(k, 0) or 0) for k in BASE_UNITS):
@@ -247,8 +247,8 @@ def units_element(parent, names: Iterable[str], tag: str, table: Optional[Mappin
         bu = etree.SubElement(etree.SubElement(node, qname("ssc", "Unit"), name=name), qname("ssc", "BaseUnit"))
         if table and name in table:
             exps = table[name]
-        elif name in UNITS:
-            exps = dict(UNITS[name])
+        elif name in UNIT_DEFINITIONS:
+            exps = dict(UNIT_DEFINITIONS[name])
         else:
             raise SspError(f"unit {name!r} has no definition (not in the FMUs' UnitDefinitions nor in "
                            f"vrtcosim_fmus.common.units)")
