@@ -154,10 +154,11 @@ def _six_models_module(tmp_path: Path) -> Path:
 def test_import_design_and_help_with_a_sixth_model(tmp_path):
     env = _env([_six_models_module(tmp_path)], models="six_models")
     r = subprocess.run([sys.executable, "-c", "import vrtcosim.design as d; from vrtcosim.units.models import "
-                        "MODELS, slave_class; print(len(MODELS), MODELS['depth_sensor'], slave_class('depth_sensor').__name__)"],
+                        "MODELS, model_of, slave_class; print(len(MODELS), MODELS['depth_sensor'], "
+                        "slave_class('depth_sensor').__name__, model_of('depth_sensor2'), model_of('sensor3'))"],
                        env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == ["6", "DepthSensor", "DepthSensor"]
+    assert r.stdout.split() == ["6", "DepthSensor", "DepthSensor", "depth_sensor", "sensor"]
     for args in (["--help"], ["build", "--help"]):
         r = _cli(args, env)
         assert r.returncode == 0, r.stderr
