@@ -18,7 +18,6 @@ from vrtcosim import __version__
 from vrtcosim.design import Design
 from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - jsonable: the one conversion
 from vrtcosim.files import replace_at_end
-from vrtcosim_fmus.common.formulas import steady_thrust_coefficient
 
 # --------------------------------------------------------------------------- regimes
 
@@ -85,12 +84,9 @@ def regime_name(regime) -> str:
 # --------------------------------------------------------------------------- physical design
 
 
-#: C_v of eq. 1 from the nozzle and the stroke ratio: the units' own formula (one for the whole project)
-slug_cv = steady_thrust_coefficient
-
-
 def nozzle_diameter_for(C_v: float, rho: float, stroke_ratio: float) -> float:
-    """Inverse of :func:`slug_cv`: the nozzle diameter D giving C_v at this rho and L/D [m]."""
+    """Inverse of :func:`~vrtcosim_fmus.common.formulas.steady_thrust_coefficient` (C_v of eq. 1; the
+    units' formula, ``slug_cv`` with L = (L/D) D): the nozzle diameter D giving C_v at this rho and L/D [m]."""
     if not (math.isfinite(C_v) and C_v > 0):
         raise ValueError(f"'C_v' = {C_v!r} must be > 0 N/Hz2")
     return (16.0 * C_v / (rho * math.pi ** 3 * stroke_ratio ** 2)) ** 0.25
@@ -222,7 +218,7 @@ def log_grid(lo: float, hi: float, n: int) -> np.ndarray:
 
 
 __all__ = [
-    "Regime", "REGIMES", "REGIME_ORDER", "REGIME_COLORS", "PAPER", "get_regime", "regime_name", "slug_cv", "nozzle_diameter_for", "PhysicalDesign",
+    "Regime", "REGIMES", "REGIME_ORDER", "REGIME_COLORS", "PAPER", "get_regime", "regime_name", "nozzle_diameter_for", "PhysicalDesign",
     "as_physical_design", "out_dir", "write_table", "write_rows", "write_json", "jsonable", "versions", "pyplot",
     "save_figure", "log_grid",
 ]
