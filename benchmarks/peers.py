@@ -269,10 +269,11 @@ def available_tools(tools):
 
 def prepare_ssp(fmu_dir: Path, out: Path, duration: float, step: float) -> Path:
     from vrtcosim.design import default_system
-    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
+    from vrtcosim.fmu_build.build import build_unit
     from vrtcosim.ssp import export_ssp
+    from vrtcosim_fmus import MODELS
 
-    for unit, model in FMU_NAMES.items():
+    for unit, model in MODELS.items():  # the product's four
         if not (fmu_dir / f"{model}.fmu").is_file():
             print(f"building {model}.fmu ...", file=sys.stderr)
             build_unit(unit, fmu_dir)

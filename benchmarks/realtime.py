@@ -39,14 +39,15 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _fmus(fmu_dir):
-    from vrtcosim.fmu_build.build import FMU_NAMES, build_unit
+    from vrtcosim.fmu_build.build import build_unit
+    from vrtcosim_fmus import MODELS  # the product's four: name -> model identifier
 
     d = Path(fmu_dir) if fmu_dir else ROOT / "build" / "fmus"
-    missing = [u for u in FMU_NAMES if not (d / f"{FMU_NAMES[u]}.fmu").exists()]
+    missing = [u for u in MODELS if not (d / f"{MODELS[u]}.fmu").exists()]
     if missing:
         if fmu_dir is None:
             d = Path(tempfile.mkdtemp(prefix="vrtcosim_fmus_"))
-            missing = list(FMU_NAMES)
+            missing = list(MODELS)
         print(f"building {', '.join(missing)} into {d}", file=sys.stderr)
         for u in missing:
             build_unit(u, d)

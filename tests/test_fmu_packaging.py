@@ -19,7 +19,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from vrtcosim.fmu_build import reference
-from vrtcosim.fmu_build.build import FMU_NAMES
+from vrtcosim.units.models import MODELS
 
 UNITS = ("thruster", "vehicle", "controller", "ocean")
 LIC = "documentation/licenses/"
@@ -28,7 +28,7 @@ LIC = "documentation/licenses/"
 @pytest.mark.parametrize("unit", UNITS)
 def test_fmu_is_packaged_like_the_reference_fmus(unit, built_fmus):
     fmu = built_fmus[unit]
-    model_id = FMU_NAMES[unit]
+    model_id = MODELS[unit]
     with zipfile.ZipFile(fmu) as z:
         infos = z.infolist()
         names = {i.filename for i in infos}
@@ -59,7 +59,7 @@ def test_fmu_is_packaged_like_the_reference_fmus(unit, built_fmus):
 @pytest.mark.parametrize("unit", UNITS)
 def test_reference_output_matches_a_fresh_simulation(unit, built_fmus):
     fmu = built_fmus[unit]
-    model_id = FMU_NAMES[unit]
+    model_id = MODELS[unit]
     with zipfile.ZipFile(fmu) as z:
         names, ref = reference.read_csv(z.read(reference.result_name(model_id)).decode())
     fresh_names, rows = reference.simulate_default(fmu)

@@ -25,11 +25,6 @@ from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_lib
 from vrtcosim.units.models import MODELS, model_folder, product_models, slave_class
 from vrtcosim_fmus.common.units import UNIT_DEFINITIONS
 
-#: model -> FMU model identifier: the registry's mapping under the name the tests know
-#: (:data:`vrtcosim.units.models.MODELS`; the registry is the one source)
-FMU_NAMES = MODELS
-
-
 # The FMU's entry module.  pythonfmu 0.7.0's C loader (findClass) imports this
 # module, then Py_DECREFs the module's __dict__, which PyModule_GetDict
 # returned as a *borrowed* reference: every instantiation drops one reference
@@ -124,7 +119,7 @@ def ensure_fmus(fmu_dir: Path, units: Optional[Iterable[str]] = None, log=print)
     fmu_dir = Path(fmu_dir)
     out = {}
     for unit in units or product_models():
-        path = fmu_dir / f"{FMU_NAMES[unit]}.fmu"
+        path = fmu_dir / f"{MODELS[unit]}.fmu"
         if not path.exists():
             log(f"building {path} (missing)")
             build_unit(unit, fmu_dir)
@@ -275,12 +270,12 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     ``libpython``: the shared libpython recorded as DT_AUXILIARY (DEFAULT: this interpreter's minor;
     None: the FMU as before the C-host step, without the record or the entry's prelude).
     """
-    if unit not in FMU_NAMES:
-        raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(FMU_NAMES)})")
+    if unit not in MODELS:
+        raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(MODELS)})")
     src = _fmus_source()
     folder = model_folder(unit)
     cls = slave_class(unit)
-    model_id = FMU_NAMES[unit]
+    model_id = MODELS[unit]
     libpython = resolve_libpython(libpython)
     # unique per unit *and* per source version: two builds of one unit loaded in one process
     # (comparing versions) must not share a module
