@@ -1,4 +1,4 @@
-"""``vrtcosim build``: package the four units as validated FMI 2.0 CS FMUs.
+"""``vrtcosim build``: package the product's four models (or any registered model) as validated FMI 2.0 CS FMUs.
 
 More: docs/internals.md, section ``vrtcosim.fmu_build.build``.
 """
@@ -22,14 +22,8 @@ from vrtcosim import __version__
 from vrtcosim.errors import VrtcosimError
 from vrtcosim.fmu_build import fmu_docs, reference
 from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython, patch_members, requirements
-from vrtcosim.units.models import MODELS, slave_class
-from vrtcosim_fmus.common.units import UNITS
-
-FMUS_DIR = Path(__file__).resolve().parents[2] / "fmus"
-
-# unit folder -> (FMU model identifier, slave class name)
-FMU_NAMES = MODELS  # model -> FMU model identifier (vrtcosim.units.registry)
-
+from vrtcosim.units.models import MODELS, model_folder, product_models, slave_class
+from vrtcosim_fmus.common.units import UNIT_DEFINITIONS
 
 # The FMU's entry module.  pythonfmu 0.7.0's C loader (findClass) imports this
 # module, then Py_DECREFs the module's __dict__, which PyModule_GetDict
@@ -93,9 +87,10 @@ BUILD_INFO = "resources/vrtcosim_build.json"
 def source_hash(unit: str) -> str:
     """SHA-256 of everything that determines a unit's FMU: its code, the common glue, the build step."""
     src = _fmus_source()
+    folder = model_folder(unit)  # the registry's folder: under fmus/ or anywhere
     here = Path(__file__).resolve().parent
-    files = sorted((src / "common").glob("*.py")) + sorted((src / unit).glob("*.py"))
-    files += [f for f in [src / unit / "README.md"] if f.is_file()]  # in documentation/index.html
+    files = sorted((src / "common").glob("*.py")) + sorted(folder.glob("*.py"))
+    files += [f for f in [folder / "README.md"] if f.is_file()]  # in documentation/index.html
     files += [here / "build.py", here / "pythonfmu_patch.py", here / "fmu_prelude.py", here / "fmu_docs.py",
               here / "reference.py"]
     h = hashlib.sha256()
@@ -123,8 +118,8 @@ def ensure_fmus(fmu_dir: Path, units: Optional[Iterable[str]] = None, log=print)
     """Build the FMUs that are missing from ``fmu_dir`` or older than the source; return their paths."""
     fmu_dir = Path(fmu_dir)
     out = {}
-    for unit in units or FMU_NAMES:
-        path = fmu_dir / f"{FMU_NAMES[unit]}.fmu"
+    for unit in units or product_models():
+        path = fmu_dir / f"{MODELS[unit]}.fmu"
         if not path.exists():
             log(f"building {path} (missing)")
             build_unit(unit, fmu_dir)
@@ -150,10 +145,10 @@ def _copy_py(src: Path, dst: Path):
 def _unit_definitions(used: Iterable[str]) -> ET.Element:
     node = ET.Element("UnitDefinitions")
     for name in sorted(set(used)):
-        if name not in UNITS:
+        if name not in UNIT_DEFINITIONS:
             raise BuildError(f"unit '{name}' is not in fmus/common/units.py")
         u = ET.SubElement(node, "Unit", name=name)
-        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNIT_DEFINITIONS[name].items()})
     return node
 
 
@@ -275,11 +270,12 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     ``libpython``: the shared libpython recorded as DT_AUXILIARY (DEFAULT: this interpreter's minor;
     None: the FMU as before the C-host step, without the record or the entry's prelude).
     """
-    if unit not in FMU_NAMES:
-        raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(FMU_NAMES)})")
+    if unit not in MODELS:
+        raise BuildError(f"unknown unit '{unit}' (choose from {', '.join(MODELS)})")
     src = _fmus_source()
+    folder = model_folder(unit)
     cls = slave_class(unit)
-    model_id = FMU_NAMES[unit]
+    model_id = MODELS[unit]
     libpython = resolve_libpython(libpython)
     # unique per unit *and* per source version: two builds of one unit loaded in one process
     # (comparing versions) must not share a module
@@ -293,7 +289,7 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
         root.mkdir()
         (root / "__init__.py").write_text(f'"""vrtcosim {unit} FMU code (v{__version__})."""\n')
         _copy_py(src / "common", root / "common")
-        _copy_py(src / unit, root / unit)
+        _copy_py(folder, root / unit)
         entry = td / f"{pkg}_entry.py"
         template = PLAIN_ENTRY_TEMPLATE if libpython is None else ENTRY_TEMPLATE
         if libpython is not None:
@@ -344,7 +340,7 @@ def build_all(out_dir: Path = Path("build/fmus"), units: Optional[Iterable[str]]
     log(f"recording libpython {name} (DT_AUXILIARY: loaded when present) for C/C++ hosts" if name
         else "recording no libpython (Python hosts only)")
     result = {}
-    for unit in units or FMU_NAMES:
+    for unit in units or product_models():
         path = build_unit(unit, Path(out_dir), validate=validate, libpython=libpython)
         log(f"built {path} ({'validated' if validate else 'not validated'})")
         result[unit] = path
