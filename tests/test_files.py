@@ -417,7 +417,7 @@ def test_a_killed_experiment_command_leaves_its_folder_marked_incomplete(tmp_pat
     assert main(["filter-design", "--out", str(d)]) == 0  # the next run completes it
     assert folder_state(d) == "complete" and not (d / JOURNAL).exists()
     names = {f["name"] for f in json.loads((d / MANIFEST).read_text())["files"]}
-    assert names == {"filter_design.png", "filter_design.csv", "filter_design.json"}
+    assert names == {"filter_design.png", "filter_design.csv", "filter_design.json", "filter_design_unit_wind.csv"}
 
 
 def test_the_python_api_writes_its_folder_transactionally_too(tmp_path):

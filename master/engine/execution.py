@@ -147,20 +147,18 @@ class Execution:
     Construction binds (:func:`~vrtcosim.engine.bind.bind`: unknown names with suggestions, types,
     causalities, units, algebraic loops, the time grid, the algorithm's capabilities) and creates
     the unit objects (child processes for isolated units, nothing instantiated yet).
-    :meth:`initialize` instantiates and initializes; :meth:`run` steps to the stop time;
-    :meth:`close` frees.  ``with Execution(...) as ex: ex.run()``.  Step by step instead:
-    :meth:`initialize`, :meth:`begin`, :meth:`advance` (benchmarks, tests).
+    :meth:`initialize` instantiates; :meth:`run` steps to the stop time; :meth:`close` frees
+    (``with Execution(...) as ex: ex.run()``; step by step: :meth:`initialize`, :meth:`begin`, :meth:`advance`).
 
-    Public results: ``rows`` (recorded so far), ``result`` (structured array), ``outcome`` and
-    ``message``, ``statistics`` (what the algorithm counted), ``cleanup_errors``, ``wall_time``,
-    ``loop_wall``/``loop_cpu``, ``realtime_summary``; ``bound`` is the :class:`BoundSystem`.
-    ``units``: ready Unit objects by name, used instead of building them from the declarations.
+    Public results: ``rows`` (recorded so far), ``result`` (structured array), ``outcome``, ``message``,
+    ``statistics`` (what the algorithm counted), ``cleanup_errors``, ``wall_time``, ``loop_wall``/``loop_cpu``,
+    ``realtime_summary``, ``bound`` (the :class:`BoundSystem`).  ``units``: ready Unit objects by name.
     """
 
     def __init__(self, system: System, *, fmu_dir=None, stop: Optional[float] = None, step: Optional[float] = None,
-                 start: Optional[float] = None, algorithm=None,
-                 order: Optional[Sequence[str]] = None, record: Optional[Sequence[str]] = None,
-                 interval: Optional[float] = None, output=None, callbacks: Sequence[Callable] = (),
+                 start: Optional[float] = None, algorithm=None, order: Optional[Sequence[str]] = None,
+                 record: Optional[Sequence[str]] = None, interval: Optional[float] = None, output=None,
+                 callbacks: Sequence[Callable] = (),
                  observers: Sequence[Any] = (), manipulators: Sequence[Manipulator] = (),
                  real_time: bool = False, rtf: float = 1.0, pacer=None, isolate: bool = False,
                  progress: bool = False, units: Optional[Dict[str, Unit]] = None,
@@ -175,9 +173,8 @@ class Execution:
         self.rtf = float(rtf)
         if not (self.rtf > 0 and math.isfinite(self.rtf)):
             raise SystemError_(f"real-time factor {self.rtf!r} must be > 0")
-        start = ex.start if start is None else start
-        stop = ex.stop if stop is None else stop
-        step = ex.step if step is None else step
+        start, stop, step = (ex.start if start is None else start), (ex.stop if stop is None else stop), \
+            (ex.step if step is None else step)
         time_grid(float(start), float(stop), float(step))  # refused before any unit is made
         self.fmu_dir = fmu_dir
         self.output = None if output is None else Path(output)
@@ -376,8 +373,7 @@ class Execution:
             self.initialize()
             if self.real_time:
                 self._pacer = self.pacer if self.pacer is not None else Pacer(rtf=self.rtf)
-                if hasattr(self._pacer, "should_stop"):  # a signal ends a pacing sleep
-                    self._pacer.should_stop = lambda: bool(self._flag[0])
+                self._pacer.should_stop = lambda: bool(self._flag[0])  # a signal ends a pacing sleep
             for ob in self.observers:
                 if hasattr(ob, "on_start"):
                     ob.on_start(self)
