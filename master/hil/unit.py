@@ -5,29 +5,24 @@ More: docs/internals.md, section ``vrtcosim.hil.unit``.
 from __future__ import annotations
 
 import math
-import secrets
 import sys
 import time
-import warnings
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 from urllib.parse import parse_qsl, urlencode, urlsplit
 
-from vrtcosim import __version__
 from vrtcosim.engine.pacing import Series
 from vrtcosim.engine.provenance import jsonable
 from vrtcosim.files import InputError, read_input
+from vrtcosim.hil.handshake import HelloHandshake, error_text
 from vrtcosim.hil.protocol import (
     COMMAND,
     ERROR,
     FLAG_SAFE,
     FLAG_WATCHDOG,
-    HELLO,
-    HELLO_ACK,
     MEASUREMENT,
     SAFE,
     STOP,
-    VERSION,
     Channel,
     ChannelMap,
     ProtocolError,
@@ -83,7 +78,7 @@ def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
     return (base + "?" + urlencode(keep) if keep else base), opts
 
 
-class HardwareUnit(Unit):
+class HardwareUnit(HelloHandshake, Unit):
     """A rig behind ``url``, speaking the protocol of :mod:`vrtcosim.hil.protocol`.
 
     ``channels``: the :class:`ChannelMap` (or its dict).  ``variables``: the
@@ -218,126 +213,8 @@ class HardwareUnit(Unit):
             raise self._err("setup (open link)", start_ns, str(e)) from None
         self._hello(start_ns, stop_ns)
 
-    def _hello(self, start_ns: int, stop_ns: Optional[int]) -> None:
-        self._session = secrets.randbelow((1 << 31) - 1) + 1
-        hello = {"protocol": VERSION, "master": f"vrtcosim {__version__}", "unit": self.name,
-                 "channels": self.channels.to_dict(), "parameters": self._params,
-                 "start_ns": int(start_ns), "stop_ns": None if stop_ns is None else int(stop_ns), "rtf": self.rtf}
-        try:
-            data = encode(json_frame(HELLO, hello, seq=self._session, clock_ns=_clock(), token=self._token),
-                          key=self.key)
-        except (ValueError, ProtocolError) as e:
-            raise self._err("setup (HELLO)", start_ns, f"cannot encode the HELLO: {e}") from None
-        t_end = time.perf_counter() + self.hello_timeout_s
-        resend = min(0.25, self.hello_timeout_s / 4)
-        unauthenticated = None
-        try:
-            while True:
-                now = time.perf_counter()
-                if now >= t_end:
-                    seen = (f" (an ERROR without a valid tag said: {unauthenticated})" if unauthenticated else "")
-                    raise self._err("setup (HELLO)", start_ns,
-                                    f"no answer from the rig at {self.url} within {self.hello_timeout_s:g} s{seen} "
-                                    "(is the rig, or `vrtcosim rig`, running and listening there? A rig that "
-                                    f"speaks another protocol version than {VERSION} drops our frames unanswered)")
-                self._send(data)
-                wait_end = min(t_end, now + resend)
-                while True:
-                    rem = wait_end - time.perf_counter()
-                    if rem <= 0:
-                        break
-                    fr = self._link.recv(rem)
-                    if fr is None:
-                        break
-                    if fr.version != VERSION:
-                        raise self._err("setup (HELLO)", start_ns,
-                                        f"the rig at {self.url} speaks protocol version {fr.version}; this master "
-                                        f"speaks version {VERSION} (update the rig's firmware: docs/hil.md)")
-                    if fr.type == ERROR:
-                        if not fr.verify(self.key):  # with a key, an unauthenticated ERROR ends nothing
-                            self.stats["rejected"] += 1
-                            unauthenticated = _error_text(fr)
-                            continue
-                        raise self._err("setup (HELLO)", start_ns, f"the rig refused the session: {_error_text(fr)}")
-                    if fr.type != HELLO_ACK or fr.seq != self._session:
-                        continue  # a stale frame of an earlier session
-                    if not fr.verify(self.key):
-                        self.stats["rejected"] += 1
-                        continue
-                    self._accept_ack(fr, start_ns)
-                    self._hello_rtt = self._measure_rtt(data)
-                    return
-        except LinkError as e:
-            raise self._err("setup (HELLO)", start_ns, str(e)) from None
-
     #: HELLO repeats after the HELLO_ACK whose round trips the first step compares with its deadline
     RTT_PROBES = 5
-
-    def _measure_rtt(self, hello: bytes) -> List[float]:
-        """Round trips [s] of the HELLO sent again (a rig answers a repeat with the same HELLO_ACK, state kept)."""
-        rtts: List[float] = []
-        link = self._link
-        for _ in range(self.RTT_PROBES):
-            t0 = time.perf_counter()
-            link.send(hello)
-            end = t0 + 0.2
-            while True:
-                rem = end - time.perf_counter()
-                fr = link.recv(rem) if rem > 0 else None
-                if fr is None:
-                    return rtts  # a rig that does not answer repeats: nothing measured, nothing refused
-                if (fr.type == HELLO_ACK and fr.seq == self._session and fr.token == self._token
-                        and fr.verify(self.key)):
-                    rtts.append(time.perf_counter() - t0)
-                    break
-        return rtts
-
-    def _check_margin(self, t_ns: int, dl: float) -> None:
-        """Before the first COMMAND: a deadline shorter than every measured round trip cannot be met (refused);
-        one leaving less than half of it beside the median round trip is warned."""
-        rtts = sorted(getattr(self, "_hello_rtt", None) or [])
-        if not rtts:
-            return
-        med, best = rtts[len(rtts) // 2], rtts[0]
-        if best >= dl:  # even the fastest of the probes: not a passing stall
-            raise self._err("step", t_ns, f"the rig's round trip is {best * 1e3:.3g} ms (the fastest of {len(rtts)} "
-                                          f"at the HELLO), no shorter than the deadline {dl * 1e3:.3g} ms: every "
-                                          f"step would miss it. Use a longer --step, a longer deadline "
-                                          f"(?deadline= in the rig URL) or --priority; nothing was sent to the rig")
-        if med > 0.5 * dl:
-            warnings.warn(f"unit '{self.name}': the rig's round trip ({med * 1e3:.3g} ms, median at the HELLO) "
-                          f"leaves less than half the deadline ({dl * 1e3:.3g} ms) as margin: expect missed "
-                          f"frames under load (a longer --step, ?deadline= or --priority helps)", RuntimeWarning,
-                          stacklevel=2)
-
-    def _accept_ack(self, fr, start_ns) -> None:
-        try:
-            ack = fr.json()
-            if not isinstance(ack, dict):
-                raise ProtocolError("its payload is not a JSON object")
-            if ack.get("protocol") != VERSION:
-                raise ProtocolError(f"it claims protocol version {ack.get('protocol')!r}; this master speaks "
-                                    f"version {VERSION}")
-            if not fr.token:
-                raise ProtocolError("it carries no session token")
-            theirs = ChannelMap.from_dict(ack.get("channels"))
-            self.channels.check_against(theirs)
-            initial = ack.get("initial")
-            if initial is not None:
-                if len(initial) != self._n_out:
-                    raise ProtocolError(f"HELLO_ACK has {len(initial)} initial values for {self._n_out} outputs")
-                vals = [float(x) for x in initial]
-                for c, r, v in zip(self.channels.outputs, self._ranges, vals):  # as every MEASUREMENT is
-                    if not math.isfinite(v) or (r is not None and not r[0] <= v <= r[1]):
-                        where = f"outside its range [{r[0]:g}, {r[1]:g}]" if r is not None else "not finite"
-                        raise ProtocolError(f"its initial value of hardware channel '{c.name}' is {v!r}"
-                                            f"{' ' + c.unit if c.unit else ''}, {where}: a sensor or rig fault")
-                self._out_vals = vals
-        except (ProtocolError, TypeError, ValueError, AttributeError) as e:
-            raise self._err("setup (HELLO)", start_ns, f"the rig's HELLO_ACK does not match: {e}") from None
-        self._rig = {k: v for k, v in ack.items() if k not in ("channels", "initial")}
-        self._token = fr.token
-        self._codec = ValuesCodec(len(self.channels.inputs), self.channels.fmt, token=self._token, key=self.key)
 
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         ins, outs = self.channels.input_names, self.channels.output_names
@@ -484,7 +361,7 @@ class HardwareUnit(Unit):
                 self._watchdog(t_ns)
         elif fr.type == ERROR:
             self.safe_state()
-            raise self._err("step", t_ns, f"the rig reported an error: {_error_text(fr)}")
+            raise self._err("step", t_ns, f"the rig reported an error: {error_text(fr)}")
         else:
             self.stats["unexpected"] += 1
 
@@ -571,16 +448,6 @@ class HardwareUnit(Unit):
                 "frames": st, "rtt_s": rtt, "watchdog_tripped": self.watchdog_tripped,
                 "transport_delay": "one step: the outputs after step k are the rig's measurement over step k-1",
                 "authenticated": bool(self.key)}
-
-
-def _error_text(fr) -> str:
-    """An ERROR frame's message (the rig's text: control characters escaped, at most 500 characters)."""
-    try:
-        d = fr.json()
-    except ProtocolError:
-        return "(unreadable ERROR frame)"
-    text = str(d.get("message", d) if isinstance(d, dict) else d)[:500]
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def _start_of(variables: Dict[str, VarInfo], name: str) -> float:
