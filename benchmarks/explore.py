@@ -13,6 +13,16 @@ CPU seconds per design and per case, the CPU time explore estimated before it
 started (from its measured per-step cost) against the tasks' measured CPU, and
 the speedup 1 -> 2 workers (ratio of the medians).  Target: ``--quick`` under
 5 minutes on 2 workers.
+
+    python benchmarks/explore.py --planning       # planning of the full default grid, old way vs new
+
+``--planning`` times, in this process, what explore does before its first
+case is submitted for the 729-design grid (the size check, the step count, the
+plan with every case's start state: wall and CPU, and the planner's memory per
+case on a slice with tracemalloc), and the old per-case planning (one
+``prepare_case`` per case, every linear model rebuilt) on the first
+``--old-designs`` designs, extrapolated to the grid: the ratio is of CPU per
+case, measured side by side.
 """
 from __future__ import annotations
 
@@ -54,6 +64,68 @@ def run_once(workers: int, out: Path, fmu_dir: Path) -> dict:
             "estimated_cpu_s": tm.get("estimated_cpu_s"), "announce": p.stderr.strip().splitlines()[:1]}
 
 
+def planning(old_designs: int) -> int:
+    import tracemalloc
+    from dataclasses import asdict
+
+    from vrtcosim.experiments import explore as ex
+    from vrtcosim.experiments import freqresp as fr
+
+    s = ex.settings_for(False)
+    g = ex._grid(ex.FULL_GRID)
+    designs = ex.default_designs()
+    print(f"load (1-min) before: {_load():.2f}")
+    from vrtcosim.experiments.sweep import batch_target, case_hash, make_batches
+
+    def client_side(ds):
+        ex.check_size(ds, g)
+        steps = ex.count_steps(ds, s, g)
+        p = ex.plan(ds, s, g, prepare=False)  # what run_map plans: start states are computed by the cases
+        hashes = [case_hash(t.fn, t.params) for t in p.tasks]
+        order = sorted(range(len(p.tasks)), key=lambda i: (-p.tasks[i].cost, i))
+        costs = [t.cost for t in p.tasks]
+        batches = make_batches(order, costs, batch_target(sum(costs), 2))
+        return steps, p, hashes, batches
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    steps, p, hashes, batches = client_side(designs)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    n = len(p.tasks)
+    print(f"new, client side: {len(designs)} designs, {n} cases ({steps['cases']} counted, {len(set(hashes))} "
+          f"distinct hashes, {len(batches)} batches for 2 workers) in {wall:.1f} s wall, {cpu:.1f} s CPU = "
+          f"{1e3 * cpu / n:.3f} ms CPU per case")
+    del p, hashes, batches
+    t0, c0 = time.perf_counter(), time.process_time()
+    q = ex.plan(designs[:27], s, g)
+    cached = (time.process_time() - c0) / len(q.tasks)
+    print(f"start states with the models cached per design (plan(prepare=True), 27 designs): "
+          f"{1e3 * cached:.3f} ms CPU per case -> {cached * n:.0f} s CPU for the grid")
+    del q
+    tracemalloc.start()
+    client_side(designs[:27])
+    cur, _peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    print(f"planner memory: {_peak / (27 * 96):.0f} bytes per case at its peak (27 designs, tracemalloc)")
+    sd = asdict(s)
+    c0 = time.process_time()
+    k = 0
+    for values in designs[:old_designs]:
+        design = fr.as_design(dict(values))
+        regs = ex.trim_regimes(design)
+        for loop, _ in ex.LOOPS:
+            for r in ex.REGIME_ORDER:
+                for w in ex.design_grid(design, g):
+                    {"loop": loop, "regime": regs[r], "omega": float(w), "settings": sd,
+                     "prepared": fr.prepare_case(loop, regs[r], float(w), s, design)}
+                    k += 1
+    old = (time.process_time() - c0) / k
+    print(f"old: {k} cases ({old_designs} designs) at {1e3 * old:.3f} ms CPU per case -> {old * n:.0f} s CPU "
+          f"({old * n / 60:.1f} min) for the {n} cases, extrapolated, in the client before the first submission "
+          "(now: the same per case, inside each case on the workers)")
+    print(f"ratio old/new CPU per case: {old / (cpu / n):.1f}; load (1-min) after: {_load():.2f}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
@@ -61,7 +133,11 @@ def main(argv=None) -> int:
     ap.add_argument("--fmu-dir", type=Path, default=Path("build/fmus"))
     ap.add_argument("--json", type=Path, default=None, help="write the record here")
     ap.add_argument("--keep", type=Path, default=None, help="keep the last run's output folder here (a copy)")
+    ap.add_argument("--planning", action="store_true", help="time the planning of the full grid (no run)")
+    ap.add_argument("--old-designs", type=int, default=6, help="designs planned the old way (default 6)")
     a = ap.parse_args(argv)
+    if a.planning:
+        return planning(a.old_designs)
     counts = [int(x) for x in a.workers.split(",") if x.strip()]
     subprocess.run([sys.executable, "-m", "vrtcosim.cli", "build", "--out", str(a.fmu_dir)], check=True,
                    capture_output=True)

@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
+import inspect
 import itertools
 import json
 import math
+import signal
 import sys
 import time
 from dataclasses import asdict
@@ -22,6 +25,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
+from vrtcosim import __version__
 from vrtcosim.design import Design
 from vrtcosim.experiments import claims as cl
 from vrtcosim.experiments import freqresp as fr
@@ -37,8 +41,9 @@ from vrtcosim.experiments.common import (
     write_rows,
 )
 from vrtcosim.experiments.scaling import natural_maneuver_frequency
-from vrtcosim.experiments.sweep import Task, run_sweep
-from vrtcosim.fmu_build.build import ensure_fmus
+from vrtcosim.experiments.sweep import CaseStore, SweepInterrupted, Task, case_hash, redact, run_sweep
+from vrtcosim.fmu_build.build import ensure_fmus, source_hash
+from vrtcosim_fmus import UNITS as FMU_UNITS
 
 #: the design space: factor -> default grid's levels (each holds the prototype's value; docs/explore.md says why)
 FACTORS: Dict[str, tuple] = {
@@ -192,8 +197,13 @@ class Plan:
     failed: Dict[int, str]  # design index -> why it could not be planned
 
 
-def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[float]) -> Plan:
-    """Every case of every design (a design the model rejects is listed in ``failed``, the rest planned)."""
+def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[float], prepare: bool = True
+         ) -> Plan:
+    """Every case of every design (a design the model rejects is listed in ``failed``, the rest planned).
+
+    The linear models that give each case its start state are built once per design, regime and loop
+    (:func:`.freqresp.prepare_cases`); ``prepare=False`` leaves them out (a case's identity, its
+    :func:`.sweep.case_hash`, does not include them: what ``--summarize`` needs)."""
     sd = asdict(settings)
     tasks, owner, grids, failed = [], [], {}, {}
     for i, values in enumerate(designs):
@@ -201,14 +211,17 @@ def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[f
             design = fr.as_design(dict(values))
             regs = trim_regimes(design)
             g = design_grid(design, base_grid)
+            dv = fr.design_values(design)
             mine = []
             for loop, _ in LOOPS:
                 for r in REGIME_ORDER:
-                    for w in g:
+                    preps = (fr.prepare_cases(loop, regs[r], g, settings, design) if prepare
+                             else [None] * len(g))
+                    for w, prep in zip(g, preps):
                         w = float(w)
-                        params = {"loop": loop, "regime": regs[r], "omega": w, "settings": sd,
-                                  "prepared": fr.prepare_case(loop, regs[r], w, settings, design)}
-                        dv = fr.design_values(design)
+                        params = {"loop": loop, "regime": regs[r], "omega": w, "settings": sd}
+                        if prep is not None:
+                            params["prepared"] = prep
                         if dv:
                             params["design"] = dv
                         mine.append(Task(fn="vrtcosim.experiments.freqresp:run_case", params=params,
@@ -222,6 +235,30 @@ def plan(designs: Sequence[Mapping[str, float]], settings, base_grid: Sequence[f
         owner += [i] * len(mine)
     return Plan([dict(d) for d in designs], settings, np.asarray(base_grid, dtype=float), tasks, owner, grids,
                 failed)
+
+
+#: the most co-simulations a map plans unless told otherwise (the default grid has 69,984)
+MAX_CASES = 100_000
+#: the planner's memory per case (a task with its parameters, its hash, its place in a batch: about 700 bytes
+#: at the peak, tracemalloc on 27 designs of the default grid; benchmarks/explore.py --planning), rounded up
+PLAN_BYTES_PER_CASE = 1000
+
+
+class MapTooLarge(ValueError):
+    """More co-simulations than the bound: refused before anything is planned."""
+
+
+def check_size(designs: Sequence[Mapping[str, float]], base_grid: Sequence[float], max_cases: int = MAX_CASES
+               ) -> int:
+    """The number of co-simulations of the map (designs x 2 loops x 3 regimes x grid), refused above the bound."""
+    n = len(designs) * len(LOOPS) * len(REGIME_ORDER) * len(base_grid)
+    if max_cases is not None and n > int(max_cases):
+        gib = n * PLAN_BYTES_PER_CASE / 2 ** 30
+        raise MapTooLarge(f"{len(designs):,} designs x {len(LOOPS) * len(REGIME_ORDER) * len(base_grid)} "
+                          f"co-simulations = {n:,}, more than the bound of {int(max_cases):,} (planning them "
+                          f"would take about {gib:,.1f} GiB of memory); split the design file, or raise the "
+                          f"bound with --max-cases {n}")
+    return n
 
 
 def measure_step_cost(settings, fmu_dir, omega: Optional[float] = None) -> Dict[str, float]:
@@ -323,13 +360,7 @@ def settings_for(quick: bool, engine: str = "fmu"):
             else fr.FreqSettings(engine=engine)).validate()
 
 
-def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir=None, *, workers: int = 2,
-            scheduler: Optional[str] = None, client=None, progress: bool = True,
-            log: Optional[Callable[[str], None]] = None, step_cost: Optional[Mapping[str, float]] = None
-            ) -> Dict[str, Any]:
-    """Plan, (announce,) sweep and reduce: ``{"designs": [...], "failures": [...], ...}`` (no files)."""
-    say = log or (lambda m: None)
-    t0 = time.perf_counter()
+def _announce(designs, settings, base_grid, step_cost, workers, scheduler, client, say) -> Dict[str, Any]:
     steps = count_steps(designs, settings, base_grid)  # cheap: announced before the (slower) planning
     info: Dict[str, Any] = {"designs": len(designs), "cosimulations": steps.pop("cases"), "steps": steps}
     if step_cost is not None:
@@ -341,45 +372,116 @@ def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir
             f"open/closed-loop step -> estimated {cpu:,.0f} s of CPU ({cpu / 3600:.2f} h)"
             + (f", ~{cpu / n:,.0f} s wall on {n} worker(s)" if n else "")
             + ("" if cpu < 3600 else "; for the full grid consider --scheduler tcp://HOST:PORT"))
-    p = plan(designs, settings, base_grid)
+    return info
+
+
+def run_map(designs: Sequence[Mapping[str, float]], settings, base_grid, fmu_dir=None, *, workers: int = 2,
+            scheduler: Optional[str] = None, client=None, progress: bool = True,
+            log: Optional[Callable[[str], None]] = None, step_cost: Optional[Mapping[str, float]] = None,
+            store: Optional[CaseStore] = None, max_cases: Optional[int] = MAX_CASES,
+            on_planned: Optional[Callable[[Dict[str, Any]], None]] = None,
+            on_submitted: Optional[Callable[[], None]] = None) -> Dict[str, Any]:
+    """Plan, (announce,) sweep and reduce: ``{"designs": [...], "failures": [...], ...}`` (no files).
+
+    ``store``: a :class:`.sweep.CaseStore`; the cases in it are not run again, the others are appended
+    as they complete, and the reduction reads the rows from it (not kept in memory during the sweep).
+    ``on_planned(info)``: called after planning, before the first case is submitted.
+    """
+    say = log or (lambda m: None)
+    check_size(designs, base_grid, max_cases)
+    t0, c0 = time.perf_counter(), time.process_time()
+    info = _announce(designs, settings, base_grid, step_cost, workers, scheduler, client, say)
+    # the start states (linear models, ~5 ms a case) are computed by each case where it runs: the
+    # planning here stays ~0.04 ms a case and the first case is submitted within seconds of the start
+    p = plan(designs, settings, base_grid, prepare=False)
     info["designs_planned"] = len(p.grids)
     info["plan_s"] = time.perf_counter() - t0
-    failed_designs = [{"index": i, "design": p.designs[i], "error": e} for i, e in sorted(p.failed.items())]
-    for f in failed_designs:
-        say(f"explore: design {f['index']} ({_fmt_design(f['design'])}) not run: {f['error']}")
+    info["plan_cpu_s"] = time.process_time() - c0
+    for i, e in sorted(p.failed.items()):
+        say(f"explore: design {i} ({_fmt_design(p.designs[i])}) not run: {e}")
+    if store is not None and step_cost is not None:  # the estimate of what this run will do (a resume: less)
+        info["estimated_cpu_s_this_run"] = float(sum(
+            fr.expected_steps(t.params["loop"], t.params["omega"], settings) * step_cost[t.params["loop"]]
+            for t in p.tasks if case_hash(t.fn, t.params) not in store.done))
+    if on_planned is not None:
+        on_planned(info)
     res = run_sweep(p.tasks, fmu_dir, workers=workers, scheduler=scheduler, client=client, progress=progress,
-                    desc="explore")
+                    desc="explore", store=store, keep_rows=store is None, on_submitted=on_submitted)
+    info.update(mode=res.mode, workers=res.workers, sweep_wall_s=res.wall_s,
+                task_cpu_s=float(sum(c for c in res.task_cpu_s if c is not None)),
+                cases_run=res.stats["run"], cases_on_disk_before=res.stats["skipped"],
+                duplicates=res.stats["duplicates"], batches=res.stats["batches"],
+                batches_split=res.stats["split"], wall_s=time.perf_counter() - t0)
+    if store is None:
+        rows, failures = res.rows, res.failures
+    else:
+        rows, failures = _from_store(p, store)
+    out = reduce_map(p, rows, failures, log=say)
+    out["run"] = info
+    return out
+
+
+def _from_store(p: Plan, store: CaseStore):
+    """Rows and failures of a plan's tasks from what is on disk (by case hash)."""
+    hashes = [case_hash(t.fn, t.params) for t in p.tasks]
+    want = set(hashes)
+    got: Dict[str, Dict[str, Any]] = {}
+    failed: Dict[str, str] = {}
+    for rec in store.records():
+        h = rec["hash"]
+        if h not in want:
+            continue
+        if rec.get("ok"):
+            got[h] = rec["row"]
+            failed.pop(h, None)
+        elif h not in got:
+            failed[h] = str(rec.get("error"))
+    rows = [got.get(h) for h in hashes]
+    failures = [{"index": k, "key": t.label(k), "params": t.params, "error": failed[h]}
+                for k, (t, h) in enumerate(zip(p.tasks, hashes)) if h in failed]
+    return rows, failures
+
+
+def reduce_map(p: Plan, rows: Sequence[Optional[Dict[str, Any]]], failures: Sequence[Mapping[str, Any]],
+               log: Optional[Callable[[str], None]] = None) -> Dict[str, Any]:
+    """Per design, the map's numbers from the rows there are (a task without a row nor a failure: not run yet)."""
+    say = log or (lambda m: None)
+    failed_designs = [{"index": i, "design": p.designs[i], "error": e} for i, e in sorted(p.failed.items())]
     by_design: Dict[int, List[Optional[Dict[str, Any]]]] = {i: [] for i in p.grids}
-    fails: Dict[int, List[Dict[str, Any]]] = {i: [] for i in p.grids}
-    for k, row in enumerate(res.rows):
+    fails: Dict[int, List[Mapping[str, Any]]] = {i: [] for i in p.grids}
+    for k, row in enumerate(rows):
         by_design[p.task_design[k]].append(row)
     case_failures = []
-    for f in res.failures:
+    for f in failures:
         i = p.task_design[f["index"]]
         fails[i].append(f)
         prm = f["params"]
-        line = (f"explore: design {i} ({_fmt_design(p.designs[i])}): case {prm['loop']} "
-                f"{get_regime(prm['regime']).name} w={prm['omega']:.6g} failed: {f['error']}")
-        say(line)
+        say(f"explore: design {i} ({_fmt_design(p.designs[i])}): case {prm['loop']} "
+            f"{get_regime(prm['regime']).name} w={prm['omega']:.6g} failed: {f['error']}")
         case_failures.append({"design_index": i, "design": p.designs[i], "loop": prm["loop"],
                               "regime": get_regime(prm["regime"]).name, "omega_rad_s": prm["omega"],
                               "error": f["error"]})
-    results = []
+    results, pending = [], []
     for i in sorted(p.grids):
         if all(r is None for r in by_design[i]):
-            failed_designs.append({"index": i, "design": p.designs[i], "error": "every case failed"})
+            if fails[i]:
+                failed_designs.append({"index": i, "design": p.designs[i], "error": "every case failed"})
+            else:
+                pending.append(i)
             continue
-        results.append(design_result(i, p.designs[i], by_design[i], p, fails[i]))
+        r = design_result(i, p.designs[i], by_design[i], p, fails[i])
+        missing = sum(x is None for x in by_design[i]) - len(fails[i])
+        if missing:
+            r["cases_not_run"] = missing
+            r["status"] = f"{missing} case(s) not run yet" + (f", {len(fails[i])} failed" if fails[i] else "")
+        results.append(r)
     failed_designs.sort(key=lambda f: f["index"])
-    info.update(mode=res.mode, workers=res.workers, sweep_wall_s=res.wall_s,
-                task_cpu_s=float(sum(c for c in res.task_cpu_s if c is not None)),
-                wall_s=time.perf_counter() - t0)
     cases = []
-    for k, row in enumerate(res.rows):
+    for k, row in enumerate(rows):
         if row is not None:
             cases.append(dict(design_index=p.task_design[k], **row))
     return {"designs": results, "failed_designs": failed_designs, "case_failures": case_failures,
-            "cases": cases, "run": info, "plan": p}
+            "designs_not_run": pending, "cases": cases, "plan": p}
 
 
 def claim_fractions(results: Sequence[Mapping[str, Any]]) -> Dict[str, Dict[str, Any]]:
@@ -423,23 +525,187 @@ def table_rows(results: Sequence[Mapping[str, Any]]) -> List[Dict[str, Any]]:
     return rows
 
 
+#: the sidecar of a results folder: the settings the cases were run with, every attempt, the outcome
+SIDECAR = "sweep.json"
+
+
+class ResumeError(ValueError):
+    """A results folder that cannot be resumed or summarised (named, with the first difference)."""
+
+
+def claims_criteria_version() -> str:
+    """A hash of the frequency-response claims' criteria (their wording and the code that scores them)."""
+    h = hashlib.sha256()
+    for c in cl.CLAIMS:
+        if c.id in FREQ_CLAIM_IDS:
+            h.update(f"{c.id}|{c.claim}|{c.criterion}|".encode())
+            try:
+                h.update(inspect.getsource(c.holds).encode() if c.holds else b"-")
+            except (OSError, TypeError):
+                h.update(repr(c.holds).encode())
+    h.update(f"{SPREAD_RATIO}|{SATURATION_FRACTION}".encode())
+    return h.hexdigest()[:16]
+
+
+def run_settings(quick: bool, designs: Sequence[Mapping[str, float]], base_grid, settings) -> Dict[str, Any]:
+    """What a results folder's cases depend on, in the order a resume compares them."""
+    canon = json.dumps([dict(d) for d in designs], sort_keys=True, separators=(",", ":"))
+    return {"vrtcosim_version": __version__, "quick": bool(quick),
+            "grid_rad_s": [float(x) for x in base_grid], "run": asdict(settings),
+            "design_count": len(designs), "designs_sha256": hashlib.sha256(canon.encode()).hexdigest()[:16],
+            "fmu_sources": {u: source_hash(u)[:16] for u in FMU_UNITS},
+            "claims_criteria": claims_criteria_version()}
+
+
+def _short(v) -> str:
+    t = json.dumps(v, sort_keys=True, default=str)
+    return t if len(t) <= 80 else t[:77] + "..."
+
+
+def first_difference(old: Mapping[str, Any], new: Mapping[str, Any]) -> Optional[str]:
+    """``"key: old (on disk) vs new (now)"`` for the first setting that differs, None if none does."""
+    for k in list(new) + [k for k in old if k not in new]:
+        a, b = old.get(k), new.get(k)
+        if a != b:
+            if isinstance(a, Mapping) and isinstance(b, Mapping):
+                for kk in list(b) + [x for x in a if x not in b]:
+                    if a.get(kk) != b.get(kk):
+                        return f"{k}.{kk}: {_short(a.get(kk))} (on disk) vs {_short(b.get(kk))} (now)"
+            return f"{k}: {_short(a)} (on disk) vs {_short(b)} (now)"
+    return None
+
+
+def _read_sidecar(d: Path) -> Dict[str, Any]:
+    f = d / SIDECAR
+    if not f.is_file():
+        raise ResumeError(f"'{d}' holds no explore run ({SIDECAR} not found)")
+    try:
+        side = json.loads(f.read_text(encoding="utf-8"))
+        side["settings"], side["designs"]  # noqa: B018 - present
+    except (ValueError, KeyError, TypeError):
+        raise ResumeError(f"'{f}' is not an explore sidecar (unreadable or without settings and designs)") from None
+    return side
+
+
 def explore(out, quick: bool = False, designs: Optional[Sequence[Mapping[str, float]]] = None, workers: int = 2,
             scheduler: Optional[str] = None, client=None, fmu_dir=None, progress: bool = True,
             log: Optional[Callable[[str], None]] = None, grid=None, engine: str = "fmu",
-            measure: bool = True) -> Dict[str, Any]:
-    """The map: designs (default grid, :func:`quick_designs`, or given) -> explore.{csv,json} and PNGs in ``out``."""
+            measure: bool = True, resume: bool = False, max_cases: Optional[int] = MAX_CASES) -> Dict[str, Any]:
+    """The map: designs (default grid, :func:`quick_designs`, or given) -> explore.{csv,json} and PNGs in ``out``.
+
+    The cases are appended to ``out/cases.jsonl`` as they complete and ``out/sweep.json`` (the sidecar)
+    records the settings, each attempt with its estimated and used CPU, and the outcome (``running``,
+    ``completed``, ``interrupted``, ``failed``).  ``resume=True`` runs only the cases not on disk and
+    refuses a folder written with other settings; without it a folder holding a run is refused.
+    """
     say = log or (lambda m: print(m, file=sys.stderr))
-    d = out_dir(out)
-    fmu_dir = Path(fmu_dir) if fmu_dir is not None else Path("build/fmus")
-    if engine == "fmu":
-        ensure_fmus(fmu_dir, log=lambda *a: say(" ".join(str(x) for x in a)))
+    t_start = time.perf_counter()
     s = settings_for(quick, engine)
     if designs is None:
         designs = quick_designs() if quick else default_designs()
+    designs = [dict(x) for x in designs]
     base_grid = np.asarray(grid if grid is not None else _grid(QUICK_GRID if quick else FULL_GRID), dtype=float)
+    check_size(designs, base_grid, max_cases)  # before anything is planned or written
+    d = Path(out)
+    settings = run_settings(quick, designs, base_grid, s)
+    attempts: List[Dict[str, Any]] = []
+    if resume:
+        side = _read_sidecar(d)
+        diff = first_difference(side["settings"], settings)
+        if diff:
+            raise ResumeError(f"'{d}' was written with other settings, first difference {diff}; resume it with "
+                              "the options it was started with, or start a new run with another --out")
+        attempts = list(side.get("attempts") or [])
+    elif (d / SIDECAR).exists() or (d / CaseStore.NAME).exists():
+        raise ResumeError(f"'{d}' holds an explore run already: --resume {d} completes it, --summarize {d} "
+                          "rebuilds its tables; or give another --out")
+    d = out_dir(d)
+    fmu_dir = Path(fmu_dir) if fmu_dir is not None else Path("build/fmus")
+    if engine == "fmu":
+        ensure_fmus(fmu_dir, log=lambda *a: say(" ".join(str(x) for x in a)))
     cost = measure_step_cost(s, fmu_dir) if measure else None
-    m = run_map(designs, s, base_grid, fmu_dir, workers=workers, scheduler=scheduler, client=client,
-                progress=progress, log=say, step_cost=cost)
+    attempt: Dict[str, Any] = {"started": _now(), "outcome": "running", "mode": _mode(workers, scheduler, client),
+                               "scheduler": redact(scheduler) or None, "resume": bool(resume)}
+    attempts.append(attempt)
+    side = {"kind": "vrtcosim explore", "settings": settings, "designs": designs, "outcome": "running",
+            "attempts": attempts}
+    write_json(d / SIDECAR, side)
+    store = CaseStore(d / CaseStore.NAME)
+    before, cpu_before = len(store.done), store.cpu_s
+
+    def planned(info):
+        attempt.update(planned_s=info["plan_s"], plan_cpu_s=info["plan_cpu_s"],
+                       estimated_cpu_s=info.get("estimated_cpu_s_this_run", info.get("estimated_cpu_s")))
+        write_json(d / SIDECAR, side)
+
+    def submitted():
+        attempt["first_submission_s"] = time.perf_counter() - t_start
+        write_json(d / SIDECAR, side)
+
+    def close(outcome: str, error: Optional[str] = None, m=None):
+        attempt.update(outcome=outcome, ended=_now(), cases_written=len(store.done) - before,
+                       used_cpu_s=store.cpu_s - cpu_before)
+        if attempt.get("estimated_cpu_s"):
+            attempt["used_over_estimated"] = attempt["used_cpu_s"] / attempt["estimated_cpu_s"]
+        if error:
+            attempt["error"] = error
+        if m is not None:
+            attempt.update({k: m["run"][k] for k in ("mode", "workers", "sweep_wall_s", "wall_s", "cases_run",
+                                                     "cases_on_disk_before", "duplicates", "batches",
+                                                     "batches_split") if k in m["run"]})
+        side["outcome"] = outcome
+        side["cases_on_disk"] = len(store.done)
+        side["estimated_cpu_s"] = sum(a.get("estimated_cpu_s") or 0.0 for a in attempts)
+        side["used_cpu_s"] = store.cpu_s
+        write_json(d / SIDECAR, side)
+
+    try:
+        m = run_map(designs, s, base_grid, fmu_dir, workers=workers, scheduler=scheduler, client=client,
+                    progress=progress, log=say, step_cost=cost, store=store, max_cases=max_cases,
+                    on_planned=planned, on_submitted=submitted)
+    except SweepInterrupted as e:
+        close("interrupted", signal_name(e.signum))
+        raise
+    except BaseException as e:
+        close("failed", f"{type(e).__name__}: {' '.join(str(e).split())}")
+        raise
+    close("completed" if not (m["case_failures"] or m["failed_designs"]) else "completed with failures", m=m)
+    return write_outputs(d, m, side, quick=quick, base_grid=base_grid, settings=s)
+
+
+def signal_name(signum: int) -> str:
+    return signal.Signals(signum).name
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _mode(workers, scheduler, client) -> str:
+    return "dask" if (scheduler or client is not None) else ("serial" if workers == 0 else "dask-local")
+
+
+def summarize_dir(out, log: Optional[Callable[[str], None]] = None) -> Dict[str, Any]:
+    """``explore --summarize DIR``: explore.{csv,json} and the figures from the cases on disk (a run
+    interrupted, still running, or finished), without running anything."""
+    d = Path(out)
+    side = _read_sidecar(d)
+    st = side["settings"]
+    s = fr.FreqSettings(**st["run"]).validate()
+    designs = side["designs"]
+    p = plan(designs, s, st["grid_rad_s"], prepare=False)
+    store = CaseStore(d / CaseStore.NAME)
+    rows, failures = _from_store(p, store)
+    m = reduce_map(p, rows, failures, log=log)
+    last = (side.get("attempts") or [{}])[-1]
+    m["run"] = {"designs": len(designs), "cosimulations": len(p.tasks), "summarized_from_disk": True,
+                **{k: v for k, v in last.items() if k not in ("started", "ended")}}
+    return write_outputs(d, m, side, quick=bool(st["quick"]), base_grid=np.asarray(st["grid_rad_s"]), settings=s)
+
+
+def write_outputs(d: Path, m: Mapping[str, Any], side: Mapping[str, Any], *, quick: bool, base_grid, settings
+                  ) -> Dict[str, Any]:
+    """explore.csv, explore_cases.csv, explore.json and the figures from a reduced map."""
     results = m["designs"]
     fr_ = claim_fractions(results)
     sums = [r.pop("_summary") for r in results]
@@ -450,23 +716,30 @@ def explore(out, quick: bool = False, designs: Optional[Sequence[Mapping[str, fl
         files.append(write_rows(d / "explore_cases.csv", [_flat_case(c) for c in m["cases"]]))
     within = [r["open_cutoffs_within_30pct"] for r in results if r["open_cutoffs_within_30pct"] is not None]
     sat = [r["cruising_saturates_at_cutoff"] for r in results if r["cruising_saturates_at_cutoff"] is not None]
+    n_cases = len(m["plan"].tasks)
     summary = {
         "question": "which of the paper's frequency-response conclusions hold across thruster and vehicle designs",
         "settings": {"quick": bool(quick), "factors": {k: list(v) for k, v in FACTORS.items()}, "units": UNITS,
                      "trim": {r: f"f0 = {TRIM_RATIOS[r]}/{TRIM_DENOMINATOR} f_max" for r in REGIME_ORDER},
                      "base_grid_rad_s": [float(x) for x in base_grid],
                      "grid": "base grid x w0(design)/w0(prototype), w0 = sqrt(T_max/(M d0))",
-                     "run": asdict(s), "open_loop": "law 'trim' (V = V_trim x_d/A)",
+                     "run": asdict(settings), "open_loop": "law 'trim' (V = V_trim x_d/A)",
                      "closed_loop": "PD K = 4 per unit normalised error, T_D = 0.75 s (pd_scaling 'unit')",
                      "spread_ratio": SPREAD_RATIO, "saturation_fraction": SATURATION_FRACTION},
-        "counts": {"designs": len(designs), "completed": len(results), "failed": len(m["failed_designs"]),
+        "counts": {"designs": len(m["plan"].designs), "completed": len(results), "failed": len(m["failed_designs"]),
+                   "not_run_yet": len(m["designs_not_run"]),
+                   "cases_planned": n_cases, "cases_on_disk": len(m["cases"]),
                    "open_cutoffs_within_30pct": sum(within), "decided_within_30pct": len(within),
                    "cruising_saturates_at_cutoff": sum(sat), "decided_saturation": len(sat)},
+        "complete": len(m["cases"]) + len(m["case_failures"]) == n_cases,
+        "outcome": side.get("outcome"),
         "claims": fr_,
         "designs": results,
         "failed_designs": m["failed_designs"],
+        "designs_not_run": m["designs_not_run"],
         "case_failures": m["case_failures"],
         "timing": m["run"],
+        "cpu": {"estimated_s": side.get("estimated_cpu_s"), "used_s": side.get("used_cpu_s")},
         "versions": versions(),
     }
     if results:
@@ -555,4 +828,5 @@ def headline(summary: Mapping[str, Any]) -> List[str]:
 __all__ = ["FACTORS", "QUICK_FACTORS", "TRIM_RATIOS", "FREQ_CLAIM_IDS", "default_designs", "quick_designs",
            "prototype", "load_designs", "trim_regimes", "design_grid", "plan", "run_map", "design_result",
            "claim_fractions", "table_rows", "explore", "measure_step_cost", "count_steps", "headline",
-           "DesignFileError"]
+           "DesignFileError", "MapTooLarge", "ResumeError", "check_size", "MAX_CASES", "summarize_dir",
+           "reduce_map", "run_settings", "first_difference", "SIDECAR"]

@@ -207,28 +207,41 @@ def describing_function_start(regime: str, omega: float, design=None, law: str =
     10 dB at high w); it only sets the initial state -- the run then settles
     on the full nonlinear dynamics.
     """
-    m = linear_model(regime, design, space="physical")
-    d = _design(regime, design).resolved()
+    return _HarmonicBalance(regime, design, law)(omega, n)
 
-    C_d = float(drag_constant(d.rho, d.diameter, d.aspect_ratio, d.drag_coefficient))
-    T = 2.0 * math.pi / omega
-    tt = np.arange(n) * (T / n)
-    V = m.open_loop_voltage(tt, omega, law=law)
-    f = m.K_MC * V
-    thrust = m.C_v * f * np.abs(f)
-    T1 = 2.0 * np.mean(thrust * np.exp(-1j * omega * tt))  # thrust(t) ~ Re(T1 e^(i w t))
-    M = float(d.mass)
-    v = abs(T1) / math.hypot(M * omega, m.C)  # start from the linear drag
-    for _ in range(200):
+
+class _HarmonicBalance:
+    """:func:`describing_function_start` for one regime and design: the model's numbers once, then per w."""
+
+    def __init__(self, regime, design=None, law: str = "trim"):
+        m = linear_model(regime, design, space="physical")
+        d = _design(regime, design).resolved()
+        self.C_d = float(drag_constant(d.rho, d.diameter, d.aspect_ratio, d.drag_coefficient))
+        self.M = float(d.mass)
+        self.law = law
+        self.A, self.k_ff, self.V_max = m.amplitude, m.feedforward_gain, m.system.physical.V_max
+        self.C, self.C_v, self.K_MC, self.V_trim = m.C, m.C_v, m.K_MC, m.V_trim
+
+    def __call__(self, omega: float, n: int = 512) -> Tuple[complex, complex]:
+        C_d, M = self.C_d, self.M
+        T = 2.0 * math.pi / omega
+        tt = np.arange(n) * (T / n)
+        V = open_loop_voltage(tt, self.A, omega, self.k_ff, self.V_max, self.law, C=self.C, C_v=self.C_v,
+                              K_MC=self.K_MC, V_trim=self.V_trim)
+        f = self.K_MC * V
+        thrust = self.C_v * f * np.abs(f)
+        T1 = 2.0 * np.mean(thrust * np.exp(-1j * omega * tt))  # thrust(t) ~ Re(T1 e^(i w t))
+        v = abs(T1) / math.hypot(M * omega, self.C)  # start from the linear drag
+        for _ in range(200):
+            c_eq = 8.0 / (3.0 * math.pi) * C_d * v
+            v_new = abs(T1) / math.hypot(M * omega, c_eq)
+            if abs(v_new - v) <= 1e-12 * max(v, 1e-300):
+                v = v_new
+                break
+            v = 0.5 * (v + v_new)
         c_eq = 8.0 / (3.0 * math.pi) * C_d * v
-        v_new = abs(T1) / math.hypot(M * omega, c_eq)
-        if abs(v_new - v) <= 1e-12 * max(v, 1e-300):
-            v = v_new
-            break
-        v = 0.5 * (v + v_new)
-    c_eq = 8.0 / (3.0 * math.pi) * C_d * v
-    V1 = T1 / (1j * omega * M + c_eq)
-    return V1 / (1j * omega), V1
+        V1 = T1 / (1j * omega * M + c_eq)
+        return V1 / (1j * omega), V1
 
 
 # --------------------------------------------------------------------------- sinusoid fit
@@ -282,33 +295,53 @@ def _drop_unit(sysm, name: str):
 
 def prepare_case(loop: str, regime: str, omega: float, settings: FreqSettings, design=None) -> Dict[str, Any]:
     """The model numbers a case needs before it runs: its initial state and, open loop, the command's
-    constants.  Computed where the sweep is planned and passed with the task, so the workers never
-    import python-control (whose import costs ~2 s per process)."""
+    constants.  reproduce and freqresp compute them where the sweep is planned and pass them with the
+    task, so their workers never import python-control (whose import costs ~2 s per process); explore's
+    tasks leave them out and :func:`run_case` computes them where the case runs (~5 ms of its CPU)."""
+    return prepare_cases(loop, regime, [omega], settings, design)[0]
+
+
+def prepare_cases(loop: str, regime: str, omegas: Sequence[float], settings: FreqSettings, design=None
+                  ) -> List[Dict[str, Any]]:
+    """:func:`prepare_case` for every w of ``omegas``: the linear models are built once for the regime and
+    design, and only what depends on w is evaluated per case (the same numbers, bit for bit)."""
     if loop not in LOOPS:
         raise ValueError(f"loop {loop!r} must be 'open' or 'closed'")
-    if not (math.isfinite(omega) and omega > 0):
-        raise ValueError(f"maneuver frequency omega = {omega!r} must be > 0 rad/s")
+    omegas = [float(w) for w in omegas]
+    for omega in omegas:
+        if not (math.isfinite(omega) and omega > 0):
+            raise ValueError(f"maneuver frequency omega = {omega!r} must be > 0 rad/s")
     reg = get_regime(regime)
     base = _design(regime, design)
     A = reg.A_star * base.diameter
-    if settings.start == "linear" or (settings.start == "harmonic" and loop == "closed"):
-        G = complex(linear_response(loop, regime, omega, base, settings.law, settings.pd_scaling)[0])
-        R, phi = abs(G), math.atan2(G.imag, G.real)
-        x0, v0 = A * R * math.sin(phi), A * omega * R * math.cos(phi)
+    linear = settings.start == "linear" or (settings.start == "harmonic" and loop == "closed")
+    if linear:
+        lsys = linear_system(loop, regime, base, settings.law, settings.pd_scaling)
     elif settings.start == "harmonic":
-        X, Xd = describing_function_start(regime, omega, base, settings.law)
-        x0, v0 = X.real, Xd.real
-    else:
-        x0 = v0 = 0.0
-    out: Dict[str, Any] = {"x0_m": float(x0), "v0_m_s": float(v0), "amplitude_m": float(A)}
+        hb = _HarmonicBalance(regime, base, settings.law)
+    const: Dict[str, Any] = {}
     if loop == "open":
         m = linear_model(regime, base, space="physical")
-        out["command"] = {"amplitude": float(m.amplitude), "k_ff": float(m.feedforward_gain),
-                          "V_max": float(m.system.physical.V_max), "C": float(m.C), "C_v": float(m.C_v),
-                          "K_MC": float(m.K_MC), "V_trim": float(m.V_trim)}
+        const["command"] = {"amplitude": float(m.amplitude), "k_ff": float(m.feedforward_gain),
+                            "V_max": float(m.system.physical.V_max), "C": float(m.C), "C_v": float(m.C_v),
+                            "K_MC": float(m.K_MC), "V_trim": float(m.V_trim)}
     else:
-        out["K_V_m"] = float(linear_model(regime, base, space="physical",
-                                          pd_scaling=settings.pd_scaling).physical_pd_gain)
+        const["K_V_m"] = float(linear_model(regime, base, space="physical",
+                                            pd_scaling=settings.pd_scaling).physical_pd_gain)
+    out = []
+    for omega in omegas:
+        if linear:
+            G = complex(freqresp(lsys, omega)[0])
+            R, phi = abs(G), math.atan2(G.imag, G.real)
+            x0, v0 = A * R * math.sin(phi), A * omega * R * math.cos(phi)
+        elif settings.start == "harmonic":
+            X, Xd = hb(omega)
+            x0, v0 = X.real, Xd.real
+        else:
+            x0 = v0 = 0.0
+        p: Dict[str, Any] = {"x0_m": float(x0), "v0_m_s": float(v0), "amplitude_m": float(A)}
+        p.update((k, dict(v) if isinstance(v, dict) else v) for k, v in const.items())
+        out.append(p)
     return out
 
 

@@ -4,19 +4,33 @@ More: docs/internals.md, section ``vrtcosim.experiments.sweep``.
 """
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import importlib
+import json
 import logging
 import os
+import platform
+import signal
+import socket
 import sys
+import threading
 import time
 import traceback
+import urllib.parse
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Sequence, Set, Union
+
+import numpy as np
 
 from vrtcosim.units.fmu import extracted
+
+try:  # the BLAS kernel a worker runs (OpenBLAS picks one per CPU); optional
+    import threadpoolctl
+except ImportError:  # pragma: no cover
+    threadpoolctl = None
 
 #: plugin token -> folder holding this worker's copy of the FMUs (filled by FmuCachePlugin.setup)
 _WORKER_FMUS: Dict[str, str] = {}
@@ -48,6 +62,9 @@ class SweepResult:
     task_wall_s: List[Optional[float]] = field(default_factory=list)  # per task, as measured where it ran
     task_pid: List[Optional[int]] = field(default_factory=list)  # the process that ran it
     task_cpu_s: List[Optional[float]] = field(default_factory=list)  # CPU time of the process in the task
+    #: run (cases run now), skipped (on disk already), duplicates (same hash as an earlier task), batches,
+    #: split (batches rerun case by case), written (records appended), hashes (per task)
+    stats: Dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> List[Dict[str, Any]]:
@@ -169,7 +186,228 @@ def failing_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
     return {"value": params.get("value"), "square": float(params.get("value", 0)) ** 2}
 
 
+# --------------------------------------------------------------------------- case identity, records
+
+
+#: parameters derived from the others (the planner's linear-model numbers): not part of a case's identity,
+#: so a case planned on another CPU (last-bit differences) is still the same case
+DERIVED_PARAMS = ("prepared",)
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def case_hash(fn: str, params: Mapping[str, Any]) -> str:
+    """SHA-256 of a case's inputs: its function and its parameters (but :data:`DERIVED_PARAMS`), canonical JSON."""
+    ident = {k: v for k, v in params.items() if k not in DERIVED_PARAMS}
+    text = json.dumps({"fn": fn, "params": ident}, sort_keys=True, separators=(",", ":"), default=_json_default,
+                      allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+_ENV: Dict[str, Any] = {}
+
+
+def worker_environment() -> Dict[str, Any]:
+    """Where a case ran: host, CPU model, the BLAS library and the kernel it picked, numpy's version."""
+    if _ENV:
+        return dict(_ENV)
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text(errors="replace").splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    blas: Dict[str, Any] = {}
+    if threadpoolctl is not None:
+        try:
+            for info in threadpoolctl.threadpool_info():
+                if info.get("user_api") == "blas":
+                    blas = {k: info.get(k) for k in ("internal_api", "version", "architecture", "prefix")}
+                    break
+        except Exception:  # noqa: BLE001 - diagnostics only
+            blas = {}
+    _ENV.update(host=socket.gethostname(), cpu=cpu, blas=blas, numpy=np.__version__,
+                python=platform.python_version())
+    return dict(_ENV)
+
+
+class StoreError(ValueError):
+    """A results file that cannot be read (named with the file and the line)."""
+
+
+class CaseStore:
+    """The finished cases of a sweep, one self-describing JSON record a line, appended as they complete.
+
+    A record: ``hash`` (:func:`case_hash`), ``fn``, ``key``, ``params``, ``ok`` and ``row`` or ``error``,
+    ``wall_s``/``cpu_s`` as measured where it ran, ``worker`` (:func:`worker_environment`) and ``pid``.
+    A case already on disk is not written again (duplicates dropped by hash); a failed case is written
+    (reported) but counts as not done, so a resume runs it again.  A last line cut short by a killed
+    process is a case not finished: it is dropped when the store is opened.
+    """
+
+    NAME = "cases.jsonl"
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.done: Set[str] = set()
+        self.failed: Dict[str, str] = {}
+        self.cpu_s = 0.0
+        self.records_read = 0
+        if self.path.exists():
+            self._scan()
+
+    def _scan(self):
+        good = 0
+        with open(self.path, "rb") as f:
+            for n, line in enumerate(f, start=1):
+                if not line.endswith(b"\n"):
+                    break  # cut short: truncated below
+                try:
+                    rec = json.loads(line)
+                    if not isinstance(rec.get("hash"), str):
+                        raise ValueError("no hash")
+                except (ValueError, AttributeError):
+                    raise StoreError(f"results file '{self.path}', line {n}: not a case record") from None
+                good += len(line)
+                self.records_read += 1
+                self._note(rec)
+        if good != self.path.stat().st_size:
+            with open(self.path, "r+b") as f:
+                f.truncate(good)
+
+    def _note(self, rec):
+        h = rec["hash"]
+        if rec.get("ok"):
+            self.done.add(h)
+            self.failed.pop(h, None)
+            self.cpu_s += float(rec.get("cpu_s") or 0.0)
+        elif h not in self.done:
+            self.failed[h] = str(rec.get("error"))
+
+    def append(self, records: Sequence[Mapping[str, Any]]) -> int:
+        """Write the records not on disk yet (one write, flushed and synced); returns how many were new."""
+        lines = []
+        for rec in records:
+            h = rec["hash"]
+            if h in self.done or (not rec.get("ok") and self.failed.get(h) == str(rec.get("error"))):
+                continue
+            lines.append(json.dumps(rec, separators=(",", ":"), default=_json_default, allow_nan=True) + "\n")
+            self._note(rec)
+        if lines:
+            with open(self.path, "a", encoding="utf-8") as f:
+                f.write("".join(lines))
+                f.flush()
+                os.fsync(f.fileno())
+        return len(lines)
+
+    def records(self) -> Iterator[Dict[str, Any]]:
+        """Every complete record on disk, in the order written (the last one per hash wins for a reader)."""
+        if not self.path.exists():
+            return
+        with open(self.path, "rb") as f:
+            for line in f:
+                if line.endswith(b"\n"):
+                    yield json.loads(line)
+
+    def rows(self) -> Dict[str, Dict[str, Any]]:
+        """hash -> row of the cases that completed."""
+        return {r["hash"]: r["row"] for r in self.records() if r.get("ok")}
+
+
 # --------------------------------------------------------------------------- running
+
+
+class SweepError(RuntimeError):
+    """A sweep that cannot go on: a scheduler that does not answer, workers that left (a one-line message)."""
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM during a sweep: what finished is on disk (with a store)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+
+def redact(address: Optional[str]) -> str:
+    """A scheduler address fit to print: a password in it replaced by ``***``."""
+    if not address:
+        return ""
+    try:
+        u = urllib.parse.urlsplit(str(address))
+        if u.password is not None:
+            host = u.netloc.rsplit("@", 1)[1]
+            return urllib.parse.urlunsplit(u._replace(netloc=f"{u.username}:***@{host}"))
+    except ValueError:
+        pass
+    return str(address)
+
+
+def _scrub(text: str, address: Optional[str]) -> str:
+    """``text`` with the password of ``address`` (if any) blanked out."""
+    try:
+        pw = urllib.parse.urlsplit(str(address)).password if address else None
+    except ValueError:
+        pw = None
+    text = text.replace(str(address), redact(address)) if address else text
+    return text.replace(pw, "***") if pw else text
+
+
+#: how long a sweep waits for a scheduler to connect and answer its handshake [s]
+SCHEDULER_TIMEOUT_S = 30.0
+#: how long a sweep waits for a worker to join a scheduler that has none (at the start or mid-sweep) [s]
+WORKER_WAIT_S = 60.0
+#: how often the sweep looks at the cluster while it waits for results [s]
+POLL_S = 1.0
+#: a batch holds cases of about this much estimated cost [s] in all (fewer when the sweep is small)
+BATCH_COST_S = 30.0
+#: and at most this many cases
+BATCH_MAX_CASES = 256
+
+
+def probe_scheduler(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> Dict[str, Any]:
+    """Connect to a Dask scheduler and ask for its identity, all of it within ``timeout`` seconds.
+
+    ``distributed.Client(address, timeout=...)`` bounds the TCP connect only: a port that accepts and
+    then says nothing hangs it in the handshake, and one that answers something else can make it
+    allocate what the first bytes announce.  This probe fails with one line naming the address instead.
+    """
+    from distributed.comm import connect
+
+    shown = redact(address)
+
+    async def ask():
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(ask(), timeout))
+    except (asyncio.TimeoutError, TimeoutError):
+        raise SweepError(f"the Dask scheduler {shown} did not answer within {timeout:g} s (connect and "
+                         "handshake); is it running, and is this its address?") from None
+    except (OSError, ValueError) as e:
+        msg = _scrub(" ".join(str(e).split()) or type(e).__name__, address)
+        raise SweepError(f"cannot reach the Dask scheduler {shown}: {msg}") from None
+    except Exception as e:  # noqa: BLE001 - garbage on the port: MemoryError, decoding errors, ...
+        raise SweepError(f"{shown} answered, but not as a Dask scheduler ({type(e).__name__}); is this the "
+                         "scheduler's port (default 8786), not its dashboard's?") from None
+    if not isinstance(reply, Mapping) or reply.get("type") != "Scheduler":
+        raise SweepError(f"{shown} answered, but not as a Dask scheduler; is this the scheduler's port?")
+    return dict(reply)
 
 
 def local_cluster(workers: int, **kw):
@@ -182,26 +420,106 @@ def local_cluster(workers: int, **kw):
     return LocalCluster(**opts)
 
 
-def _bar(total: int, desc: str, progress: bool):
+def _bar(total: int, desc: str, progress: bool, initial: int = 0):
     if not progress:
         return None
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover
         return None
-    return tqdm(total=total, desc=desc, unit="case", file=sys.stderr, leave=False, mininterval=0.5, delay=0.5)
+    return tqdm(total=total, initial=initial, desc=desc, unit="case", file=sys.stderr, leave=False,
+                mininterval=0.5, delay=0.5)
 
 
-#: how long a sweep waits for a worker to join a scheduler that has none [s]
-WORKER_WAIT_S = 60.0
+def execute_batch(items: Sequence[Sequence[Any]], fmu_dir: Optional[str] = None, token: Optional[str] = None
+                  ) -> Dict[str, Any]:
+    """Run a batch of cases ``[(index, fn, params), ...]`` one after the other in this process; one
+    outcome per case (a raising case does not stop the others), and where they ran."""
+    out = []
+    for index, fn, params in items:
+        r = execute(fn, params, fmu_dir, token)
+        r["index"] = int(index)
+        out.append(r)
+    return {"cases": out, "worker": worker_environment()}
+
+
+def make_batches(order: Sequence[int], costs: Sequence[float], target: float, max_cases: int = BATCH_MAX_CASES
+                 ) -> List[List[int]]:
+    """Consecutive runs of ``order`` (longest first) of about ``target`` cost each: cases of similar cost
+    share a batch, and the batches come longest first too."""
+    batches: List[List[int]] = []
+    cur: List[int] = []
+    acc = 0.0
+    for i in order:
+        c = max(0.0, float(costs[i]))
+        if cur and (acc + c > target or len(cur) >= max_cases):
+            batches.append(cur)
+            cur, acc = [], 0.0
+        cur.append(i)
+        acc += c
+    if cur:
+        batches.append(cur)
+    return batches
+
+
+def batch_target(total_cost: float, workers: int) -> float:
+    """Cost per batch: :data:`BATCH_COST_S`, or less so that every worker gets about eight batches."""
+    n = max(1, int(workers))
+    return min(BATCH_COST_S, total_cost / (8.0 * n)) if total_cost > 0 else 0.0
+
+
+#: called after every batch written, with a dict (done, total, client, store): progress displays, tests'
+#: fault injection.  ``VRTCOSIM_SWEEP_HOOK=module:function`` adds one from the environment.
+HOOKS: List[Callable[[Dict[str, Any]], None]] = []
+
+
+def _hooks() -> List[Callable[[Dict[str, Any]], None]]:
+    out = list(HOOKS)
+    spec = os.environ.get("VRTCOSIM_SWEEP_HOOK")
+    if spec:
+        out.append(resolve(spec))
+    return out
+
+
+class _Signals:
+    """SIGINT and SIGTERM raise :class:`SweepInterrupted` in the main thread while the sweep runs."""
+
+    def __init__(self):
+        self.old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                try:
+                    self.old[sig] = signal.signal(sig, self._raise)
+                except (ValueError, OSError):  # pragma: no cover - not settable here
+                    pass
+        return self
+
+    @staticmethod
+    def _raise(signum, frame):
+        raise SweepInterrupted(signum)
+
+    def __exit__(self, *exc):
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        return False
 
 
 def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, scheduler: Optional[str] = None,
-              client=None, progress: bool = True, desc: str = "sweep", log: Optional[Callable[[str], None]] = None
+              client=None, progress: bool = True, desc: str = "sweep", log: Optional[Callable[[str], None]] = None,
+              store: Optional[CaseStore] = None, keep_rows: bool = True, batch_cost: Optional[float] = None,
+              timeout_s: float = SCHEDULER_TIMEOUT_S, on_submitted: Optional[Callable[[], None]] = None
               ) -> SweepResult:
     """Run every task; rows in task order, failures reported with their parameters.
 
-    ``fmu_dir``: the folder with the FMUs (shipped to the workers once each).
+    ``fmu_dir``: the folder with the FMUs (shipped to the workers once each).  ``store``: a
+    :class:`CaseStore`; the cases already in it are not run, the others are written to it as their
+    batches complete.  ``keep_rows=False``: rows are not kept in memory (read them from the store).
+    ``batch_cost``: estimated cost per Dask task (default :func:`batch_target`); a batch whose worker
+    died is rerun whole by Dask, and one that killed its workers too often is split into single cases.
+    SIGINT/SIGTERM end the sweep with :class:`SweepInterrupted` once the running client is closed.
+    ``on_submitted()``: called once, when the first case has been handed to a worker (or starts, serially).
     """
     tasks = list(tasks)
     for i, t in enumerate(tasks):
@@ -211,95 +529,216 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
     if workers is None or int(workers) < 0:
         raise ValueError(f"--workers {workers!r} must be >= 0 (0 = serial, no Dask)")
     t0 = time.perf_counter()
-    rows: List[Optional[Dict[str, Any]]] = [None] * len(tasks)
-    walls: List[Optional[float]] = [None] * len(tasks)
-    pids: List[Optional[int]] = [None] * len(tasks)
-    cpus: List[Optional[float]] = [None] * len(tasks)
+    n = len(tasks)
+    rows: List[Optional[Dict[str, Any]]] = [None] * n
+    walls: List[Optional[float]] = [None] * n
+    pids: List[Optional[int]] = [None] * n
+    cpus: List[Optional[float]] = [None] * n
     failures: List[Dict[str, Any]] = []
-    order = sorted(range(len(tasks)), key=lambda i: (-float(tasks[i].cost), i))  # longest first
-
-    def record(i, out):
-        walls[i], pids[i], cpus[i] = out.get("wall_s"), out.get("pid"), out.get("cpu_s")
-        if out.get("ok"):
-            rows[i] = out["row"]
+    hashes = [case_hash(t.fn, t.params) for t in tasks]
+    first: Dict[str, int] = {}
+    same: Dict[int, List[int]] = {}  # first index of a hash -> the later tasks with that hash
+    for i, h in enumerate(hashes):
+        if h in first:
+            same[first[h]].append(i)
         else:
-            f = {"index": i, "key": tasks[i].label(i), "params": tasks[i].params, "error": out.get("error"),
-                 "traceback": out.get("traceback")}
-            failures.append(f)
-            if log:
-                log(f"task {f['key']} failed ({_fmt_params(f['params'])}): {f['error']}")
+            first[h] = i
+            same[i] = []
+    on_disk = set(store.done) if store is not None else set()
+    if store is not None and keep_rows and on_disk:
+        for h, row in store.rows().items():
+            if h in first:
+                for i in [first[h]] + same[first[h]]:
+                    rows[i] = row
+    todo = [i for i in same if hashes[i] not in on_disk]
+    order = sorted(todo, key=lambda i: (-float(tasks[i].cost), i))  # longest first
+    hooks = _hooks()
+    stats = {"run": 0, "skipped": n - sum(1 + len(same[i]) for i in todo), "duplicates": n - len(same),
+             "batches": 0, "split": 0, "written": 0}
+    client_box: List[Any] = [None]
 
-    if client is None and scheduler is None and int(workers) == 0:
-        bar = _bar(len(tasks), desc, progress)
-        for i in order:
-            record(i, execute(tasks[i].fn, tasks[i].params, str(fmu_dir) if fmu_dir else None))
-            if bar is not None:
-                bar.update(1)
-        if bar is not None:
-            bar.close()
+    def record(outs: Sequence[Mapping[str, Any]], env: Optional[Mapping[str, Any]]):
+        recs = []
+        for out in outs:
+            i = int(out["index"])
+            for j in [i] + same[i]:
+                walls[j], pids[j], cpus[j] = out.get("wall_s"), out.get("pid"), out.get("cpu_s")
+                if out.get("ok") and keep_rows:
+                    rows[j] = out["row"]
+                if not out.get("ok"):
+                    f = {"index": j, "key": tasks[j].label(j), "params": tasks[j].params, "error": out.get("error"),
+                         "traceback": out.get("traceback")}
+                    failures.append(f)
+                    if log:
+                        log(f"task {f['key']} failed ({_fmt_params(f['params'])}): {f['error']}")
+            stats["run"] += 1
+            if store is not None:
+                rec = {"hash": hashes[i], "fn": tasks[i].fn, "key": tasks[i].label(i), "params": tasks[i].params,
+                       "ok": bool(out.get("ok")), "wall_s": out.get("wall_s"), "cpu_s": out.get("cpu_s"),
+                       "pid": out.get("pid"), "worker": dict(env or {})}
+                if out.get("ok"):
+                    rec["row"] = out["row"]
+                else:
+                    rec["error"] = out.get("error")
+                recs.append(rec)
+        if store is not None:
+            stats["written"] += store.append(recs)
+        info = {"done": stats["run"], "total": len(todo), "client": client_box[0],
+                "store": str(store.path) if store is not None else None}
+        for h in hooks:
+            h(info)
+
+    def finish(mode, n_workers):
         failures.sort(key=lambda f: f["index"])
-        return SweepResult(rows, failures, "serial", 0, time.perf_counter() - t0, tasks, walls, pids, cpus)
+        r = SweepResult(rows, failures, mode, n_workers, time.perf_counter() - t0, tasks, walls, pids, cpus)
+        r.stats = dict(stats, hashes=hashes)
+        return r
 
-    from distributed import Client, as_completed
+    fmu_arg = str(fmu_dir) if fmu_dir else None
+    if client is None and scheduler is None and int(workers) == 0:
+        bar = _bar(len(todo), desc, progress)
+        with _Signals():
+            try:
+                if on_submitted is not None:
+                    on_submitted()
+                for i in order:
+                    record([dict(execute(tasks[i].fn, tasks[i].params, fmu_arg), index=i)], worker_environment())
+                    if bar is not None:
+                        bar.update(1)
+            finally:
+                if bar is not None:
+                    bar.close()
+        return finish("serial", 0)
+
+    from distributed import Client, wait
 
     cluster = None
     own_client = client is None
-    if client is None:
-        if scheduler:
-            client = Client(scheduler)
-            mode = "dask"
-        else:
-            cluster = local_cluster(int(workers))
-            client = Client(cluster)
-            mode = "dask-local"
-    else:
-        mode = "dask"
-    try:
-        token = None
-        if fmu_dir is not None:
-            plugin = FmuCachePlugin(_fmu_files(fmu_dir))
-            client.register_plugin(plugin)  # runs setup on every current and future worker
-            token = plugin.token
-        n_workers = len(client.scheduler_info().get("workers", {}))
-        if n_workers == 0:  # an external scheduler with no workers would otherwise wait forever
-            try:
-                client.wait_for_workers(1, timeout=WORKER_WAIT_S)
-            except Exception:  # noqa: BLE001 - distributed raises TimeoutError (its own or asyncio's)
-                raise RuntimeError(f"the Dask scheduler {scheduler or ''} has no workers "
-                                   f"(waited {WORKER_WAIT_S:.0f} s)".replace("  ", " ")) from None
-            n_workers = len(client.scheduler_info().get("workers", {}))
-        futs = {}
-        bar = None
-        run_id = uuid.uuid4().hex[:8]
-        for i in order:
-            t = tasks[i]
-            f = client.submit(execute, t.fn, t.params, str(fmu_dir) if fmu_dir else None, token,
-                              key=f"{desc}-{run_id}-{i}-{t.label(i)}", priority=float(t.cost),
-                              pure=False)
-            futs[f] = i
-        bar = _bar(len(tasks), desc, progress)
-        for f in as_completed(list(futs)):
-            i = futs[f]
-            try:
-                out = f.result()
-            except BaseException as e:  # noqa: BLE001 - e.g. KilledWorker: the worker died under the task
-                if isinstance(e, KeyboardInterrupt):
-                    raise
-                out = {"ok": False, "error": f"{type(e).__name__}: {' '.join(str(e).split())}"}
-            record(i, out)
+    shown = redact(scheduler)
+    bar = None
+    futs: Dict[Any, List[int]] = {}
+    with _Signals():
+        try:
+            if client is None:
+                if scheduler:
+                    probe_scheduler(scheduler, timeout_s)
+                    try:
+                        client = Client(scheduler, timeout=timeout_s)
+                    except Exception as e:  # noqa: BLE001 - named with the (redacted) address
+                        raise SweepError(f"cannot connect to the Dask scheduler {shown}: "
+                                         f"{_scrub(' '.join(str(e).split()), scheduler)}") from None
+                    mode = "dask"
+                else:
+                    cluster = local_cluster(int(workers))
+                    client = Client(cluster)
+                    mode = "dask-local"
+            else:
+                mode = "dask"
+            client_box[0] = client
+            where = f"the Dask scheduler {shown or client.scheduler.address}"
+            token = None
+            if fmu_dir is not None:
+                plugin = FmuCachePlugin(_fmu_files(fmu_dir))
+                client.register_plugin(plugin)  # runs setup on every current and future worker
+                token = plugin.token
+
+            def n_now() -> int:
+                try:
+                    return len(client.nthreads(callback_timeout=timeout_s))
+                except Exception as e:  # noqa: BLE001 - the scheduler went away
+                    raise SweepError(f"{where} stopped answering ({type(e).__name__}); "
+                                     + _progress_note(stats, len(todo), store)) from None
+
+            n_workers = n_now()
+            if n_workers == 0:  # an external scheduler with no workers would otherwise wait forever
+                try:
+                    client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+                except Exception:  # noqa: BLE001 - distributed raises TimeoutError (its own or asyncio's)
+                    raise SweepError(f"{where} has no workers (waited {WORKER_WAIT_S:.0f} s)") from None
+                n_workers = n_now()
+            total = sum(max(0.0, float(tasks[i].cost)) for i in order)
+            target = batch_cost if batch_cost is not None else batch_target(total, n_workers)
+            batches = make_batches(order, [t.cost for t in tasks], target)
+            stats["batches"] = len(batches)
+            run_id = uuid.uuid4().hex[:8]
+
+            def submit(batch: List[int], tag: str):
+                items = [(i, tasks[i].fn, tasks[i].params) for i in batch]
+                key = f"{desc}-{run_id}-{tag}-{tasks[batch[0]].label(batch[0])}"
+                f = client.submit(execute_batch, items, fmu_arg, token, key=key,
+                                  priority=float(max(tasks[i].cost for i in batch)), pure=False)
+                futs[f] = batch
+                return f
+
+            for b, batch in enumerate(batches):
+                submit(batch, f"b{b}")
+                if b == 0 and on_submitted is not None:
+                    on_submitted()
+            bar = _bar(len(todo), desc, progress)
+            pending = set(futs)
+            no_workers_since = None
+            last_look = time.monotonic()
+            while pending:
+                try:
+                    done, pending = wait(pending, timeout=POLL_S, return_when="FIRST_COMPLETED")
+                except (TimeoutError, asyncio.TimeoutError):
+                    done = set()
+                for f in done:
+                    batch = futs.pop(f)
+                    try:
+                        out = f.result()
+                    except BaseException as e:  # noqa: BLE001 - e.g. KilledWorker: the worker died under it
+                        if isinstance(e, KeyboardInterrupt):
+                            raise
+                        if len(batch) > 1:  # a case in it may be the culprit: one by one, so only it fails
+                            stats["split"] += 1
+                            pending.update(submit([i], f"s{i}") for i in batch)
+                            f.release()
+                            continue
+                        err = f"{type(e).__name__}: {' '.join(str(e).split())}"
+                        out = {"cases": [{"index": batch[0], "ok": False, "error": err}], "worker": {}}
+                    record(out["cases"], out.get("worker"))
+                    if bar is not None:
+                        bar.update(len(out["cases"]))
+                    f.release()
+                if pending and time.monotonic() - last_look >= POLL_S:
+                    last_look = time.monotonic()
+                    if n_now() == 0:
+                        no_workers_since = no_workers_since or time.monotonic()
+                        if time.monotonic() - no_workers_since > WORKER_WAIT_S:
+                            raise SweepError(f"every worker of {where} left mid-sweep (none for "
+                                             f"{WORKER_WAIT_S:.0f} s); " + _progress_note(stats, len(todo), store))
+                    else:
+                        no_workers_since = None
+        except BaseException:
+            if client is not None and futs:
+                try:
+                    client.cancel(list(futs))
+                except Exception:  # noqa: BLE001 - closing anyway
+                    pass
+            raise
+        finally:
             if bar is not None:
-                bar.update(1)
-            f.release()
-    finally:
-        if bar is not None:
-            bar.close()
-        if own_client:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-    failures.sort(key=lambda f: f["index"])
-    return SweepResult(rows, failures, mode, n_workers, time.perf_counter() - t0, tasks, walls, pids, cpus)
+                bar.close()
+            if own_client and client is not None:
+                try:
+                    client.close(timeout=10)
+                except Exception as e:  # noqa: BLE001 - reported, the sweep's outcome stands
+                    print(f"sweep: closing the Dask client: {type(e).__name__}: {e}", file=sys.stderr)
+                if cluster is not None:
+                    try:
+                        cluster.close(timeout=10)
+                    except Exception as e:  # noqa: BLE001
+                        print(f"sweep: closing the local cluster: {type(e).__name__}: {e}", file=sys.stderr)
+    return finish(mode, n_workers)
 
 
-__all__ = ["Task", "SweepResult", "run_sweep", "execute", "resolve", "FmuCachePlugin", "local_cluster", "STATS",
-           "worker_info", "failing_task"]
+def _progress_note(stats: Mapping[str, Any], total: int, store: Optional[CaseStore]) -> str:
+    where = f"on disk in '{store.path}'" if store is not None else "in memory only (no results folder)"
+    return f"{stats['run']} of {total} cases finished, {where}"
+
+
+__all__ = ["Task", "SweepResult", "run_sweep", "execute", "execute_batch", "resolve", "FmuCachePlugin",
+           "local_cluster", "STATS", "worker_info", "failing_task", "CaseStore", "StoreError", "case_hash",
+           "worker_environment", "SweepError", "SweepInterrupted", "redact", "probe_scheduler", "make_batches",
+           "batch_target", "HOOKS", "DERIVED_PARAMS"]
