@@ -610,7 +610,7 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
                     bar.close()
         return finish("serial", 0)
 
-    from distributed import Client, wait
+    from distributed import Client, as_completed
 
     cluster = None
     own_client = client is None
@@ -675,14 +675,13 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
                 if b == 0 and on_submitted is not None:
                     on_submitted()
             bar = _bar(len(todo), desc, progress)
-            pending = set(futs)
+            ac = as_completed(list(futs))
             no_workers_since = None
             last_look = time.monotonic()
-            while pending:
-                try:
-                    done, pending = wait(pending, timeout=POLL_S, return_when="FIRST_COMPLETED")
-                except (TimeoutError, asyncio.TimeoutError):
-                    done = set()
+            while not ac.is_empty():
+                done = ac.next_batch(block=False)
+                if not done:
+                    time.sleep(0.02)  # short naps: a signal or a lost cluster is noticed within POLL_S
                 for f in done:
                     batch = futs.pop(f)
                     try:
@@ -692,7 +691,8 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
                             raise
                         if len(batch) > 1:  # a case in it may be the culprit: one by one, so only it fails
                             stats["split"] += 1
-                            pending.update(submit([i], f"s{i}") for i in batch)
+                            for i in batch:
+                                ac.add(submit([i], f"s{i}"))
                             f.release()
                             continue
                         err = f"{type(e).__name__}: {' '.join(str(e).split())}"
@@ -701,7 +701,7 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
                     if bar is not None:
                         bar.update(len(out["cases"]))
                     f.release()
-                if pending and time.monotonic() - last_look >= POLL_S:
+                if futs and time.monotonic() - last_look >= POLL_S:
                     last_look = time.monotonic()
                     if n_now() == 0:
                         no_workers_since = no_workers_since or time.monotonic()
