@@ -61,7 +61,9 @@ def run_once(workers: int, out: Path, fmu_dir: Path) -> dict:
             "designs": n, "cases": tm["cosimulations"], "sweep_wall_s": tm["sweep_wall_s"],
             "task_cpu_s": tm["task_cpu_s"], "cpu_s_per_design": tm["task_cpu_s"] / max(1, n),
             "cpu_s_per_case": tm["task_cpu_s"] / max(1, tm["cosimulations"]),
-            "estimated_cpu_s": tm.get("estimated_cpu_s"), "announce": p.stderr.strip().splitlines()[:1]}
+            "estimated_cpu_s": tm.get("estimated_cpu_s"), "announce": p.stderr.strip().splitlines()[:1],
+            "batches": tm.get("batches"), "first_submission_s": tm.get("first_submission_s"),
+            "not_in_cases": 1.0 - tm["task_cpu_s"] / (max(1, workers) * tm["sweep_wall_s"])}
 
 
 def planning(old_designs: int) -> int:
@@ -150,7 +152,9 @@ def main(argv=None) -> int:
                 print(f"workers {w}: wall {r['wall_s']:.1f} s (sweep {r['sweep_wall_s']:.1f} s), tasks' CPU "
                       f"{r['task_cpu_s']:.1f} s = {r['cpu_s_per_design']:.2f} s/design, "
                       f"{1e3 * r['cpu_s_per_case']:.0f} ms/case; estimated before the run {r['estimated_cpu_s']:.1f} s; "
-                      f"load {r['load_before']:.2f} -> {r['load_after']:.2f}", flush=True)
+                      f"load {r['load_before']:.2f} -> {r['load_after']:.2f}; {r['batches']} Dask tasks, "
+                      f"{100 * r['not_in_cases']:.0f} % of workers x sweep wall not spent in cases (scheduling, "
+                      "start-up, the tail, other engineers' load)", flush=True)
         if a.keep is not None:
             import shutil
 
