@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 
 from vrtcosim.experiments import freqresp as fr
+from vrtcosim.experiments import freqresp_reference as frref
+from vrtcosim.experiments import unstated
 from vrtcosim.experiments.common import get_regime
 
 SHORT = {"settle_s": 6.0, "fit_s": 6.0}
@@ -81,7 +83,7 @@ CASES = [("open", "cruising", 1.5), ("open", "docking", 0.8), ("closed", "transi
 def test_cosim_matches_solve_ivp(fmu_folder, loop, regime, w):
     """The FMUs through the master (coarse steps, ZOH) against scipy on the same equations in continuous time."""
     r = _gain(loop, regime, w, fmu_folder)
-    q = fr.reference_response({"loop": loop, "regime": regime, "omega": w, "settings": SHORT})
+    q = frref.reference_response({"loop": loop, "regime": regime, "omega": w, "settings": SHORT})
     lin = float(fr._db(fr.linear_response(loop, regime, w))[0])
     print(f"{loop} {regime} w={w}: co-sim {r['gain_db']:.3f} dB, solve_ivp {q['gain_db']:.3f} dB, "
           f"linear model {lin:.3f} dB (its error {lin - r['gain_db']:+.2f} dB, reported only)")
@@ -272,7 +274,7 @@ def test_force_command_convention_matches_solve_ivp_and_reports_the_command(regi
     s = dict(SHORT, engine="physics", pd_scaling="force")
     case = {"loop": "closed", "regime": regime, "omega": w, "settings": s}
     r = fr.run_case(case)
-    q = fr.reference_response(case)
+    q = frref.reference_response(case)
     assert abs(r["gain_db"] - q["gain_db"]) < 0.5
     m = fr.linear_model(regime, space="physical", pd_scaling="force")
     assert r["K_force_N_m"] == pytest.approx(m.force_gain, rel=1e-12)
@@ -291,9 +293,9 @@ def test_command_at_the_cutoff_is_interpolated_in_log_omega():
 
 
 def test_unstated_numbers_plan_lists_infeasible_combinations_and_does_not_run_them():
-    tasks, combos = fr.unstated_plan([0.3, 1.0], fr.FreqSettings(**SHORT, engine="physics"))
-    assert [(c["V_max_V"], c["K_MC0_Hz_V"]) for c in combos] == [(v, k) for k in fr.UNSTATED_K_MC
-                                                                 for v in fr.UNSTATED_V_MAX]
+    tasks, combos = unstated.unstated_plan([0.3, 1.0], fr.FreqSettings(**SHORT, engine="physics"))
+    assert [(c["V_max_V"], c["K_MC0_Hz_V"]) for c in combos] == [(v, k) for k in unstated.UNSTATED_K_MC
+                                                                 for v in unstated.UNSTATED_V_MAX]
     low = combos[0]  # 6 V x 2.5 Hz/V: f_max = 15 Hz below the cruising trim of 20 Hz
     assert low["f_max_Hz"] == 15.0 and low["infeasible"] == ["cruising"] and len(low["tasks"]) == 2 * 2
     assert sum(len(c["tasks"]) for c in combos) == len(tasks) == (5 * 3 + 2) * 2
@@ -305,7 +307,7 @@ def test_unstated_numbers_plan_lists_infeasible_combinations_and_does_not_run_th
                                   linear_cutoff_rad_s={"transition": 0.6, "docking": 0.7},
                                   verdicts={"22": "infeasible", "23": "infeasible", "24": "infeasible",
                                             "25": "infeasible", "26": "not reproduced", "32": "infeasible"})]}
-    md = fr.unstated_markdown(data)
+    md = unstated.unstated_markdown(data)
     assert "| 6 | 2.5 | 15 | infeasible · 0.9 / 0.6 · 1.5 / 0.7 | infeasible |" in md and "| no |" in md
 
 
@@ -316,9 +318,9 @@ def test_the_unstated_numbers_table_in_the_docs_is_generated_from_its_committed_
     root = Path(__file__).resolve().parents[1]
     data = json.loads((root / "docs" / "data" / "unstated_numbers.json").read_text(encoding="utf-8"))
     text = (root / "docs" / "reproduction.md").read_text(encoding="utf-8")
-    assert fr.render_unstated_docs(text, data) == text
+    assert unstated.render_unstated_docs(text, data) == text
     assert [(c["V_max_V"], c["K_MC0_Hz_V"]) for c in data["combinations"]] == [
-        (v, k) for k in fr.UNSTATED_K_MC for v in fr.UNSTATED_V_MAX]
+        (v, k) for k in unstated.UNSTATED_K_MC for v in unstated.UNSTATED_V_MAX]
     assert not data["failures"]
     # the default design's row is reproduce's (A): the same cutoffs as the committed full summary
     s = json.loads((root / "docs" / "data" / "summary.json").read_text(encoding="utf-8"))

@@ -39,7 +39,14 @@ def wheel(tmp_path_factory) -> Path:
     if int(setuptools.__version__.split(".")[0]) < 77:
         pytest.skip(f"setuptools {setuptools.__version__} < 77 cannot build this project without isolation "
                     "(the dev extra installs a newer one)")
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", out, ROOT],
+    # from a copy of the sources: setuptools keeps build/lib in the tree it builds, which would carry a
+    # module removed since into the next wheel
+    import shutil
+
+    src = out / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", "build", "dist", ".venv", "results", "*.egg-info",
+                                                              "__pycache__", ".pytest_cache"))
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", out, src],
          cwd=out)
     (whl,) = out.glob("vrtcosim-*.whl")
     return whl

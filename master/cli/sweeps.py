@@ -120,6 +120,7 @@ def _setup_freqresp(p: argparse.ArgumentParser):
 
     def run(args) -> int:
         from vrtcosim.experiments import freqresp as fr
+        from vrtcosim.experiments import unstated
         from vrtcosim.experiments.common import REGIME_ORDER, out_dir, write_json
         from vrtcosim.experiments.sweep import run_sweep
         from vrtcosim.fmu_build.build import ensure_fmus
@@ -148,16 +149,16 @@ def _setup_freqresp(p: argparse.ArgumentParser):
         d = out_dir(args.out)  # before the sweep: an unwritable folder must not cost the whole run
         ensure_fmus(args.fmu_dir, log=_say)
         if args.unstated:
-            tasks, combos = fr.unstated_plan(grid, s)
+            tasks, combos = unstated.unstated_plan(grid, s)
             res = run_sweep(tasks, args.fmu_dir, workers=args.workers, scheduler=args.scheduler,
                             progress=not args.no_progress, desc="V_max x K_MC0", log=_say)
-            data = fr.unstated_summarize(combos, res.rows, grid, s)
+            data = unstated.unstated_summarize(combos, res.rows, grid, s)
             data["failures"] = [{"task": f["key"], "params": f["params"], "error": f["error"]} for f in res.failures]
             data["timing"] = {"wall_s": res.wall_s, "mode": res.mode, "workers": res.workers,
                               "task_cpu_s": float(sum(x or 0.0 for x in res.task_cpu_s)), "tasks": len(tasks)}
             write_json(d / "unstated_numbers.json", data)
-            (d / "unstated_numbers.md").write_text(fr.unstated_markdown(data), encoding="utf-8")
-            print(fr.unstated_markdown(data), end="")
+            (d / "unstated_numbers.md").write_text(unstated.unstated_markdown(data), encoding="utf-8")
+            print(unstated.unstated_markdown(data), end="")
             print(f"wrote {d}/unstated_numbers.json, .md ({res.wall_s:.1f} s, {len(tasks)} co-simulations)")
             return 1 if res.failures else 0
         tasks = fr.sweep_tasks(args.loop, grid, s, regimes)

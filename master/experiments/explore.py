@@ -246,7 +246,7 @@ MAX_CASES = 100_000
 PLAN_BYTES_PER_CASE = 1000
 
 
-class MapTooLarge(ValueError):
+class MapTooLarge(VrtcosimError, ValueError):
     """More co-simulations than the bound: refused before anything is planned."""
 
 
@@ -531,7 +531,7 @@ def table_rows(results: Sequence[Mapping[str, Any]]) -> List[Dict[str, Any]]:
 SIDECAR = "sweep.json"
 
 
-class ResumeError(ValueError):
+class ResumeError(VrtcosimError, ValueError):
     """A results folder that cannot be resumed or summarised (named, with the first difference)."""
 
 

@@ -12,11 +12,9 @@ from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from vrtcosim.design import Design, default_system
 from vrtcosim.engine.execution import Execution, Manipulator
-from vrtcosim.experiments import claims as cl
 from vrtcosim.experiments.claims import NEAR_F_MAX
 from vrtcosim.experiments.common import (
     REGIME_COLORS,
@@ -42,6 +40,7 @@ from vrtcosim.experiments.linear import (
 )
 from vrtcosim.experiments.sliding import draw_sliding, sliding_summary
 from vrtcosim.experiments.sweep import Task
+from vrtcosim.units.api import NS
 from vrtcosim.units.python import physics_system
 from vrtcosim_fmus.common.formulas import drag_constant
 
@@ -49,7 +48,6 @@ LOOPS = ("open", "closed")
 #: initial states: the linear model's steady state; harmonic balance (open loop; the closed loop then uses the
 #: linear one); at rest
 STARTS = ("harmonic", "linear", "rest")
-NS = 1_000_000_000
 
 #: the shared frequency grid (lo, hi [rad/s], points): spans every regime's cutoff, open and closed loop
 DEFAULT_GRID = (0.05, 5.0, 16)
@@ -155,7 +153,7 @@ def design_values(design=None) -> Optional[Dict[str, Any]]:
     return out or None
 
 
-def _design(regime: str, design=None, **values):
+def design_for(regime: str, design=None, **values):
     """The project's physical Design for a regime (A* = the regime's, every other value the design's)."""
     r = get_regime(regime)
     return as_design(design).replace(maneuver_scale=r.A_star, **values)
@@ -163,7 +161,7 @@ def _design(regime: str, design=None, **values):
 
 def linear_model(regime: str, design=None, space: str = "scaled", pd_scaling: str = "unit"):
     """The regime's linear model (:func:`.linear.regime_model`) for the physical design."""
-    d = _design(regime, design).resolved()
+    d = design_for(regime, design).resolved()
     return regime_model(regime, d, space=space, K=d.K_paper, T_D=d.T_D, pd_scaling=pd_scaling)
 
 
@@ -218,7 +216,7 @@ class _HarmonicBalance:
 
     def __init__(self, regime, design=None, law: str = "trim"):
         m = linear_model(regime, design, space="physical")
-        d = _design(regime, design).resolved()
+        d = design_for(regime, design).resolved()
         self.C_d = float(drag_constant(d.rho, d.diameter, d.aspect_ratio, d.drag_coefficient))
         self.M = float(d.mass)
         self.law = law
@@ -315,7 +313,7 @@ def prepare_cases(loop: str, regime: str, omegas: Sequence[float], settings: Fre
         if not (math.isfinite(omega) and omega > 0):
             raise ValueError(f"maneuver frequency omega = {omega!r} must be > 0 rad/s")
     reg = get_regime(regime)
-    base = _design(regime, design)
+    base = design_for(regime, design)
     A = reg.A_star * base.diameter
     linear = settings.start == "linear" or (settings.start == "harmonic" and loop == "closed")
     if linear:
@@ -362,7 +360,7 @@ def build_case(loop: str, regime: str, omega: float, settings: FreqSettings, fmu
         raise ValueError(f"maneuver frequency omega = {omega!r} must be > 0 rad/s")
     get_regime(regime)
     prep = dict(prepared) if prepared else prepare_case(loop, regime, omega, settings, design)
-    base = _design(regime, design)
+    base = design_for(regime, design)
     A, x0, v0 = float(prep["amplitude_m"]), float(prep["x0_m"]), float(prep["v0_m_s"])
     d = base.replace(x0=x0, v0=v0, law=0, use_reference=(loop == "closed"), ref_omega=float(omega),
                      ref_amplitude=A, mode=1, mean_current=0.0)
@@ -412,7 +410,7 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     optionally ``settings`` (a dict of :class:`FreqSettings` fields) and
     ``prepared`` (:func:`prepare_case`'s numbers; computed here if absent).
     """
-    loop, regime, omega = str(case["loop"]), _case_regime(case["regime"]), float(case["omega"])
+    loop, regime, omega = str(case["loop"]), case_regime(case["regime"]), float(case["omega"])
     s = FreqSettings(**dict(case.get("settings") or {})).validate()
     if fmu_dir is None and s.engine == "fmu":
         raise ValueError("run_case: give fmu_dir (the folder with the built FMUs)")
@@ -431,7 +429,7 @@ def run_case(case: Mapping[str, Any], fmu_dir=None) -> Dict[str, Any]:
     return _row(loop, regime, omega, s, info, res, time.perf_counter() - wall0)
 
 
-def _case_regime(regime):
+def case_regime(regime):
     """A task's regime: its name (the paper's f0), or a mapping / Regime with its own f0 (``get_regime``)."""
     return regime if isinstance(regime, str) else get_regime(regime)
 
@@ -482,118 +480,6 @@ def _row(loop, regime, omega, s: FreqSettings, info, res, wall) -> Dict[str, Any
         if k in info:
             row[k] = info[k]
     return row
-
-
-# --------------------------------------------------------------------------- reference: solve_ivp
-
-
-def reference_response(case: Mapping[str, Any], rtol: float = 1e-8, design=None) -> Dict[str, Any]:
-    """The same case integrated directly with ``scipy.integrate.solve_ivp`` (no master, no FMUs).
-
-    The same nonlinear equations written out independently of the units' code:
-    vehicle eq. 9 (M x'' = T - C_d x'|x'|); each thruster of the pair
-    dTbar/dt = (C_v f^2 - Tbar) f_rate/tau* with f_rate = f when rising and
-    max(f, sqrt(Tbar/C_v)) when falling, the phase running at f (or at
-    sqrt(Tbar/C_v) once its command is zero), thrust Tbar w(phase) with the
-    slug waveform w = eta sin^2(pi x/r), x < r = 2/eta; the command in
-    continuous time (open loop: the same law at t; closed loop: the PD with
-    the controller's filtered derivative, T_f w' = e - w, V = K (e + T_D
-    (e - w)/T_f) clipped to +-V_max).  The same initial state, schedule and
-    fit window as :func:`run_case`, so the two differ only by the
-    co-simulation (sampling, zero-order hold, coarse steps).
-    """
-    loop, regime, omega = str(case["loop"]), _case_regime(case["regime"]), float(case["omega"])
-    s = FreqSettings(**dict(case.get("settings") or {})).validate()
-    design = design if design is not None else case.get("design")
-    sysm, _man, h_ns, info = build_case(loop, regime, omega, s, ".", design)
-    base = _design(regime, design).resolved()
-
-    rho, D, LD = base.rho, base.nozzle_diameter, base.stroke_ratio
-    C_v = rho * math.pi ** 3 / 16.0 * (LD * D) ** 2 * D ** 2  # eq. 1, written out
-    C_d = float(drag_constant(rho, base.diameter, base.aspect_ratio, base.drag_coefficient))
-    M, K_MC, V_max, tau, eta = float(base.mass), base.K_MC, base.V_max, base.tau_star, base.eta
-    if not base.pulsation or base.waveform != 0:
-        raise ValueError("reference_response models the slug pulsation only (pulsation on, waveform 0)")
-    r_exp = 2.0 / eta
-    A = info["amplitude_m"]
-    x0, v0 = info["x0_m"], info["v0_m_s"]
-    if loop == "open":
-        model = linear_model(regime, design, space="physical")
-        C_lin = model.C
-
-        def command(t, x, w):
-            xd_dot = A * omega * math.cos(omega * t)
-            if s.law == "trim":
-                V = model.V_trim * math.sin(omega * t)
-            elif s.law == "velocity":
-                V = model.feedforward_gain * xd_dot
-            else:
-                V = math.copysign(math.sqrt(C_lin * abs(xd_dot) / C_v) / K_MC, xd_dot)
-            return min(V_max, max(-V_max, V))
-    else:
-        Kp, T_D, T_f = info["K_V_m"], info["T_D_s"], float(base.derivative_filter)
-        K_F = info.get("K_force_N_m")
-
-        def command(t, x, w):
-            e = A * math.sin(omega * t) - x
-            pd = e + T_D * (e - w) / T_f
-            if K_F is not None:  # convention (C): the force demand through the inverse steady map
-                F = K_F * pd
-                V = math.copysign(math.sqrt(abs(F) / C_v) / K_MC, F)
-            else:
-                V = Kp * pd
-            return min(V_max, max(-V_max, V))
-
-    def unit_rates(Tb, ph, f):
-        Tss = C_v * f * f
-        if Tb <= Tss:
-            rate = f / tau
-        else:
-            rate = max(f, math.sqrt(Tb / C_v)) / tau
-        dph = f if f > 0.0 else math.sqrt(max(Tb, 0.0) / C_v)
-        xph = ph % 1.0
-        wv = eta * math.sin(math.pi * xph / r_exp) ** 2 if xph < r_exp else 0.0
-        return (Tss - Tb) * rate, dph, Tb * wv
-
-    def rhs(t, y):
-        x, v, T0, T1, p0, p1 = y[0], y[1], y[2], y[3], y[4], y[5]
-        w = y[6] if loop == "closed" else 0.0
-        V = command(t, x, w)
-        f = K_MC * min(abs(V), V_max)
-        dT0, dp0, th0 = unit_rates(T0, p0, f if V > 0 else 0.0)
-        dT1, dp1, th1 = unit_rates(T1, p1, f if V < 0 else 0.0)
-        dv = (th0 - th1 - C_d * v * abs(v)) / M
-        out = [v, dv, dT0, dT1, dp0, dp1]
-        if loop == "closed":
-            e = A * math.sin(omega * t) - x
-            out.append((e - w) / float(base.derivative_filter))
-        return out
-
-    if loop == "open" and s.start != "rest":  # the thruster's start_steady: at the steady state of V(0)
-        V0 = command(0.0, x0, 0.0)
-        f0 = K_MC * min(abs(V0), V_max)
-        T_init = [C_v * f0 * f0 if V0 > 0 else 0.0, C_v * f0 * f0 if V0 < 0 else 0.0]
-    else:
-        T_init = [0.0, 0.0]
-    y0 = [x0, v0, T_init[0], T_init[1], 0.0, 0.0]
-    if loop == "closed":
-        y0.append(A * math.sin(0.0) - x0)  # the controller starts at rest: no derivative kick
-    K, N = info["K"], info["N"]
-    h = h_ns / NS
-    t_eval = np.arange(K + 1) * h
-    f_max = K_MC * V_max
-    wall0 = time.perf_counter()
-    sol = solve_ivp(rhs, (0.0, t_eval[-1]), y0, method="RK45", t_eval=t_eval, rtol=rtol, atol=1e-10,
-                    max_step=1.0 / (16.0 * f_max))
-    if not sol.success:
-        raise RuntimeError(f"solve_ivp failed for {loop} {regime} w={omega}: {sol.message}")
-    M_fit = s.fit_periods(omega) * N
-    fit = fit_sinusoid(t_eval[K - M_fit + 1:], sol.y[0][K - M_fit + 1:], omega)
-    gain = fit["amplitude"] / A
-    return {"loop": loop, "regime": regime, "omega_rad_s": omega,
-            "gain_db": 20.0 * math.log10(gain) if gain > 0 else -math.inf,
-            "phase_deg": math.degrees(fit["phase"]), "nfev": int(sol.nfev),
-            "wall_s": time.perf_counter() - wall0}
 
 
 # --------------------------------------------------------------------------- the sweep and its summary
@@ -666,7 +552,7 @@ def curves_from_rows(loop: str, rows: Sequence[Optional[Dict[str, Any]]], regime
         w = np.array([r["omega_rad_s"] for r in rr])
         hb = None
         if loop == "open" and w.size:
-            A = get_regime(reg).amplitude(_design(reg, design).diameter)
+            A = get_regime(reg).amplitude(design_for(reg, design).diameter)
             hb = np.array([_db(abs(describing_function_start(reg, wi, design, law=s.law)[0]) / A) for wi in w])
         curves[reg] = (w, np.array([r["gain_db"] for r in rr]), np.array([r["saturated_fraction"] for r in rr]), hb,
                        np.array([r["phase_deg"] for r in rr]))
@@ -761,7 +647,7 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
         "grid": {"lo_rad_s": float(grid[0]), "hi_rad_s": float(grid[-1]), "points": int(grid.size),
                  "spacing": "logarithmic"},
         "regimes": {regime_name(r): {"A_star": get_regime(r).A_star, "f0_Hz": get_regime(r).f0,
-                                     "amplitude_m": get_regime(r).amplitude(_design(r, design).diameter)}
+                                     "amplitude_m": get_regime(r).amplitude(design_for(r, design).diameter)}
                     for r in regimes},
         "design": jsonable(design_values(design)),
         "run": asdict(s),
@@ -791,7 +677,7 @@ def summarize(loop: str, rows: Sequence[Optional[Dict[str, Any]]], grid: Sequenc
                         "+-V_max"}[s.law]
         res["settings"]["V_trim_V"] = {regime_name(r): linear_model(r, design).V_trim for r in regimes}
     else:
-        d = _design(regimes[0], design).resolved()
+        d = design_for(regimes[0], design).resolved()
         res["settings"]["linear_model"] = "D(s) K_MC G_VRT G_sub in feedback, ideal PD, scaled space"
         res["settings"]["controller"] = {
             "law": ("PD (controller law 0) with filtered derivative K (1 + T_D s/(1 + T_f s))" if s.pd_scaling != "force"
@@ -964,88 +850,3 @@ def frequency_response(loop: str, regime: str, grid: Sequence[float], design=Non
     rows = [run_case({"loop": loop, "regime": regime, "omega": float(w), "settings": sd,
                       "design": design_values(design)}, fmu_dir) for w in grid]
     return summarize(loop, rows, grid, s, regimes=[regime], design=design)
-
-
-# --------------------------------------------------------------------------- the numbers the paper does not give
-
-#: V_max [V] x K_MC0 [Hz/V] of the unstated-numbers table (docs/reproduction.md says why these values)
-UNSTATED_V_MAX = (6.0, 8.0, 10.0)
-UNSTATED_K_MC = (2.5, 4.0)
-#: the closed-loop rows the table scores under (A), and the regimes each needs
-UNSTATED_CLAIMS = {22: ("cruising",), 23: REGIME_ORDER, 24: ("cruising",), 25: REGIME_ORDER,
-                   26: ("transition", "docking"), 32: ("cruising",)}
-
-
-def unstated_plan(grid, settings: Optional[FreqSettings] = None, V_max=UNSTATED_V_MAX, K_MC=UNSTATED_K_MC):
-    """(tasks, combos): the closed loop under (A) for every V_max x K_MC0 with the trims fixed at the paper's
-    f0 (20 / 9 / 5 Hz); a regime whose f0 exceeds f_max = K_MC0 V_max is infeasible and not run."""
-    s = (settings or FreqSettings()).validate()
-    tasks: List[Any] = []
-    combos = []
-    for k in K_MC:
-        for v in V_max:
-            f_max = float(k) * float(v)
-            feasible = [r for r in REGIME_ORDER if get_regime(r).f0 <= f_max]
-            design = {"V_max": float(v), "K_MC": float(k)}
-            idx = list(range(len(tasks), len(tasks) + len(feasible) * len(grid)))
-            if feasible:
-                tasks.extend(sweep_tasks("closed", grid, s, feasible, design=design))
-            combos.append({"V_max_V": float(v), "K_MC0_Hz_V": float(k), "f_max_Hz": f_max, "feasible": feasible,
-                           "infeasible": [r for r in REGIME_ORDER if r not in feasible], "tasks": idx})
-    return tasks, combos
-
-
-def unstated_summarize(combos, rows, grid, settings: Optional[FreqSettings] = None) -> Dict[str, Any]:
-    """Per combination: the co-simulated and linear closed-loop cutoffs and the verdicts of UNSTATED_CLAIMS
-    ('infeasible' where a regime the row needs is)."""
-    s = (settings or FreqSettings()).validate()
-    out = []
-    for c in combos:
-        entry = {k: c[k] for k in ("V_max_V", "K_MC0_Hz_V", "f_max_Hz", "feasible", "infeasible")}
-        design = as_design({"V_max": c["V_max_V"], "K_MC": c["K_MC0_Hz_V"]})
-        cr = [rows[i] for i in c["tasks"]]
-        summ = (summarize("closed", cr, grid, s, regimes=c["feasible"], design=design) if c["feasible"] else
-                {"cutoff_rad_s": {}, "linear_cutoff_rad_s": {}})
-        entry["cutoff_rad_s"] = {r: summ["cutoff_rad_s"].get(r) for r in c["feasible"]}
-        entry["linear_cutoff_rad_s"] = {r: summ["linear_cutoff_rad_s"].get(r) for r in c["feasible"]}
-        entry["failed_cases"] = sum(1 for r in cr if r is None)
-        rows_cl = {r["id"]: r for r in cl.evaluate({"closed_loop": summ},
-                                                 [x for x in cl.CLAIMS if x.id in UNSTATED_CLAIMS])}
-        entry["verdicts"] = {str(i): ("infeasible" if set(need) & set(c["infeasible"]) else rows_cl[i]["verdict"])
-                             for i, need in UNSTATED_CLAIMS.items()}
-        entry["margins"] = {str(i): (None if entry["verdicts"][str(i)] == "infeasible" else rows_cl[i]["margin"])
-                            for i in UNSTATED_CLAIMS}
-        out.append(entry)
-    return {"combinations": out, "grid_rad_s": [float(x) for x in grid], "settings": asdict(s),
-            "trims_Hz": {r: get_regime(r).f0 for r in REGIME_ORDER}, "convention": "A"}
-
-
-def unstated_markdown(data: Mapping[str, Any]) -> str:
-    """The V_max x K_MC0 table (markdown) of :func:`unstated_summarize`'s result."""
-    ids = list(UNSTATED_CLAIMS)
-    lines = ["| V_max [V] | K_MC0 [Hz/V] | f_max [Hz] | cutoffs co-sim / linear [rad/s], cruising · transition · "
-             "docking | " + " | ".join(f"#{i}" for i in ids) + " |", "|---|---|---|---|" + "---|" * len(ids)]
-    for c in data["combinations"]:
-        cut = " · ".join((f"{c['cutoff_rad_s'][r]:.3g} / {c['linear_cutoff_rad_s'][r]:.3g}"
-                          if c["cutoff_rad_s"].get(r) is not None and c["linear_cutoff_rad_s"].get(r) is not None
-                          else "— / —") if r in c["feasible"] else "infeasible" for r in REGIME_ORDER)
-        vs = []
-        for i in ids:
-            v = c["verdicts"][str(i)]
-            vs.append({"reproduced": "yes", "not reproduced": "no"}.get(v, v))
-        lines.append(f"| {c['V_max_V']:g} | {c['K_MC0_Hz_V']:g} | {c['f_max_Hz']:g} | {cut} | " + " | ".join(vs) + " |")
-    return "\n".join(lines) + "\n"
-
-
-UNSTATED_BEGIN = ("<!-- V_max x K_MC0 table: generated by `vrtcosim freqresp --loop closed --unstated` "
-                  "(docs/data/unstated_numbers.json); do not edit -->")
-UNSTATED_END = "<!-- end of the V_max x K_MC0 table -->"
-
-
-def render_unstated_docs(doc_text: str, data: Mapping[str, Any]) -> str:
-    """``doc_text`` with the part between the V_max x K_MC0 markers replaced by :func:`unstated_markdown`."""
-    if UNSTATED_BEGIN not in doc_text or UNSTATED_END not in doc_text:
-        raise ValueError("the document has no V_max x K_MC0 table (markers missing)")
-    head, rest = doc_text.split(UNSTATED_BEGIN, 1)
-    _, tail = rest.split(UNSTATED_END, 1)
-    return head + UNSTATED_BEGIN + "\n\n" + unstated_markdown(data) + "\n" + UNSTATED_END + tail

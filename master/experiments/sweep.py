@@ -25,6 +25,7 @@ from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Seque
 
 import numpy as np
 
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.units.fmu import extracted
 
 try:  # the BLAS kernel a worker runs (OpenBLAS picks one per CPU); optional
@@ -241,7 +242,7 @@ def worker_environment() -> Dict[str, Any]:
     return dict(_ENV)
 
 
-class StoreError(ValueError):
+class StoreError(VrtcosimError, ValueError):
     """A results file that cannot be read (named with the file and the line)."""
 
 
@@ -327,7 +328,7 @@ class CaseStore:
 # --------------------------------------------------------------------------- running
 
 
-class SweepError(RuntimeError):
+class SweepError(VrtcosimError, RuntimeError):
     """A sweep that cannot go on: a scheduler that does not answer, workers that left (a one-line message)."""
 
 
