@@ -175,3 +175,16 @@ def test_docstrings_are_short_and_name_no_issue():
             issues.append(str(path.relative_to(ROOT)))
     assert not issues, f"references to issue numbers: {issues}"
     assert not long, "docstrings over 15 lines (derivations belong in fmus/<unit>/README.md, the rest in docs/internals.md): " + ", ".join(long)
+
+
+def test_no_module_over_900_lines_and_no_class_over_400_in_master():
+    """A reader can follow each: what grows past this is split by role (docs/architecture.md)."""
+    big = []
+    for path in sorted((ROOT / "master").rglob("*.py")):
+        text = path.read_text()
+        if len(text.splitlines()) > 900:
+            big.append(f"{path.relative_to(ROOT)}: {len(text.splitlines())} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.ClassDef) and node.end_lineno - node.lineno + 1 > 400:
+                big.append(f"{path.relative_to(ROOT)}:{node.name}: {node.end_lineno - node.lineno + 1} lines")
+    assert not big, big
