@@ -109,9 +109,15 @@ def test_experiments_do_not_import_the_cli():
 
 
 #: a quick run against the committed quick summary (tests/data/quick_summary.json).  On one machine the runs
-#: are bit-identical (serial or Dask); the tolerances leave room for another CPU, BLAS or numpy, and are far
-#: inside every claim's tolerance, so the verdicts must be equal.
-QUICK_TOL = {"gain_db": 0.02, "cutoff_rel": 0.005, "saturated": 0.02, "tau_rel": 0.002, "rms_rel": 0.01}
+#: are bit-identical (serial or Dask).  Across CPUs: ``python tests/quick_summary_spread.py`` ran it under every
+#: variant this CPU executes (AMD EPYC, AVX2: OpenBLAS Prescott/Nehalem/Sandybridge/Haswell, numpy without its
+#: AVX2 loops) and measured, as the largest spread between variants (= the deviation from the committed file):
+#:   cutoffs 3.0e-16 relative, gains 7.1e-15 dB, RMS errors 2.4e-14 relative, saturated fractions 0,
+#:   tau* 2.1e-9 relative.
+#: Each tolerance is 10x that, never below 1e-12 of the quantity (gains: 1e-12 of a 50 dB range), except tau*:
+#: its fit (fit.py: least squares, ftol 1e-12 on a flat minimum) resolves tau* only to about sqrt(ftol) = 1e-6
+#: relative, so another CPU's rounding may stop it anywhere in that band; its bound is that resolution.
+QUICK_TOL = {"gain_db": 5e-11, "cutoff_rel": 1e-12, "saturated": 1e-12, "tau_rel": 1e-6, "rms_rel": 1e-12}
 
 
 def test_quick_run_matches_the_committed_quick_summary(quick_run):

@@ -239,7 +239,7 @@ def _transient(th: ThrusterFMU, out, levels_N, rate, pre_time, min_duration, n_p
         },
         "settings": {
             "experiment": "transient",
-            "fmu": str(th.path),
+            "fmu": Path(th.path).name,  # the file, not where a worker unpacked it
             "waveform": waveform,
             "levels_N": [float(x) for x in levels_N],
             "sample_rate_Hz": rate,
