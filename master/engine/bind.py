@@ -12,6 +12,7 @@ ranges, loops the algorithm cannot run, capabilities it needs.  The run
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -93,11 +94,11 @@ def make_units(system: System, given: Optional[Dict[str, Unit]] = None, fmu_dir=
             if sink is not None and u.message_sink is None:
                 u.set_message_sink(sink)  # the FMU's warnings and errors reach the user as they happen
     except BaseException:
-        for u in made.values():
+        for name, u in made.items():
             try:
                 u.free()
-            except Exception:  # noqa: BLE001 - the first error is the one to report
-                pass
+            except Exception as e:  # noqa: BLE001 - the first error is the one raised; this one is said
+                print(f"vrtcosim: while giving up, unit '{name}' could not be freed: {e}", file=sys.stderr)
         raise
     return {d.name: made[d.name] for d in decls}
 

@@ -77,6 +77,17 @@ def fixed_point_loop(plan: StepPlan, atol: float, rtol: float, max_iter: int, re
                 v = fn(t, v)
             G[j] = v
 
+    def read_outputs(t_ns: int) -> None:
+        """Every unit's outputs at ``t_ns`` into its buffer, manipulators applied."""
+        for copies, sums, man_in, man_out, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, G, names in units:
+            if no:
+                if GR is None:
+                    O[:] = U.get_outputs()
+                elif (s := GR(C, VO, no, O)) > 1:
+                    raise E("fmi2GetReal", s, t_ns)
+                if man_out:
+                    override_outputs(man_out, O, t_ns / NS)
+
     def consistent(t_ns: int) -> int:
         """Iterate the loop at ``t_ns`` (outputs just read there) until consistent; the iterations done."""
         t = t_ns / NS
@@ -96,14 +107,7 @@ def fixed_point_loop(plan: StepPlan, atol: float, rtol: float, max_iter: int, re
                             U.set_inputs(I)
                         elif (s := SR(C, VI, ni, I)) > 1:
                             raise E("fmi2SetReal", s, t_ns)
-                for copies, sums, man_in, man_out, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, G, names in units:
-                    if no:
-                        if GR is None:
-                            O[:] = U.get_outputs()
-                        elif (s := GR(C, VO, no, O)) > 1:
-                            raise E("fmi2GetReal", s, t_ns)
-                        if man_out:
-                            override_outputs(man_out, O, t)
+                read_outputs(t_ns)
                 bad = []
                 for copies, sums, man_in, man_out, I, O, ni, no, *_c, U, G, names in units:
                     if ni:
@@ -132,14 +136,7 @@ def fixed_point_loop(plan: StepPlan, atol: float, rtol: float, max_iter: int, re
                     U.step(t_ns, H)
                 elif (s := DS(C, t, hs, 0)) > 1:
                     raise E("fmi2DoStep", s, t_ns)
-            for copies, sums, man_in, man_out, I, O, ni, no, C, SR, DS, GR, VI, VO, E, U, G, names in units:
-                if no:
-                    if GR is None:
-                        O[:] = U.get_outputs()
-                    elif (s := GR(C, VO, no, O)) > 1:
-                        raise E("fmi2GetReal", s, t_ns + H)
-                    if man_out:
-                        override_outputs(man_out, O, (t_ns + H) / NS)
+            read_outputs(t_ns + H)
             it = consistent(t_ns + H)
             stats["steps"] += 1
             stats["iterations"] += it

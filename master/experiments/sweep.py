@@ -715,8 +715,8 @@ def run_sweep(tasks: Sequence[Task], fmu_dir=None, *, workers: int = 2, schedule
             if client is not None and futs:
                 try:
                     client.cancel(list(futs))
-                except Exception:  # noqa: BLE001 - closing anyway
-                    pass
+                except Exception as e:  # noqa: BLE001 - closing anyway; the sweep's own error is raised
+                    print(f"vrtcosim: could not cancel the {len(futs)} pending tasks: {e}", file=sys.stderr)
             raise
         finally:
             if bar is not None:
