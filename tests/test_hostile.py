@@ -1,4 +1,5 @@
-"""Hostile input and faults: each numbered defect and unclear case of the adversarial review.
+"""Hostile input and faults, by component: SSP import and export, archive extraction, parameter files,
+FMU folders, CLI values, outputs and recording, process exits and signals, the rig emulator, the hardware unit.
 
 Every case asserts the exit code, the message naming the thing at fault, and what is on disk.
 """
@@ -50,7 +51,44 @@ def _rewrite(src: Path, dst: Path, ssd_edit=None, extra=()):
     return dst
 
 
-# ============================================================ 1. an SSP writes anywhere
+# ============================================================ helpers for runs and rigs
+def rc_of(capsys, *argv) -> tuple:
+    """(exit code, stderr) of ``vrtcosim argv`` in-process; argparse errors (SystemExit) included."""
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as e:
+        rc = e.code
+    return rc, capsys.readouterr().err
+
+
+VRT = [PY, "-c", "import sys; from vrtcosim.cli import main; sys.exit(main())"]
+
+
+def wait_for(cond, timeout=60.0, proc=None, what="condition"):
+    """Poll ``cond()`` (a state on disk or in a log, never a sleep standing in for one)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"process ended (rc {proc.returncode}) before {what}: {proc.stderr.read()}")
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def rig_log(rig) -> str:
+    """The rig's log so far, read without moving the file offset it writes at."""
+    return os.pread(rig._err.fileno(), 1 << 20, 0).decode(errors="replace")
+
+
+def csv_rows(csv: Path) -> int:
+    return max(0, len(csv.read_text().splitlines()) - 1) if csv.exists() else 0
+
+
+MS5 = 5_000_000  # 200 Hz
+
+
+# ============================================================ SSP import
 @pytest.mark.parametrize("source, member", [
     ("{victim}", "{victim}"),                         # absolute
     ("file:../victim.txt", "../victim.txt"),          # file: URI with ..
@@ -72,6 +110,61 @@ def test_1_ssp_cannot_write_outside_its_folder(ssp, tmp_path, capsys, source, me
     assert not (work / "r.csv").exists()
 
 
+def test_1_folder_ssp_pointing_outside_refused_unless_allowed(ssp, tmp_path):
+    folder = tmp_path / "unzipped"
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(folder)
+    (tmp_path / "Vehicle.fmu").write_bytes((folder / "resources" / "Vehicle.fmu").read_bytes())
+    ssd = folder / "SystemStructure.ssd"
+    ssd.write_bytes(ssd.read_bytes().replace(b'source="resources/Vehicle.fmu"', b'source="../Vehicle.fmu"'))
+    with pytest.raises(SspError, match="'../Vehicle.fmu' points outside the SSP"):
+        load_ssp(folder)
+    s = load_ssp(folder, allow_outside=True)
+    assert Path(s.units["vehicle"].source).resolve() == (tmp_path / "Vehicle.fmu").resolve()
+
+
+def test_u_folder_ssp_runs_and_is_not_reported_missing(ssp, tmp_path, capsys):
+    folder = tmp_path / "unzipped"
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(folder)
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", folder, "--stop", "0.05", "--out", csv, "--quiet")
+    assert rc == 0 and "not found" not in err and csv_rows(csv) >= 5, err
+
+
+def test_u_untrusted_text_is_quoted(ssp, tmp_path):
+    evil = "Vehicle\u202e.fmu"  # a right-to-left override: printed raw it would reorder the line
+    bad = _rewrite(ssp, tmp_path / "evil.ssp",
+                   lambda d: d.replace(b'source="resources/Vehicle.fmu"', f'source="{evil}"'.encode()))
+    with pytest.raises(SspError) as e:
+        load_ssp(bad)
+    assert repr(evil) in str(e.value) and "\u202e" not in str(e.value)
+
+
+# ============================================================ SSP export
+def test_2_export_refuses_hostile_component_names(built_fmus, fmu_dir, tmp_path):
+    from vrtcosim.design import default_system
+
+    s = default_system(fmu_dir)
+    s.units["ocean"].name = "../../evil"
+    with pytest.raises(SspError, match=r"component name '../../evil'"):
+        export_ssp(s, tmp_path / "x.ssp")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--stop", "-1"], "stop -1.0 s is shorter than one step"),
+    (["--step", "0"], "--step '0' must be a finite number > 0"),
+    (["--stop", "5", "--step", "0.003"], "not on the step grid"),
+])
+def test_10_export_ssp_error_exits_non_zero_and_writes_nothing(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
+    out = tmp_path / "s.ssp"
+    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", out, *args)
+    assert rc == 2 and msg in err, err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+# ============================================================ archive extraction
 @pytest.mark.parametrize("member, why", [
     ("a\x01b.txt", "control character"), ("dir\\x.txt", "backslash"), ("/etc/x", "absolute path"),
     ("x/../../y", "outside the archive"),
@@ -104,20 +197,6 @@ def test_1_symlink_and_duplicate_members_refused(ssp, tmp_path):
         load_ssp(sym)
 
 
-def test_1_folder_ssp_pointing_outside_refused_unless_allowed(ssp, tmp_path):
-    folder = tmp_path / "unzipped"
-    with zipfile.ZipFile(ssp) as z:
-        z.extractall(folder)
-    (tmp_path / "Vehicle.fmu").write_bytes((folder / "resources" / "Vehicle.fmu").read_bytes())
-    ssd = folder / "SystemStructure.ssd"
-    ssd.write_bytes(ssd.read_bytes().replace(b'source="resources/Vehicle.fmu"', b'source="../Vehicle.fmu"'))
-    with pytest.raises(SspError, match="'../Vehicle.fmu' points outside the SSP"):
-        load_ssp(folder)
-    s = load_ssp(folder, allow_outside=True)
-    assert Path(s.units["vehicle"].source).resolve() == (tmp_path / "Vehicle.fmu").resolve()
-
-
-# ============================================================ 2. extraction is bounded
 def test_2_zip_bomb_refused_before_100_MB_are_read(ssp, tmp_path, capsys):
     import resource
 
@@ -172,54 +251,367 @@ def test_2_limits_from_environment_and_flags(ssp, tmp_path, capsys, monkeypatch)
     assert not (tmp_path / "r.csv").exists()
 
 
-def test_2_export_refuses_hostile_component_names(built_fmus, fmu_dir, tmp_path):
-    from vrtcosim.design import default_system
+# ============================================================ parameter files and values
+SSV_G = """<?xml version="1.0" encoding="UTF-8"?>
+<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+  xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" version="1.0" name="rig">
+  <ssv:Parameters>
+    <ssv:Parameter name="vehicle.mass"><ssv:Real value="12000" unit="g"/></ssv:Parameter>
+  </ssv:Parameters>
+  <ssv:Units><ssc:Unit name="g"><ssc:BaseUnit kg="1" factor="0.001"/></ssc:Unit></ssv:Units>
+</ssv:ParameterSet>
+"""
 
-    s = default_system(fmu_dir)
-    s.units["ocean"].name = "../../evil"
-    with pytest.raises(SspError, match=r"component name '../../evil'"):
-        export_ssp(s, tmp_path / "x.ssp")
-    assert list(tmp_path.iterdir()) == []
+
+def test_5_params_unit_is_checked_as_ssp_import_does(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.ssp import write_ssv
+
+    ssv = tmp_path / "rig.ssv"
+    ssv.write_text(SSV_G)
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv)
+    assert rc != 0 and "rig.ssv" in err and "'vehicle.mass' = 12000.0 has unit 'g'" in err and "'kg'" in err, err
+    assert not csv.exists()
+    ok = write_ssv(tmp_path / "ok.ssv", {"vehicle.mass": (12.0, "kg"), "K_MC": (5.0, "Hz/V")})
+    assert rc_of(capsys, "run", "--params", ok, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, "--quiet")[0] == 0
 
 
-# ============================================================ helpers for runs and rigs
-def rc_of(capsys, *argv) -> tuple:
-    """(exit code, stderr) of ``vrtcosim argv`` in-process; argparse errors (SystemExit) included."""
+def test_u_parameter_twice_in_an_ssv_refused(built_fmus, fmu_dir, tmp_path, capsys):
+    ssv = tmp_path / "twice.ssv"
+    ssv.write_text(SSV_G.replace('<ssv:Real value="12000" unit="g"/>', '<ssv:Real value="12"/>')
+                   .replace("</ssv:Parameters>", '<ssv:Parameter name="vehicle.mass"><ssv:Real value="13"/>'
+                                                 '</ssv:Parameter></ssv:Parameters>'))
+    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", tmp_path / "r.csv")
+    assert rc != 0 and "twice.ssv line 6: parameter 'vehicle.mass' is given twice" in err, err
+
+
+@pytest.mark.parametrize("seed", ["4294967297", "2147483648"])
+def test_6_integer_outside_the_fmi_range_refused(built_fmus, fmu_dir, tmp_path, capsys, seed):
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", "--set", f"ocean.seed={seed}", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv)
+    assert rc != 0 and f"'ocean.seed' = {seed} is outside the FMI 2.0 Integer range" in err, err
+    assert not csv.exists() and not Path(str(csv) + ".json").exists()
+
+
+# ============================================================ FMU folders
+def test_u_corrupt_fmu_in_fmu_dir_is_named_as_corrupt(built_fmus, fmu_dir, tmp_path, capsys):
+    import shutil
+
+    d = tmp_path / "fmus"
+    shutil.copytree(fmu_dir, d)
+    (d / "Vehicle.fmu").write_bytes(b"garbage")
+    rc, err = rc_of(capsys, "run", "--fmu-dir", d, "--stop", "0.05", "--out", tmp_path / "r.csv", "--quiet")
+    assert "Vehicle.fmu': it is not a readable FMU (not a zip archive)" in err and "source changed" not in err, err
+    assert rc == 0 and zipfile.is_zipfile(d / "Vehicle.fmu")
+
+
+# ============================================================ CLI values
+@pytest.mark.parametrize("args, msg", [
+    (["--step", "nan"], "--step 'nan' must be a finite number > 0"),
+    (["--stop", "1e300"], "--stop '1e300' must be a finite time"),
+    (["--stop", "nan"], "--stop 'nan' must be a finite time"),
+    (["--interval", "0"], "--interval '0' must be a finite number > 0"),
+    (["--rtf", "inf"], "--rtf 'inf' must be a finite number > 0"),
+    (["--record", ","], "--record ',' selects nothing"),
+    (["--archive-max-ratio", "0"], "--archive-max-ratio 0.0 must be > 0"),
+])
+def test_u_numeric_options_named(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
+    csv = tmp_path / "r.csv"
+    rc, err = rc_of(capsys, "run", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, *args)
+    assert rc != 0 and msg in err and "Traceback" not in err and "Overflow" not in err, err
+    assert not csv.exists()
+
+
+def test_11_infinite_hello_timeout_and_bad_timeout_refused(built_fmus, fmu_dir, tmp_path, capsys):
+    t0 = time.monotonic()
+    rc, err = rc_of(capsys, "run", "--real-time", "--swap", "thruster=udp://127.0.0.1:9?hello_timeout=inf",
+                    "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", tmp_path / "r.csv")
+    assert rc != 0 and "hello_timeout (hello_timeout_s) = inf must be a finite number > 0" in err, err
+    assert time.monotonic() - t0 < 30 and not (tmp_path / "r.csv").exists()
+    for bad in ("nan", "0", "-1", "inf"):
+        rc, err = rc_of(capsys, "run", "--timeout", bad, "--out", tmp_path / "r.csv")
+        assert rc == 2 and f"--timeout {bad!r}" in err, err
+
+
+def test_u_unknown_rig_url_option_refused(built_fmus, fmu_dir, tmp_path, capsys):
+    rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, "udp://127.0.0.1:9?dealine=0.001")
+    assert rc != 0 and "unknown option 'dealine' (did you mean: deadline?)" in err, err
+    assert not csv.exists()
+
+
+def test_u_freqresp_zero_points_refused_leaving_nothing(tmp_path, capsys):
+    out = tmp_path / "fr"
+    rc, err = rc_of(capsys, "freqresp", "--points", "0", "--out", out)
+    assert rc == 2 and "--points 0 must be >= 2" in err and not out.exists(), err
+    rc, err = rc_of(capsys, "freqresp", "--omega-min", "0", "--out", out)
+    assert rc == 2 and "--omega-min: '0' must be > 0" in err and not out.exists(), err
+
+
+@pytest.mark.parametrize("args, msg", [(["--step", "0"], "--step '0'"), (["--step", "nan"], "--step 'nan'"),
+                                       (["--count", "0"], "--count 0 must be >= 1"),
+                                       (["--count", "-1"], "--count -1 must be >= 1"),
+                                       (["--timeout", "nan"], "--timeout 'nan'")])
+def test_13_rig_ping_options_validated(capsys, args, msg):
+    rc, err = rc_of(capsys, "rig-ping", "udp://127.0.0.1:9", *args)
+    assert rc == 2 and msg in err and "hold_steps" not in err and "convert" not in err, err
+
+
+# ============================================================ outputs and recording
+def test_7_second_run_on_the_same_out_is_refused(built_fmus, fmu_dir, tmp_path, capsys):
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+
+    csv = tmp_path / "r.csv"
+    p = subprocess.Popen(VRT + ["run", "--fmu-dir", str(fmu_dir), "--stop", "10000", "--out", str(csv), "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as e:
-        rc = e.code
-    return rc, capsys.readouterr().err
+        wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
+        rc, err = rc_of(capsys, "run", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, "--quiet")
+        assert rc != 0 and f"'{csv}' is being written by pid {p.pid}" in err, err
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    side, data = read_sidecar(csv), read_csv(csv)
+    assert side["pid"] == p.pid and side["outcome"] == "interrupted" and side["rows"] == len(data)
+    assert np.all(np.diff(data["time"]) > 0)  # one run's rows, not two interleaved
 
 
-VRT = [PY, "-c", "import sys; from vrtcosim.cli import main; sys.exit(main())"]
+def test_7_output_folder_is_locked(tmp_path):
+    from vrtcosim.engine.recording import OutputError, lock_folder
+
+    with lock_folder(tmp_path / "res"):
+        with pytest.raises(OutputError, match=rf"'{tmp_path / 'res'}' is being written by pid {os.getpid()}"):
+            with lock_folder(tmp_path / "res"):
+                pass
+    assert not (tmp_path / "res").exists()  # created by the lock, left empty: removed again
+    (tmp_path / "kept").mkdir()
+    with lock_folder(tmp_path / "kept"):
+        (tmp_path / "kept" / "a.csv").write_text("x\n")
+    assert [p.name for p in (tmp_path / "kept").iterdir()] == ["a.csv"]  # no lock file left behind
 
 
-def wait_for(cond, timeout=60.0, proc=None, what="condition"):
-    """Poll ``cond()`` (a state on disk or in a log, never a sleep standing in for one)."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(f"process ended (rc {proc.returncode}) before {what}: {proc.stderr.read()}")
-        time.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
+def test_8_out_equal_to_an_input_is_refused(built_fmus, fmu_dir, ssp, tmp_path, capsys):
+    from vrtcosim.ssp import write_ssv
+
+    sys_file = tmp_path / "system.ssp"
+    sys_file.write_bytes(ssp.read_bytes())
+    before = sys_file.read_bytes()
+    rc, err = rc_of(capsys, "run", sys_file, "--stop", "0.1", "--out", sys_file)
+    assert rc != 0 and f"--out '{sys_file}' is an input of this run" in err, err
+    assert sys_file.read_bytes() == before
+    ssv = write_ssv(tmp_path / "p.ssv", {"K_MC": 5.0})
+    before = ssv.read_bytes()
+    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", ssv)
+    assert rc != 0 and "is an input of this run" in err and ssv.read_bytes() == before
 
 
-def rig_log(rig) -> str:
-    """The rig's log so far, read without moving the file offset it writes at."""
-    return os.pread(rig._err.fileno(), 1 << 20, 0).decode(errors="replace")
+def test_9_export_does_not_replace_a_device_or_follow_a_symlink(built_fmus, fmu_dir, tmp_path, capsys):
+    import stat
+
+    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", "/dev/null")
+    assert rc != 0 and "--out '/dev/null' exists and is not a regular file" in err, err
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    victim = tmp_path / "victim"
+    victim.write_text("precious\n")
+    link = tmp_path / "x.ssp"
+    link.symlink_to(victim)
+    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", link)
+    assert rc != 0 and "is a symbolic link" in err and victim.read_text() == "precious\n"
+    ok = tmp_path / "ok.ssp"
+    assert rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", ok)[0] == 0
+    assert zipfile.is_zipfile(ok) and [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
-def csv_rows(csv: Path) -> int:
-    return max(0, len(csv.read_text().splitlines()) - 1) if csv.exists() else 0
+def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fmus, fmu_dir, tmp_path):
+    import errno
+
+    from vrtcosim.design import default_system
+    from vrtcosim.engine.execution import Execution
+    from vrtcosim.engine.recording import OutputError, read_csv, read_sidecar
+
+    def full(buf):  # the disk fills in the middle of a block of rows: half a row reaches it
+        os.write(ex.writer._f.fd, bytes(buf[: len(buf) // 2 + 7]))
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    def fill_disk(ex, t_end):
+        if t_end >= 300_000_000 and ex.writer._f._write is not full:
+            ex.writer.flush()
+            ex.writer._f._write = full
+            ex.writer.flush_rows = 3
+        return False
+
+    csv = tmp_path / "r.csv"
+    ex = Execution(default_system(fmu_dir, stop=1.0), output=csv, callbacks=[fill_disk])
+    with pytest.raises(OutputError, match=r"cannot write '.*r\.csv': No space left on device"):
+        ex.run()
+    ex.close()
+    side = read_sidecar(csv)
+    assert side["outcome"] == "failed" and "No space left on device" in side["message"]
+    assert str(csv) in side["message"]
+    data = read_csv(csv)  # the project's own reader takes it: the file ends on a whole row
+    assert 0.29 <= data["time"][-1] <= 0.31 and np.all(np.diff(data["time"]) > 0)
+    assert csv.read_bytes().endswith(b"\n") and side["rows"] == len(data)  # the sidecar counts the rows on disk
 
 
-MS5 = 5_000_000  # 200 Hz
+def test_12_failure_before_the_first_record_point_keeps_t0(tmp_path):
+    from vrtcosim.engine.execution import Execution
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+    from vrtcosim.system import System
+    from vrtcosim.units.api import UnitError
+    from vrtcosim.units.python import PythonUnit
+    from vrtcosim_fmus.common.glue import real_output
+
+    class Early:
+        def __init__(self, p):
+            pass
+
+        def initialize(self, t0, inputs):
+            self.t = t0
+
+        def step(self, t, h, inputs):
+            if t >= 0.002:
+                raise RuntimeError("boom at 2 ms")
+            self.t = t + h
+
+        def outputs(self, inputs):
+            return {"y": self.t}
+
+    s = System("early")
+    s.add_unit("ramp", factory=lambda name="ramp", **kw: PythonUnit(name, [real_output("y", "N", "t")], Early))
+    csv = tmp_path / "r.csv"
+    ex = Execution(s, stop=1.0, step=1e-3, interval=0.01, output=csv)
+    with pytest.raises(UnitError, match="boom at 2 ms"):
+        ex.run()
+    ex.close()
+    data, side = read_csv(csv), read_sidecar(csv)
+    assert list(data["time"]) == [0.0] and side["rows"] == 1 and side["outcome"] == "failed"
 
 
-# ============================================================ 3. the rig obeys only its session
+@pytest.mark.parametrize("var", ["=HYPERLINK(1)", "a,b", "x\ny", "@cmd"])
+def test_u_foreign_csv_headers_validated(tmp_path, var):
+    from vrtcosim.engine.execution import Execution
+    from vrtcosim.system import System
+    from vrtcosim.units.python import PythonUnit
+    from vrtcosim_fmus.common.glue import real_output
+
+    class Const:
+        def __init__(self, p):
+            pass
+
+        def initialize(self, t0, inputs):
+            pass
+
+        def step(self, t, h, inputs):
+            pass
+
+        def outputs(self, inputs):
+            return {var: 1.0}
+
+    s = System("foreign")
+    s.add_unit("u", factory=lambda name="u", **kw: PythonUnit(name, [real_output(var, "1", "x")], Const))
+    csv = tmp_path / "r.csv"
+    ex = Execution(s, stop=0.01, step=1e-3, output=csv)
+    with pytest.raises(ValueError, match="cannot be a CSV column"):
+        ex.run()
+    ex.close()
+    assert not csv.exists()
+
+
+# ============================================================ process exits and signals
+def _hybrid(rig_url, csv, fmu_dir, stop="30"):
+    return subprocess.Popen(VRT + ["run", "--real-time", "--swap", f"thruster={rig_url}", "--stop", stop,
+                                   "--step", "0.005", "--fmu-dir", str(fmu_dir), "--out", str(csv), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.mark.parametrize("sig, rc", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_4_sigterm_and_sighup_are_safe_exits(built_fmus, fmu_dir, tmp_path, sig, rc):
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+    from vrtcosim.hil.rig import RigProcess
+
+    csv = tmp_path / "r.csv"
+    with RigProcess("--unit", "thruster", "--watchdog", "0.5") as rig:
+        p = _hybrid(rig.url, csv, fmu_dir)
+        try:
+            wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
+            p.send_signal(sig)
+            out, err = p.communicate(timeout=30)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        log = rig.stop()
+    assert p.returncode == rc, err
+    assert f"terminated by {signal.Signals(sig).name}" in err and "every unit in its safe state" in err
+    assert "SAFE received" in log and "STOP received" in log and "watchdog:" not in log
+    side = read_sidecar(csv)
+    data = read_csv(csv)
+    assert side["outcome"] == "terminated" and side["rows"] == len(data) >= 3
+    assert side["cleanup_errors"] == [] and data["time"][-1] == side["time_reached"]
+
+
+def test_4_sigkill_leaves_the_rig_to_its_watchdog(built_fmus, fmu_dir, tmp_path):
+    from vrtcosim.hil.rig import RigProcess
+
+    csv = tmp_path / "r.csv"
+    with RigProcess("--unit", "thruster", "--watchdog", "0.2") as rig:
+        p = _hybrid(rig.url, csv, fmu_dir)
+        try:
+            wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
+            p.kill()
+            t_kill = time.monotonic()
+            p.wait(10)
+            wait_for(lambda: "watchdog: no valid COMMAND" in rig_log(rig), timeout=5, what="the rig's watchdog")
+            elapsed = time.monotonic() - t_kill
+        finally:
+            if p.poll() is None:
+                p.kill()
+        log = rig.stop()
+    import re
+
+    assert "safe state (voltage = 0)" in log
+    gap = float(re.search(r"last valid COMMAND ([0-9.]+) s ago", log).group(1))
+    assert 0.2 <= gap <= 0.2 + 0.05, gap  # the rig's own clock: safe within its watchdog time
+    assert elapsed <= 0.2 + 1.0, elapsed  # seen from here: plus process start-up, polling, a loaded machine
+    assert json.loads(Path(str(csv) + ".json").read_text())["outcome"] == "running"  # no chance to say more
+
+
+DRIVER = r'''
+import os, signal, sys
+from vrtcosim.design import default_system
+from vrtcosim.engine.execution import Execution, Terminated
+phase = sys.argv[3]
+def hook(name):
+    if name == phase:
+        os.kill(os.getpid(), signal.SIGTERM)
+ex = Execution(default_system(sys.argv[1], stop=1.0), output=sys.argv[2], phase_hook=hook)
+try:
+    ex.run()
+except Terminated as e:
+    print("terminated:", e, file=sys.stderr)
+    sys.exit(143)
+finally:
+    ex.close()
+'''
+
+
+@pytest.mark.parametrize("phase", ["initialize", "loop"])
+def test_4_sigterm_at_a_named_start_up_phase(built_fmus, fmu_dir, tmp_path, phase):
+    from vrtcosim.engine.recording import read_csv, read_sidecar
+
+    drv = tmp_path / "drv.py"
+    drv.write_text(DRIVER)
+    csv = tmp_path / "r.csv"
+    r = subprocess.run([PY, str(drv), str(fmu_dir), str(csv), phase], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 143, r.stderr
+    assert "terminated by SIGTERM" in r.stderr
+    side, data = read_sidecar(csv), read_csv(csv)
+    assert side["outcome"] == "terminated" and side["rows"] == len(data)
+    if phase == "loop":  # the t=0 row was recorded: it is on disk
+        assert len(data) >= 1 and data["time"][0] == 0.0
+
+
+# ============================================================ the rig emulator
 SPOOFER = r'''
 import socket, sys, time
 from vrtcosim.hil.protocol import COMMAND, STOP, ValuesCodec, encode, json_frame
@@ -353,302 +745,76 @@ def test_3_hmac_key_required_off_loopback_and_checked(tmp_path, capsys):
     assert "refused HELLO" in log and "tag" in log and "STOP received after 20 commands" in log
 
 
-# ============================================================ 4. every exit is safe
-def _hybrid(rig_url, csv, fmu_dir, stop="30"):
-    return subprocess.Popen(VRT + ["run", "--real-time", "--swap", f"thruster={rig_url}", "--stop", stop,
-                                   "--step", "0.005", "--fmu-dir", str(fmu_dir), "--out", str(csv), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-@pytest.mark.parametrize("sig, rc", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
-def test_4_sigterm_and_sighup_are_safe_exits(built_fmus, fmu_dir, tmp_path, sig, rc):
-    from vrtcosim.engine.recording import read_csv, read_sidecar
-    from vrtcosim.hil.rig import RigProcess
-
-    csv = tmp_path / "r.csv"
-    with RigProcess("--unit", "thruster", "--watchdog", "0.5") as rig:
-        p = _hybrid(rig.url, csv, fmu_dir)
-        try:
-            wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
-            p.send_signal(sig)
-            out, err = p.communicate(timeout=30)
-        finally:
-            if p.poll() is None:
-                p.kill()
-        log = rig.stop()
-    assert p.returncode == rc, err
-    assert f"terminated by {signal.Signals(sig).name}" in err and "every unit in its safe state" in err
-    assert "SAFE received" in log and "STOP received" in log and "watchdog:" not in log
-    side = read_sidecar(csv)
-    data = read_csv(csv)
-    assert side["outcome"] == "terminated" and side["rows"] == len(data) >= 3
-    assert side["cleanup_errors"] == [] and data["time"][-1] == side["time_reached"]
-
-
-def test_4_sigkill_leaves_the_rig_to_its_watchdog(built_fmus, fmu_dir, tmp_path):
-    from vrtcosim.hil.rig import RigProcess
-
-    csv = tmp_path / "r.csv"
-    with RigProcess("--unit", "thruster", "--watchdog", "0.2") as rig:
-        p = _hybrid(rig.url, csv, fmu_dir)
-        try:
-            wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
-            p.kill()
-            t_kill = time.monotonic()
-            p.wait(10)
-            wait_for(lambda: "watchdog: no valid COMMAND" in rig_log(rig), timeout=5, what="the rig's watchdog")
-            elapsed = time.monotonic() - t_kill
-        finally:
-            if p.poll() is None:
-                p.kill()
-        log = rig.stop()
-    import re
-
-    assert "safe state (voltage = 0)" in log
-    gap = float(re.search(r"last valid COMMAND ([0-9.]+) s ago", log).group(1))
-    assert 0.2 <= gap <= 0.2 + 0.05, gap  # the rig's own clock: safe within its watchdog time
-    assert elapsed <= 0.2 + 1.0, elapsed  # seen from here: plus process start-up, polling, a loaded machine
-    assert json.loads(Path(str(csv) + ".json").read_text())["outcome"] == "running"  # no chance to say more
-
-
-DRIVER = r'''
-import os, signal, sys
-from vrtcosim.design import default_system
-from vrtcosim.engine.execution import Execution, Terminated
-phase = sys.argv[3]
-def hook(name):
-    if name == phase:
-        os.kill(os.getpid(), signal.SIGTERM)
-ex = Execution(default_system(sys.argv[1], stop=1.0), output=sys.argv[2], phase_hook=hook)
-try:
-    ex.run()
-except Terminated as e:
-    print("terminated:", e, file=sys.stderr)
-    sys.exit(143)
-finally:
-    ex.close()
+FLOOD = r'''
+import os, socket, sys, time
+host, port = sys.argv[1].split("//")[1].split(":")
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+t0 = time.monotonic()
+end, n, rate = t0 + float(sys.argv[2]), 0, float(sys.argv[3])
+junk = [b"\xa5\x5a\x02" + os.urandom(60), os.urandom(64), b"\xa5\x5a" * 40]
+print("flooding", flush=True)
+while time.monotonic() < end:
+    if n > rate * (time.monotonic() - t0):  # a bounded flood: faster than any rig could drain is the OS's to stop
+        time.sleep(0.0005)
+        continue
+    for j in junk:
+        s.sendto(j, (host, int(port)))
+        n += 1
+print(n, flush=True)
 '''
 
 
-@pytest.mark.parametrize("phase", ["initialize", "loop"])
-def test_4_sigterm_at_a_named_start_up_phase(built_fmus, fmu_dir, tmp_path, phase):
-    from vrtcosim.engine.recording import read_csv, read_sidecar
-
-    drv = tmp_path / "drv.py"
-    drv.write_text(DRIVER)
-    csv = tmp_path / "r.csv"
-    r = subprocess.run([PY, str(drv), str(fmu_dir), str(csv), phase], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 143, r.stderr
-    assert "terminated by SIGTERM" in r.stderr
-    side, data = read_sidecar(csv), read_csv(csv)
-    assert side["outcome"] == "terminated" and side["rows"] == len(data)
-    if phase == "loop":  # the t=0 row was recorded: it is on disk
-        assert len(data) >= 1 and data["time"][0] == 0.0
+#: datagrams/s of the garbage flood: ~10x the session's own 200 frames/s and more than a real rig's link
+#: sees; a local flood faster than the rig drains its UDP buffer drops frames in the kernel (docs/security.md)
+FLOOD_RATE = 20_000
 
 
-def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fmus, fmu_dir, tmp_path):
-    import errno
+def test_3_a_garbage_flood_does_not_starve_the_rig(tmp_path):
+    from vrtcosim.hil.rig import RigProcess
 
-    from vrtcosim.design import default_system
-    from vrtcosim.engine.execution import Execution
-    from vrtcosim.engine.recording import OutputError, read_csv, read_sidecar
-
-    def full(buf):  # the disk fills in the middle of a block of rows: half a row reaches it
-        os.write(ex.writer._f.fd, bytes(buf[: len(buf) // 2 + 7]))
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    def fill_disk(ex, t_end):
-        if t_end >= 300_000_000 and ex.writer._f._write is not full:
-            ex.writer.flush()
-            ex.writer._f._write = full
-            ex.writer.flush_rows = 3
-        return False
-
-    csv = tmp_path / "r.csv"
-    ex = Execution(default_system(fmu_dir, stop=1.0), output=csv, callbacks=[fill_disk])
-    with pytest.raises(OutputError, match=r"cannot write '.*r\.csv': No space left on device"):
-        ex.run()
-    ex.close()
-    side = read_sidecar(csv)
-    assert side["outcome"] == "failed" and "No space left on device" in side["message"]
-    assert str(csv) in side["message"]
-    data = read_csv(csv)  # the project's own reader takes it: the file ends on a whole row
-    assert 0.29 <= data["time"][-1] <= 0.31 and np.all(np.diff(data["time"]) > 0)
-    assert csv.read_bytes().endswith(b"\n") and side["rows"] == len(data)  # the sidecar counts the rows on disk
+    flood = tmp_path / "flood.py"
+    flood.write_text(FLOOD)
+    with RigProcess("--unit", "thruster", "--watchdog", "0.5") as rig:
+        u = _thruster_unit(rig.url)
+        fl = subprocess.Popen([PY, str(flood), rig.url, "1.2", str(FLOOD_RATE)], stdout=subprocess.PIPE, text=True)
+        try:
+            assert fl.stdout.readline().strip() == "flooding"
+            thrust = _drive(u, 200, volts=5.0)  # 1 s at 200 Hz while the flood runs
+        finally:
+            sent = int(fl.communicate(timeout=10)[0].strip())
+        st = dict(u.stats)
+        u.free()
+        log = rig.stop()
+    garbage = int(log.split("garbage ")[1].split(",")[0])
+    assert sent > 1000 and garbage > 1000, (sent, garbage)
+    assert st["received"] >= 150 and "watchdog:" not in log, (st, log[-500:])  # the session kept being served
+    assert 0.5 < thrust[-1] < 1.0  # 5 V: settling towards T_ss = 0.98 N
 
 
-# ============================================================ 5. --params units
-SSV_G = """<?xml version="1.0" encoding="UTF-8"?>
-<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
-  xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" version="1.0" name="rig">
-  <ssv:Parameters>
-    <ssv:Parameter name="vehicle.mass"><ssv:Real value="12000" unit="g"/></ssv:Parameter>
-  </ssv:Parameters>
-  <ssv:Units><ssc:Unit name="g"><ssc:BaseUnit kg="1" factor="0.001"/></ssc:Unit></ssv:Units>
-</ssv:ParameterSet>
-"""
+def test_3_hello_size_and_depth_bounded():
+    from vrtcosim.hil.protocol import HELLO, MAX_HELLO, Frame, ProtocolError
 
-def test_5_params_unit_is_checked_as_ssp_import_does(built_fmus, fmu_dir, tmp_path, capsys):
-    from vrtcosim.ssp import write_ssv
-
-    ssv = tmp_path / "rig.ssv"
-    ssv.write_text(SSV_G)
-    csv = tmp_path / "r.csv"
-    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv)
-    assert rc != 0 and "rig.ssv" in err and "'vehicle.mass' = 12000.0 has unit 'g'" in err and "'kg'" in err, err
-    assert not csv.exists()
-    ok = write_ssv(tmp_path / "ok.ssv", {"vehicle.mass": (12.0, "kg"), "K_MC": (5.0, "Hz/V")})
-    assert rc_of(capsys, "run", "--params", ok, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, "--quiet")[0] == 0
+    deep = b"[" * 50 + b"]" * 50
+    with pytest.raises(ProtocolError, match="nested deeper than 8"):
+        Frame(HELLO, payload=deep).json()
+    with pytest.raises(ProtocolError, match=f"exceeds {MAX_HELLO}"):
+        Frame(HELLO, payload=b'{"a": "' + b"x" * MAX_HELLO + b'"}').json()
 
 
-# ============================================================ 6. Integer parameters never wrap
-@pytest.mark.parametrize("seed", ["4294967297", "2147483648"])
-def test_6_integer_outside_the_fmi_range_refused(built_fmus, fmu_dir, tmp_path, capsys, seed):
-    csv = tmp_path / "r.csv"
-    rc, err = rc_of(capsys, "run", "--set", f"ocean.seed={seed}", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv)
-    assert rc != 0 and f"'ocean.seed' = {seed} is outside the FMI 2.0 Integer range" in err, err
-    assert not csv.exists() and not Path(str(csv) + ".json").exists()
-
-
-# ============================================================ 7. two runs on one --out
-def test_7_second_run_on_the_same_out_is_refused(built_fmus, fmu_dir, tmp_path, capsys):
-    from vrtcosim.engine.recording import read_csv, read_sidecar
-
-    csv = tmp_path / "r.csv"
-    p = subprocess.Popen(VRT + ["run", "--fmu-dir", str(fmu_dir), "--stop", "10000", "--out", str(csv), "--quiet"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        wait_for(lambda: csv_rows(csv) >= 3, proc=p, what="rows on disk")
-        rc, err = rc_of(capsys, "run", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, "--quiet")
-        assert rc != 0 and f"'{csv}' is being written by pid {p.pid}" in err, err
-        p.send_signal(signal.SIGINT)
-        p.communicate(timeout=60)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    side, data = read_sidecar(csv), read_csv(csv)
-    assert side["pid"] == p.pid and side["outcome"] == "interrupted" and side["rows"] == len(data)
-    assert np.all(np.diff(data["time"]) > 0)  # one run's rows, not two interleaved
-
-
-def test_7_output_folder_is_locked(tmp_path):
-    from vrtcosim.engine.recording import OutputError, lock_folder
-
-    with lock_folder(tmp_path / "res"):
-        with pytest.raises(OutputError, match=rf"'{tmp_path / 'res'}' is being written by pid {os.getpid()}"):
-            with lock_folder(tmp_path / "res"):
-                pass
-    assert not (tmp_path / "res").exists()  # created by the lock, left empty: removed again
-    (tmp_path / "kept").mkdir()
-    with lock_folder(tmp_path / "kept"):
-        (tmp_path / "kept" / "a.csv").write_text("x\n")
-    assert [p.name for p in (tmp_path / "kept").iterdir()] == ["a.csv"]  # no lock file left behind
-
-
-# ============================================================ 8, 9. outputs that cannot destroy
-def test_8_out_equal_to_an_input_is_refused(built_fmus, fmu_dir, ssp, tmp_path, capsys):
-    from vrtcosim.ssp import write_ssv
-
-    sys_file = tmp_path / "system.ssp"
-    sys_file.write_bytes(ssp.read_bytes())
-    before = sys_file.read_bytes()
-    rc, err = rc_of(capsys, "run", sys_file, "--stop", "0.1", "--out", sys_file)
-    assert rc != 0 and f"--out '{sys_file}' is an input of this run" in err, err
-    assert sys_file.read_bytes() == before
-    ssv = write_ssv(tmp_path / "p.ssv", {"K_MC": 5.0})
-    before = ssv.read_bytes()
-    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", ssv)
-    assert rc != 0 and "is an input of this run" in err and ssv.read_bytes() == before
-
-
-def test_9_export_does_not_replace_a_device_or_follow_a_symlink(built_fmus, fmu_dir, tmp_path, capsys):
-    import stat
-
-    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", "/dev/null")
-    assert rc != 0 and "--out '/dev/null' exists and is not a regular file" in err, err
-    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
-    victim = tmp_path / "victim"
-    victim.write_text("precious\n")
-    link = tmp_path / "x.ssp"
-    link.symlink_to(victim)
-    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", link)
-    assert rc != 0 and "is a symbolic link" in err and victim.read_text() == "precious\n"
-    ok = tmp_path / "ok.ssp"
-    assert rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", ok)[0] == 0
-    assert zipfile.is_zipfile(ok) and [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
-
-
-# ============================================================ 10. export-ssp checks like run
-@pytest.mark.parametrize("args, msg", [
-    (["--stop", "-1"], "stop -1.0 s is shorter than one step"),
-    (["--step", "0"], "--step '0' must be a finite number > 0"),
-    (["--stop", "5", "--step", "0.003"], "not on the step grid"),
+@pytest.mark.parametrize("option, value, why", [
+    ("--noise", "nan", ">= 0"),
+    ("--sample-rate", "inf", "> 0"), ("--latency", "-1", ">= 0"), ("--jitter", "-0.5", ">= 0"),
+    ("--drift", "nan", "a finite number"),
 ])
-def test_10_export_ssp_error_exits_non_zero_and_writes_nothing(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
-    out = tmp_path / "s.ssp"
-    rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", out, *args)
-    assert rc == 2 and msg in err, err
-    assert not out.exists() and list(tmp_path.iterdir()) == []
+def test_rig_numeric_options_are_checked_by_name(capsys, option, value, why):
+    with pytest.raises(SystemExit) as e:
+        main(["rig", option, value])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"{option} {value!r}" in err and why in err
 
 
-# ============================================================ 11. no endless wait
-def test_11_infinite_hello_timeout_and_bad_timeout_refused(built_fmus, fmu_dir, tmp_path, capsys):
-    t0 = time.monotonic()
-    rc, err = rc_of(capsys, "run", "--real-time", "--swap", "thruster=udp://127.0.0.1:9?hello_timeout=inf",
-                    "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", tmp_path / "r.csv")
-    assert rc != 0 and "hello_timeout (hello_timeout_s) = inf must be a finite number > 0" in err, err
-    assert time.monotonic() - t0 < 30 and not (tmp_path / "r.csv").exists()
-    for bad in ("nan", "0", "-1", "inf"):
-        rc, err = rc_of(capsys, "run", "--timeout", bad, "--out", tmp_path / "r.csv")
-        assert rc == 2 and f"--timeout {bad!r}" in err, err
-
-
-# ============================================================ 12. the t=0 row survives an early failure
-def test_12_failure_before_the_first_record_point_keeps_t0(tmp_path):
-    from vrtcosim.engine.execution import Execution
-    from vrtcosim.engine.recording import read_csv, read_sidecar
-    from vrtcosim.system import System
-    from vrtcosim.units.api import UnitError
-    from vrtcosim.units.python import PythonUnit
-    from vrtcosim_fmus.common.glue import real_output
-
-    class Early:
-        def __init__(self, p):
-            pass
-
-        def initialize(self, t0, inputs):
-            self.t = t0
-
-        def step(self, t, h, inputs):
-            if t >= 0.002:
-                raise RuntimeError("boom at 2 ms")
-            self.t = t + h
-
-        def outputs(self, inputs):
-            return {"y": self.t}
-
-    s = System("early")
-    s.add_unit("ramp", factory=lambda name="ramp", **kw: PythonUnit(name, [real_output("y", "N", "t")], Early))
-    csv = tmp_path / "r.csv"
-    ex = Execution(s, stop=1.0, step=1e-3, interval=0.01, output=csv)
-    with pytest.raises(UnitError, match="boom at 2 ms"):
-        ex.run()
-    ex.close()
-    data, side = read_csv(csv), read_sidecar(csv)
-    assert list(data["time"]) == [0.0] and side["rows"] == 1 and side["outcome"] == "failed"
-
-
-# ============================================================ 13. rig-ping --step 0
-@pytest.mark.parametrize("args, msg", [(["--step", "0"], "--step '0'"), (["--step", "nan"], "--step 'nan'"),
-                                       (["--count", "0"], "--count 0 must be >= 1"),
-                                       (["--count", "-1"], "--count -1 must be >= 1"),
-                                       (["--timeout", "nan"], "--timeout 'nan'")])
-def test_13_rig_ping_options_validated(capsys, args, msg):
-    rc, err = rc_of(capsys, "rig-ping", "udp://127.0.0.1:9", *args)
-    assert rc == 2 and msg in err and "hold_steps" not in err and "convert" not in err, err
-
-
-# ============================================================ the unclear cases
+# ============================================================ the hardware unit (the master's side of a rig)
 class FakeRig:
     """A scripted rig on loopback UDP (a thread): answers HELLO and each COMMAND as told.
 
@@ -878,170 +1044,3 @@ def test_u_degraded_link_is_visible_in_the_summary(built_fmus, fmu_dir, tmp_path
         out = capsys.readouterr().out
         rig.stop()
     assert rc == 0 and "vrtcosim run: degraded link: thruster: " in out and " missed" in out, out
-
-
-@pytest.mark.parametrize("args, msg", [
-    (["--step", "nan"], "--step 'nan' must be a finite number > 0"),
-    (["--stop", "1e300"], "--stop '1e300' must be a finite time"),
-    (["--stop", "nan"], "--stop 'nan' must be a finite time"),
-    (["--interval", "0"], "--interval '0' must be a finite number > 0"),
-    (["--rtf", "inf"], "--rtf 'inf' must be a finite number > 0"),
-    (["--record", ","], "--record ',' selects nothing"),
-    (["--archive-max-ratio", "0"], "--archive-max-ratio 0.0 must be > 0"),
-])
-def test_u_numeric_options_named(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
-    csv = tmp_path / "r.csv"
-    rc, err = rc_of(capsys, "run", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, *args)
-    assert rc != 0 and msg in err and "Traceback" not in err and "Overflow" not in err, err
-    assert not csv.exists()
-
-
-def test_u_unknown_rig_url_option_refused(built_fmus, fmu_dir, tmp_path, capsys):
-    rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, "udp://127.0.0.1:9?dealine=0.001")
-    assert rc != 0 and "unknown option 'dealine' (did you mean: deadline?)" in err, err
-    assert not csv.exists()
-
-
-def test_u_parameter_twice_in_an_ssv_refused(built_fmus, fmu_dir, tmp_path, capsys):
-    ssv = tmp_path / "twice.ssv"
-    ssv.write_text(SSV_G.replace('<ssv:Real value="12000" unit="g"/>', '<ssv:Real value="12"/>')
-                   .replace("</ssv:Parameters>", '<ssv:Parameter name="vehicle.mass"><ssv:Real value="13"/>'
-                                                 '</ssv:Parameter></ssv:Parameters>'))
-    rc, err = rc_of(capsys, "run", "--params", ssv, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", tmp_path / "r.csv")
-    assert rc != 0 and "twice.ssv line 6: parameter 'vehicle.mass' is given twice" in err, err
-
-
-def test_u_folder_ssp_runs_and_is_not_reported_missing(ssp, tmp_path, capsys):
-    folder = tmp_path / "unzipped"
-    with zipfile.ZipFile(ssp) as z:
-        z.extractall(folder)
-    csv = tmp_path / "r.csv"
-    rc, err = rc_of(capsys, "run", folder, "--stop", "0.05", "--out", csv, "--quiet")
-    assert rc == 0 and "not found" not in err and csv_rows(csv) >= 5, err
-
-
-def test_u_corrupt_fmu_in_fmu_dir_is_named_as_corrupt(built_fmus, fmu_dir, tmp_path, capsys):
-    import shutil
-
-    d = tmp_path / "fmus"
-    shutil.copytree(fmu_dir, d)
-    (d / "Vehicle.fmu").write_bytes(b"garbage")
-    rc, err = rc_of(capsys, "run", "--fmu-dir", d, "--stop", "0.05", "--out", tmp_path / "r.csv", "--quiet")
-    assert "Vehicle.fmu': it is not a readable FMU (not a zip archive)" in err and "source changed" not in err, err
-    assert rc == 0 and zipfile.is_zipfile(d / "Vehicle.fmu")
-
-
-def test_u_freqresp_zero_points_refused_leaving_nothing(tmp_path, capsys):
-    out = tmp_path / "fr"
-    rc, err = rc_of(capsys, "freqresp", "--points", "0", "--out", out)
-    assert rc == 2 and "--points 0 must be >= 2" in err and not out.exists(), err
-    rc, err = rc_of(capsys, "freqresp", "--omega-min", "0", "--out", out)
-    assert rc == 2 and "--omega-min: '0' must be > 0" in err and not out.exists(), err
-
-
-def test_u_untrusted_text_is_quoted(ssp, tmp_path):
-    evil = "Vehicle\u202e.fmu"  # a right-to-left override: printed raw it would reorder the line
-    bad = _rewrite(ssp, tmp_path / "evil.ssp",
-                   lambda d: d.replace(b'source="resources/Vehicle.fmu"', f'source="{evil}"'.encode()))
-    with pytest.raises(SspError) as e:
-        load_ssp(bad)
-    assert repr(evil) in str(e.value) and "\u202e" not in str(e.value)
-
-
-@pytest.mark.parametrize("var", ["=HYPERLINK(1)", "a,b", "x\ny", "@cmd"])
-def test_u_foreign_csv_headers_validated(tmp_path, var):
-    from vrtcosim.engine.execution import Execution
-    from vrtcosim.system import System
-    from vrtcosim.units.python import PythonUnit
-    from vrtcosim_fmus.common.glue import real_output
-
-    class Const:
-        def __init__(self, p):
-            pass
-
-        def initialize(self, t0, inputs):
-            pass
-
-        def step(self, t, h, inputs):
-            pass
-
-        def outputs(self, inputs):
-            return {var: 1.0}
-
-    s = System("foreign")
-    s.add_unit("u", factory=lambda name="u", **kw: PythonUnit(name, [real_output(var, "1", "x")], Const))
-    csv = tmp_path / "r.csv"
-    ex = Execution(s, stop=0.01, step=1e-3, output=csv)
-    with pytest.raises(ValueError, match="cannot be a CSV column"):
-        ex.run()
-    ex.close()
-    assert not csv.exists()
-
-
-FLOOD = r'''
-import os, socket, sys, time
-host, port = sys.argv[1].split("//")[1].split(":")
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-t0 = time.monotonic()
-end, n, rate = t0 + float(sys.argv[2]), 0, float(sys.argv[3])
-junk = [b"\xa5\x5a\x02" + os.urandom(60), os.urandom(64), b"\xa5\x5a" * 40]
-print("flooding", flush=True)
-while time.monotonic() < end:
-    if n > rate * (time.monotonic() - t0):  # a bounded flood: faster than any rig could drain is the OS's to stop
-        time.sleep(0.0005)
-        continue
-    for j in junk:
-        s.sendto(j, (host, int(port)))
-        n += 1
-print(n, flush=True)
-'''
-
-
-#: datagrams/s of the garbage flood: ~10x the session's own 200 frames/s and more than a real rig's link
-#: sees; a local flood faster than the rig drains its UDP buffer drops frames in the kernel (docs/security.md)
-FLOOD_RATE = 20_000
-
-
-def test_3_a_garbage_flood_does_not_starve_the_rig(tmp_path):
-    from vrtcosim.hil.rig import RigProcess
-
-    flood = tmp_path / "flood.py"
-    flood.write_text(FLOOD)
-    with RigProcess("--unit", "thruster", "--watchdog", "0.5") as rig:
-        u = _thruster_unit(rig.url)
-        fl = subprocess.Popen([PY, str(flood), rig.url, "1.2", str(FLOOD_RATE)], stdout=subprocess.PIPE, text=True)
-        try:
-            assert fl.stdout.readline().strip() == "flooding"
-            thrust = _drive(u, 200, volts=5.0)  # 1 s at 200 Hz while the flood runs
-        finally:
-            sent = int(fl.communicate(timeout=10)[0].strip())
-        st = dict(u.stats)
-        u.free()
-        log = rig.stop()
-    garbage = int(log.split("garbage ")[1].split(",")[0])
-    assert sent > 1000 and garbage > 1000, (sent, garbage)
-    assert st["received"] >= 150 and "watchdog:" not in log, (st, log[-500:])  # the session kept being served
-    assert 0.5 < thrust[-1] < 1.0  # 5 V: settling towards T_ss = 0.98 N
-
-
-def test_3_hello_size_and_depth_bounded():
-    from vrtcosim.hil.protocol import HELLO, MAX_HELLO, Frame, ProtocolError
-
-    deep = b"[" * 50 + b"]" * 50
-    with pytest.raises(ProtocolError, match="nested deeper than 8"):
-        Frame(HELLO, payload=deep).json()
-    with pytest.raises(ProtocolError, match=f"exceeds {MAX_HELLO}"):
-        Frame(HELLO, payload=b'{"a": "' + b"x" * MAX_HELLO + b'"}').json()
-
-
-@pytest.mark.parametrize("option, value, why", [
-    ("--noise", "nan", ">= 0"),
-    ("--sample-rate", "inf", "> 0"), ("--latency", "-1", ">= 0"), ("--jitter", "-0.5", ">= 0"),
-    ("--drift", "nan", "a finite number"),
-])
-def test_rig_numeric_options_are_checked_by_name(capsys, option, value, why):
-    with pytest.raises(SystemExit) as e:
-        main(["rig", option, value])
-    assert e.value.code == 2
-    err = capsys.readouterr().err
-    assert f"{option} {value!r}" in err and why in err
