@@ -94,7 +94,7 @@ MS5 = 5_000_000  # 200 Hz
     ("file:../victim.txt", "../victim.txt"),          # file: URI with ..
     ("../victim.txt", "../victim.txt"),               # plain ..
 ])
-def test_1_ssp_cannot_write_outside_its_folder(ssp, tmp_path, capsys, source, member):
+def test_ssp_cannot_write_outside_its_folder(ssp, tmp_path, capsys, source, member):
     work = tmp_path / "work"
     work.mkdir()
     victim = tmp_path / "victim.txt"
@@ -110,7 +110,7 @@ def test_1_ssp_cannot_write_outside_its_folder(ssp, tmp_path, capsys, source, me
     assert not (work / "r.csv").exists()
 
 
-def test_1_folder_ssp_pointing_outside_refused_unless_allowed(ssp, tmp_path):
+def test_folder_ssp_pointing_outside_refused_unless_allowed(ssp, tmp_path):
     folder = tmp_path / "unzipped"
     with zipfile.ZipFile(ssp) as z:
         z.extractall(folder)
@@ -123,7 +123,7 @@ def test_1_folder_ssp_pointing_outside_refused_unless_allowed(ssp, tmp_path):
     assert Path(s.units["vehicle"].source).resolve() == (tmp_path / "Vehicle.fmu").resolve()
 
 
-def test_u_folder_ssp_runs_and_is_not_reported_missing(ssp, tmp_path, capsys):
+def test_folder_ssp_runs_and_is_not_reported_missing(ssp, tmp_path, capsys):
     folder = tmp_path / "unzipped"
     with zipfile.ZipFile(ssp) as z:
         z.extractall(folder)
@@ -132,7 +132,7 @@ def test_u_folder_ssp_runs_and_is_not_reported_missing(ssp, tmp_path, capsys):
     assert rc == 0 and "not found" not in err and csv_rows(csv) >= 5, err
 
 
-def test_u_untrusted_text_is_quoted(ssp, tmp_path):
+def test_untrusted_text_is_quoted(ssp, tmp_path):
     evil = "Vehicle\u202e.fmu"  # a right-to-left override: printed raw it would reorder the line
     bad = _rewrite(ssp, tmp_path / "evil.ssp",
                    lambda d: d.replace(b'source="resources/Vehicle.fmu"', f'source="{evil}"'.encode()))
@@ -142,7 +142,7 @@ def test_u_untrusted_text_is_quoted(ssp, tmp_path):
 
 
 # ============================================================ SSP export
-def test_2_export_refuses_hostile_component_names(built_fmus, fmu_dir, tmp_path):
+def test_export_refuses_hostile_component_names(built_fmus, fmu_dir, tmp_path):
     from vrtcosim.design import default_system
 
     s = default_system(fmu_dir)
@@ -157,7 +157,7 @@ def test_2_export_refuses_hostile_component_names(built_fmus, fmu_dir, tmp_path)
     (["--step", "0"], "--step '0' must be a finite number > 0"),
     (["--stop", "5", "--step", "0.003"], "not on the step grid"),
 ])
-def test_10_export_ssp_error_exits_non_zero_and_writes_nothing(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
+def test_export_ssp_error_exits_non_zero_and_writes_nothing(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
     out = tmp_path / "s.ssp"
     rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", out, *args)
     assert rc == 2 and msg in err, err
@@ -169,7 +169,7 @@ def test_10_export_ssp_error_exits_non_zero_and_writes_nothing(built_fmus, fmu_d
     ("a\x01b.txt", "control character"), ("dir\\x.txt", "backslash"), ("/etc/x", "absolute path"),
     ("x/../../y", "outside the archive"),
 ])
-def test_1_hostile_member_names_refused_before_anything_is_written(ssp, tmp_path, member, why):
+def test_hostile_member_names_refused_before_anything_is_written(ssp, tmp_path, member, why):
     bad = _rewrite(ssp, tmp_path / "bad.ssp", extra=[(member, b"x")])
     out = tmp_path / "extract"
     with pytest.raises(SspError, match=why):
@@ -177,7 +177,7 @@ def test_1_hostile_member_names_refused_before_anything_is_written(ssp, tmp_path
     assert not out.exists() or not any(out.rglob("*"))
 
 
-def test_1_symlink_and_duplicate_members_refused(ssp, tmp_path):
+def test_symlink_and_duplicate_members_refused(ssp, tmp_path):
     link = zipfile.ZipInfo("resources/link")
     link.external_attr = (0o120777 << 16)
     dup = tmp_path / "dup.ssp"
@@ -197,7 +197,7 @@ def test_1_symlink_and_duplicate_members_refused(ssp, tmp_path):
         load_ssp(sym)
 
 
-def test_2_zip_bomb_refused_before_100_MB_are_read(ssp, tmp_path, capsys):
+def test_zip_bomb_refused_before_100_MB_are_read(ssp, tmp_path, capsys):
     import resource
 
     bomb = tmp_path / "bomb.ssp"
@@ -219,7 +219,7 @@ def test_2_zip_bomb_refused_before_100_MB_are_read(ssp, tmp_path, capsys):
     assert not (tmp_path / "r.csv").exists()
 
 
-def test_2_lying_header_caught_while_streaming(tmp_path):
+def test_lying_header_caught_while_streaming(tmp_path):
     from vrtcosim.ssp.archive import Limits, SafeArchive
 
     z = tmp_path / "lie.zip"
@@ -238,7 +238,7 @@ def test_2_lying_header_caught_while_streaming(tmp_path):
     assert not (tmp_path / "out" / "a.bin").exists()
 
 
-def test_2_limits_from_environment_and_flags(ssp, tmp_path, capsys, monkeypatch):
+def test_limits_from_environment_and_flags(ssp, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("VRTCOSIM_ARCHIVE_MAX_ENTRIES", "3")
     with pytest.raises(SspError, match="more than the limit 3 .VRTCOSIM_ARCHIVE_MAX_ENTRIES"):
         load_ssp(ssp)
@@ -263,7 +263,7 @@ SSV_G = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def test_5_params_unit_is_checked_as_ssp_import_does(built_fmus, fmu_dir, tmp_path, capsys):
+def test_params_unit_is_checked_as_ssp_import_does(built_fmus, fmu_dir, tmp_path, capsys):
     from vrtcosim.ssp import write_ssv
 
     ssv = tmp_path / "rig.ssv"
@@ -276,7 +276,7 @@ def test_5_params_unit_is_checked_as_ssp_import_does(built_fmus, fmu_dir, tmp_pa
     assert rc_of(capsys, "run", "--params", ok, "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, "--quiet")[0] == 0
 
 
-def test_u_parameter_twice_in_an_ssv_refused(built_fmus, fmu_dir, tmp_path, capsys):
+def test_parameter_twice_in_an_ssv_refused(built_fmus, fmu_dir, tmp_path, capsys):
     ssv = tmp_path / "twice.ssv"
     ssv.write_text(SSV_G.replace('<ssv:Real value="12000" unit="g"/>', '<ssv:Real value="12"/>')
                    .replace("</ssv:Parameters>", '<ssv:Parameter name="vehicle.mass"><ssv:Real value="13"/>'
@@ -286,7 +286,7 @@ def test_u_parameter_twice_in_an_ssv_refused(built_fmus, fmu_dir, tmp_path, caps
 
 
 @pytest.mark.parametrize("seed", ["4294967297", "2147483648"])
-def test_6_integer_outside_the_fmi_range_refused(built_fmus, fmu_dir, tmp_path, capsys, seed):
+def test_integer_outside_the_fmi_range_refused(built_fmus, fmu_dir, tmp_path, capsys, seed):
     csv = tmp_path / "r.csv"
     rc, err = rc_of(capsys, "run", "--set", f"ocean.seed={seed}", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv)
     assert rc != 0 and f"'ocean.seed' = {seed} is outside the FMI 2.0 Integer range" in err, err
@@ -294,7 +294,7 @@ def test_6_integer_outside_the_fmi_range_refused(built_fmus, fmu_dir, tmp_path, 
 
 
 # ============================================================ FMU folders
-def test_u_corrupt_fmu_in_fmu_dir_is_named_as_corrupt(built_fmus, fmu_dir, tmp_path, capsys):
+def test_corrupt_fmu_in_fmu_dir_is_named_as_corrupt(built_fmus, fmu_dir, tmp_path, capsys):
     import shutil
 
     d = tmp_path / "fmus"
@@ -315,14 +315,14 @@ def test_u_corrupt_fmu_in_fmu_dir_is_named_as_corrupt(built_fmus, fmu_dir, tmp_p
     (["--record", ","], "--record ',' selects nothing"),
     (["--archive-max-ratio", "0"], "--archive-max-ratio 0.0 must be > 0"),
 ])
-def test_u_numeric_options_named(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
+def test_numeric_options_named(built_fmus, fmu_dir, tmp_path, capsys, args, msg):
     csv = tmp_path / "r.csv"
     rc, err = rc_of(capsys, "run", "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", csv, *args)
     assert rc != 0 and msg in err and "Traceback" not in err and "Overflow" not in err, err
     assert not csv.exists()
 
 
-def test_11_infinite_hello_timeout_and_bad_timeout_refused(built_fmus, fmu_dir, tmp_path, capsys):
+def test_infinite_hello_timeout_and_bad_timeout_refused(built_fmus, fmu_dir, tmp_path, capsys):
     t0 = time.monotonic()
     rc, err = rc_of(capsys, "run", "--real-time", "--swap", "thruster=udp://127.0.0.1:9?hello_timeout=inf",
                     "--fmu-dir", fmu_dir, "--stop", "0.1", "--out", tmp_path / "r.csv")
@@ -333,13 +333,13 @@ def test_11_infinite_hello_timeout_and_bad_timeout_refused(built_fmus, fmu_dir, 
         assert rc == 2 and f"--timeout {bad!r}" in err, err
 
 
-def test_u_unknown_rig_url_option_refused(built_fmus, fmu_dir, tmp_path, capsys):
+def test_unknown_rig_url_option_refused(built_fmus, fmu_dir, tmp_path, capsys):
     rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, "udp://127.0.0.1:9?dealine=0.001")
     assert rc != 0 and "unknown option 'dealine' (did you mean: deadline?)" in err, err
     assert not csv.exists()
 
 
-def test_u_freqresp_zero_points_refused_leaving_nothing(tmp_path, capsys):
+def test_freqresp_zero_points_refused_leaving_nothing(tmp_path, capsys):
     out = tmp_path / "fr"
     rc, err = rc_of(capsys, "freqresp", "--points", "0", "--out", out)
     assert rc == 2 and "--points 0 must be >= 2" in err and not out.exists(), err
@@ -351,13 +351,13 @@ def test_u_freqresp_zero_points_refused_leaving_nothing(tmp_path, capsys):
                                        (["--count", "0"], "--count 0 must be >= 1"),
                                        (["--count", "-1"], "--count -1 must be >= 1"),
                                        (["--timeout", "nan"], "--timeout 'nan'")])
-def test_13_rig_ping_options_validated(capsys, args, msg):
+def test_rig_ping_options_validated(capsys, args, msg):
     rc, err = rc_of(capsys, "rig-ping", "udp://127.0.0.1:9", *args)
     assert rc == 2 and msg in err and "hold_steps" not in err and "convert" not in err, err
 
 
 # ============================================================ outputs and recording
-def test_7_second_run_on_the_same_out_is_refused(built_fmus, fmu_dir, tmp_path, capsys):
+def test_second_run_on_the_same_out_is_refused(built_fmus, fmu_dir, tmp_path, capsys):
     from vrtcosim.engine.recording import read_csv, read_sidecar
 
     csv = tmp_path / "r.csv"
@@ -377,7 +377,7 @@ def test_7_second_run_on_the_same_out_is_refused(built_fmus, fmu_dir, tmp_path, 
     assert np.all(np.diff(data["time"]) > 0)  # one run's rows, not two interleaved
 
 
-def test_7_output_folder_is_locked(tmp_path):
+def test_output_folder_is_locked(tmp_path):
     from vrtcosim.engine.recording import OutputError, lock_folder
 
     with lock_folder(tmp_path / "res"):
@@ -391,7 +391,7 @@ def test_7_output_folder_is_locked(tmp_path):
     assert [p.name for p in (tmp_path / "kept").iterdir()] == ["a.csv"]  # no lock file left behind
 
 
-def test_8_out_equal_to_an_input_is_refused(built_fmus, fmu_dir, ssp, tmp_path, capsys):
+def test_out_equal_to_an_input_is_refused(built_fmus, fmu_dir, ssp, tmp_path, capsys):
     from vrtcosim.ssp import write_ssv
 
     sys_file = tmp_path / "system.ssp"
@@ -406,7 +406,7 @@ def test_8_out_equal_to_an_input_is_refused(built_fmus, fmu_dir, ssp, tmp_path, 
     assert rc != 0 and "is an input of this run" in err and ssv.read_bytes() == before
 
 
-def test_9_export_does_not_replace_a_device_or_follow_a_symlink(built_fmus, fmu_dir, tmp_path, capsys):
+def test_export_does_not_replace_a_device_or_follow_a_symlink(built_fmus, fmu_dir, tmp_path, capsys):
     import stat
 
     rc, err = rc_of(capsys, "export-ssp", "--fmu-dir", fmu_dir, "--out", "/dev/null")
@@ -423,7 +423,7 @@ def test_9_export_does_not_replace_a_device_or_follow_a_symlink(built_fmus, fmu_
     assert zipfile.is_zipfile(ok) and [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
-def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fmus, fmu_dir, tmp_path):
+def test_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fmus, fmu_dir, tmp_path):
     import errno
 
     from vrtcosim.design import default_system
@@ -454,7 +454,7 @@ def test_4_write_error_ends_the_run_naming_the_file_with_a_true_sidecar(built_fm
     assert csv.read_bytes().endswith(b"\n") and side["rows"] == len(data)  # the sidecar counts the rows on disk
 
 
-def test_12_failure_before_the_first_record_point_keeps_t0(tmp_path):
+def test_failure_before_the_first_record_point_keeps_t0(tmp_path):
     from vrtcosim.engine.execution import Execution
     from vrtcosim.engine.recording import read_csv, read_sidecar
     from vrtcosim.system import System
@@ -489,7 +489,7 @@ def test_12_failure_before_the_first_record_point_keeps_t0(tmp_path):
 
 
 @pytest.mark.parametrize("var", ["=HYPERLINK(1)", "a,b", "x\ny", "@cmd"])
-def test_u_foreign_csv_headers_validated(tmp_path, var):
+def test_foreign_csv_headers_validated(tmp_path, var):
     from vrtcosim.engine.execution import Execution
     from vrtcosim.system import System
     from vrtcosim.units.python import PythonUnit
@@ -526,7 +526,7 @@ def _hybrid(rig_url, csv, fmu_dir, stop="30"):
 
 
 @pytest.mark.parametrize("sig, rc", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
-def test_4_sigterm_and_sighup_are_safe_exits(built_fmus, fmu_dir, tmp_path, sig, rc):
+def test_sigterm_and_sighup_are_safe_exits(built_fmus, fmu_dir, tmp_path, sig, rc):
     from vrtcosim.engine.recording import read_csv, read_sidecar
     from vrtcosim.hil.rig import RigProcess
 
@@ -550,7 +550,7 @@ def test_4_sigterm_and_sighup_are_safe_exits(built_fmus, fmu_dir, tmp_path, sig,
     assert side["cleanup_errors"] == [] and data["time"][-1] == side["time_reached"]
 
 
-def test_4_sigkill_leaves_the_rig_to_its_watchdog(built_fmus, fmu_dir, tmp_path):
+def test_sigkill_leaves_the_rig_to_its_watchdog(built_fmus, fmu_dir, tmp_path):
     from vrtcosim.hil.rig import RigProcess
 
     csv = tmp_path / "r.csv"
@@ -596,7 +596,7 @@ finally:
 
 
 @pytest.mark.parametrize("phase", ["initialize", "loop"])
-def test_4_sigterm_at_a_named_start_up_phase(built_fmus, fmu_dir, tmp_path, phase):
+def test_sigterm_at_a_named_start_up_phase(built_fmus, fmu_dir, tmp_path, phase):
     from vrtcosim.engine.recording import read_csv, read_sidecar
 
     drv = tmp_path / "drv.py"
@@ -662,7 +662,7 @@ def _drive(u, steps, volts=1.0, k0=0, hook=None):
     return out
 
 
-def test_3_spoofed_commands_and_stop_are_refused(tmp_path):
+def test_spoofed_commands_and_stop_are_refused(tmp_path):
     from vrtcosim.hil.protocol import COMMAND
     from vrtcosim.hil.rig import RigProcess
 
@@ -695,7 +695,7 @@ def test_3_spoofed_commands_and_stop_are_refused(tmp_path):
     assert "'peer': " in stats and "'sequence': 1" in stats, stats
 
 
-def test_3_a_second_master_is_refused_while_a_session_runs(tmp_path):
+def test_a_second_master_is_refused_while_a_session_runs(tmp_path):
     from vrtcosim.hil.rig import RigProcess
     from vrtcosim.units.api import UnitError
 
@@ -710,7 +710,7 @@ def test_3_a_second_master_is_refused_while_a_session_runs(tmp_path):
     assert "refused HELLO" in log and "busy" in log
 
 
-def test_3_a_v1_peer_is_refused_naming_both_versions():
+def test_a_v1_peer_is_refused_naming_both_versions():
     import socket
 
     from vrtcosim.hil.protocol import HELLO, decode, encode, json_frame
@@ -727,7 +727,7 @@ def test_3_a_v1_peer_is_refused_naming_both_versions():
     assert "refused HELLO seq 5" in log and "version" in log
 
 
-def test_3_hmac_key_required_off_loopback_and_checked(tmp_path, capsys):
+def test_hmac_key_required_off_loopback_and_checked(tmp_path, capsys):
     from vrtcosim.hil.rig import RigProcess
     from vrtcosim.units.api import UnitError
 
@@ -769,7 +769,7 @@ print(n, flush=True)
 FLOOD_RATE = 20_000
 
 
-def test_3_a_garbage_flood_does_not_starve_the_rig(tmp_path):
+def test_a_garbage_flood_does_not_starve_the_rig(tmp_path):
     from vrtcosim.hil.rig import RigProcess
 
     flood = tmp_path / "flood.py"
@@ -791,7 +791,7 @@ def test_3_a_garbage_flood_does_not_starve_the_rig(tmp_path):
     assert 0.5 < thrust[-1] < 1.0  # 5 V: settling towards T_ss = 0.98 N
 
 
-def test_3_hello_size_and_depth_bounded():
+def test_hello_size_and_depth_bounded():
     from vrtcosim.hil.protocol import HELLO, MAX_HELLO, Frame, ProtocolError
 
     deep = b"[" * 50 + b"]" * 50
@@ -890,7 +890,7 @@ def _run_swapped(capsys, fmu_dir, tmp_path, url, *extra):
 
 
 @pytest.mark.parametrize("bad", [float("nan"), 1e300])
-def test_u_absurd_rig_reading_names_the_hardware_channel(built_fmus, fmu_dir, tmp_path, capsys, bad):
+def test_absurd_rig_reading_names_the_hardware_channel(built_fmus, fmu_dir, tmp_path, capsys, bad):
     from vrtcosim.engine.recording import read_csv, read_sidecar
 
     rig = FakeRig(value=lambda k: bad if k >= 20 else 0.01)
@@ -904,7 +904,7 @@ def test_u_absurd_rig_reading_names_the_hardware_channel(built_fmus, fmu_dir, tm
     assert side["outcome"] == "failed" and side["rows"] == len(read_csv(csv)) >= 1
 
 
-def test_u_hello_ack_initial_values_are_range_checked(built_fmus, fmu_dir, tmp_path, capsys):
+def test_hello_ack_initial_values_are_range_checked(built_fmus, fmu_dir, tmp_path, capsys):
     from vrtcosim.engine.recording import read_sidecar
 
     rig = FakeRig(ack={"initial": [1e300]})
@@ -917,7 +917,7 @@ def test_u_hello_ack_initial_values_are_range_checked(built_fmus, fmu_dir, tmp_p
     assert side["outcome"] == "failed" and "1e+300" in side["message"]  # not a "completed" run of garbage
 
 
-def test_u_a_deadline_shorter_than_the_measured_round_trip_is_refused_before_the_first_step(
+def test_a_deadline_shorter_than_the_measured_round_trip_is_refused_before_the_first_step(
         built_fmus, fmu_dir, tmp_path, capsys):
     from vrtcosim.engine.recording import read_sidecar
 
@@ -933,7 +933,7 @@ def test_u_a_deadline_shorter_than_the_measured_round_trip_is_refused_before_the
     assert side["outcome"] == "failed" and hw["frames"]["sent"] == 0 and len(hw["hello_rtt_s"]) == 5, hw
 
 
-def test_u_with_a_key_an_unauthenticated_error_does_not_end_the_hello():
+def test_with_a_key_an_unauthenticated_error_does_not_end_the_hello():
     import socket
     import threading
 
@@ -968,7 +968,7 @@ def test_u_with_a_key_an_unauthenticated_error_does_not_end_the_hello():
         u.free()
 
 
-def test_u_sequence_numbers_wrap_on_the_master():
+def test_sequence_numbers_wrap_on_the_master():
     rig = FakeRig(value=lambda k: 0.01)
     try:
         u = _thruster_unit(rig.url)
@@ -981,7 +981,7 @@ def test_u_sequence_numbers_wrap_on_the_master():
     assert out == [0.01] * 6 and st["received"] == 6 and st["missed"] == 0 and u._seq == 3, st
 
 
-def test_u_with_a_key_an_unauthenticated_safe_confirmation_is_not_one():
+def test_with_a_key_an_unauthenticated_safe_confirmation_is_not_one():
     from vrtcosim.hil.protocol import FLAG_SAFE, MEASUREMENT, decode, encode, values_frame
 
     rig = FakeRig()
@@ -1006,7 +1006,7 @@ def test_u_with_a_key_an_unauthenticated_safe_confirmation_is_not_one():
     assert st["safe_acked"] == 0 and st["safe_sent"] == 3, st
 
 
-def test_u_protocol_mismatch_is_named(built_fmus, fmu_dir, tmp_path, capsys):
+def test_protocol_mismatch_is_named(built_fmus, fmu_dir, tmp_path, capsys):
     rig = FakeRig(v1=True)
     try:
         rc, err, csv = _run_swapped(capsys, fmu_dir, tmp_path, rig.url)
@@ -1021,7 +1021,7 @@ def test_u_protocol_mismatch_is_named(built_fmus, fmu_dir, tmp_path, capsys):
     assert rc == 1 and "claims protocol version 3; this master speaks version 2" in err, err
 
 
-def test_u_duplicated_measurements_are_not_negative_losses(built_fmus, fmu_dir, tmp_path, capsys):
+def test_duplicated_measurements_are_not_negative_losses(built_fmus, fmu_dir, tmp_path, capsys):
     from vrtcosim.engine.recording import read_sidecar
 
     rig = FakeRig(value=lambda k: 0.01, twice=True)
@@ -1034,7 +1034,7 @@ def test_u_duplicated_measurements_are_not_negative_losses(built_fmus, fmu_dir, 
     assert rc == 0 and frames["lost"] >= 0 and frames["late"] <= frames["missed"] and frames["duplicate"] > 50, frames
 
 
-def test_u_degraded_link_is_visible_in_the_summary(built_fmus, fmu_dir, tmp_path, capsys):
+def test_degraded_link_is_visible_in_the_summary(built_fmus, fmu_dir, tmp_path, capsys):
     from vrtcosim.hil.rig import RigProcess
 
     with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3", "--watchdog", "1") as rig:
