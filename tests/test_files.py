@@ -217,7 +217,88 @@ def test_experiment_symlink_in_the_out_folder_is_refused(tmp_path, capsys):
     rc, err = rc_of(capsys, "filter-design", "--out", d)
     assert rc != 0 and f"'{d / 'filter_design.json'}' is a symbolic link" in err, err
     assert victim.read_text() == "precious\n" and (d / "filter_design.json").is_symlink()
-    assert folder_state(d) == "incomplete"  # what it wrote before the refusal is not taken for a result
+    # refused before the work: nothing written, the folder as it was (no journal, no manifest)
+    assert folder_state(d) == "unknown" and [p.name for p in d.iterdir()] == ["filter_design.json"]
+
+
+# ============================================================ symlinked folders: the user's followed, planted ones not
+
+
+def test_a_symlinked_parent_the_user_named_is_followed(tmp_path):
+    real = tmp_path / "scratch" / "results"
+    real.mkdir(parents=True)
+    (tmp_path / "results").symlink_to(real)  # the user's own layout: results -> /scratch/results
+    write_text(tmp_path / "results" / "r.json", "{}")
+    assert (real / "r.json").read_text() == "{}" and (tmp_path / "results").is_symlink()
+    sf = StreamFile(tmp_path / "results" / "sub" / "r.csv")  # a subfolder created through the user's link
+    sf.write_rows(["time", "0.0"])
+    sf.close()
+    assert (real / "sub" / "r.csv").read_text() == "time\n0.0\n"
+
+
+def test_a_symlinked_output_folder_the_user_named_is_followed(tmp_path):
+    real = tmp_path / "scratch"
+    real.mkdir()
+    (tmp_path / "results").symlink_to(real)
+    with output_folder(tmp_path / "results"):
+        write_text(tmp_path / "results" / "sub" / "a.json", "{}")
+    assert (real / "sub" / "a.json").read_text() == "{}" and folder_state(real) == "complete"
+    assert json.loads((real / MANIFEST).read_text())["files"][0]["name"] == "sub/a.json"
+
+
+def test_a_symlinked_subfolder_inside_an_output_folder_is_refused_before_any_work(tmp_path):
+    victim = tmp_path / "elsewhere"
+    victim.mkdir()
+    (victim / "transient.json").write_text("precious\n")
+    res = tmp_path / "results"
+    res.mkdir()
+    (res / "transient").symlink_to(victim)  # planted: results/transient -> ~/x
+    with pytest.raises(OutputError, match=r"'.*results/transient' is a symbolic link \(to .*elsewhere'\) inside the "
+                                          r"output folder; refusing to write through it"):
+        with output_folder(res):
+            raise AssertionError("the work ran")
+    assert (victim / "transient.json").read_text() == "precious\n" and folder_state(res) == "unknown"
+
+
+def test_a_symlink_planted_inside_an_output_folder_while_it_is_written_is_never_followed(tmp_path):
+    victim = tmp_path / "elsewhere"
+    victim.mkdir()
+    (victim / "transient.json").write_text("precious\n")
+    res = tmp_path / "results"
+    with output_folder(res):
+        write_text(res / "a.json", "{}")
+        (res / "transient").symlink_to(victim)  # planted while the command runs
+        with pytest.raises(OutputError, match=r"'.*results/transient' is a symbolic link inside the output folder"):
+            write_text(res / "transient" / "transient.json", "{}")
+        with pytest.raises(OutputError, match=r"is a symbolic link"):
+            StreamFile(res / "transient" / "transient.json")
+        (res / "transient").unlink()
+        (res / "transient").mkdir()
+        write_text(res / "transient" / "transient.json", "{}")
+    assert (victim / "transient.json").read_text() == "precious\n"
+    assert (res / "transient" / "transient.json").read_text() == "{}" and folder_state(res) == "complete"
+
+
+def test_a_subfolder_swapped_for_a_symlink_loses_no_file_where_it_points_as_stale(tmp_path):
+    res = tmp_path / "results"
+    with output_folder(res):
+        write_text(res / "sub" / "fig.png", "old")
+    victim = tmp_path / "elsewhere"
+    victim.mkdir()
+    (victim / "fig.png").write_text("precious\n")
+    import shutil
+
+    shutil.rmtree(res / "sub")
+    (res / "sub").symlink_to(victim)  # the earlier run's sub/fig.png now names the victim
+    with pytest.raises(OutputError, match="is a symbolic link"):
+        with output_folder(res):
+            pass
+    (res / "sub").unlink()
+    (res / "sub").mkdir()
+    with output_folder(res):
+        (res / "sub").rmdir()
+        (res / "sub").symlink_to(victim)  # planted after the start: the stale sub/fig.png is not removed there
+    assert (victim / "fig.png").read_text() == "precious\n"
 
 
 # ============================================================ commands: outputs onto inputs

@@ -17,7 +17,7 @@ import numpy as np
 from vrtcosim import __version__
 from vrtcosim.design import Design
 from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - jsonable: the one conversion
-from vrtcosim.files import replace_at_end
+from vrtcosim.files import make_folder, replace_at_end
 
 # --------------------------------------------------------------------------- regimes
 
@@ -112,12 +112,9 @@ def as_physical_design(design: Any = None) -> Design:
 
 
 def out_dir(path) -> Path:
-    """Create (if needed) and return the output folder; a clear error if it is a file."""
-    p = Path(path)
-    if p.is_symlink() or (p.exists() and not p.is_dir()):
-        raise ValueError(f"output folder '{p}' exists and is not a folder (or is a symbolic link)")
-    p.mkdir(parents=True, exist_ok=True)
-    return p
+    """Create (if needed) and return the output folder; a clear error if it is not a folder, or if it is a
+    symlink inside a command's output folder (:func:`vrtcosim.files.make_folder`)."""
+    return make_folder(path, "output folder")
 
 
 def write_table(path, columns: Mapping[str, Sequence], fmt: str = "%.10g") -> Path:

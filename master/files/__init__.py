@@ -1,7 +1,7 @@
 """One safe writer and one safe reader for every file a command writes or reads from a user.
 
 Writing: :func:`check_output` (no symlink, no non-regular file, no input of the command -- a folder
-input stands for every file in it -- and no other output of it), :func:`replace_at_end` (mkstemp +
+input stands for every file in it -- and no other output of it), :func:`replace_at_end` (a new file +
 rename), :class:`StreamFile` (whole rows; cut back to the last whole row on a write error),
 :func:`lock_folder` (``flock`` on the folder itself: no lock file) and :func:`output_folder` (a journal
 marks the folder incomplete until the final manifest; stale files of an earlier run removed).
@@ -21,8 +21,8 @@ import inspect
 import json
 import os
 import re
+import secrets
 import stat
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -100,6 +100,9 @@ def check_output(path, inputs: Iterable = (), what: str = "--out", outputs: Iter
     path = Path(path)
     if path.is_symlink():
         raise OutputError(f"{what} {str(path)!r} is a symbolic link; refusing to write through it")
+    owner = _owner(path)
+    if owner is not None:  # inside a command's output folder: no symlink between the folder and the file
+        _check_inside(owner[0], owner[1][:-1], path, what)
     if path.exists():
         mode = path.stat().st_mode
         if not stat.S_ISREG(mode):
@@ -126,51 +129,178 @@ _tx_lock = threading.Lock()
 _transactions: Dict[Path, "_Transaction"] = {}
 
 
-def _transaction_inputs(path: Path) -> List[Path]:
-    """The inputs declared by the transactions of the folders holding ``path`` (never written, never removed)."""
+def _owner(path) -> Optional[tuple]:
+    """``(transaction, parts)``: the transaction of the output folder holding ``path`` and the path's parts
+    below that folder (as the path names them: through the folder's name or its real path), else None."""
     with _tx_lock:
         txs = list(_transactions.values())
-    p = Path(os.path.abspath(path))
-    return [i for tx in txs if tx.root == p.parent or tx.root in p.parents for i in tx.inputs]
+    if not txs:
+        return None
+    a = Path(os.path.abspath(path))
+    for tx in txs:
+        for base in (tx.named, tx.root):
+            if base in a.parents:
+                return tx, a.relative_to(base).parts
+    with contextlib.suppress(OSError, ValueError):  # reached through another name of the folder
+        real = Path(os.path.realpath(a.parent))
+        for tx in txs:
+            if tx.root == real or tx.root in real.parents:
+                return tx, real.relative_to(tx.root).parts + (a.name,)
+    return None
+
+
+def _check_inside(tx: "_Transaction", parts, path: Path, what: str) -> None:
+    """Refuse a symbolic link (or a non-folder) among the folders ``parts`` below ``tx``'s output folder."""
+    cur = tx.named
+    for part in parts:
+        cur = cur / part
+        try:
+            mode = os.lstat(cur).st_mode
+        except FileNotFoundError:
+            return  # created below, through folder descriptors that follow no link
+        except OSError:
+            return
+        if stat.S_ISLNK(mode):
+            raise OutputError(f"{what} {str(path)!r}: {str(cur)!r} is a symbolic link inside the output folder "
+                              f"{str(tx.named)!r}; refusing to write through it")
+        if not stat.S_ISDIR(mode):
+            raise OutputError(f"{what} {str(path)!r}: {str(cur)!r} is not a folder ({_kind(mode)})")
+
+
+_DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC
+
+
+def _open_below(fd: int, part: str, create: bool, path: Path, what: str, tx: "_Transaction", shown: Path) -> int:
+    """The folder ``part`` of the folder ``fd`` (created if ``create``), opened without following a link."""
+    for attempt in (0, 1):
+        try:
+            return os.open(part, _DIR_FLAGS | os.O_NOFOLLOW, dir_fd=fd)
+        except FileNotFoundError:
+            if not create or attempt:
+                raise
+            with contextlib.suppress(FileExistsError):
+                os.mkdir(part, 0o777, dir_fd=fd)
+        except OSError as e:
+            if e.errno in (errno.ELOOP, errno.ENOTDIR):
+                raise OutputError(f"{what} {str(path)!r}: {str(shown)!r} is a symbolic link or not a folder inside "
+                                  f"the output folder {str(tx.named)!r}; refusing to write through it") from None
+            raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+@contextlib.contextmanager
+def _folder_fd(path: Path, what: str, whole: bool = False) -> Iterator[int]:
+    """A descriptor of the folder holding ``path`` (``whole``: of ``path`` itself), created if missing.
+
+    Inside a command's output folder it is reached from the folder's own descriptor one part at a time
+    with ``O_NOFOLLOW``, so a symlink planted there (or swapped in meanwhile) is never followed; elsewhere
+    the folders the user named are followed (``results -> /scratch/results`` is the user's own layout).
+    """
+    path = Path(path)
+    owner = _owner(path)
+    parts = None if owner is None else (owner[1] if whole else owner[1][:-1])
+    if owner is None or owner[0].fd is None:
+        folder = path if whole else (path.parent if str(path.parent) else Path("."))
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder, _DIR_FLAGS)
+    else:
+        tx = owner[0]
+        fd = os.dup(tx.fd)
+        shown = tx.named
+        try:
+            for part in parts:
+                shown = shown / part
+                nfd = _open_below(fd, part, True, path, what, tx, shown)
+                os.close(fd)
+                fd = nfd
+        except BaseException:
+            os.close(fd)
+            raise
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
+def _temp_in(dfd: int, name: str) -> tuple:
+    """``(fd, temporary name)``: a new file beside ``name`` in the folder ``dfd`` (O_EXCL, unpredictable)."""
+    for _ in range(100):
+        tmp = f".{name}.{secrets.token_hex(4)}.part"
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600,
+                           dir_fd=dfd), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no free temporary name")  # pragma: no cover
+
+
+def _replaceable(dfd: int, name: str, path: Path, what: str) -> None:
+    """Refuse to rename over ``name`` if a symlink or a non-regular file was planted there meanwhile."""
+    try:
+        mode = os.stat(name, dir_fd=dfd, follow_symlinks=False).st_mode
+    except FileNotFoundError:
+        return
+    if not stat.S_ISREG(mode):
+        raise OutputError(f"{what} {str(path)!r} became a symbolic link or a non-regular file while it was "
+                          f"written; refusing to replace it")
+
+
+def make_folder(path, what: str = "output folder") -> Path:
+    """The folder ``path``, created if missing: one clear error if it is not a folder.
+
+    Inside a command's output folder no symlink is followed on the way to it nor at it (a planted
+    ``results/transient -> ~/x`` is refused); a folder the user named may be a symlink to a folder.
+    """
+    path = Path(path)
+    owner = _owner(path)
+    if owner is not None:
+        _check_inside(owner[0], owner[1], path, what)
+        with _folder_fd(path, what, whole=True):
+            return path
+    if path.is_symlink():
+        if not path.is_dir():
+            raise OutputError(f"{what} {str(path)!r} is a symbolic link to {os.path.realpath(path)!r}, not to a "
+                              f"folder")
+        return path
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{what} {str(path)!r} exists and is not a folder ({_kind(path.stat().st_mode)})")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _transaction_inputs(path: Path) -> List[Path]:
+    """The inputs declared by the transaction of the folder holding ``path`` (never written, never removed)."""
+    owner = _owner(path)
+    return [] if owner is None else list(owner[0].inputs)
 
 
 def _note_written(path: Path) -> None:
     """Tell the transaction of the folder holding ``path`` (if any) that this run wrote it."""
-    with _tx_lock:
-        txs = list(_transactions.values())
-    if not txs:
-        return
-    try:
-        p = Path(os.path.abspath(path))
-    except OSError:  # pragma: no cover
-        return
-    for tx in txs:
-        if tx.root == p.parent or tx.root in p.parents:
-            tx.note(p)
+    owner = _owner(path)
+    if owner is not None:
+        owner[0].note("/".join(owner[1]))
 
 
 @contextlib.contextmanager
 def replace_at_end(path, mode: str = "wb", inputs: Iterable = (), what: str = "--out", outputs: Iterable = (),
                    encoding: Optional[str] = None, newline: Optional[str] = None) -> Iterator[Any]:
-    """A file object for ``path`` that replaces it only when the block succeeds (mkstemp + rename)."""
+    """A file object for ``path`` that replaces it only when the block succeeds (a new file + rename)."""
     path = check_output(path, list(inputs) + _transaction_inputs(path), what, outputs)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        kw = {} if "b" in mode else {"encoding": encoding or "utf-8", "newline": newline}
-        with os.fdopen(fd, mode, **kw) as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644 & ~_umask())
-        if path.is_symlink() or (path.exists() and not path.is_file()):  # planted while we wrote
-            raise OutputError(f"{what} {str(path)!r} became a symbolic link or a non-regular file while it was "
-                              f"written; refusing to replace it")
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    with _folder_fd(path, what) as dfd:
+        fd, tmp = _temp_in(dfd, path.name)
+        try:
+            kw = {} if "b" in mode else {"encoding": encoding or "utf-8", "newline": newline}
+            with os.fdopen(fd, mode, **kw) as f:
+                yield f
+                f.flush()
+                os.fchmod(f.fileno(), 0o644 & ~_umask())
+                os.fsync(f.fileno())
+            _replaceable(dfd, path.name, path, what)  # planted while we wrote
+            os.replace(tmp, path.name, src_dir_fd=dfd, dst_dir_fd=dfd)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp, dir_fd=dfd)
+            raise
     _note_written(path)
 
 
@@ -216,10 +346,12 @@ class StreamFile:
     def __init__(self, path, what: str = "--out", holder=None):
         self.path = check_output(path, what=what)
         self.what = what
-        if self.path.parent and not self.path.parent.exists():
-            self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
+            with _folder_fd(self.path, what) as dfd:
+                fd = os.open(self.path.name, os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC,
+                             0o644, dir_fd=dfd)
+        except OutputError:
+            raise
         except OSError as e:
             if e.errno == errno.ELOOP:
                 raise OutputError(f"{what} {str(self.path)!r} is a symbolic link; refusing to write through it") from None
@@ -326,28 +458,41 @@ def lock_folder(folder, what: str = "--out"):
     """Hold an output folder for one writer: ``flock`` on the folder itself (no lock file to unlink).
 
     A folder this call created is removed again if it is still empty at the end (nothing was written).
+    The folder the user named may be a symbolic link to a folder (followed, as its parents are); one
+    inside another command's output folder may not (see :func:`make_folder`).
     """
-    folder = Path(folder)
-    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
-        raise OutputError(f"{what} {str(folder)!r} is not a folder (or is a symbolic link)")
-    created = not folder.exists()
-    folder.mkdir(parents=True, exist_ok=True)
-    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    with _held_folder(Path(folder), what) as (f, _fd):
+        yield f
+
+
+@contextlib.contextmanager
+def _held_folder(folder: Path, what: str):
+    """:func:`lock_folder` yielding ``(folder, descriptor of the locked folder)``."""
+    owner = _owner(folder)
+    if owner is not None:  # inside another command's output folder: no symlink on the way nor at it
+        _check_inside(owner[0], owner[1], folder, what)
+    target = folder
+    if folder.is_symlink():
+        target = Path(os.path.realpath(folder))
+        if not target.is_dir():
+            raise OutputError(f"{what} {str(folder)!r} is a symbolic link to {str(target)!r}, not to a folder")
+    elif folder.exists() and not folder.is_dir():
+        raise OutputError(f"{what} {str(folder)!r} exists and is not a folder ({_kind(folder.stat().st_mode)})")
+    created = not target.exists()
+    target.mkdir(parents=True, exist_ok=True)
+    fd = os.open(target, _DIR_FLAGS | os.O_NOFOLLOW)
     st = os.fstat(fd)
     key = (st.st_dev, st.st_ino)
+    _flock(fd, folder, lambda: _folder_holder(folder))
     try:
-        _flock(fd, folder, lambda: _folder_holder(folder))
-    except OutputError:
-        raise
-    try:
-        now = os.stat(folder, follow_symlinks=False)
+        now = os.stat(target, follow_symlinks=False)
         if key != (now.st_dev, now.st_ino):  # removed or swapped between open and flock
             raise OutputError(f"{str(folder)!r} is being written by {_folder_holder(folder)}")
-        yield folder
+        yield folder, fd
     finally:
         if created:
             with contextlib.suppress(OSError):
-                folder.rmdir()  # only when empty: refused before writing anything, no empty folder left
+                target.rmdir()  # only when empty: refused before writing anything, no empty folder left
         os.close(fd)
 
 
@@ -374,9 +519,11 @@ def _names_in(path: Path) -> List[str]:
 
 
 class _Transaction:
-    def __init__(self, folder: Path, what: str):
+    def __init__(self, folder: Path, what: str, fd: Optional[int] = None):
         self.folder = folder
-        self.root = Path(os.path.abspath(folder))
+        self.named = Path(os.path.abspath(folder))  #: the folder as the user named it
+        self.root = Path(os.path.realpath(folder))  #: the folder itself (the user's symlinks followed)
+        self.fd = fd  #: the locked folder's descriptor: every file below it is reached from it
         self.what = what
         self.written: Dict[str, None] = {}
         self.inputs: List[Path] = []  # the command's input files: never written over, never removed as stale
@@ -385,12 +532,19 @@ class _Transaction:
         self.t_fs = self.t0  # the file system's clock at the start: the journal's mtime (set when written)
         self._lock = threading.Lock()
 
-    def rel(self, p: Path) -> Optional[str]:
-        try:
-            r = Path(os.path.abspath(p)).relative_to(self.root).as_posix()
-        except ValueError:
-            return None
-        return None if r in (".", JOURNAL, MANIFEST) else r
+    def rel(self, p) -> Optional[str]:
+        """``p``'s name below the folder (a path, or already such a name), None outside or for its records."""
+        if isinstance(p, str):
+            r = p
+        else:
+            a, r = Path(os.path.abspath(p)), None
+            for base in (self.named, self.root):
+                if base in a.parents:
+                    r = a.relative_to(base).as_posix()
+                    break
+            if r is None:
+                return None
+        return None if r in (".", "", JOURNAL, MANIFEST) else r
 
     def note(self, p: Path) -> None:
         r = self.rel(p)
@@ -404,7 +558,22 @@ class _Transaction:
                 "note": "the command writing this folder has not finished (or was interrupted): "
                         "its files are not a complete result",
                 "files": list(self.written), "previous": self.previous}
-        _plain_write(self.folder / JOURNAL, json.dumps(data, indent=1) + "\n")
+        _plain_write(self.folder / JOURNAL, json.dumps(data, indent=1) + "\n", self.fd)
+
+    def refuse_links(self) -> None:
+        """Refuse a symbolic link anywhere in the folder (bounded walk), the command's own inputs apart."""
+        n = 0
+        for root, dirs, names in os.walk(self.folder):
+            for nm in dirs + names:
+                p = Path(root) / nm
+                n += 1
+                if n > MAX_INPUT_FILES:
+                    return
+                if p.is_symlink() and not any(Path(os.path.abspath(i)) == Path(os.path.abspath(p))
+                                              for i in self.inputs):
+                    raise OutputError(f"{self.what} {str(self.folder)!r}: {str(p)!r} is a symbolic link (to "
+                                      f"{os.readlink(p)!r}) inside the output folder; refusing to write through it "
+                                      f"(a folder a command owns holds no links)")
 
     def scan(self) -> None:
         """Files under the folder changed since the start (written by hands other than this module's)."""
@@ -433,13 +602,28 @@ class _Transaction:
             p = _safe_member(self.folder, name)
             if p is None or any(_same(p, i) for i in inputs):
                 continue
-            try:
-                if p.is_symlink() or p.is_file():
-                    p.unlink()
-                    removed.append(name)
-            except OSError:
-                pass
+            if self._unlink_below(name.split("/")):
+                removed.append(name)
         return removed
+
+    def _unlink_below(self, parts: List[str]) -> bool:
+        """Remove the file ``parts`` below the folder, reached without following a link (a folder on the way
+        replaced by a symlink since the earlier run removes nothing where it points)."""
+        fd = os.dup(self.fd) if self.fd is not None else os.open(self.folder, _DIR_FLAGS)
+        try:
+            for part in parts[:-1]:
+                nfd = os.open(part, _DIR_FLAGS | os.O_NOFOLLOW, dir_fd=fd)
+                os.close(fd)
+                fd = nfd
+            mode = os.stat(parts[-1], dir_fd=fd, follow_symlinks=False).st_mode
+            if stat.S_ISREG(mode) or stat.S_ISLNK(mode):
+                os.unlink(parts[-1], dir_fd=fd)
+                return True
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+        return False
 
     def manifest(self, removed: List[str]) -> str:
         files = []
@@ -459,20 +643,28 @@ class _Transaction:
                           indent=1) + "\n"
 
 
-def _plain_write(path: Path, text: str) -> None:
-    """A small bookkeeping file, replaced whole (mkstemp + rename), not noted in any transaction."""
-    if path.is_symlink() or (path.exists() and not path.is_file()):
-        raise OutputError(f"{str(path)!r} is a symbolic link or not a regular file; refusing to replace it")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+def _plain_write(path: Path, text: str, dfd: Optional[int] = None) -> None:
+    """A small bookkeeping file in the folder ``dfd`` (default: ``path``'s), replaced whole (a new file +
+    rename), not noted in any transaction."""
+    own = dfd is None
+    dfd = os.open(path.parent, _DIR_FLAGS) if own else dfd
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+        with contextlib.suppress(FileNotFoundError):
+            if not stat.S_ISREG(os.stat(path.name, dir_fd=dfd, follow_symlinks=False).st_mode):
+                raise OutputError(f"{str(path)!r} is a symbolic link or not a regular file; refusing to replace it")
+        fd, tmp = _temp_in(dfd, path.name)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(text)
+                os.fchmod(f.fileno(), 0o644 & ~_umask())
+            os.replace(tmp, path.name, src_dir_fd=dfd, dst_dir_fd=dfd)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp, dir_fd=dfd)
+            raise
+    finally:
+        if own:
+            os.close(dfd)
 
 
 @contextlib.contextmanager
@@ -486,14 +678,15 @@ def output_folder(folder, what: str = "--out", inputs: Iterable = ()):
     ``inputs``: the command's input files; one inside the folder is never written over nor removed.
     """
     with _tx_lock:
-        outer = _transactions.get(Path(os.path.abspath(folder)))
+        outer = _transactions.get(Path(os.path.realpath(folder)))
     if outer is not None:  # nested (the command's transaction around the API's): the outer one commits
         outer.inputs += [Path(i) for i in inputs if i is not None]
         yield Path(folder)
         return
-    with lock_folder(folder, what) as f:
-        tx = _Transaction(Path(f), what)
+    with _held_folder(Path(folder), what) as (f, fd):
+        tx = _Transaction(Path(f), what, fd)
         tx.inputs = [Path(i) for i in inputs if i is not None]
+        tx.refuse_links()  # before any work: a link planted in the folder is named now, not after an hour
         journal, manifest = tx.folder / JOURNAL, tx.folder / MANIFEST
         old_manifest = manifest.read_bytes() if manifest.is_file() and not manifest.is_symlink() else None
         tx.previous = list(dict.fromkeys(_names_in(journal) + _names_in(manifest)))
@@ -501,7 +694,7 @@ def output_folder(folder, what: str = "--out", inputs: Iterable = ()):
         tx.save_journal()
         tx.t_fs = os.stat(journal).st_mtime_ns
         with contextlib.suppress(OSError):
-            manifest.unlink()
+            os.unlink(MANIFEST, dir_fd=fd)
         with _tx_lock:
             _transactions[tx.root] = tx
         try:
@@ -514,9 +707,9 @@ def output_folder(folder, what: str = "--out", inputs: Iterable = ()):
             if not tx.written:  # nothing written: leave the folder as it was
                 with contextlib.suppress(OSError):
                     if old_manifest is not None:
-                        _plain_write(manifest, old_manifest.decode("utf-8", "replace"))
+                        _plain_write(manifest, old_manifest.decode("utf-8", "replace"), fd)
                     if not had_journal:
-                        journal.unlink()
+                        os.unlink(JOURNAL, dir_fd=fd)
             else:
                 with contextlib.suppress(OSError):
                     tx.save_journal()
@@ -525,8 +718,8 @@ def output_folder(folder, what: str = "--out", inputs: Iterable = ()):
             _transactions.pop(tx.root, None)
         tx.scan()
         removed = tx.remove_stale()
-        _plain_write(manifest, tx.manifest(removed))
-        journal.unlink()
+        _plain_write(manifest, tx.manifest(removed), fd)
+        os.unlink(JOURNAL, dir_fd=fd)
 
 
 def transactional(arg: str = "out", what: str = "out"):
@@ -681,4 +874,4 @@ def strict_int(text: str) -> int:
 __all__ = ["transactional", "strict_float", "strict_int", "is_number_text", "is_integer_text",
            "OutputError", "InputError", "check_output", "input_files", "replace_at_end", "write_bytes",
            "write_text", "write_json", "StreamFile", "lock_folder", "output_folder", "folder_state",
-           "open_input", "read_input", "read_text", "check_input", "JOURNAL", "MANIFEST"]
+           "open_input", "read_input", "read_text", "check_input", "JOURNAL", "MANIFEST", "make_folder"]
