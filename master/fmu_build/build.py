@@ -20,6 +20,7 @@ from pythonfmu import FmuBuilder
 import vrtcosim_fmus
 from vrtcosim import __version__
 from vrtcosim.errors import VrtcosimError
+from vrtcosim.files import check_output, make_folder, replace_at_end
 from vrtcosim.fmu_build import fmu_docs, reference
 from vrtcosim.fmu_build.pythonfmu_patch import check_libpython_name, default_libpython, patch_members, requirements
 from vrtcosim.units.models import MODELS, model_folder, product_models, slave_class
@@ -281,8 +282,8 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
     # (comparing versions) must not share a module
     pkg = f"vrtcosim_{unit}_fmu_{source_hash(unit)[:10]}"
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    dest = out_dir / f"{model_id}.fmu"
+    make_folder(out_dir, "FMU folder")
+    dest = check_output(out_dir / f"{model_id}.fmu", what="FMU")  # never through a link, never into a FIFO
     with tempfile.TemporaryDirectory(prefix=f"vrtcosim_build_{unit}_") as td:
         td = Path(td)
         root = td / pkg
@@ -295,11 +296,13 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
         if libpython is not None:
             shutil.copy2(Path(__file__).resolve().parent / "fmu_prelude.py", root / "_prelude.py")
         entry.write_text(template.format(model_id=model_id, pkg=pkg, unit=unit))
+        built = td / "out" / f"{model_id}.fmu"  # built, completed and validated here; then put in place whole
+        built.parent.mkdir()
         sys.path.insert(0, str(td))
         try:
             FmuBuilder.build_FMU(
                 entry,
-                dest=dest,
+                dest=built,
                 project_files=[root],
                 canGetAndSetFMUstate=True,
                 canSerializeFMUstate=True,
@@ -309,24 +312,27 @@ def build_unit(unit: str, out_dir: Path, validate: bool = True, libpython: Optio
             sys.path.remove(str(td))
             for m in [m for m in sys.modules if m == pkg or m.startswith(pkg + ".") or m == f"{pkg}_entry"]:
                 del sys.modules[m]
-    with zipfile.ZipFile(dest) as z:
-        md = z.read("modelDescription.xml")
-        so = z.read(f"binaries/linux64/{model_id}.so")
+        with zipfile.ZipFile(built) as z:
+            md = z.read("modelDescription.xml")
+            so = z.read(f"binaries/linux64/{model_id}.so")
 
-    info = {"unit": unit, "vrtcosim_version": __version__, "source_sha256": source_hash(unit),
-            "libpython": libpython, "build_python": sys.version.split()[0]}
-    docs = fmu_docs.documentation(unit, cls, libpython, requirements(so), info) if libpython else {}
-    docs[BUILD_INFO] = json.dumps(info, indent=1).encode()
-    _rewrite_zip(dest, {"modelDescription.xml": complete_model_description(md, cls, __version__)}, libpython, docs)
-    if libpython:  # the default experiment's output, by running the FMU just built (FMI-LS-REF layout)
-        out_csv = reference.reference_output(dest)
-        with zipfile.ZipFile(dest, "a", zipfile.ZIP_DEFLATED) as z:
-            z.writestr(reference.MANIFEST, reference.manifest(model_id))
-            z.writestr(reference.result_name(model_id), out_csv)
-    if validate:
-        problems = validate_fmu(dest)
-        if problems:
-            raise BuildError(f"{dest.name} does not validate:\n  " + "\n  ".join(problems))
+        info = {"unit": unit, "vrtcosim_version": __version__, "source_sha256": source_hash(unit),
+                "libpython": libpython, "build_python": sys.version.split()[0]}
+        docs = fmu_docs.documentation(unit, cls, libpython, requirements(so), info) if libpython else {}
+        docs[BUILD_INFO] = json.dumps(info, indent=1).encode()
+        _rewrite_zip(built, {"modelDescription.xml": complete_model_description(md, cls, __version__)}, libpython,
+                     docs)
+        if libpython:  # the default experiment's output, by running the FMU just built (FMI-LS-REF layout)
+            out_csv = reference.reference_output(built)
+            with zipfile.ZipFile(built, "a", zipfile.ZIP_DEFLATED) as z:
+                z.writestr(reference.MANIFEST, reference.manifest(model_id))
+                z.writestr(reference.result_name(model_id), out_csv)
+        if validate:
+            problems = validate_fmu(built)
+            if problems:
+                raise BuildError(f"{dest.name} does not validate:\n  " + "\n  ".join(problems))
+        with replace_at_end(dest, "wb", what="FMU") as f, open(built, "rb") as src_f:
+            shutil.copyfileobj(src_f, f)
     return dest
 
 
