@@ -117,7 +117,10 @@ def _setup_design(p: argparse.ArgumentParser):
 
     def run(args) -> int:
         from vrtcosim.design import DEFAULT_STEP, Design, apply_values, format_design
+        from vrtcosim.files import check_output
 
+        if args.out is not None:  # before the work: never the --params or --system it reads, never a link
+            check_output(args.out, [args.params, args.system])
         values = _values(args)
         step = args.step
         if args.system is not None:

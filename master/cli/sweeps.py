@@ -119,6 +119,7 @@ def _setup_freqresp(p: argparse.ArgumentParser):
     _add_dask(p)
 
     def run(args) -> int:
+        from vrtcosim import files as vfiles
         from vrtcosim.experiments import freqresp as fr
         from vrtcosim.experiments import unstated
         from vrtcosim.experiments.common import REGIME_ORDER, out_dir, write_json
@@ -157,7 +158,7 @@ def _setup_freqresp(p: argparse.ArgumentParser):
             data["timing"] = {"wall_s": res.wall_s, "mode": res.mode, "workers": res.workers,
                               "task_cpu_s": float(sum(x or 0.0 for x in res.task_cpu_s)), "tasks": len(tasks)}
             write_json(d / "unstated_numbers.json", data)
-            (d / "unstated_numbers.md").write_text(unstated.unstated_markdown(data), encoding="utf-8")
+            vfiles.write_text(d / "unstated_numbers.md", unstated.unstated_markdown(data), what="table")
             print(unstated.unstated_markdown(data), end="")
             print(f"wrote {d}/unstated_numbers.json, .md ({res.wall_s:.1f} s, {len(tasks)} co-simulations)")
             return 1 if res.failures else 0

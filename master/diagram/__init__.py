@@ -19,6 +19,7 @@ import fmpy
 
 from vrtcosim.engine.algorithms import ALGORITHMS, algorithm
 from vrtcosim.errors import VrtcosimError
+from vrtcosim.files import replace_at_end
 from vrtcosim.system import System
 from vrtcosim.units.models import MODELS, model_of
 from vrtcosim.units.python import spec_variables
@@ -267,7 +268,8 @@ def draw(d: Diagram, path, caption: Optional[str] = None) -> Dict[str, List]:
             ha="left", va="top", fontsize=7, color="#444444")
     if caption:
         fig.text(0.5, 0.03, caption, ha="center", va="center", fontsize=8, wrap=True)
-    fig.savefig(path, format=fmt, dpi=120)
+    with replace_at_end(path, "wb", what="--out") as f:  # never through a link planted meanwhile, whole or not at all
+        fig.savefig(f, format=fmt, dpi=120)
     return drawn
 
 

@@ -50,7 +50,7 @@ from vrtcosim.experiments.claims_rows import (  # noqa: F401 - re-exported: clai
     ratio_at_most,
     within,
 )
-from vrtcosim.files import write_text
+from vrtcosim.files import OutputError, check_output, make_folder, read_text, write_text
 
 # --------------------------------------------------------------------------- evaluation
 
@@ -322,13 +322,18 @@ def claims_json(summary: Mapping[str, Any], rows: Optional[Sequence[Mapping[str,
                       indent=2, ensure_ascii=False) + "\n"
 
 
-def write_claims(out, summary: Mapping[str, Any]) -> List[Dict[str, Any]]:
-    """Evaluate every claim on ``summary`` and write ``claims.json`` and ``claims.md`` into ``out``."""
+CLAIMS_FILES = ("claims.json", "claims.md")
+
+
+def write_claims(out, summary: Mapping[str, Any], inputs=(), outputs=()) -> List[Dict[str, Any]]:
+    """Evaluate every claim on ``summary`` and write ``claims.json`` and ``claims.md`` into ``out``.
+
+    ``inputs``: files never written (the summary read); ``outputs``: other files of the same command.
+    """
     rows = evaluate(summary)
-    d = Path(out)
-    d.mkdir(parents=True, exist_ok=True)
-    write_text(d / "claims.json", claims_json(summary, rows))
-    write_text(d / "claims.md", claims_document(summary, rows))
+    d = make_folder(out, "--out")
+    write_text(d / "claims.json", claims_json(summary, rows), inputs, "claims", outputs)
+    write_text(d / "claims.md", claims_document(summary, rows), inputs, "claims", outputs)
     return rows
 
 
@@ -349,17 +354,29 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="with --docs: exit 1 if the file is not what it would be")
     ap.add_argument("--out", type=Path, default=None, help="write claims.json and claims.md here")
     a = ap.parse_args(argv)
+    outs = [(a.out / n, "claims") for n in CLAIMS_FILES] if a.out else []
+    docs_out = [(a.docs, "--docs")] if a.docs and not a.check else []
+    try:  # before anything is read or written: no output onto the summary, onto another output or a link
+        for p, what in outs + docs_out:
+            check_output(p, [a.summary], what, [o for o in outs + docs_out if o[0] != p])
+    except OutputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     try:
-        summary = json.loads(a.summary.read_text(encoding="utf-8"))
+        summary = json.loads(read_text(a.summary, what="--summary"))
         if not isinstance(summary, dict):
             raise ValueError("not a JSON object")
     except (OSError, ValueError) as e:
         print(f"error: cannot read the summary {a.summary}: {e}", file=sys.stderr)
         return 2
-    rows = write_claims(a.out, summary) if a.out else evaluate(summary)
+    try:
+        rows = write_claims(a.out, summary, [a.summary], docs_out) if a.out else evaluate(summary)
+    except OutputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if a.docs:
         try:
-            old = a.docs.read_text(encoding="utf-8")
+            old = read_text(a.docs, what="--docs")
             new = render_docs(old, summary)
         except (OSError, ValueError) as e:
             print(f"error: {a.docs}: {e}", file=sys.stderr)
@@ -369,7 +386,11 @@ def main(argv=None) -> int:
                 print(f"{a.docs} is not what {a.summary} gives: run without --check", file=sys.stderr)
                 return 1
         elif new != old:
-            a.docs.write_text(new, encoding="utf-8")
+            try:
+                write_text(a.docs, new, [a.summary], "--docs")
+            except OutputError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 2
     print(scoreboard_line(rows))
     return 0
 
