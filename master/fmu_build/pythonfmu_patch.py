@@ -10,6 +10,8 @@ import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
+from vrtcosim.files import check_output, replace_at_end
+
 SYMBOL = b"finalizePythonInterpreter"
 ENDBR64 = bytes.fromhex("f30f1efa")
 RET = b"\xc3"
@@ -71,10 +73,11 @@ def patch_members(name: str, data: bytes, libpython: Optional[str] = None) -> by
 
 def patch_fmu(fmu: Path) -> bool:
     """Patch binaries/linux64/*.so inside an FMU in place; True if something changed."""
-    fmu = Path(fmu)
-    tmp = fmu.with_suffix(".patching")
+    fmu = check_output(Path(fmu), what="FMU")  # before it is read: never a link, never a FIFO
     changed = False
-    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+    # replaced whole through the safe writer: never through a link, no predictable temporary name
+    with zipfile.ZipFile(fmu) as zin, replace_at_end(fmu, "wb", what="FMU") as f, \
+            zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
             if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
@@ -82,7 +85,6 @@ def patch_fmu(fmu: Path) -> bool:
                 changed |= new != data
                 data = new
             zout.writestr(item, data)
-    tmp.replace(fmu)
     return changed
 
 
@@ -311,7 +313,18 @@ def requirements(elf: bytes) -> Dict[str, str]:
     return out
 
 
+def main(argv=None) -> int:
+    """``python -m vrtcosim.fmu_build.pythonfmu_patch FMU...``: patch each in place; an error is one line, exit 1."""
+    from vrtcosim.errors import VrtcosimError
+
+    for f in sys.argv[1:] if argv is None else argv:
+        try:
+            print(f, "patched" if patch_fmu(Path(f)) else "unchanged")
+        except (VrtcosimError, OSError, zipfile.BadZipFile) as e:
+            print(f"error: {f!r}: {e}", file=sys.stderr)
+            return 1
+    return 0
+
+
 if __name__ == "__main__":
-    import sys
-    for f in sys.argv[1:]:
-        print(f, "patched" if patch_fmu(Path(f)) else "unchanged")
+    sys.exit(main())
