@@ -119,11 +119,11 @@ def _setup_freqresp(p: argparse.ArgumentParser):
     _add_dask(p)
 
     def run(args) -> int:
-        from vrtcosim import files as vfiles
         from vrtcosim.experiments import freqresp as fr
         from vrtcosim.experiments import unstated
         from vrtcosim.experiments.common import REGIME_ORDER, out_dir, write_json
         from vrtcosim.experiments.sweep import run_sweep
+        from vrtcosim.files import write_text
         from vrtcosim.fmu_build.build import ensure_fmus
 
         lo, hi, n = fr.QUICK_GRID if args.quick else fr.DEFAULT_GRID
@@ -158,7 +158,7 @@ def _setup_freqresp(p: argparse.ArgumentParser):
             data["timing"] = {"wall_s": res.wall_s, "mode": res.mode, "workers": res.workers,
                               "task_cpu_s": float(sum(x or 0.0 for x in res.task_cpu_s)), "tasks": len(tasks)}
             write_json(d / "unstated_numbers.json", data)
-            vfiles.write_text(d / "unstated_numbers.md", unstated.unstated_markdown(data), what="table")
+            write_text(d / "unstated_numbers.md", unstated.unstated_markdown(data), what="table")
             print(unstated.unstated_markdown(data), end="")
             print(f"wrote {d}/unstated_numbers.json, .md ({res.wall_s:.1f} s, {len(tasks)} co-simulations)")
             return 1 if res.failures else 0

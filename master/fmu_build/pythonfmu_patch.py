@@ -10,6 +10,7 @@ import zipfile
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
+from vrtcosim.errors import VrtcosimError
 from vrtcosim.files import check_output, replace_at_end
 
 SYMBOL = b"finalizePythonInterpreter"
@@ -315,8 +316,6 @@ def requirements(elf: bytes) -> Dict[str, str]:
 
 def main(argv=None) -> int:
     """``python -m vrtcosim.fmu_build.pythonfmu_patch FMU...``: patch each in place; an error is one line, exit 1."""
-    from vrtcosim.errors import VrtcosimError
-
     for f in sys.argv[1:] if argv is None else argv:
         try:
             print(f, "patched" if patch_fmu(Path(f)) else "unchanged")
