@@ -517,3 +517,13 @@ def test_the_python_api_writes_its_folder_transactionally_too(tmp_path):
         experiment(tmp_path / "e")
         assert folder_state(tmp_path / "e") == "incomplete"
     assert folder_state(tmp_path / "e") == "complete"
+
+
+def test_a_non_fmu_in_transients_fmu_dir_is_named(tmp_path, capsys):
+    d = tmp_path / "fmus"
+    d.mkdir()
+    (d / "Thruster.fmu").write_text("precious\n")
+    rc, err = rc_of(capsys, "transient", "--fmu-dir", d, "--out", tmp_path / "o")
+    assert rc != 0 and f"FMU '{d / 'Thruster.fmu'}' is not a readable FMU (not a zip archive)" in err, err
+    assert "BadZipFile" not in err and (d / "Thruster.fmu").read_text() == "precious\n"
+    assert not (tmp_path / "o").exists()

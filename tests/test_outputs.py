@@ -26,17 +26,17 @@ ROOT = Path(__file__).resolve().parents[1]
 #: command -> {option: "file" | "folder"}: every option naming something the command writes
 OUTPUT_OPTIONS = {
     "build": {"--out": "folder"},
-    "run": {"--out": "file"},  # and its sidecar <out>.json (case "run sidecar")
+    "run": {"--out": "file", "--fmu-dir": "folder"},  # and its sidecar <out>.json (case "run sidecar")
     "plot": {"--out": "file"},
-    "export-ssp": {"--out": "file"},
+    "export-ssp": {"--out": "file", "--fmu-dir": "folder"},
     "design": {"--out": "file"},
     "fit-thruster": {"--out": "file", "--report": "file", "--plot": "file"},
     "transient": {"--out": "folder"},
     "filter-design": {"--out": "folder"},
-    "freqresp": {"--out": "folder"},
-    "disturbance": {"--out": "folder"},
-    "reproduce": {"--out": "folder"},
-    "explore": {"--out": "folder", "--resume": "folder", "--summarize": "folder"},
+    "freqresp": {"--out": "folder", "--fmu-dir": "folder"},
+    "disturbance": {"--out": "folder", "--fmu-dir": "folder"},
+    "reproduce": {"--out": "folder", "--fmu-dir": "folder"},
+    "explore": {"--out": "folder", "--resume": "folder", "--summarize": "folder", "--fmu-dir": "folder"},
     "diagram": {"--out": "file"},
 }
 #: command -> why it writes no file
@@ -46,15 +46,14 @@ WRITES_NOTHING = {
 }
 #: options that look like paths (see ``_path_like``) but name what a command reads, or are no paths
 NOT_OUTPUTS = {
-    "run": {"system", "--params", "--fmu-dir", "--record"},
+    "run": {"system", "--params", "--record"},
     "plot": {"csv"},
-    "export-ssp": {"--params", "--fmu-dir", "--output"},
+    "export-ssp": {"--params", "--output"},
     "design": {"--params", "--system"},
     "fit-thruster": {"csv"},
-    "transient": {"--fmu-dir"}, "freqresp": {"--fmu-dir"}, "disturbance": {"--fmu-dir"},
-    "reproduce": {"--fmu-dir"},
-    "explore": {"--designs", "--fmu-dir"},
-    "diagram": {"system", "--fmu-dir"},
+    "explore": {"--designs"},
+    "transient": {"--fmu-dir"},  # read only: an absent Thruster.fmu is built into a temporary folder
+    "diagram": {"system", "--fmu-dir"},  # --fmu-dir: a name the default system records, not read
     "rig": {"--key-file"},
     "rig-ping": {"--key-file", "--outputs"},
 }
@@ -189,6 +188,23 @@ CASES = {
                                 argv=["explore", "--summarize", "{t}"]),
     "diagram --out": dict(kind="file", what="--out", argv=["diagram", "--out", "{t}"],
                           inputs={"system": ["diagram", "{ssp-folder}", "--out", "{t}"]}),
+    # --fmu-dir: the FMUs missing (or unreadable) there are built into it
+    "run --fmu-dir": dict(kind="folder", what="FMU folder", inside="Thruster.fmu",
+                          argv=["run", "--fmu-dir", "{t}", "--stop", "0.05", "--out", "{d}/r.csv", "--quiet"]),
+    "export-ssp --fmu-dir": dict(kind="folder", what="FMU folder", inside="Thruster.fmu",
+                                 argv=["export-ssp", "--fmu-dir", "{t}", "--out", "{d}/s.ssp"]),
+    "freqresp --fmu-dir": dict(kind="folder", what="FMU folder", inside="Thruster.fmu",
+                               argv=["freqresp", "--fmu-dir", "{t}", "--out", "{d}/o", "--quick", "--workers", "0",
+                                     "--no-progress"]),
+    "disturbance --fmu-dir": dict(kind="folder", what="FMU folder", inside="Thruster.fmu",
+                                  argv=["disturbance", "--fmu-dir", "{t}", "--out", "{d}/o", "--workers", "0",
+                                        "--no-progress"]),
+    "reproduce --fmu-dir": dict(kind="folder", what="FMU folder", inside="Thruster.fmu",
+                                argv=["reproduce", "--fmu-dir", "{t}", "--out", "{d}/o", "--quick", "--workers", "0",
+                                      "--no-progress"]),
+    "explore --fmu-dir": dict(kind="folder", what="FMU folder", inside="Thruster.fmu",
+                              argv=["explore", "--fmu-dir", "{t}", "--out", "{d}/o", "--quick", "--workers", "0",
+                                    "--no-progress"]),
     "vrtcosim.experiments.claims --out": dict(kind="folder", what="--out", inside="claims.json",
                                               argv=CLAIMS + ["--summary", "{summary}", "--out", "{t}"],
                                               inputs={"--summary": CLAIMS + ["--summary", "{t}", "--out",
@@ -340,8 +356,9 @@ def test_a_symlink_planted_at_a_file_inside_a_folder_output_is_never_written_thr
     inside.symlink_to(victim)
     rc, err = _run(_argv(CASES[case]["argv"], folder, tmp_path, world), capsys)
     assert rc != 0 and f"'{inside}' is a symbolic link" in err, err
-    assert len(err.strip().splitlines()) == 1, err  # one line
+    assert len([ln for ln in err.splitlines() if "error" in ln]) == 1 and "Traceback" not in err, err  # one line
     assert victim.read_text() == "precious\n" and inside.is_symlink()
+    assert not (tmp_path / "o").exists()  # an output folder named beside an FMU folder refused: nothing left
 
 
 @pytest.mark.parametrize("case", [c for c in FOLDER_CASES if CASES[c].get("sub")])

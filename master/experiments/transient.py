@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import shutil
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
@@ -16,6 +17,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from vrtcosim.experiments.common import out_dir, pyplot, save_figure, versions, write_json, write_rows
 from vrtcosim.experiments.fit import LoadCellRecord, fit_record, segment_model_thrust
+from vrtcosim.files import check_input
 from vrtcosim.fmu_build.build import ensure_fmus
 
 DEFAULT_LEVELS_N = (0.1, 0.2, 0.4, 0.6, 0.9, 1.2)  # steady thrust levels [N] (the default design: up to 1.41 N)
@@ -126,6 +128,10 @@ def transient(out=None, fmu=None, levels_N: Sequence[float] = DEFAULT_LEVELS_N, 
     if not (sample_rate > 0 and math.isfinite(sample_rate)):
         raise ValueError(f"'sample_rate' = {sample_rate!r} must be > 0 Hz")
     tmp = None
+    if fmu is not None and Path(fmu).exists():  # a file the user named: a regular file and an FMU, else one line
+        check_input(fmu, what="FMU")
+        if not zipfile.is_zipfile(fmu):
+            raise ValueError(f"FMU {str(fmu)!r} is not a readable FMU (not a zip archive)")
     if fmu is None:
 
         if fmu_dir is None:
