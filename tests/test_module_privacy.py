@@ -10,7 +10,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the packages this holds for (the others follow as their modules are reworked)
-PACKAGES = ("design", "units", "fmu_build", "ssp", "archive")
+PACKAGES = ("design", "units", "fmu_build", "ssp", "archive", "files")
 
 
 def _private_imports(path: Path):

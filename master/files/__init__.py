@@ -5,8 +5,9 @@ input stands for every file in it -- and no other output of it), :func:`replace_
 rename), :class:`StreamFile` (whole rows; cut back to the last whole row on a write error),
 :func:`lock_folder` (``flock`` on the folder itself: no lock file) and :func:`output_folder` (a journal
 marks the folder incomplete until the final manifest; stale files of an earlier run removed).
-Reading: :func:`open_input`/:func:`read_input`/:func:`read_text`: regular files only (a FIFO never
-blocks), the size bounded before reading, a UTF-8 BOM tolerated.  More: docs/security.md.
+Reading (:mod:`.reading`, re-exported): :func:`open_input`/:func:`read_input`/:func:`read_text`: regular
+files only (a FIFO never blocks), the size bounded before reading, a UTF-8 BOM tolerated.  Numbers as typed
+(:mod:`.numbers`, re-exported): :func:`strict_float`, :func:`strict_int`.  More: docs/security.md.
 
 This package imports nothing of the project: every layer may use it.
 """
@@ -20,7 +21,6 @@ import hashlib
 import inspect
 import json
 import os
-import re
 import secrets
 import stat
 import threading
@@ -29,8 +29,17 @@ from pathlib import Path
 from typing import Any, Dict, Iterable, Iterator, List, Optional
 
 from vrtcosim.errors import VrtcosimError
-
-MiB = 1 << 20
+from vrtcosim.files.numbers import is_integer_text, is_number_text, strict_float, strict_int
+from vrtcosim.files.reading import (
+    DEFAULT_MAX_BYTES,
+    InputError,
+    MiB,
+    check_input,
+    file_kind,
+    open_input,
+    read_input,
+    read_text,
+)
 
 #: the journal that marks a folder whose command has not finished writing it
 JOURNAL = "vrtcosim-incomplete.json"
@@ -44,19 +53,7 @@ class OutputError(VrtcosimError, OSError, ValueError):
     """An output that cannot be written safely (locked, an input, a symlink, a device, a write error)."""
 
 
-class InputError(VrtcosimError, OSError, ValueError):
-    """An input that cannot be read safely (not a regular file, too large, unreadable, not text)."""
-
-
 # --------------------------------------------------------------------------- outputs: checks
-
-
-def _kind(mode: int) -> str:
-    for test, word in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link")):
-        if test(mode):
-            return word
-    return "not a regular file"
 
 
 def input_files(inputs: Iterable) -> List[Path]:
@@ -106,7 +103,7 @@ def check_output(path, inputs: Iterable = (), what: str = "--out", outputs: Iter
     if path.exists():
         mode = path.stat().st_mode
         if not stat.S_ISREG(mode):
-            raise OutputError(f"{what} {str(path)!r} exists and is not a regular file ({_kind(mode)}); "
+            raise OutputError(f"{what} {str(path)!r} exists and is not a regular file ({file_kind(mode)}); "
                               f"refusing to replace it")
     inputs = list(inputs)
     for i in input_files(inputs):
@@ -164,7 +161,7 @@ def _check_inside(tx: "_Transaction", parts, path: Path, what: str) -> None:
             raise OutputError(f"{what} {str(path)!r}: {str(cur)!r} is a symbolic link inside the output folder "
                               f"{str(tx.named)!r}; refusing to write through it")
         if not stat.S_ISDIR(mode):
-            raise OutputError(f"{what} {str(path)!r}: {str(cur)!r} is not a folder ({_kind(mode)})")
+            raise OutputError(f"{what} {str(path)!r}: {str(cur)!r} is not a folder ({file_kind(mode)})")
 
 
 _DIR_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC
@@ -201,7 +198,9 @@ def _folder_fd(path: Path, what: str, whole: bool = False) -> Iterator[int]:
     parts = None if owner is None else (owner[1] if whole else owner[1][:-1])
     if owner is None or owner[0].fd is None:
         folder = path if whole else (path.parent if str(path.parent) else Path("."))
-        folder.mkdir(parents=True, exist_ok=True)
+        if folder.exists() and not folder.is_dir():
+            raise OutputError(f"{what} {str(path)!r}: {str(folder)!r} is not a folder ({file_kind(folder.stat().st_mode)})")
+        _mkdirs(folder, what)
         fd = os.open(folder, _DIR_FLAGS)
     else:
         tx = owner[0]
@@ -263,9 +262,17 @@ def make_folder(path, what: str = "output folder") -> Path:
                               f"folder")
         return path
     if path.exists() and not path.is_dir():
-        raise OutputError(f"{what} {str(path)!r} exists and is not a folder ({_kind(path.stat().st_mode)})")
-    path.mkdir(parents=True, exist_ok=True)
+        raise OutputError(f"{what} {str(path)!r} exists and is not a folder ({file_kind(path.stat().st_mode)})")
+    _mkdirs(path, what)
     return path
+
+
+def _mkdirs(path: Path, what: str) -> None:
+    """``mkdir -p`` (the user's folders followed); a failure is one line naming the folder."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"{what} {str(path)!r} cannot be created: {e.strerror or e}") from None
 
 
 def _transaction_inputs(path: Path) -> List[Path]:
@@ -359,7 +366,7 @@ class StreamFile:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
             os.close(fd)
-            raise OutputError(f"{what} {str(self.path)!r} exists and is not a regular file ({_kind(mode)}); "
+            raise OutputError(f"{what} {str(self.path)!r} exists and is not a regular file ({file_kind(mode)}); "
                               f"refusing to replace it")
         _flock(fd, self.path, holder)
         os.set_blocking(fd, True)
@@ -477,9 +484,9 @@ def _held_folder(folder: Path, what: str):
         if not target.is_dir():
             raise OutputError(f"{what} {str(folder)!r} is a symbolic link to {str(target)!r}, not to a folder")
     elif folder.exists() and not folder.is_dir():
-        raise OutputError(f"{what} {str(folder)!r} exists and is not a folder ({_kind(folder.stat().st_mode)})")
+        raise OutputError(f"{what} {str(folder)!r} exists and is not a folder ({file_kind(folder.stat().st_mode)})")
     created = not target.exists()
-    target.mkdir(parents=True, exist_ok=True)
+    _mkdirs(target, what)
     fd = os.open(target, _DIR_FLAGS | os.O_NOFOLLOW)
     st = os.fstat(fd)
     key = (st.st_dev, st.st_ino)
@@ -746,132 +753,8 @@ def folder_state(folder) -> str:
     return "complete" if (folder / MANIFEST).is_file() else "unknown"
 
 
-# --------------------------------------------------------------------------- inputs
-
-
-#: the default bound on a file read whole (an FMU, an SSP, a parameter set, a load-cell record)
-DEFAULT_MAX_BYTES = 4096 * MiB
-
-
-@contextlib.contextmanager
-def open_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES, error: type = None):
-    """A binary file object for a regular file at most ``max_bytes`` long; anything else one clear error.
-
-    Opened non-blocking first (a FIFO never hangs), checked with ``fstat`` on the opened file (no race
-    between the check and the read), then switched back to blocking.  ``error``: the exception raised
-    (default :class:`InputError`).
-    """
-    path = Path(path)
-    if error is not None and error is not InputError:
-        try:
-            with open_input(path, what, max_bytes) as f:
-                yield f
-        except InputError as e:
-            raise error(str(e)) from None
-        return
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
-    except IsADirectoryError:
-        raise InputError(f"{what} {str(path)!r} is a folder, not a file") from None
-    except FileNotFoundError:
-        raise InputError(f"{what} {str(path)!r} does not exist") from None
-    except OSError as e:
-        raise InputError(f"{what} {str(path)!r} cannot be opened: {e.strerror or e}") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise InputError(f"{what} {str(path)!r} is {_kind(st.st_mode)}, not a regular file")
-        if st.st_size > max_bytes:
-            raise InputError(f"{what} {str(path)!r} is {st.st_size} bytes, more than the limit {max_bytes}")
-        os.set_blocking(fd, True)
-        f = os.fdopen(fd, "rb")
-    except BaseException:
-        os.close(fd)
-        raise
-    with f:
-        yield _Bounded(f, max_bytes, path, what)
-
-
-class _Bounded:
-    """A read-only file that refuses to return more than ``limit`` bytes (a file growing while read)."""
-
-    def __init__(self, f, limit: int, path: Path, what: str):
-        self.f, self.limit, self.n, self.path, self.what = f, limit, 0, path, what
-
-    def read(self, n: int = -1) -> bytes:
-        want = self.limit + 1 - self.n if n is None or n < 0 else min(n, self.limit + 1 - self.n)
-        data = self.f.read(max(want, 0)) if want > 0 else b""
-        self.n += len(data)
-        if self.n > self.limit:
-            raise InputError(f"{self.what} {str(self.path)!r} grew past the limit {self.limit} bytes while read")
-        return data
-
-    def __getattr__(self, k):
-        return getattr(self.f, k)
-
-
-def read_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES, error: type = None) -> bytes:
-    """The bytes of a regular file of at most ``max_bytes`` (see :func:`open_input`)."""
-    try:
-        with open_input(path, what, max_bytes) as f:
-            try:
-                return f.read()
-            except OSError as e:
-                if isinstance(e, InputError):
-                    raise
-                raise InputError(f"{what} {str(path)!r} cannot be read: {e.strerror or e}") from None
-    except InputError as e:
-        if error is None or error is InputError:
-            raise
-        raise error(str(e)) from None
-
-
-def read_text(path, what: str = "input", max_bytes: int = 256 * MiB, error: type = None) -> str:
-    """A UTF-8 text file (a leading byte-order mark, as Excel's "CSV UTF-8" writes, is dropped)."""
-    data = read_input(path, what, max_bytes, error)
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise (error or InputError)(f"{what} {str(path)!r} is not UTF-8 text (byte {e.start})") from None
-
-
-def check_input(path, what: str = "input", max_bytes: int = DEFAULT_MAX_BYTES, error: type = None) -> Path:
-    """Refuse a path that is not a regular file of at most ``max_bytes`` before a library opens it by name."""
-    with open_input(path, what, max_bytes, error):
-        pass
-    return Path(path)
-
-
-# --------------------------------------------------------------------------- numbers in user text
-
-#: a decimal number as the user typed it: ASCII digits only (no '1_2', no full-width or other digits that
-#: Python's float() and int() accept), an optional sign, fraction and exponent; 'inf' and 'nan' spelled out
-_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:inf|infinity|nan)", re.I)
-_INTEGER = re.compile(r"[+-]?[0-9]+")
-
-
-def is_number_text(text: str) -> bool:
-    return isinstance(text, str) and _NUMBER.fullmatch(text.strip(" \t")) is not None
-
-
-def is_integer_text(text: str) -> bool:
-    return isinstance(text, str) and _INTEGER.fullmatch(text.strip(" \t")) is not None
-
-
-def strict_float(text: str) -> float:
-    """``float(text)`` for plain ASCII decimal text only; ValueError otherwise (the caller names the option)."""
-    if not is_number_text(text):
-        raise ValueError(f"{text!r} is not a decimal number")
-    return float(text)
-
-
-def strict_int(text: str) -> int:
-    if not is_integer_text(text):
-        raise ValueError(f"{text!r} is not a decimal integer")
-    return int(text)
-
-
 __all__ = ["transactional", "strict_float", "strict_int", "is_number_text", "is_integer_text",
            "OutputError", "InputError", "check_output", "input_files", "replace_at_end", "write_bytes",
            "write_text", "write_json", "StreamFile", "lock_folder", "output_folder", "folder_state",
-           "open_input", "read_input", "read_text", "check_input", "JOURNAL", "MANIFEST", "make_folder"]
+           "open_input", "read_input", "read_text", "check_input", "JOURNAL", "MANIFEST", "make_folder", "MiB",
+           "DEFAULT_MAX_BYTES", "file_kind"]
