@@ -527,3 +527,31 @@ def test_a_non_fmu_in_transients_fmu_dir_is_named(tmp_path, capsys):
     assert rc != 0 and f"FMU '{d / 'Thruster.fmu'}' is not a readable FMU (not a zip archive)" in err, err
     assert "BadZipFile" not in err and (d / "Thruster.fmu").read_text() == "precious\n"
     assert not (tmp_path / "o").exists()
+
+
+def test_a_workers_fmu_cache_in_a_shared_folder_is_never_taken_from_someone_else(built_fmus, tmp_path, monkeypatch):
+    from vrtcosim.experiments import sweep
+
+    data = built_fmus["thruster"].read_bytes()
+    plugin = sweep.FmuCachePlugin({"Thruster.fmu": data})
+    planted = tmp_path / f"vrtcosim_fmus_{plugin.token}"  # the shared name, made first by someone else ...
+    planted.mkdir()
+    planted.chmod(0o777)  # ... who can write it: any file there could be swapped for theirs
+    fake = bytearray(data)
+    fake[-100:] = b"x" * 100  # the same size: the old check took it for the right FMU
+    (planted / "Thruster.fmu").write_bytes(bytes(fake))
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    monkeypatch.setattr(sweep, "_WORKER_FMUS", {})
+    plugin.setup(None)
+    used = Path(sweep._WORKER_FMUS[plugin.token])
+    assert used != planted and used.parent == tmp_path and (used.stat().st_mode & 0o077) == 0
+    assert (used / "Thruster.fmu").read_bytes() == data and (planted / "Thruster.fmu").read_bytes() == bytes(fake)
+    own = tmp_path / "own"  # a folder of this user's own: a file of the right size but other bytes is rewritten
+    own.mkdir(mode=0o700)
+    (own / f"vrtcosim_fmus_{plugin.token}").mkdir(mode=0o700)
+    (own / f"vrtcosim_fmus_{plugin.token}" / "Thruster.fmu").write_bytes(bytes(fake))
+    monkeypatch.setenv("TMPDIR", str(own))
+    monkeypatch.setattr(sweep, "_WORKER_FMUS", {})
+    plugin.setup(None)
+    assert sweep._WORKER_FMUS[plugin.token] == str(own / f"vrtcosim_fmus_{plugin.token}")
+    assert (own / f"vrtcosim_fmus_{plugin.token}" / "Thruster.fmu").read_bytes() == data

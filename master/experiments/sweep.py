@@ -13,7 +13,9 @@ import os
 import platform
 import signal
 import socket
+import stat
 import sys
+import tempfile
 import threading
 import time
 import traceback
@@ -26,6 +28,7 @@ from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Seque
 import numpy as np
 
 from vrtcosim.errors import VrtcosimError
+from vrtcosim.files import read_input, write_bytes
 from vrtcosim.units.fmu import extracted
 
 try:  # the BLAS kernel a worker runs (OpenBLAS picks one per CPU); optional
@@ -139,6 +142,27 @@ except ImportError:  # pragma: no cover
     _WorkerPluginBase = object
 
 
+def _private_folder(d: Path) -> bool:
+    """``d`` exists (made now if missing) as a real folder of this user that no one else can write."""
+    try:
+        d.mkdir(mode=0o700, parents=True)
+        return True
+    except FileExistsError:
+        pass
+    except OSError:
+        return False
+    st = os.lstat(d)
+    return stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o022
+
+
+def _holds(p: Path, data: bytes) -> bool:
+    """``p`` is a regular file holding exactly ``data``."""
+    try:
+        return read_input(p, what="worker FMU cache", max_bytes=len(data)) == data
+    except (OSError, ValueError):
+        return False
+
+
 class FmuCachePlugin(_WorkerPluginBase):
     """Ship the FMU files to each worker once, extract each once, record the folder in :data:`_WORKER_FMUS`."""
 
@@ -155,15 +179,14 @@ class FmuCachePlugin(_WorkerPluginBase):
         if self.token in _WORKER_FMUS and Path(_WORKER_FMUS[self.token]).is_dir():
             return  # registered again (another sweep on the same cluster): already here
         base = Path(getattr(worker, "local_directory", None) or os.environ.get("TMPDIR", "/tmp"))
-        d = base / f"vrtcosim_fmus_{self.token}"
-        d.mkdir(parents=True, exist_ok=True)
+        d = base / f"vrtcosim_fmus_{self.token}"  # shared by this user's workers on the machine ...
+        if not _private_folder(d):  # ... unless another user made it, or can write it: then one of our own
+            d = Path(tempfile.mkdtemp(prefix=f"vrtcosim_fmus_{self.token}_", dir=base))
 
         for name, data in self.files.items():
             p = d / name
-            if not p.exists() or p.stat().st_size != len(data):
-                tmp = p.with_suffix(".part")
-                tmp.write_bytes(data)
-                os.replace(tmp, p)
+            if not _holds(p, data):  # compared by content: a file of the right size is not the right file
+                write_bytes(p, data, what="worker FMU cache")
             extracted(p)  # once per worker process (cached by SHA-256 afterwards)
             STATS["fmus_extracted"] += 1
         STATS["plugin_setups"] += 1
