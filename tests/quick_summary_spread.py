@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-REGIMES = ("cruising", "transition", "docking")
+from vrtcosim.experiments.regimes import REGIME_ORDER as REGIMES
 
 
 def compared(s):

@@ -63,7 +63,7 @@ def test_the_prototypes_explore_numbers_equal_reproduces(fmu_folder):
                     progress=False)
     assert not res.failures
     s = ex.settings_for(quick=True)
-    assert s == cfg["freq"]
+    assert s == cfg["experiments"]["open_loop"][1].freq == cfg["experiments"]["closed_loop"][1].freq
     m = ex.run_map([ex.prototype()], s, TINY_GRID, fmu_folder, workers=0, progress=False)
     assert not m["failed_designs"] and not m["case_failures"]
     mine = m["designs"][0]["_summary"]

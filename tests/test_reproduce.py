@@ -102,7 +102,8 @@ def test_experiments_do_not_import_the_cli():
     import sys
 
     code = ("import sys, vrtcosim.experiments.reproduce, vrtcosim.experiments.registry as r; "
-            "assert set(r.EXPERIMENTS) == {'transient', 'filter_design'}, r.EXPERIMENTS; "
+            "assert list(r.experiments()) == ['transient', 'filter_design', 'open_loop', 'closed_loop', 'disturbance'], "
+            "r.EXPERIMENTS; "
             "bad = [m for m in sys.modules if m.startswith('vrtcosim.cli')]; assert not bad, bad")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from vrtcosim.experiments import freqresp as fr
+from vrtcosim.experiments.regimes import REGIME_ORDER as REGIMES
 from vrtcosim.experiments.sliding import MODELS, drag_gain, sliding_response, sliding_summary, thrust_gain
 
-REGIMES = ("cruising", "transition", "docking")
 GRID = fr.frequency_grid(0.05, 5.0, 9)  # a reduced grid
 
 

@@ -6,7 +6,8 @@ import sys
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command
-from vrtcosim.cli.run import DEFAULT_FMU_DIR, _pairs, add_archive_options, archive_limits
+from vrtcosim.cli.options import DEFAULT_FMU_DIR, thruster_pairs
+from vrtcosim.cli.run import add_archive_options, archive_limits
 from vrtcosim.engine.algorithms import ALGORITHMS
 
 
@@ -51,7 +52,7 @@ def diagram_system(args):
 def _setup_diagram(p: argparse.ArgumentParser):
     p.add_argument("system", nargs="?", help="SSP file (.ssp); default: the built-in default system")
     p.add_argument("--out", required=True, metavar="FILE.png|FILE.svg", help="the image to write")
-    p.add_argument("--thruster-pairs", type=_pairs, metavar="N", help="thruster pairs of the default system")
+    p.add_argument("--thruster-pairs", type=thruster_pairs, metavar="N", help="thruster pairs of the default system")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", help="a design quantity or unit variable")
     p.add_argument("--swap", action="append", metavar="UNIT=URL", help="mark UNIT as swapped for the rig at URL")
     p.add_argument("--algorithm", choices=list(ALGORITHMS),

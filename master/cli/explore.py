@@ -14,12 +14,8 @@ import sys
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command
+from vrtcosim.cli.options import add_dask, say, workers
 from vrtcosim.cli.run import locked_out
-from vrtcosim.cli.sweeps import _scheduler, _workers
-
-
-def _say(msg: str):
-    print(msg, file=sys.stderr)
 
 
 @command("explore", "beyond the paper: open/closed-loop frequency responses of many thruster and vehicle designs "
@@ -39,15 +35,8 @@ def _setup_explore(p: argparse.ArgumentParser):
                    help="your own designs: CSV (header of quantities) or JSON list of objects; "
                         "quantities: nozzle_diameter, stroke_ratio, diameter, aspect_ratio, drag_coefficient, "
                         "V_max, K_MC (SI units; left out = the prototype's)")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=_workers, default=2,
-                   help="local Dask worker processes, one thread each (default 2; 0 = serial, no Dask)")
-    g.add_argument("--scheduler", type=_scheduler, default=None, metavar="tcp://HOST:PORT",
-                   help="run on an existing Dask cluster instead of a local one")
-    p.add_argument("--fmu-dir", type=Path, default=Path("build/fmus"),
-                   help="folder with the built FMUs (default build/fmus; missing or stale ones are built)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--max-cases", type=_workers, default=None, metavar="N",
+    add_dask(p)
+    p.add_argument("--max-cases", type=workers, default=None, metavar="N",
                    help="refuse maps of more than N co-simulations before planning them (default 100000; the "
                         "default grid has 69984)")
 
@@ -57,7 +46,7 @@ def _setup_explore(p: argparse.ArgumentParser):
 
         if args.summarize is not None:
             try:
-                s = ex.summarize_dir(args.out, log=_say)
+                s = ex.summarize_dir(args.out, log=say)
             except (ex.ResumeError, StoreError) as e:
                 raise UserError(str(e)) from None
             c = s["counts"]
@@ -74,13 +63,13 @@ def _setup_explore(p: argparse.ArgumentParser):
                 raise UserError(str(e)) from None
         try:
             s = ex.explore(args.out, quick=args.quick, designs=designs, workers=args.workers,
-                           scheduler=args.scheduler, fmu_dir=args.fmu_dir, progress=not args.no_progress, log=_say,
+                           scheduler=args.scheduler, fmu_dir=args.fmu_dir, progress=not args.no_progress, log=say,
                            resume=args.resume is not None,
                            max_cases=args.max_cases if args.max_cases is not None else ex.MAX_CASES)
         except (ex.ResumeError, ex.MapTooLarge, SweepError, StoreError) as e:
             raise UserError(str(e)) from None
         except SweepInterrupted as e:
-            side = ex._read_sidecar(args.out)
+            side = ex.read_sidecar(args.out)
             print(f"vrtcosim explore: interrupted ({ex.signal_name(e.signum)}); {side.get('cases_on_disk', 0)} "
                   f"cases are on disk in {args.out}: vrtcosim explore --resume {args.out} (with the same options) "
                   "completes the run", file=sys.stderr)

@@ -5,42 +5,21 @@ summary dict (numbers beside their settings) and writing PNG/CSV/JSON into an
 output folder; each subcommand here is a thin wrapper around one of them.
 
 Every subcommand is registered with :func:`vrtcosim.cli.command`; the
-experiments ``reproduce`` runs as single tasks live in
-:mod:`vrtcosim.experiments.registry` (``EXPERIMENTS``: name -> runner(out_dir,
-args) -> summary dict), which the subcommands here call.
+experiments are the registry's (:mod:`vrtcosim.experiments.registry`), their
+settings' defaults those of :mod:`vrtcosim.experiments.settings`: a subcommand
+here parses its options into an experiment's settings and calls it.
 """
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command
 from vrtcosim.cli import nonnegative as _nonneg
 from vrtcosim.cli import positive as _positive
+from vrtcosim.cli.options import add_fmu_dir, positive_int, positive_list
 from vrtcosim.cli.run import locked_out
-
-
-def _positive_int(text: str) -> int:
-    """argparse type: a whole number >= 1."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
-    return v
-
-
-def _float_list(text: str):
-    try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
-    if not vals or any(not (math.isfinite(v) and v > 0) for v in vals):
-        raise argparse.ArgumentTypeError(f"{text!r}: every value must be > 0")
-    return vals
-
+from vrtcosim.experiments.settings import FilterDesignSettings, TransientSettings
 
 # --------------------------------------------------------------------------- fit-thruster
 
@@ -92,29 +71,29 @@ def _setup_fit(p: argparse.ArgumentParser):
 
 # --------------------------------------------------------------------------- transient
 
-
-def _add_fmu_args(p):
-    p.add_argument("--fmu-dir", type=Path, default=Path("build/fmus"),
-                   help="folder with the built FMUs (default build/fmus; built into a temporary folder if absent)")
+_T = TransientSettings()  # the defaults, written once
 
 
 @command("transient", "thrust transient through the Thruster FMU, tau* fitted to noisy load-cell data (Figs. 6-9)")
 def _setup_transient(p: argparse.ArgumentParser):
     p.add_argument("--out", type=Path, default=Path("results/transient"), help="output folder")
-    _add_fmu_args(p)
-    p.add_argument("--levels", type=_float_list, default=None,
-                   help="steady thrust levels [N], comma-separated (default 0.1,0.2,0.4,0.6,0.9,1.2)")
-    p.add_argument("--rate", type=_positive, default=10_000.0, help="load-cell sample rate [Hz] (default 10000)")
-    p.add_argument("--noise", type=_nonneg, default=0.01, help="white load-cell noise std [N] (default 0.01)")
-    p.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
-    p.add_argument("--records", type=_positive_int, default=1,
-                   help="independent noisy load-cell records per level, seeds SEED..SEED+N-1 (default 1; the "
-                        "paper's data sets: 10, about 0.8 s of CPU per record)")
+    add_fmu_dir(p, what="built into a temporary folder if absent")
+    p.add_argument("--levels", type=positive_list, default=None,
+                   help="steady thrust levels [N], comma-separated (default "
+                        + ",".join(f"{v:g}" for v in _T.levels) + ")")
+    p.add_argument("--rate", type=_positive, default=None, help=f"load-cell sample rate [Hz] (default {_T.rate:g})")
+    p.add_argument("--noise", type=_nonneg, default=None, help=f"white load-cell noise std [N] (default {_T.noise:g})")
+    p.add_argument("--seed", type=int, default=None, help=f"noise seed (default {_T.seed})")
+    p.add_argument("--records", type=positive_int, default=None,
+                   help=f"independent noisy load-cell records per level, seeds SEED..SEED+N-1 (default {_T.records}; "
+                        "the paper's data sets: 10, about 0.8 s of CPU per record)")
 
     def run(args) -> int:
-        from vrtcosim.experiments.registry import run_transient
+        from vrtcosim.experiments.registry import get
 
-        s = run_transient(args.out, args)["transient"]
+        exp = get("transient")
+        st = exp.settings(levels=args.levels, rate=args.rate, noise=args.noise, seed=args.seed, records=args.records)
+        s = exp.run(args.out, st, args.fmu_dir)["transient"]
         print(f"tau* fitted {s['tau_star_fit']:.4f} (std {s['tau_star_fit_std']:.2g}) vs the FMU's "
               f"{s['tau_star_model']:g}: {100 * s['tau_star_rel_error']:+.2f} %")
         print(f"settling time / actuation period: {s['settling_over_period_fit']:.3f} (model 3 tau* = "
@@ -135,14 +114,17 @@ def _setup_filter(p: argparse.ArgumentParser):
     p.add_argument("--wind-speed", type=_positive, default=None,
                    help="wind speed [m/s] (default: the Ocean unit's default)")
     p.add_argument("--depth", type=_nonneg, default=None, help="depth [m] (default: the Ocean unit's default)")
-    p.add_argument("--fraction", type=float, default=0.95, help="energy fraction for the cutoff (default 0.95)")
+    p.add_argument("--fraction", type=float, default=None,
+                   help=f"energy fraction for the cutoff (default {FilterDesignSettings().fraction:g})")
 
     def run(args) -> int:
-        if not 0 < args.fraction < 1:
+        if args.fraction is not None and not 0 < args.fraction < 1:
             raise UserError(f"--fraction {args.fraction} must be between 0 and 1")
-        from vrtcosim.experiments.registry import run_filter_design
+        from vrtcosim.experiments.registry import get
 
-        s = run_filter_design(args.out, args)
+        exp = get("filter_design")
+        s = exp.run(args.out, exp.settings(wind_speed=args.wind_speed, depth=args.depth, fraction=args.fraction),
+                    None)
         pm, fd = s["pm"], s["filter_design"]
         print(f"PM sea, wind {pm['wind_speed_m_s']:g} m/s: elevation peak {pm['peak_rad_s']:.3f} rad/s, "
               f"{100 * fd['fraction']:g} % of the elevation energy below {fd['cutoff_rad_s']['elevation_sharp']:.3f} "

@@ -8,14 +8,15 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 from vrtcosim.cli import UserError, command
+from vrtcosim.cli.options import (
+    DEFAULT_FMU_DIR,  # noqa: F401 - re-exported
+    say_as,
+    thruster_pairs,
+)
 from vrtcosim.engine.algorithms import DEFAULT_ALGORITHM, describe
 from vrtcosim.files import strict_float
 
-DEFAULT_FMU_DIR = Path("build/fmus")
-
-
-def _err(msg: str):
-    print(f"vrtcosim run: {msg}", file=sys.stderr, flush=True)
+_err = say_as("run")  # the console script's printer, "vrtcosim run: " before each line
 
 
 def _records(items: Optional[List[str]], option: str = "--record") -> Optional[List[str]]:
@@ -29,19 +30,6 @@ def _records(items: Optional[List[str]], option: str = "--record") -> Optional[L
     return out
 
 
-def _pairs(text: str) -> int:
-    """argparse type of --thruster-pairs: an integer in [1, MAX_THRUSTER_PAIRS]."""
-    from vrtcosim.design import MAX_THRUSTER_PAIRS
-
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 1 <= n <= MAX_THRUSTER_PAIRS:
-        raise argparse.ArgumentTypeError(f"{text!r} must be in [1, {MAX_THRUSTER_PAIRS}]")
-    return n
-
-
 def ensure_fmus(fmu_dir: Path) -> None:
     """Build the product's FMUs into ``fmu_dir`` if any is missing or older than its source (saying so)."""
     from vrtcosim.files import check_input
@@ -52,7 +40,7 @@ def ensure_fmus(fmu_dir: Path) -> None:
         p = Path(fmu_dir) / fmu_file(m)
         if p.exists():
             check_input(p, what="FMU")
-    _ensure(Path(fmu_dir), log=lambda msg: print(f"vrtcosim run: {msg}", file=sys.stderr, flush=True))
+    _ensure(Path(fmu_dir), log=_err)
 
 
 def load_system(args) -> "System":  # noqa: F821
@@ -120,7 +108,7 @@ def _setup_run(p: argparse.ArgumentParser):
                    help=f"master algorithm and its options, e.g. fixed-point:rtol=1e-10 (default: the system's, "
                         f"else {DEFAULT_ALGORITHM}); {describe()}")
     p.add_argument("--params", metavar="FILE.ssv", help="parameter set: design quantities and/or unit.variable")
-    p.add_argument("--thruster-pairs", type=_pairs, metavar="N",
+    p.add_argument("--thruster-pairs", type=thruster_pairs, metavar="N",
                    help="identical thruster pairs on the default system's vehicle (units thruster, thruster2, ...; "
                         "default 1): all take the controller's voltage, the vehicle gets the sum of their thrust")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",

@@ -2,10 +2,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command
+from vrtcosim.cli.options import say
 from vrtcosim.cli.run import positive_opt, time_opt
 from vrtcosim.engine.algorithms import ALGORITHMS
 
@@ -39,8 +39,7 @@ def _ensure_fmus(fmu_dir: Path, log=print) -> None:
     ensure_fmus(fmu_dir, log=log)
 
 
-def _note(msg: str) -> None:
-    print(msg, file=sys.stderr)
+_note = say  # the console script's printer
 
 
 def _user_errors(fn):

@@ -102,6 +102,7 @@ def evaluate(summary: Mapping[str, Any], claims: Sequence[Claim] = None) -> List
     margin, tests; closed-loop rows the verdict under each convention present; changed rows the old criterion's."""
     rows = []
     present = conventions_present(summary)
+    partial = bool(isinstance(summary.get("settings"), Mapping) and summary["settings"].get("only"))
     for c in (CLAIMS if claims is None else claims):
         missing = None
         try:
@@ -117,6 +118,8 @@ def evaluate(summary: Mapping[str, Any], claims: Sequence[Claim] = None) -> List
                 number = f"result missing: {missing}"
             elif missing is not None:
                 verdict = "not reproduced" if c.kind == "scored" else "check fails"
+            if missing is not None and partial:
+                verdict = "not run"  # its experiment was not among those a partial reproduction ran
             row.update(our_number=number, verdict=verdict, missing=missing, margin=_margin(tests),
                        tests=_tests_json(tests))
             if c.closed_loop:
@@ -124,6 +127,7 @@ def evaluate(summary: Mapping[str, Any], claims: Sequence[Claim] = None) -> List
                 for label in present:
                     sc = with_convention(summary, label)
                     v, t, m = _score(c.tests, sc, c.kind)
+                    v = "not run" if m is not None and partial else v
                     try:
                         num = c.number(sc)
                     except MissingResult as e:
@@ -143,6 +147,8 @@ def counts(rows: Sequence[Mapping[str, Any]]) -> Dict[str, int]:
     out = {v: 0 for v in VERDICTS}
     for r in rows:
         out[r["verdict"]] += 1
+    if not out["not run"]:
+        del out["not run"]  # only a partial reproduction has the key
     return out
 
 
@@ -169,6 +175,8 @@ def scoreboard_line(rows: Sequence[Mapping[str, Any]]) -> str:
     line = (f"paper claims reproduced: {n['reproduced']} of {scored} scored; method checks: {n['check passes']} of "
             f"{checks}; paper inconsistent: {n['paper inconsistent']}; interpretation: {n['interpretation']}")
     line += f"; not reproduced: {', '.join(failing)}" if failing else ""
+    if n.get("not run"):
+        line += f"; not run (partial reproduction): {n['not run']}"
     others = []
     for label in ("B", "C"):
         cc = convention_counts(rows, label)

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from vrtcosim.errors import VrtcosimError
+from vrtcosim.experiments.regimes import REGIME_ORDER as REGIMES
 
-REGIMES = ("cruising", "transition", "docking")
 KINDS = ("scored", "method check", "paper inconsistent", "interpretation", "retired")
 VERDICTS = ("reproduced", "not reproduced", "check passes", "check fails", "paper inconsistent", "interpretation",
-            "retired")
+            "retired", "not run")  # not run: a partial reproduction (reproduce --only) did not run its experiment
 #: the closed-loop conventions: label -> (summary section, freqresp pd_scaling, description)
 CONVENTIONS = {
     "A": ("closed_loop", "unit", "V = K (e + T_D e')/A, K per unit normalised error (the default)"),

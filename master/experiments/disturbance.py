@@ -6,70 +6,21 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
-from typing import Any, Dict, List, Mapping, Optional
+from dataclasses import asdict
+from typing import Any, Dict, List, Mapping
 
 import numpy as np
 
 from vrtcosim.design import Design, default_system
 from vrtcosim.engine.execution import Execution
-from vrtcosim.experiments.common import get_regime, out_dir, pyplot, save_figure, write_table
+from vrtcosim.experiments.common import out_dir, pyplot, save_figure, write_table
+from vrtcosim.experiments.settings import (  # noqa: F401 - re-exported
+    DEFAULT_VARIANTS,
+    LAWS,
+    VARIANTS,
+    DisturbanceSettings,
+)
 from vrtcosim.units.python import physics_system
-
-LAWS = {0: "PD (eq. 16)", 1: "observer law (eq. 18)"}
-#: station-keeping variants: name -> (controller law, Design values, controller.zero_current_estimate, label).
-#: The first two are the baselines, "observer" the project's default observer law, the last three the paper's
-#: printed forms (eq. 17's linear C2 inverse, eq. 20's tau = 0.4125/w_c, both).  Every observer variant and the
-#: force-command baseline share the observer law's force gain K_F: the baseline is the observer law with the
-#: observer held off (u^ = 0), so observer/pd_force is the observer's own improvement.
-VARIANTS = {
-    "pd_voltage": (0, {}, False, "PD on voltage (eq. 16), the baseline"),
-    "pd_force": (1, {}, True, "force-command PD, the observer held off (u^ = 0)"),
-    "observer": (1, {}, False, "observer law, ours: quadratic-drag inverse, tau = 1/w_c"),
-    "observer_eq17": (1, {"observer_form": 1}, False, "observer law, eq. 17's linear C2 inverse, tau = 1/w_c"),
-    "observer_eq20": (1, {"paper_time_constant": True}, False,
-                      "observer law, quadratic-drag inverse, eq. 20's tau = 0.4125/w_c"),
-    "observer_eq17_eq20": (1, {"observer_form": 1, "paper_time_constant": True}, False,
-                           "observer law as printed: eq. 17's inverse and eq. 20's tau"),
-}
-DEFAULT_VARIANTS = ("pd_voltage", "observer")  # what reproduce runs (law 0, law 1)
-
-
-@dataclass(frozen=True)
-class DisturbanceSettings:
-    duration_s: float = 120.0
-    discard_s: float = 20.0  # settling of the filters/observer before the RMS window
-    step_s: float = 0.005
-    record_every_s: float = 0.05  # decimation of the stored time series (the RMS uses every step)
-    regime: str = "docking"  # A* of the PD gain K = 4/(A* d)
-    wind_speed: Optional[float] = None  # m/s (None: the design's)
-    depth: Optional[float] = None  # m
-    seed: Optional[int] = None
-    n_components: Optional[int] = None
-    omega_min: Optional[float] = None
-    omega_max: Optional[float] = None
-    filter_cutoff: Optional[float] = None  # rad/s, observer low-pass
-    engine: str = "fmu"  # or "physics" (same code without FMI; tests)
-
-    def validate(self) -> "DisturbanceSettings":
-        for n in ("duration_s", "step_s", "record_every_s"):
-            v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"disturbance '{n}' = {v!r} must be > 0")
-        if not (0 <= self.discard_s < self.duration_s):
-            raise ValueError(f"disturbance 'discard_s' = {self.discard_s!r} must be in [0, duration_s)")
-        if self.engine not in ("fmu", "physics"):
-            raise ValueError(f"'engine' = {self.engine!r} must be 'fmu' or 'physics'")
-        return self
-
-    def design_values(self) -> Dict[str, Any]:
-        out: Dict[str, Any] = {"maneuver_scale": get_regime(self.regime).A_star, "mode": 0,
-                               "position_setpoint": 0.0, "use_reference": False}
-        for n in ("wind_speed", "depth", "seed", "n_components", "omega_min", "omega_max", "filter_cutoff"):
-            v = getattr(self, n)
-            if v is not None:
-                out[n] = v
-        return out
 
 
 def expected_steps(settings: DisturbanceSettings) -> int:

@@ -577,7 +577,7 @@ def first_difference(old: Mapping[str, Any], new: Mapping[str, Any]) -> Optional
     return None
 
 
-def _read_sidecar(d: Path) -> Dict[str, Any]:
+def read_sidecar(d: Path) -> Dict[str, Any]:
     f = d / SIDECAR
     if not f.is_file():
         raise ResumeError(f"'{d}' holds no explore run ({SIDECAR} not found)")
@@ -613,7 +613,7 @@ def explore(out, quick: bool = False, designs: Optional[Sequence[Mapping[str, fl
     settings = run_settings(quick, designs, base_grid, s)
     attempts: List[Dict[str, Any]] = []
     if resume:
-        side = _read_sidecar(d)
+        side = read_sidecar(d)
         diff = first_difference(side["settings"], settings)
         if diff:
             raise ResumeError(f"'{d}' was written with other settings, first difference {diff}; resume it with "
@@ -692,7 +692,7 @@ def summarize_dir(out, log: Optional[Callable[[str], None]] = None) -> Dict[str,
     """``explore --summarize DIR``: explore.{csv,json} and the figures from the cases on disk (a run
     interrupted, still running, or finished), without running anything."""
     d = Path(out)
-    side = _read_sidecar(d)
+    side = read_sidecar(d)
     st = side["settings"]
     s = fr.FreqSettings(**st["run"]).validate()
     designs = side["designs"]

@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
@@ -30,98 +30,24 @@ from vrtcosim.experiments.common import (
 )
 from vrtcosim.experiments.linear import (
     DESCRIBING_FUNCTION_DB,
-    OPEN_LOOP_LAWS,
-    PD_SCALINGS,
     cutoff,
     cutoff_from_samples,
     freqresp,
     open_loop_voltage,
     regime_model,
 )
+from vrtcosim.experiments.settings import (  # noqa: F401 - re-exported
+    DEFAULT_GRID,
+    LOOPS,
+    QUICK_GRID,
+    STARTS,
+    FreqSettings,
+)
 from vrtcosim.experiments.sliding import draw_sliding, sliding_summary
 from vrtcosim.experiments.sweep import Task
 from vrtcosim.units.api import NS
 from vrtcosim.units.python import physics_system
 from vrtcosim_fmus.common.formulas import drag_constant
-
-LOOPS = ("open", "closed")
-#: initial states: the linear model's steady state; harmonic balance (open loop; the closed loop then uses the
-#: linear one); at rest
-STARTS = ("harmonic", "linear", "rest")
-
-#: the shared frequency grid (lo, hi [rad/s], points): spans every regime's cutoff, open and closed loop
-DEFAULT_GRID = (0.05, 5.0, 16)
-QUICK_GRID = (0.15, 2.5, 5)
-
-
-@dataclass(frozen=True)
-class FreqSettings:
-    """How each frequency-response case is run (all of it goes into the results beside the numbers).
-
-    Schedule: settle for max(``settle_s``, ``settle_periods`` T), then fit the
-    fundamental over ``n_fit`` whole periods, n_fit = ceil(``fit_s``/T) in
-    [1, ``max_fit_periods``] (T = 2 pi/w).  The window is long enough to
-    average the beat between the maneuver and the thruster's discrete pulses
-    (one pulse more or less per half period is 1/(f T/2) of the impulse: 4 %
-    at w = 3 rad/s and f = 24 Hz, i.e. +-0.3 dB period to period).
-    """
-
-    steps_per_period: int = 100  # h = T/n with n = max(steps_per_period, ceil(T/h_max)): whole steps per period
-    h_max_open: float = 0.25  # s
-    h_max_closed: float = 0.02  # s
-    settle_s: float = 15.0  # s
-    settle_periods: float = 0.25
-    fit_s: float = 20.0  # s
-    max_fit_periods: int = 16
-    start: str = "harmonic"  # see STARTS
-    law: str = "trim"  # open-loop command law of .linear.open_loop_voltage (OPEN_LOOP_LAWS)
-    pd_scaling: str = "unit"  # closed-loop PD convention (PD_SCALINGS): K/A or V_trim K/A volts per metre
-    h: Optional[float] = None  # fixed step [s] instead of the rule above (brute force)
-    engine: str = "fmu"  # "fmu" (the FMUs through the master) or "physics" (same code, no FMI; tests)
-    ocean: bool = False  # keep an Ocean unit (mode 1, zero current) in the system: shortcut check only
-
-    def validate(self) -> "FreqSettings":
-        if int(self.steps_per_period) != self.steps_per_period or self.steps_per_period < 16:
-            raise ValueError(f"'steps_per_period' = {self.steps_per_period!r} must be an integer >= 16")
-        if int(self.max_fit_periods) != self.max_fit_periods or self.max_fit_periods < 1:
-            raise ValueError(f"'max_fit_periods' = {self.max_fit_periods!r} must be an integer >= 1")
-        for n in ("h_max_open", "h_max_closed", "fit_s"):
-            v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"'{n}' = {v!r} must be > 0")
-        for n in ("settle_s", "settle_periods"):
-            v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"'{n}' = {v!r} must be >= 0")
-        if self.start not in STARTS:
-            raise ValueError(f"'start' = {self.start!r} must be one of {', '.join(STARTS)}")
-        if self.law not in OPEN_LOOP_LAWS:
-            raise ValueError(f"'law' = {self.law!r} must be one of {', '.join(OPEN_LOOP_LAWS)}")
-        if self.pd_scaling not in PD_SCALINGS:
-            raise ValueError(f"'pd_scaling' = {self.pd_scaling!r} must be one of {', '.join(PD_SCALINGS)}")
-        if self.engine not in ("fmu", "physics"):
-            raise ValueError(f"'engine' = {self.engine!r} must be 'fmu' or 'physics'")
-        if self.h is not None and not (math.isfinite(self.h) and self.h > 0):
-            raise ValueError(f"'h' = {self.h!r} must be > 0 s")
-        return self
-
-    def schedule(self, loop: str, omega: float) -> Tuple[int, int, int]:
-        """(h_ns, steps per period N, total steps K); the fit uses the last n_fit N steps."""
-        T = 2.0 * math.pi / omega
-        if self.h is not None:
-            h_ns = int(round(self.h * NS))
-        else:
-            h_max = self.h_max_open if loop == "open" else self.h_max_closed
-            n = max(int(self.steps_per_period), int(math.ceil(T / h_max - 1e-9)))
-            h_ns = max(1, int(round(T * NS / n)))
-        N = max(1, int(round(T * NS / h_ns)))
-        settle = max(self.settle_s, self.settle_periods * T)
-        K = int(math.ceil(settle * NS / h_ns)) + self.fit_periods(omega) * N
-        return h_ns, N, K
-
-    def fit_periods(self, omega: float) -> int:
-        T = 2.0 * math.pi / omega
-        return int(min(self.max_fit_periods, max(1, math.ceil(self.fit_s / T - 1e-9))))
 
 
 def frequency_grid(lo: float = DEFAULT_GRID[0], hi: float = DEFAULT_GRID[1], n: int = DEFAULT_GRID[2]) -> np.ndarray:

@@ -13,20 +13,15 @@ from scipy.optimize import brentq
 
 from vrtcosim.experiments.common import PAPER, as_physical_design
 from vrtcosim.experiments.scaling import ScaledSystem, scaled_system, terminal_velocity
+from vrtcosim.experiments.settings import OPEN_LOOP_LAWS, PD_SCALINGS  # noqa: F401 - re-exported
 from vrtcosim_fmus.common.formulas import linear_drag
 
 TWO_PI = 2.0 * math.pi
-#: open-loop command laws: the paper's trim drive (default) and our two feed-forward laws
-OPEN_LOOP_LAWS = ("trim", "thrust", "velocity")
-#: closed-loop PD conventions (docs/reproduction.md): (A) 'unit', K per unit normalised error (default);
-#: (B) 'trim', V_trim K; (C) 'force', a thrust demand K_F (e + T_D e') through the inverse of eq. 1 with
-#: K_F = (K/A) K_MC C_v f0, whose linear loop is (A)'s
-PD_SCALINGS = ("unit", "trim", "force")
 #: first-harmonic gain of f|f| against the secant at the same amplitude, 20 log10(8/(3 pi)) [dB]
 DESCRIBING_FUNCTION_DB = 20.0 * math.log10(8.0 / (3.0 * math.pi))
 
 
-def _tf():
+def control_module():
     try:
         import control  # noqa: F401
     except ImportError as e:  # pragma: no cover - a declared dependency
@@ -42,7 +37,7 @@ def _tf():
 def g_vrt(C_v: float, f0: float, tau_star: float = PAPER["tau_star"], eta: float = PAPER["eta"],
           pulsation: bool = True, gain: str = "secant"):
     """Eq. 8, thruster plant from pulsation frequency [Hz] to thrust [N] (``gain='tangent'``: 2x, see module doc)."""
-    ct = _tf()
+    ct = control_module()
     for name, v in (("C_v", C_v), ("f0", f0), ("tau_star", tau_star)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"'{name}' = {v!r} must be > 0")
@@ -59,7 +54,7 @@ def g_vrt(C_v: float, f0: float, tau_star: float = PAPER["tau_star"], eta: float
 
 def g_sub(m: float, C: float):
     """Eq. 10, vehicle plant from thrust [N] to position [m]: 1/(m s^2 + C s)."""
-    ct = _tf()
+    ct = control_module()
     if not (math.isfinite(m) and m > 0):
         raise ValueError(f"vehicle mass 'm' = {m!r} must be > 0")
     if not (math.isfinite(C) and C >= 0):
@@ -69,7 +64,7 @@ def g_sub(m: float, C: float):
 
 def pd_controller(K: float = PAPER["pd_gain"], T_D: float = PAPER["pd_derivative_time"]):
     """Eq. 16, D(s) = K (T_D s + 1)."""
-    ct = _tf()
+    ct = control_module()
     return ct.tf([K * T_D, K], [1.0])
 
 
@@ -211,7 +206,7 @@ class RegimeModel:
 
     def open_loop(self):
         """X/X_d with V = k_ff x'_d: k_ff K_MC G_VRT(s) / (m s + C) (the s of x'_d cancels G_sub's integrator)."""
-        ct = _tf()
+        ct = control_module()
         return self.feedforward_gain * self.K_MC * self.G_VRT() * ct.tf([1.0], [self.m, self.C])
 
     def open_loop_trim(self):
@@ -274,7 +269,7 @@ class RegimeModel:
         return self.D() * self.plant()
 
     def closed_loop(self):
-        ct = _tf()
+        ct = control_module()
         return ct.feedback(self.loop(), 1)
 
     def closed_loop_poles(self) -> np.ndarray:

@@ -1,52 +1,210 @@
-"""The experiments ``vrtcosim reproduce`` runs besides the sweeps, and their settings.
+"""The experiment contract (:class:`Experiment`, :class:`SingleTask`) and the experiments' registry.
 
-``EXPERIMENTS``: name -> runner(out_dir: Path, args) -> summary dict; ``args``
-is any object with the experiment's settings as attributes (an argparse
-namespace or a ``SimpleNamespace``; a missing attribute takes the default).
-The CLI (:mod:`vrtcosim.cli.reproduce`) and the sweep task
-(:func:`vrtcosim.experiments.reproduce.experiment_task`) both read it; this
-module imports nothing from the CLI.
+The contract, field by field, and how to register an experiment from another package: docs/architecture.md,
+section "An experiment".  The product's five are in :mod:`vrtcosim.experiments.paper`; others register
+through the entry-point group ``vrtcosim.experiments`` or ``VRTCOSIM_EXPERIMENTS=pkg.module``.
 """
 from __future__ import annotations
 
+import dataclasses
+import importlib
+import os
+import re
+import shutil
+import tempfile
+from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any, Callable, Dict
+from typing import Any, ClassVar, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from vrtcosim.experiments.filter_design import filter_design
-from vrtcosim.experiments.transient import DEFAULT_LEVELS_N, transient
+from vrtcosim.errors import VrtcosimError
+from vrtcosim.experiments.common import jsonable
+from vrtcosim.experiments.sweep import Task
+from vrtcosim.files import write_bytes
 
-#: experiments that ``vrtcosim reproduce`` runs as single tasks: name -> runner(out_dir, args) -> summary dict
-EXPERIMENTS: Dict[str, Callable[[Path, Any], Dict[str, Any]]] = {}
-
-
-def experiment(name: str):
-    """Register ``fn(out_dir, args) -> summary`` under ``name``."""
-    def deco(fn):
-        EXPERIMENTS[name] = fn
-        return fn
-
-    return deco
-
-
-def _fmu_or_none(fmu_dir, name: str):
-    f = Path(fmu_dir) / name
-    return f if f.is_file() else None
+ENTRY_POINT_GROUP = "vrtcosim.experiments"
+ENV_VAR = "VRTCOSIM_EXPERIMENTS"
+MODULE_ATTRIBUTE = "VRTCOSIM_EXPERIMENTS"
+#: the module holding the product's experiments (imported on first use of the registry)
+BUILTIN_MODULE = "vrtcosim.experiments.paper"
+NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+#: the task function of a :class:`SingleTask` experiment
+SINGLE_TASK_FN = "vrtcosim.experiments.registry:single_task"
 
 
-@experiment("transient")
-def run_transient(out: Path, args) -> Dict[str, Any]:
-    """Figs. 6-9 through the Thruster FMU (settings: fmu_dir, levels, rate, seed, noise, records)."""
-    fmu = _fmu_or_none(getattr(args, "fmu_dir", Path("build/fmus")), "Thruster.fmu")
-    return transient(out, fmu=fmu, levels_N=getattr(args, "levels", None) or DEFAULT_LEVELS_N,
-                     sample_rate=getattr(args, "rate", 10_000.0), seed=getattr(args, "seed", 1),
-                     noise_std=getattr(args, "noise", 0.01), records=getattr(args, "records", 1))
+class ExperimentRegistryError(VrtcosimError, ValueError):
+    """A bad experiment registration or an unknown experiment name."""
 
 
-@experiment("filter_design")
-def run_filter_design(out: Path, args) -> Dict[str, Any]:
-    """Fig. 16 (settings: wind_speed, depth, fraction)."""
-    return filter_design(out, wind_speed=getattr(args, "wind_speed", None), depth=getattr(args, "depth", None),
-                         fraction=getattr(args, "fraction", 0.95))
+@dataclasses.dataclass(frozen=True)
+class NoSettings:
+    """The settings of an experiment that has none."""
 
 
-__all__ = ["EXPERIMENTS", "experiment", "run_transient", "run_filter_design"]
+class Experiment:
+    """One experiment of ``vrtcosim reproduce`` (see the module's docstring for the contract)."""
+
+    name: ClassVar[str] = ""
+    title: ClassVar[str] = ""
+    Settings: ClassVar[type] = NoSettings
+    QUICK: ClassVar[Mapping[str, Any]] = {}
+    FIGURES: ClassVar[Tuple[str, ...]] = ()
+    REQUIRED: ClassVar[Tuple[str, ...]] = ()
+    #: expected cost of its tasks [s of one core]: the scheduler runs the largest first
+    COST_S: ClassVar[float] = 1.0
+
+    def settings(self, quick: bool = False, **values) -> Any:
+        """Its settings: the defaults, ``QUICK`` over them when ``quick``, then ``values`` (None: the
+        default); unknown names are refused naming them and the known ones."""
+        fields = {f.name for f in dataclasses.fields(self.Settings)}
+        bad = sorted(set(values) - fields)
+        if bad:
+            raise ExperimentRegistryError(f"experiment {self.name!r}: unknown setting(s) {', '.join(bad)} "
+                                          f"(known: {', '.join(sorted(fields)) or 'none'})")
+        given = {**(dict(self.QUICK) if quick else {}), **{k: v for k, v in values.items() if v is not None}}
+        s = self.Settings(**given)
+        check = getattr(s, "validate", None)
+        return check() or s if callable(check) else s
+
+    @classmethod
+    def default(cls, setting: str) -> Any:
+        """The default of one setting (the console script's help text reads it)."""
+        for f in dataclasses.fields(cls.Settings):
+            if f.name == setting:
+                if f.default is not dataclasses.MISSING:
+                    return f.default
+                if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+                    return f.default_factory()  # type: ignore[misc]
+        raise KeyError(f"experiment {cls.name!r} has no setting {setting!r}")
+
+    def tasks(self, settings) -> Dict[str, List[Any]]:
+        raise NotImplementedError
+
+    def summarize(self, rows: Mapping[str, Sequence[Optional[Dict[str, Any]]]], settings, out: Path,
+                  failures: Mapping[str, Sequence[Dict[str, Any]]]) -> Dict[str, Any]:
+        raise NotImplementedError
+
+    def run_settings(self, settings) -> Dict[str, Any]:
+        return {}
+
+    def headline(self, summary: Mapping[str, Any]) -> List[str]:
+        return []
+
+
+class SingleTask(Experiment):
+    """An experiment that is one piece of work: ``run(out, settings, fmu_dir) -> summary``.
+
+    ``summarize`` writes the files it made into ``<out>/<name>/`` and returns ``sections(summary,
+    files)``; by default its whole summary, the file paths under ``files`` of each section."""
+
+    def run(self, out: Path, settings, fmu_dir: Optional[Path]) -> Dict[str, Any]:
+        raise NotImplementedError
+
+    def tasks(self, settings) -> Dict[str, List[Any]]:
+        return {self.name: [Task(SINGLE_TASK_FN, {"name": self.name, "settings": dataclasses.asdict(settings)},
+                                 cost=self.COST_S, key=self.name)]}
+
+    def sections(self, summary: Dict[str, Any], files: List[str]) -> Dict[str, Any]:
+        return {self.name: {**summary, "files": files}}
+
+    def summarize(self, rows, settings, out: Path, failures) -> Dict[str, Any]:
+        r = rows[self.name][0]
+        if r is None:
+            return {}
+        sub = Path(out) / self.name
+        sub.mkdir(exist_ok=True)
+        files = []
+        for rel, data in r["files"].items():
+            p = sub / rel
+            p.parent.mkdir(parents=True, exist_ok=True)
+            write_bytes(p, data)
+            files.append(str(p))
+        return self.sections(r["summary"], files)
+
+
+def single_task(params: Mapping[str, Any], fmu_dir) -> Dict[str, Any]:
+    """The sweep task of a :class:`SingleTask` experiment: its ``run`` in a scratch folder.
+
+    Returns ``{"summary": ..., "files": {name: bytes}}``; the summarizing side writes the files."""
+    exp = get(str(params["name"]))
+    settings = exp.settings(**dict(params.get("settings") or {}))
+    tmp = Path(tempfile.mkdtemp(prefix=f"vrt_{exp.name}_"))
+    try:
+        summary = dict(exp.run(tmp, settings, Path(fmu_dir) if fmu_dir else None))
+        files = {str(p.relative_to(tmp)): p.read_bytes() for p in sorted(tmp.rglob("*")) if p.is_file()}
+        summary.pop("files", None)  # scratch paths; the files are re-listed where they are written
+        return {"summary": jsonable(summary), "files": files}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------- the registry
+
+EXPERIMENTS: Dict[str, Experiment] = {}
+_ORIGIN: Dict[str, str] = {}
+_LOADED: Dict[str, bool] = {}
+
+
+def register(cls=None, *, origin: Optional[str] = None):
+    """Register an :class:`Experiment` subclass (a class decorator, or called with the class)."""
+    def deco(c):
+        if not (isinstance(c, type) and issubclass(c, Experiment)):
+            raise ExperimentRegistryError(f"{origin or c!r}: {c!r} is not an Experiment subclass")
+        name = getattr(c, "name", "")
+        if not (isinstance(name, str) and NAME_RE.match(name)):
+            raise ExperimentRegistryError(f"{origin or c.__module__}: experiment name {name!r} must be lower case "
+                                          "letters, digits and '_', starting with a letter")
+        if not dataclasses.is_dataclass(c.Settings):
+            raise ExperimentRegistryError(f"{origin or c.__module__}: experiment {name!r}: Settings must be a "
+                                          "dataclass")
+        where = origin or c.__module__
+        if name in EXPERIMENTS and type(EXPERIMENTS[name]) is not c:
+            raise ExperimentRegistryError(f"{where}: experiment name {name!r} is already registered "
+                                          f"(by {_ORIGIN[name]})")
+        EXPERIMENTS[name] = c()
+        _ORIGIN[name] = where
+        return c
+
+    return deco if cls is None else deco(cls)
+
+
+def unregister(name: str) -> None:
+    """Remove an experiment (tests that register one clean up with it)."""
+    EXPERIMENTS.pop(name, None)
+    _ORIGIN.pop(name, None)
+
+
+def _load_module(module_name: str, origin: str) -> None:
+    try:
+        mod = importlib.import_module(module_name)
+    except Exception as e:  # noqa: BLE001 - any failure of a user's module is one line naming it
+        raise ExperimentRegistryError(f"{origin}: module {module_name!r} does not import: "
+                                      f"{type(e).__name__}: {e}") from e
+    listed = getattr(mod, MODULE_ATTRIBUTE, None)
+    for c in ([listed] if isinstance(listed, type) else list(listed or [])):
+        register(c, origin=origin)
+
+
+def experiments() -> Dict[str, Experiment]:
+    """name -> experiment: the product's, then the registered ones (entry points, ``VRTCOSIM_EXPERIMENTS``)."""
+    if not _LOADED.get(BUILTIN_MODULE):
+        importlib.import_module(BUILTIN_MODULE)
+        _LOADED[BUILTIN_MODULE] = True
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            _load_module(ep.value.split(":", 1)[0], f"entry point {ENTRY_POINT_GROUP}:{ep.name}")
+    for name in filter(None, (s.strip() for s in os.environ.get(ENV_VAR, "").split(","))):
+        if not _LOADED.get(name):
+            _load_module(name, f"{ENV_VAR}={name}")
+            _LOADED[name] = True
+    return EXPERIMENTS
+
+
+def get(name: str) -> Experiment:
+    """One experiment by name; an unknown name is refused listing the known ones."""
+    exps = experiments()
+    if name not in exps:
+        raise ExperimentRegistryError(f"unknown experiment {name!r} (known: {', '.join(exps)})")
+    return exps[name]
+
+
+__all__ = ["Experiment", "SingleTask", "NoSettings", "ExperimentRegistryError", "EXPERIMENTS", "register",
+           "unregister", "experiments", "get", "single_task", "ENTRY_POINT_GROUP", "ENV_VAR", "MODULE_ATTRIBUTE"]

@@ -1,105 +1,106 @@
-"""``vrtcosim reproduce``: all five experiments of the paper, one Dask sweep, one summary.json.
+"""``vrtcosim reproduce``: the registered experiments (the paper's five and any other), one Dask sweep, one summary.json.
 
 More: docs/internals.md, section ``vrtcosim.experiments.reproduce``.
 """
 from __future__ import annotations
 
 import datetime as _dt
-import math
 import os
 import platform
-import shutil
 import sys
-import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, replace
 from pathlib import Path
-from types import SimpleNamespace
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
 from vrtcosim.engine.provenance import platform_info
-from vrtcosim.experiments import disturbance as dist
 from vrtcosim.experiments import freqresp as fr
 from vrtcosim.experiments.claims import CONVENTIONS, counts, scoreboard_line, write_claims
 from vrtcosim.experiments.common import REGIME_ORDER, jsonable, out_dir, versions, write_json
-from vrtcosim.experiments.registry import EXPERIMENTS
+from vrtcosim.experiments.registry import Experiment, ExperimentRegistryError, experiments, get
 from vrtcosim.experiments.scaling import natural_maneuver_frequency, scaled_system
 from vrtcosim.experiments.sweep import Task, local_cluster, run_sweep
 from vrtcosim.experiments.system_diagram import write_default_diagram
-from vrtcosim.files import transactional, write_bytes
+from vrtcosim.files import transactional
 from vrtcosim.fmu_build.build import ensure_fmus
 
-#: expected cost of the two non-sweep experiments [s of one core] (the scheduler's priorities only)
-EXPERIMENT_COST_S = {"transient": 14.0, "filter_design": 3.0}
-QUICK_TRANSIENT = {"levels": [0.2, 0.9], "rate": 5000.0}
+
+def select(only: Optional[Sequence[str]] = None) -> List[Experiment]:
+    """The experiments a reproduction runs: every registered one in registry order, or those named in ``only``."""
+    exps = experiments()
+    if only is None:
+        return list(exps.values())
+    names = list(dict.fromkeys(only))
+    if not names:
+        raise ExperimentRegistryError("give at least one experiment to run (known: " + ", ".join(exps) + ")")
+    return [get(n) for n in names]
 
 
-def experiment_task(params: Dict[str, Any], fmu_dir) -> Dict[str, Any]:
-    """A sweep task running one of the registered experiments (transient, filter_design) in a scratch folder.
+def plan(quick: bool = False, grid=None, conventions=("A", "B", "C"), only: Optional[Sequence[str]] = None,
+         settings: Optional[Mapping[str, Mapping[str, Any]]] = None):
+    """(tasks, parts, cfg): every task of the reproduction, per part (a summary section) its task indices, and
+    ``cfg``: ``experiments`` (name -> (experiment, its settings)) and ``part_of`` (part -> experiment name).
 
-    Returns ``{"summary": ..., "files": {name: bytes}}``; the caller writes the files.
-    """
-    name = str(params["name"])
-    if name not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {name!r} (known: {', '.join(sorted(EXPERIMENTS))})")
-    args = SimpleNamespace(fmu_dir=Path(fmu_dir) if fmu_dir else Path("build/fmus"), **dict(params.get("args") or {}))
-    tmp = Path(tempfile.mkdtemp(prefix=f"vrt_{name}_"))
-    try:
-        summary = EXPERIMENTS[name](tmp, args)
-        files = {}
-        for p in sorted(tmp.rglob("*")):
-            if p.is_file():
-                files[str(p.relative_to(tmp))] = p.read_bytes()
-        summary = dict(summary)
-        summary.pop("files", None)  # scratch paths; the files are re-listed where the caller writes them
-        return {"summary": jsonable(summary), "files": files}
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-#: the closed-loop conventions reproduce runs (docs/reproduction.md): label -> (summary section, pd_scaling)
-CONVENTION_PARTS = {label: (key, scaling) for label, (key, scaling, _d) in CONVENTIONS.items()}
-
-
-def plan(quick: bool = False, grid=None, conventions=("A", "B", "C")):
-    """(tasks, parts): every task of the reproduction and, per part, the task indices; the closed loop once per
-    convention in ``conventions`` ((A) always)."""
-    g = fr.frequency_grid(*(fr.QUICK_GRID if quick else fr.DEFAULT_GRID)) if grid is None else grid
-    fs = fr.FreqSettings(settle_s=8.0, fit_s=10.0) if quick else fr.FreqSettings()
-    ds = dist.DisturbanceSettings(duration_s=20.0, discard_s=5.0) if quick else dist.DisturbanceSettings()
+    ``settings``: experiment name -> its settings' values (over the defaults and ``quick``'s); ``grid`` (the
+    frequency grid of both loops) and ``conventions`` (the closed loop's; (A) always) are shorthands for them."""
+    chosen = select(only)
+    given: Dict[str, Dict[str, Any]] = {}
+    for name, values in (settings or {}).items():
+        get(name)
+        given[name] = dict(values)
+    for name in ("open_loop", "closed_loop"):
+        if grid is not None:
+            given.setdefault(name, {})["grid"] = tuple(float(w) for w in grid)
+    given.setdefault("closed_loop", {})["conventions"] = ("A",) + tuple(c for c in conventions if c != "A")
     tasks: List[Task] = []
     parts: Dict[str, List[int]] = {}
+    cfg: Dict[str, Any] = {"experiments": {}, "part_of": {}}
+    for exp in chosen:
+        s = exp.settings(quick, **given.get(exp.name, {}))
+        cfg["experiments"][exp.name] = (exp, s)
+        for part, items in exp.tasks(s).items():
+            if part in parts:
+                raise ExperimentRegistryError(f"experiment {exp.name!r}: part {part!r} is already planned by "
+                                              f"experiment {cfg['part_of'][part]!r}")
+            parts[part] = list(range(len(tasks), len(tasks) + len(items)))
+            cfg["part_of"][part] = exp.name
+            tasks.extend(items)
+    return tasks, parts, cfg
 
-    def add(part, items):
-        parts[part] = list(range(len(tasks), len(tasks) + len(items)))
+
+def summarize_all(res, parts: Mapping[str, List[int]], cfg: Mapping[str, Any], out: Path) -> Dict[str, Any]:
+    """Every planned experiment's sections, in plan order, from one sweep's result."""
+    summary: Dict[str, Any] = {}
+    failures: Dict[str, List[Dict[str, Any]]] = {p: [] for p in parts}
+    for f in res.failures:
+        for part, idx in parts.items():
+            if f["index"] in idx:
+                failures[part].append(f)
+    for name, (exp, s) in cfg["experiments"].items():
+        mine = [p for p, n in cfg["part_of"].items() if n == name]
+        rows = {p: [res.rows[i] for i in parts[p]] for p in mine}
+        summary.update(exp.summarize(rows, s, out, {p: failures[p] for p in mine}))
+    return summary
+
+
+def run_experiment(name: str, out: Path, settings, *, fmu_dir=None, workers: int = 2,
+                   scheduler: Optional[str] = None, progress: bool = True, desc: Optional[str] = None,
+                   log: Optional[Callable[[str], None]] = None):
+    """One registered experiment on its own (``vrtcosim freqresp``, ``disturbance``): its tasks as one sweep,
+    its sections (tables and figures written under ``out``).  Returns (sections, the sweep's result)."""
+    exp = get(name)
+    parts = exp.tasks(settings)
+    tasks: List[Task] = []
+    idx: Dict[str, List[int]] = {}
+    for part, items in parts.items():
+        idx[part] = list(range(len(tasks), len(tasks) + len(items)))
         tasks.extend(items)
-
-    targs = dict(QUICK_TRANSIENT) if quick else {}
-    add("transient", [Task("vrtcosim.experiments.reproduce:experiment_task", {"name": "transient", "args": targs},
-                           cost=EXPERIMENT_COST_S["transient"] * (0.2 if quick else 1.0), key="transient")])
-    add("filter_design", [Task("vrtcosim.experiments.reproduce:experiment_task", {"name": "filter_design"},
-                               cost=EXPERIMENT_COST_S["filter_design"], key="filter_design")])
-    add("open_loop", fr.sweep_tasks("open", g, fs))
-    for label in ("A",) + tuple(c for c in ("B", "C") if c in conventions):
-        key, scaling = CONVENTION_PARTS[label]
-        add(key, fr.sweep_tasks("closed", g, replace(fs, pd_scaling=scaling)))
-    add("disturbance", [Task("vrtcosim.experiments.disturbance:run_law", {"variant": v, "settings": asdict(ds)},
-                             cost=dist.expected_steps(ds) * 3.8e-4, key=f"disturbance-{v}")
-                        for v in dist.VARIANTS])
-    return tasks, parts, {"grid": g, "freq": fs, "disturbance": ds}
-
-
-def _write_files(d: Path, files: Dict[str, bytes]) -> List[str]:
-    out = []
-    for rel, data in files.items():
-        p = d / rel
-        p.parent.mkdir(parents=True, exist_ok=True)
-        write_bytes(p, data)
-        out.append(str(p))
-    return out
+    res = run_sweep(tasks, fmu_dir, workers=workers, scheduler=scheduler, progress=progress, desc=desc or name,
+                    log=log)
+    cfg = {"experiments": {name: (exp, settings)}, "part_of": {p: name for p in parts}}
+    return summarize_all(res, idx, cfg, Path(out)), res
 
 
 def machine() -> Dict[str, Any]:
@@ -129,13 +130,16 @@ def model_numbers(design=None) -> Dict[str, Any]:
 @transactional("out")  # incomplete until its manifest; no stale file of an earlier run
 def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: bool = False, fmu_dir=None,
               progress: bool = True, client=None, log: Optional[Callable[[str], None]] = None,
-              grid=None, conventions=("A", "B", "C")) -> Dict[str, Any]:
-    """Run the five experiments and write figures, tables and ``summary.json`` into ``out``; the closed loop
-    under each of ``conventions`` ((A) always; (B), (C) in summary.json's ``closed_loop_trim``,
-    ``closed_loop_force`` and the second closed-loop figure)."""
+              grid=None, conventions=("A", "B", "C"), only: Optional[Sequence[str]] = None,
+              settings: Optional[Mapping[str, Mapping[str, Any]]] = None) -> Dict[str, Any]:
+    """Run the registered experiments (all, or those in ``only``) as one sweep and write their figures and
+    tables, ``summary.json`` and the scoreboard into ``out``; the closed loop under each of ``conventions``
+    ((A) always; (B), (C) in summary.json's ``closed_loop_trim``, ``closed_loop_force`` and the second
+    closed-loop figure).  ``settings``: experiment name -> its settings' values (see :func:`plan`)."""
     bad = [c for c in conventions if c not in CONVENTIONS]
     if bad:
         raise ValueError(f"unknown closed-loop convention(s) {', '.join(map(repr, bad))} (known: A, B, C)")
+    select(only)  # an unknown name is refused before anything is written
     say = log or (lambda m: print(m, file=sys.stderr))
     t0 = time.perf_counter()
     d = out_dir(out)
@@ -146,17 +150,16 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
     try:  # the local cluster is closed whatever fails (planning, the client, the sweep)
         with ThreadPoolExecutor(1) as pool:
             # plan (the linear models, python-control's import) while the local workers start
-            planned = pool.submit(plan, quick, grid, tuple(conventions))
+            planned = pool.submit(plan, quick, grid, tuple(conventions), only, settings)
             if local:
                 from distributed import Client
-
 
                 t_c = time.perf_counter()
                 cluster = local_cluster(int(workers))
                 client = own = Client(cluster)
                 t_cluster = time.perf_counter() - t_c
             tasks, parts, cfg = planned.result()
-        say(f"reproduce: {len(tasks)} co-simulations and experiments, "
+        say(f"reproduce: {len(tasks)} co-simulations and experiments ({', '.join(cfg['experiments'])}), "
             + ("serial" if (workers == 0 and not scheduler and client is None) else
                f"on {scheduler or (str(workers) + ' local worker processes')}"))
         res = run_sweep(tasks, fmu_dir, workers=workers, scheduler=scheduler, client=client, progress=progress,
@@ -168,60 +171,22 @@ def reproduce(out, workers: int = 2, scheduler: Optional[str] = None, quick: boo
             cluster.close()
     if local:
         res.mode = "dask-local"
-    t_sweep = res.wall_s
-    summary: Dict[str, Any] = {}
-    failed_parts = set()
-    for f in res.failures:
-        for part, idx in parts.items():
-            if f["index"] in idx:
-                failed_parts.add(part)
-    # ---- transient, filter design: their own summaries and files
-    for part in ("transient", "filter_design"):
-        r = res.rows[parts[part][0]]
-        if r is None:
-            continue
-        sub = d / part
-        sub.mkdir(exist_ok=True)
-        files = _write_files(sub, r["files"])
-        s = r["summary"]
-        if part == "transient":
-            summary["transient"] = dict(s["transient"])
-            summary["transient"]["settings"] = s.get("settings")
-            summary["transient"]["files"] = files
-        else:
-            summary["pm"] = dict(s["pm"])
-            summary["pm"]["settings"] = s.get("settings")
-            summary["filter_design"] = dict(s["filter_design"])
-            summary["filter_design"]["files"] = files
-    # ---- frequency responses
-    loops = [("open_loop", "open", cfg["freq"])] + [
-        (key, "closed", replace(cfg["freq"], pd_scaling=scaling)) for key, scaling in CONVENTION_PARTS.values()
-        if key in parts]
-    for part, loop, fs in loops:
-        rows = [res.rows[i] for i in parts[part]]
-        summary[part] = fr.summarize(loop, rows, cfg["grid"], fs, out=d)
-        summary[part]["failed_cases"] = [f for f in res.failures if f["index"] in parts[part]]
-    others = {label: summary[key] for label, (key, _s) in CONVENTION_PARTS.items() if label != "A" and key in summary}
-    if others:
-        fig = fr.conventions_figure(d, others, cfg["grid"])
-        summary["closed_loop_conventions_figure"] = str(fig)
-    # ---- disturbance
-    drows = [res.rows[i] for i in parts["disturbance"]]
-    if all(r is not None for r in drows):
-        summary["disturbance"] = dist.summarize(drows, cfg["disturbance"], out=d)
+    summary = summarize_all(res, parts, cfg, d)
     wall = time.perf_counter() - t0
     summary["failures"] = [{"task": f["key"], "params": f["params"], "error": f["error"]} for f in res.failures]
-    summary["settings"] = {
+    run_settings: Dict[str, Any] = {
         "quick": bool(quick),
         "mode": res.mode, "workers": res.workers, "scheduler": scheduler,
         "tasks": len(tasks),
         "fmu_dir": str(fmu_dir),
         "regimes": list(REGIME_ORDER),
-        "frequency_grid_rad_s": [float(x) for x in cfg["grid"]],
-        "closed_loop_conventions": {label: {"summary": key, "pd_scaling": scaling, "convention": CONVENTIONS[label][2]}
-                                    for label, (key, scaling) in CONVENTION_PARTS.items() if key in parts},
     }
-    summary["timing"] = {"wall_s": wall, "sweep_wall_s": t_sweep,
+    for exp, s in cfg["experiments"].values():
+        run_settings.update(exp.run_settings(s))
+    if only is not None:
+        run_settings["only"] = list(cfg["experiments"])
+    summary["settings"] = run_settings
+    summary["timing"] = {"wall_s": wall, "sweep_wall_s": res.wall_s,
                          "cluster_start_s": t_cluster if local else None,
                          "task_seconds": {part: float(sum(res.task_wall_s[i] or 0.0 for i in idx))
                                           for part, idx in parts.items()},
@@ -264,20 +229,19 @@ def portable_summary(summary: Dict[str, Any], out) -> Dict[str, Any]:
     return fix(jsonable(summary))
 
 
-#: the summary.json keys the summary must have (tests check them)
-REQUIRED_KEYS = (
-    [f"{loop}.{k}.{r}" for loop in ("open_loop", "closed_loop")
-     for k in ("cutoff_rad_s", "gain_db_low_omega", "gain_db_high_omega", "max_abs_db_error_below_cutoff")
-     for r in REGIME_ORDER]
-    + ["transient.tau_star_fit", "transient.tau_star_model", "disturbance.rms_error_pd_m",
-       "disturbance.rms_error_observer_m", "pm.wind_speed_m_s", "pm.peak_rad_s", "pm.cutoff_95_rad_s",
-       "versions", "date", "machine"])
+def required_keys(names: Optional[Sequence[str]] = None) -> List[str]:
+    """The dotted summary.json keys a reproduction of ``names`` (default: every registered experiment) must have."""
+    return [k for exp in select(names) for k in exp.REQUIRED] + ["versions", "date", "machine"]
+
+
+#: the summary.json keys a full reproduction must have (tests check them)
+REQUIRED_KEYS = required_keys()
 
 
 def missing_keys(summary: Dict[str, Any]) -> List[str]:
-    """The REQUIRED_KEYS absent from a summary (dotted paths)."""
+    """The required keys absent from a summary (dotted paths): of the experiments it ran (``settings.only``)."""
     out = []
-    for k in REQUIRED_KEYS:
+    for k in required_keys((summary.get("settings") or {}).get("only")):
         node: Any = summary
         for part in k.split("."):
             if not isinstance(node, dict) or part not in node:
@@ -288,39 +252,17 @@ def missing_keys(summary: Dict[str, Any]) -> List[str]:
 
 
 def headline(summary: Dict[str, Any]) -> List[str]:
-    """A few lines for the terminal."""
-    lines = []
-
-    def f(x, fmt="{:.3g}"):
-        return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else fmt.format(x)
-
-    for part, name in (("open_loop", "open loop"), ("closed_loop", "closed loop (A)"),
-                       ("closed_loop_trim", "closed loop (B)"), ("closed_loop_force", "closed loop (C)")):
-        s = summary.get(part)
-        if not s:
-            continue
-        cut = ", ".join(f"{r} {f(s['cutoff_rad_s'].get(r))} (linear {f(s['linear_cutoff_rad_s'].get(r))})"
-                        for r in REGIME_ORDER)
-        lines.append(f"{name} -3 dB cutoff [rad/s]: {cut}")
-    t = summary.get("transient")
-    if t:
-        lines.append(f"transient: tau* fitted {f(t.get('tau_star_fit'), '{:.4f}')} vs FMU {f(t.get('tau_star_model'))}")
-    pm = summary.get("pm")
-    if pm:
-        lines.append(f"PM sea, wind {f(pm.get('wind_speed_m_s'))} m/s: peak {f(pm.get('peak_rad_s'))} rad/s, 95 % of "
-                     f"the elevation energy below {f(pm.get('cutoff_95_rad_s'))} rad/s")
-    ds = summary.get("disturbance")
-    if ds:
-        lines.append(f"station keeping: RMS error PD {1e3 * ds['rms_error_pd_m']:.2f} mm, observer law "
-                     f"{1e3 * ds['rms_error_observer_m']:.2f} mm (ratio {ds['rms_ratio_pd_over_observer']:.2f})")
+    """A few lines for the terminal: each experiment's, then the run's, then the scoreboard."""
+    lines = [line for exp in experiments().values() for line in exp.headline(summary)]
     tm = summary.get("timing", {})
     st = summary.get("settings", {})
+    wall = tm.get("wall_s")
     lines.append(f"{st.get('tasks')} tasks, {st.get('mode')} with {st.get('workers')} worker(s): "
-                 f"{f(tm.get('wall_s'), '{:.1f}')} s wall")
+                 + ("n/a" if wall is None else f"{wall:.1f}") + " s wall")
     if summary.get("claims"):
         lines.append(summary["claims"]["scoreboard"])  # last: the line a user reads
     return lines
 
 
-__all__ = ["reproduce", "plan", "experiment_task", "REQUIRED_KEYS", "missing_keys", "headline", "machine",
+__all__ = ["reproduce", "plan", "select", "summarize_all", "run_experiment", "required_keys", "REQUIRED_KEYS", "missing_keys", "headline", "machine",
            "model_numbers", "portable_summary"]

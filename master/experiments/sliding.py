@@ -21,7 +21,7 @@ import numpy as np
 from scipy.optimize import brentq, root
 
 from vrtcosim.experiments.common import regime_name
-from vrtcosim.experiments.linear import _tf, cutoff_from_samples, freqresp, g_sub
+from vrtcosim.experiments.linear import control_module, cutoff_from_samples, freqresp, g_sub
 
 #: the two sliding models: the paper's (drag only) and ours (drag and thruster)
 MODELS = ("paper", "ours")
@@ -296,7 +296,7 @@ def trim_velocity_readings(lm, omega0: float) -> Dict[str, Dict[str, Any]]:
 def trim_models(lm, v_trim: float):
     """(open loop under the trim drive, closed loop (A)) of eqs. 8, 10, 16 with the drag linearised at
     ``v_trim`` (C = C_d v_trim) and everything else as ``lm`` (f0, the drive V_trim, the PD)."""
-    ct = _tf()
+    ct = control_module()
     plant = lm.K_MC * lm.G_VRT() * g_sub(lm.m, float(lm.system.physical.C_d) * float(v_trim))
     return (lm.V_trim / lm.amplitude) * plant, ct.feedback(lm.D() * plant, 1)
 

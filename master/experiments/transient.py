@@ -16,9 +16,9 @@ from fmpy.fmi2 import FMU2Slave
 
 from vrtcosim.experiments.common import out_dir, pyplot, save_figure, versions, write_json, write_rows
 from vrtcosim.experiments.fit import LoadCellRecord, fit_record, segment_model_thrust
+from vrtcosim.experiments.settings import DEFAULT_LEVELS_N
 from vrtcosim.fmu_build.build import ensure_fmus
 
-DEFAULT_LEVELS_N = (0.1, 0.2, 0.4, 0.6, 0.9, 1.2)  # steady thrust levels [N] (the default design: up to 1.41 N)
 WAVEFORM_NAMES = {0: "slug", 1: "paper"}
 
 

@@ -6,11 +6,14 @@ docs/reproduction.md is :func:`unstated_markdown` of docs/data/unstated_numbers.
 from __future__ import annotations
 
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional
 
 from vrtcosim.experiments import claims as cl
-from vrtcosim.experiments.common import REGIME_ORDER, get_regime
+from vrtcosim.experiments.common import REGIME_ORDER, get_regime, write_json
 from vrtcosim.experiments.freqresp import FreqSettings, as_design, summarize, sweep_tasks
+from vrtcosim.experiments.sweep import run_sweep
+from vrtcosim.files import write_text
 
 #: V_max [V] x K_MC0 [Hz/V] of the unstated-numbers table (docs/reproduction.md says why these values)
 UNSTATED_V_MAX = (6.0, 8.0, 10.0)
@@ -93,3 +96,17 @@ def render_unstated_docs(doc_text: str, data: Mapping[str, Any]) -> str:
     head, rest = doc_text.split(UNSTATED_BEGIN, 1)
     _, tail = rest.split(UNSTATED_END, 1)
     return head + UNSTATED_BEGIN + "\n\n" + unstated_markdown(data) + "\n" + UNSTATED_END + tail
+
+
+def run_unstated(out, grid, settings: Optional[FreqSettings] = None, **sweep) -> Dict[str, Any]:
+    """Run :func:`unstated_plan`'s cases as one sweep (``sweep``: :func:`run_sweep`'s options) and write
+    ``unstated_numbers.json`` and ``.md`` into the folder ``out``; returns the data (its ``failures`` listed)."""
+    tasks, combos = unstated_plan(grid, settings)
+    res = run_sweep(tasks, sweep.pop("fmu_dir", None), desc="V_max x K_MC0", **sweep)
+    data = unstated_summarize(combos, res.rows, grid, settings)
+    data["failures"] = [{"task": f["key"], "params": f["params"], "error": f["error"]} for f in res.failures]
+    data["timing"] = {"wall_s": res.wall_s, "mode": res.mode, "workers": res.workers,
+                      "task_cpu_s": float(sum(x or 0.0 for x in res.task_cpu_s)), "tasks": len(tasks)}
+    write_json(Path(out) / "unstated_numbers.json", data)
+    write_text(Path(out) / "unstated_numbers.md", unstated_markdown(data))
+    return data

@@ -26,8 +26,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from vrtcosim.errors import VrtcosimError
-
-NS = 1_000_000_000
+from vrtcosim.units.api import NS
 
 PEERS = ("libcosim", "ecos", "fmpy-ssp")
 
