@@ -128,3 +128,6 @@ def main(argv=None) -> int:
         for line in rest:
             print(f"  {line}", file=sys.stderr)
         return 2 if isinstance(e, UserError) else 1
+
+
+__all__ = ["UserError", "positive", "nonnegative", "COMMANDS", "command", "SUBCOMMAND_MODULES", "make_parser", "main"]
