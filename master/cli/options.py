@@ -30,26 +30,24 @@ def say_as(command: str) -> Callable[[str], None]:
 # --------------------------------------------------------------------------- value types
 
 
-def positive_int(text: str) -> int:
-    """argparse type: a whole number >= 1."""
+def _whole(text: str, minimum: int, note: str = "") -> int:
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    if v < minimum:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= {minimum}{note}")
     return v
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    return _whole(text, 1)
 
 
 def workers(text: str) -> int:
     """argparse type of --workers: a whole number >= 0 (0: serial, no Dask)."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0 (0 = serial, no Dask)")
-    return n
+    return _whole(text, 0, " (0 = serial, no Dask)")
 
 
 def scheduler(text: str) -> str:
