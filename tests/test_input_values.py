@@ -2,17 +2,9 @@
 invisible characters kept out of CSV headers."""
 import pytest
 
-from vrtcosim.cli import main
+from cli_util import rc_of
 from vrtcosim.engine.recording import check_column
 from vrtcosim.files import strict_float, strict_int
-
-
-def rc_of(capsys, *argv):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as e:  # argparse
-        rc = e.code
-    return rc, capsys.readouterr().err
 
 
 @pytest.mark.parametrize("text", ["1_2", "１２", "١٢", "0x10", "1e", ".", "", "1 2", "+-1"])

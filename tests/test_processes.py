@@ -12,17 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from vrtcosim.cli import main
+from cli_util import rc_of
 
 VRT = [sys.executable, "-m", "vrtcosim"]
-
-
-def rc_of(capsys, *argv):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as e:  # argparse
-        rc = e.code
-    return rc, capsys.readouterr().err
 
 
 def _children(pid: int):
