@@ -30,3 +30,25 @@ def test_readme_python_examples_run(built_fmus):
         ns = {}
         exec(compile(code, "README.md", "exec"), ns)
         assert "res" in ns and len(ns["res"]) > 1
+
+
+def test_every_readme_command_line_parses():
+    """Each ``vrtcosim ...`` line of the README's tour is accepted by the console script's parser as written."""
+    import re
+    import shlex
+
+    from vrtcosim.cli import make_parser
+
+    readme = (ROOT / "README.md").read_text()
+    lines = [ln.split("  #")[0].strip() for block in re.findall(r"```bash\n(.*?)```", readme, re.S)
+             for ln in block.splitlines()]
+    commands = [part.strip() for ln in lines for part in ln.split("&&") if part.strip().startswith("vrtcosim ")]
+    assert len(commands) >= 15, commands
+    parser = make_parser()
+    for cmd in commands:
+        argv = shlex.split(cmd)[1:]
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as e:
+            raise AssertionError(f"README: {cmd!r} is refused by the parser (exit {e.code})") from None
+        assert args.command == argv[0], cmd
