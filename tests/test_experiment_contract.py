@@ -169,3 +169,17 @@ def test_a_registration_clash_is_refused():
 
     with pytest.raises(R.ExperimentRegistryError, match="lower case"):
         R.register(BadName)
+
+
+def test_reproduce_list_names_every_registered_experiment_and_touches_no_folder(tmp_path):
+    from vrtcosim.experiments.settings import TransientSettings
+
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "mine.txt").write_text("kept")
+    r = _cli(["reproduce", "--list"], env=_env(), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    heads = [ln.split(":")[0] for ln in r.stdout.splitlines() if not ln.startswith(" ")]
+    assert heads == [*PAPER, "toy"]
+    assert f"  rate = {TransientSettings().rate!r} (--quick: 5000.0)" in r.stdout
+    assert "  freq.settle_s = 15.0 (--quick: 8.0)" in r.stdout and "  n = 4 (--quick: 3)" in r.stdout
+    assert [p.name for p in (tmp_path / "results").iterdir()] == ["mine.txt"]

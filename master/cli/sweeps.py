@@ -60,6 +60,8 @@ def _setup_reproduce(p: argparse.ArgumentParser):
                    help="run only these registered experiments, comma-separated (the paper's: "
                         + ", ".join(PAPER_EXPERIMENTS) + "), their summary and the scoreboard (claims needing "
                         "another experiment: 'not run')")
+    p.add_argument("--list", action="store_true",
+                   help="list the registered experiments, their settings and defaults, and exit")
     add_dask(p)
 
     def run(args) -> int:
@@ -82,7 +84,16 @@ def _setup_reproduce(p: argparse.ArgumentParser):
             return 1
         return 0
 
-    return locked_out(run)
+    def listing_or_run(args) -> int:
+        if args.list:  # no output folder is touched
+            from vrtcosim.experiments.registry import describe, experiments
+
+            for exp in experiments().values():
+                print(describe(exp))
+            return 0
+        return locked_out(run)(args)
+
+    return listing_or_run
 
 
 # --------------------------------------------------------------------------- freqresp

@@ -137,6 +137,23 @@ def single_task(params: Mapping[str, Any], fmu_dir) -> Dict[str, Any]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def describe(exp: Experiment) -> str:
+    """Its name, title and settings with their defaults (and what ``--quick`` changes), a few lines."""
+    lines = [f"{exp.name}: {exp.title}"]
+    default, quick = exp.settings(), exp.settings(quick=True)
+
+    def walk(d, q, prefix):
+        for f in dataclasses.fields(d):
+            dv, qv = getattr(d, f.name), getattr(q, f.name)
+            if dataclasses.is_dataclass(dv) and not isinstance(dv, type):
+                walk(dv, qv, f"{prefix}{f.name}.")
+                continue
+            lines.append(f"  {prefix}{f.name} = {dv!r}" + (f" (--quick: {qv!r})" if qv != dv else ""))
+
+    walk(default, quick, "")
+    return "\n".join(lines)
+
+
 # --------------------------------------------------------------------------- the registry
 
 EXPERIMENTS: Dict[str, Experiment] = {}
@@ -207,4 +224,4 @@ def get(name: str) -> Experiment:
 
 
 __all__ = ["Experiment", "SingleTask", "NoSettings", "ExperimentRegistryError", "EXPERIMENTS", "register",
-           "unregister", "experiments", "get", "single_task", "ENTRY_POINT_GROUP", "ENV_VAR", "MODULE_ATTRIBUTE"]
+           "unregister", "experiments", "get", "describe", "single_task", "ENTRY_POINT_GROUP", "ENV_VAR", "MODULE_ATTRIBUTE"]
