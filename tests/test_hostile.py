@@ -342,7 +342,7 @@ def test_unknown_rig_url_option_refused(built_fmus, fmu_dir, tmp_path, capsys):
 def test_freqresp_zero_points_refused_leaving_nothing(tmp_path, capsys):
     out = tmp_path / "fr"
     rc, err = rc_of(capsys, "freqresp", "--points", "0", "--out", out)
-    assert rc == 2 and "--points 0 must be >= 2" in err and not out.exists(), err
+    assert rc == 2 and "--points 0 must be a whole number >= 2" in err and not out.exists(), err
     rc, err = rc_of(capsys, "freqresp", "--omega-min", "0", "--out", out)
     assert rc == 2 and "--omega-min: '0' must be > 0" in err and not out.exists(), err
 
