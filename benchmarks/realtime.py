@@ -14,8 +14,10 @@ Target: p99 lateness < 0.5 ms and no overrun > 2 ms at 1 kHz.
 
 ``--load N`` starts N CPU-bound processes beside the run (contention, as on a shared CI machine) and
 ``--runs R`` repeats each rate R times; each run then bridges missed frames as ``vrtcosim run`` does
-(``hold`` 10 steps, unless ``--hold``), so a run that aborts on them is counted: the abort rate is
-printed per rate.  Without ``--load`` misses are only counted (``--hold`` 1000000).
+(the unit's default ``hold``: 50 ms of wall time, at least 10 steps; or ``--hold``), so a run that
+aborts on them is counted: the abort rate is printed per rate.  Without ``--load`` misses are only
+counted (``--hold`` 1000000).  Printed per run besides: the answers used late (``late_used``) and the
+oldest the measurement held grew (``staleness_max_steps``).
 
 ``--priority N`` runs both the master's loop and the rig under SCHED_FIFO
 (needs root or CAP_SYS_NICE); ``--cpu C`` pins the master to CPU C (the rig
@@ -69,7 +71,7 @@ def stop_load(procs) -> None:
         p.wait()
 
 
-def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args, hold: int = 1_000_000):
+def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args, hold=1_000_000):
     from vrtcosim.design import default_system
     from vrtcosim.engine.execution import Execution
     from vrtcosim.engine.pacing import Pacer
@@ -86,7 +88,7 @@ def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args, hol
             if others:
                 os.sched_setaffinity(rig.pid, {others[0]})
         system = default_system(str(fmu_dir), stop=duration, step=h)
-        swap(system, "thruster", rig.url, hold_steps=hold)  # default: count the misses, never stop on them
+        swap(system, "thruster", rig.url, hold_steps=hold)  # None: the unit's default, as vrtcosim run
         pacer = Pacer(priority=priority, cpu=cpu)
         load0 = os.getloadavg()
         ex = Execution(system, record=["vehicle.position", "thruster.thrust_step_average"], interval=0.01,
@@ -116,7 +118,8 @@ def run_rate(fmu_dir, rate: float, duration: float, priority, cpu, rig_args, hol
         "rtt_p50_ms": hw["rtt_s"]["p50"] * 1e3 if hw["rtt_s"]["p50"] is not None else None,
         "rtt_p99_ms": hw["rtt_s"]["p99"] * 1e3 if hw["rtt_s"]["p99"] is not None else None,
         "rtt_max_ms": hw["rtt_s"]["max"] * 1e3 if hw["rtt_s"]["max"] is not None else None,
-        "frames": hw["frames"], "deadline_ms": 0.5 * h * 1e3,
+        "frames": hw["frames"], "deadline_ms": 0.5 * h * 1e3, "hold_steps": hw["hold_steps"],
+        "staleness_max_steps": hw.get("staleness_max_steps"),
         "loadavg_before": list(load0), "loadavg_after": s["loadavg"],
         "priority": priority, "cpu": cpu, "aborted": None,
     }
@@ -134,12 +137,12 @@ def main(argv=None) -> int:
     ap.add_argument("--load", type=int, default=0, metavar="N", help="N CPU-bound processes beside the run")
     ap.add_argument("--runs", type=int, default=1, metavar="R", help="runs per rate (default 1)")
     ap.add_argument("--hold", type=int, default=None, metavar="STEPS",
-                    help="missed frames bridged before a run aborts (default: 10 with --load, as vrtcosim run; "
-                         "else 1000000, only counted)")
+                    help="steps the measurement held may age before a run aborts (default with --load: the unit's "
+                         "default, as vrtcosim run; else 1000000, only counted)")
     args = ap.parse_args(argv)
     if args.load < 0 or args.runs < 1 or (args.hold is not None and args.hold < 0):
         ap.error("--load must be >= 0, --runs >= 1, --hold >= 0")
-    hold = args.hold if args.hold is not None else (10 if args.load else 1_000_000)
+    hold = args.hold if args.hold is not None else (None if args.load else 1_000_000)
     try:
         rates = [float(r) for r in args.rates.split(",") if r.strip()]
     except ValueError:
@@ -151,7 +154,8 @@ def main(argv=None) -> int:
     results = []
     print(f"hybrid system (emulated thruster over loopback UDP + ocean/vehicle/controller FMUs), "
           f"{args.duration:g} s per rate, {os.cpu_count()} CPUs, priority {args.priority}, cpu {args.cpu}, "
-          f"{args.load} busy processes beside it, {args.runs} run(s) per rate, hold {hold} steps")
+          f"{args.load} busy processes beside it, {args.runs} run(s) per rate, "
+          f"hold {'the default' if hold is None else hold} steps")
     load = start_load(args.load)
     try:
         for rate in rates:
@@ -179,7 +183,8 @@ def _report(rate, runs):
               f"p99 {r['lateness_p99_ms']:.3f} max {r['lateness_max_ms']:.3f} ms | overruns >2 ms: "
               f"{r['overruns_gt_2ms']} (in {r['overrun_events']} stalls), steps >0.5 ms late: {r['late_gt_0.5ms']} | rig round trip p50 "
               f"{r['rtt_p50_ms']:.3f} p99 {r['rtt_p99_ms']:.3f} max {r['rtt_max_ms']:.3f} ms, "
-              f"missed {f['missed']}/{f['sent']} (deadline {r['deadline_ms']:g} ms) | load average "
+              f"missed {f['missed']}/{f['sent']} (deadline {r['deadline_ms']:g} ms), {f.get('late_used', 0)} "
+              f"used late, held at most {r['staleness_max_steps']} steps old (hold {r['hold_steps']}) | load average "
               f"{' '.join(f'{x:.2f}' for x in r['loadavg_before'])} -> "
               f"{' '.join(f'{x:.2f}' for x in r['loadavg_after'])}", flush=True)
         if rate == 1000.0:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -28,7 +29,7 @@ from vrtcosim.hil.protocol import (
     encode,
     json_frame,
 )
-from vrtcosim.hil.rig import RigProcess
+from vrtcosim.hil.rig import RigProcess, RigServer
 from vrtcosim.hil.transport import open_link
 from vrtcosim.hil.unit import HardwareUnit, spec_variables
 from vrtcosim.units.api import UnitError
@@ -266,16 +267,63 @@ def test_corrupted_frames_are_rejected_and_counted():
     assert np.all(ok | np.r_[False, rows[1:, 0] == rows[:-1, 0]])  # never a garbled value
 
 
-def test_late_frames_count_and_end_in_safe_state():
+def test_late_frames_are_used_at_the_next_step_within_the_hold():
     with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
         # the deadline is below the rig's latency on purpose: no margin check, the late frames are the test
         u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=20, check_margin=False)
         start(u)
-        with pytest.raises(UnitError, match=r"21 consecutive steps \(deadline 0\.5 ms, hold_steps=20"):
+        rows = drive(u, 100, pace=True)
+        prov = u.provenance()
+        u.free()
+    st = prov["frames"]
+    # every answer is late (3 ms against a 0.5 ms deadline), each is used once a step has passed, and
+    # what the unit outputs is always a true measurement of an earlier step, never older than the hold
+    assert st["received"] == 0 and st["late"] >= 90 and st["late_used"] >= 90 and st["missed"] == 100
+    assert 3 <= prov["staleness_max_steps"] <= 20 and prov["hold_steps"] == 20
+    exact = np.concatenate([[0.0], samples_10khz(5.0, 99).mean(axis=1)])
+    for k, r in enumerate(rows[:, 0]):  # the measurement of a step j <= k, at most hold + 1 steps before
+        js = np.flatnonzero(np.isclose(exact[:k + 1], r, rtol=0, atol=1e-12))
+        assert js.size and k - js.max() <= 21, (k, r)
+
+
+def test_late_frames_past_the_hold_end_in_safe_state():
+    with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
+        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=2, check_margin=False)
+        start(u)
+        with pytest.raises(UnitError, match=r"3 consecutive steps \(deadline 0\.5 ms, hold_steps=2"):
             drive(u, 100, pace=True)
         st = u.provenance()["frames"]
         u.free()
-    assert st["late"] >= 5 and st["received"] == 0 and st["missed"] == 21
+    assert st["received"] == 0 and st["missed"] == 3 and st["safe_acked"] == 1
+
+
+class _HalfSpeedRig(RigServer):
+    """Answers every COMMAND, but one answer per two COMMANDs: it falls behind the master for good."""
+
+    def _send_measurement(self, data, now):
+        self._held = getattr(self, "_held", []) + [data]
+        if len(self._held) % 2 == 0:
+            self._send_now(self._held[len(self._held) // 2 - 1])
+
+
+def test_a_rig_falling_behind_ends_the_run_when_its_newest_measurement_is_older_than_the_hold():
+    rig = _HalfSpeedRig("thruster", "udp://127.0.0.1:0", quiet=True, watchdog=5.0)
+    th = threading.Thread(target=rig.serve, kwargs={"max_s": 30.0}, daemon=True)
+    th.start()
+    try:
+        u = thruster_unit(rig.url, deadline_s=0.02, hold_steps=4, check_margin=False)
+        start(u)
+        with pytest.raises(UnitError, match=r"at t=0\.008 s: the rig's newest measurement is 5 steps old \(4 late "
+                                            r"answers used since the last one on time: the rig answers, but later "
+                                            r"than the steps go\) \(deadline 20 ms, hold_steps=4; .*safe-state "
+                                            r"command sent"):
+            drive(u, 100)
+        st = u.provenance()["frames"]
+        u.free()
+    finally:
+        rig.stop()
+        th.join(5)
+    assert st["late_used"] == 4 and st["received"] == 0 and st["missed"] == 9
 
 
 def test_rig_killed_mid_run_is_a_clear_error():

@@ -14,24 +14,21 @@ from urllib.parse import parse_qsl, urlencode, urlsplit
 from vrtcosim.engine.pacing import Series
 from vrtcosim.engine.provenance import jsonable
 from vrtcosim.files import InputError, read_input
-from vrtcosim.hil.handshake import HelloHandshake, error_text
+from vrtcosim.hil.handshake import HelloHandshake
 from vrtcosim.hil.protocol import (
     COMMAND,
-    ERROR,
     FLAG_SAFE,
-    FLAG_WATCHDOG,
     MEASUREMENT,
     SAFE,
     STOP,
     Channel,
     ChannelMap,
-    ProtocolError,
     ValuesCodec,
     encode,
     json_frame,
-    seq_ahead,
     seq_next,
 )
+from vrtcosim.hil.reception import Reception, default_hold
 from vrtcosim.hil.transport import LinkError, open_link
 from vrtcosim.system import suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
@@ -78,15 +75,18 @@ def split_url_options(url: str) -> Tuple[str, Dict[str, Any]]:
     return (base + "?" + urlencode(keep) if keep else base), opts
 
 
-class HardwareUnit(HelloHandshake, Unit):
+class HardwareUnit(HelloHandshake, Reception, Unit):
     """A rig behind ``url``, speaking the protocol of :mod:`vrtcosim.hil.protocol`.
 
     ``channels``: the :class:`ChannelMap` (or its dict).  ``variables``: the
     replaced unit's :class:`VarInfo` (for its parameters and the channels'
     units/start values; optional).  ``deadline_s``: how long after sending a
     COMMAND its MEASUREMENT may take (default: half the step).
-    ``hold_steps``: consecutive steps without a measurement that are bridged
-    by holding the last value.  ``hello_timeout_s``: how long the rig has to
+    ``hold_steps``: how many steps old the measurement held may grow (steps
+    without an answer on time bridged by the last value; an answer that comes
+    late is used at the next step when it is newer than the value held);
+    default: :func:`~vrtcosim.hil.reception.default_hold` of the step, 50 ms of
+    wall time and at least 10 steps.  ``hello_timeout_s``: how long the rig has to
     answer the HELLO.  ``safe_ack_s``: how long :meth:`safe_state` waits for
     the rig to confirm (it re-sends SAFE up to three times).
     """
@@ -94,7 +94,7 @@ class HardwareUnit(HelloHandshake, Unit):
     real_time = True
 
     def __init__(self, name: str, url: str, channels, *, variables: Optional[Dict[str, VarInfo]] = None,
-                 deadline_s: Optional[float] = None, hold_steps: int = 10, hello_timeout_s: float = 2.0,
+                 deadline_s: Optional[float] = None, hold_steps: Optional[int] = None, hello_timeout_s: float = 2.0,
                  safe_ack_s: float = 0.05, dtype: Optional[str] = None, rtf: float = 1.0,
                  key: Optional[bytes] = None, key_file: Optional[str] = None, check_margin: bool = True):
         self.name = name
@@ -122,13 +122,14 @@ class HardwareUnit(HelloHandshake, Unit):
         self.channels = cm
         if deadline_s is not None and not (0 < deadline_s < math.inf):
             raise ValueError(f"unit '{name}': deadline (deadline_s) = {deadline_s!r} must be a finite number > 0")
-        if int(hold_steps) != hold_steps or hold_steps < 0:
+        if hold_steps is not None and (int(hold_steps) != hold_steps or hold_steps < 0):
             raise ValueError(f"unit '{name}': hold (hold_steps) = {hold_steps!r} must be an integer >= 0")
         if not (0 < hello_timeout_s < math.inf):
             raise ValueError(f"unit '{name}': hello_timeout (hello_timeout_s) = {hello_timeout_s!r} must be a "
                              f"finite number > 0")
         self.deadline_s = deadline_s
-        self.hold_steps = int(hold_steps)
+        self.hold_steps = None if hold_steps is None else int(hold_steps)
+        self.hold: Optional[int] = None  # the hold in force (hold_steps, or the default at the first step)
         self.hello_timeout_s = float(hello_timeout_s)
         self.safe_ack_s = float(safe_ack_s)
         self.rtf = float(rtf)
@@ -145,7 +146,6 @@ class HardwareUnit(HelloHandshake, Unit):
         self._margin_checked = False
         self._hello_rtt: List[float] = []
         self._session = 0
-        self._misses = 0
         self._last_good_t: Optional[float] = None
         self._params: Dict[str, Any] = {}
         self._rig: Dict[str, Any] = {}
@@ -154,10 +154,10 @@ class HardwareUnit(HelloHandshake, Unit):
         self._stopped = False
         self._safe_pending = False  # a COMMAND went out since the last SAFE
         self.fatal = False
-        self.stats = {"sent": 0, "received": 0, "missed": 0, "late": 0, "duplicate": 0, "corrupted": 0,
+        self.stats = {"sent": 0, "received": 0, "missed": 0, "late": 0, "late_used": 0, "duplicate": 0, "corrupted": 0,
                       "malformed": 0, "unexpected": 0, "rejected": 0, "safe_sent": 0, "safe_acked": 0}
         self._token = 0
-        self._missed_seqs: set = set()
+        self._init_reception()
         self._ranges = [c.range for c in cm.outputs]
         self._rtt = Series(65536)
         self.watchdog_tripped = False
@@ -264,7 +264,7 @@ class HardwareUnit(HelloHandshake, Unit):
                 if fr.token != self._token or not fr.verify(self.key):
                     st["rejected"] += 1
                     continue
-                self._other_frame(fr, seq, t_ns)
+                self._other_frame(fr, seq, t_ns, _clock())
             dl = self.deadline_s if self.deadline_s is not None else 0.5 * h_ns / NS / self.rtf
             if not self._margin_checked and self.check_margin:  # before the first COMMAND
                 self._margin_checked = True
@@ -276,9 +276,9 @@ class HardwareUnit(HelloHandshake, Unit):
             deadline = sent + int(dl * NS)
             got = None
             while True:
-                rem = deadline - _clock()
-                if rem <= 0:
-                    break
+                # past the deadline, what has arrived meanwhile is still read (a master descheduled while it
+                # waited finds the answer there): the deadline bounds the wait, not the look
+                rem = max(0, deadline - _clock())
                 fr = link.recv(rem * 1e-9)
                 if fr is None:
                     break
@@ -288,55 +288,15 @@ class HardwareUnit(HelloHandshake, Unit):
                 if fr.type == MEASUREMENT and fr.seq == seq:
                     got = fr
                     break
-                self._other_frame(fr, seq, t_ns)
+                self._other_frame(fr, seq, t_ns, _clock())
         except LinkError as e:
             self._dead = True
             self.safe_state()
             raise self._err("step", t_ns, f"lost the link to the rig: {e}") from None
-        if got is not None:
-            now = _clock()
-            try:
-                vals = got.values()
-            except ProtocolError:
-                vals = None
-            if vals is None or len(vals) != self._n_out:
-                st["malformed"] += 1
-                got = None
-            else:
-                st["received"] += 1
-                self._rtt.append((now - sent) * 1e-9)
-                self._check_range(vals, t_ns)
-                self._out_vals = vals.tolist()
-                self._misses = 0
-                self._last_good_t = t_ns / NS
-                if got.flags & FLAG_WATCHDOG:
-                    self._watchdog(t_ns)
-        if got is None:
-            st["missed"] += 1
-            self._missed_seqs.add(seq)
-            if len(self._missed_seqs) > 4096:
-                self._missed_seqs = {x for x in self._missed_seqs if seq_ahead(x, seq) > -1024}
-            self._misses += 1
-            if self._misses > self.hold_steps:
-                self.safe_state()
-                last = (f"last valid measurement at t={self._last_good_t:.6g} s" if self._last_good_t is not None
-                        else "no valid measurement since the start")
-                raise self._err("step", t_ns,
-                                f"no valid measurement from the rig for {self._misses} consecutive steps "
-                                f"(deadline {dl * 1e3:.3g} ms, hold_steps={self.hold_steps}; {last}; "
-                                f"{st['corrupted'] + self._link_corrupted()} corrupted frames so far); "
-                                "safe-state command sent")
-
-    def _check_range(self, vals, t_ns: int) -> None:
-        """A non-finite or out-of-range reading: safe state, UnitError naming the hardware channel."""
-        for c, r, v in zip(self.channels.outputs, self._ranges, vals):
-            bad = not math.isfinite(v) or (r is not None and not (r[0] <= v <= r[1]))
-            if bad:
-                self.safe_state()
-                where = f"outside its range [{r[0]:g}, {r[1]:g}]" if r is not None else "not finite"
-                unit = f" {c.unit}" if c.unit else ""
-                raise self._err("step", t_ns, f"hardware channel '{c.name}' measured {float(v)!r}{unit}, {where}: "
-                                              f"a sensor or rig fault; safe-state command sent")
+        if self.hold is None:
+            self.hold = self.hold_steps if self.hold_steps is not None else default_hold(h_ns / NS / self.rtf)
+        if got is None or not self._on_time(got, seq, t_ns, (_clock() - sent) * 1e-9):
+            self._missed(seq, sent, t_ns, dl)
 
     def link_statistics(self) -> Dict[str, int]:
         """Frame counts (missed, late, corrupted, dropped = lost, rejected, duplicate) for the summary line."""
@@ -347,31 +307,6 @@ class HardwareUnit(HelloHandshake, Unit):
 
     def _link_corrupted(self) -> int:
         return int(getattr(self._link, "corrupted", 0) or 0)
-
-    def _other_frame(self, fr, seq: int, t_ns: int) -> None:
-        if fr.type == MEASUREMENT:
-            if fr.seq in self._missed_seqs:
-                self._missed_seqs.discard(fr.seq)
-                self.stats["late"] += 1
-            elif seq_ahead(fr.seq, seq) < 0:
-                self.stats["duplicate"] += 1  # answered already (or a repeat): not a late one
-            else:
-                self.stats["unexpected"] += 1
-            if fr.flags & FLAG_WATCHDOG:
-                self._watchdog(t_ns)
-        elif fr.type == ERROR:
-            self.safe_state()
-            raise self._err("step", t_ns, f"the rig reported an error: {error_text(fr)}")
-        else:
-            self.stats["unexpected"] += 1
-
-    def _watchdog(self, t_ns: int) -> None:
-        self.watchdog_tripped = True
-        wd = self._rig.get("watchdog_s")
-        within = f" within {wd:g} s" if isinstance(wd, (int, float)) else ""
-        self.safe_state()
-        raise self._err("step", t_ns, f"the rig's watchdog tripped (no valid COMMAND reached it{within}); "
-                                      "the rig is in its safe state")
 
     # ------------------------------------------------------------- safety
     def safe_state(self) -> None:
@@ -443,7 +378,8 @@ class HardwareUnit(HelloHandshake, Unit):
         st["lost"] = st.pop("dropped")
         rtt = self._rtt.stats()
         return {"kind": "HardwareUnit", "url": self.url, "channels": self.channels.to_dict(),
-                "deadline_s": self.deadline_s, "hold_steps": self.hold_steps, "rig": self._rig,
+                "deadline_s": self.deadline_s, "hold_steps": self.hold, "rig": self._rig,
+                "staleness_max_steps": self._staleness_max,
                 "hello_rtt_s": list(self._hello_rtt),
                 "frames": st, "rtt_s": rtt, "watchdog_tripped": self.watchdog_tripped,
                 "transport_delay": "one step: the outputs after step k are the rig's measurement over step k-1",
