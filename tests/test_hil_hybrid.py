@@ -102,7 +102,7 @@ def test_hybrid_run_tracks_the_all_fmu_run_with_the_same_transport_delay(system,
 def test_lost_frames_stop_the_run_in_safe_state_with_rows_written(system, tmp_path):
     with RigProcess("--unit", "thruster", "--drop", "0.5", "--seed", "2", "--watchdog", "5") as rig:
         hy = system.copy()
-        swap(hy, "thruster", rig.url, hold_steps=2)
+        swap(hy, "thruster", rig.url, hold_steps=2, check_margin=False)  # the losses are the test, not a stall
         out = tmp_path / "lost.csv"
         ex = Execution(hy, record=REC, interval=1e-3, output=out)
         with pytest.raises(UnitError, match=r"unit 'thruster': step failed at t=.* no valid measurement from the "

@@ -195,6 +195,42 @@ def test_silent_rig_times_out_at_hello():
         black_hole.close()
 
 
+class _StallingRig(RigServer):
+    """Answers the HELLO and its repeats, but stalls 60 ms once among the repeats (a descheduled rig)."""
+
+    def _hello(self, fr, now, peer=None):
+        self._n_hello = getattr(self, "_n_hello", 0) + 1
+        if self._n_hello == 20:
+            time.sleep(0.06)
+        super()._hello(fr, now, peer)
+
+
+def test_a_stall_longer_than_the_hold_at_the_hello_is_refused_before_the_first_step():
+    rig = _StallingRig("thruster", "udp://127.0.0.1:0", quiet=True, watchdog=5.0)
+    th = threading.Thread(target=rig.serve, kwargs={"max_s": 30.0}, daemon=True)
+    th.start()
+    try:
+        u = thruster_unit(rig.url, hold_steps=10)
+        start(u)
+        with pytest.raises(UnitError, match=r"at t=0 s: the rig's round trip reached [\d.]+ ms among 50 probes at the "
+                                            r"HELLO .*longer than the hold bridges \(10 steps of 1 ms\).* Use a "
+                                            r"longer --step, a longer hold \(\?hold= in the rig URL\), --priority, "
+                                            r"or a quieter machine; nothing was sent to the rig"):
+            u.step(0, MS)
+        assert u.stats["sent"] == 0 and max(u.provenance()["hello_rtt_s"]) >= 0.06
+        u.free()
+        # the same stall is bridged by a hold of 100 steps (100 ms): the run starts
+        u = thruster_unit(rig.url, hold_steps=100, deadline_s=0.05)
+        start(u)
+        rig._n_hello = -1000
+        drive(u, 5)
+        assert u.stats["received"] == 5
+        u.free()
+    finally:
+        rig.stop()
+        th.join(5)
+
+
 @pytest.mark.parametrize("cmap, params, msg", [
     (ChannelMap("thruster", ["voltage"], ["thrust_avg"]), {},
      r"'thruster' has no output 'thrust_avg' \(did you mean: .*thrust_step_average"),

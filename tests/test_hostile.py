@@ -764,7 +764,10 @@ def test_u_a_deadline_shorter_than_the_measured_round_trip_is_refused_before_the
     assert "Use a longer --step, a longer deadline (?deadline= in the rig URL) or --priority" in err
     side = read_sidecar(csv)
     hw = side["units"]["thruster"]
-    assert side["outcome"] == "failed" and hw["frames"]["sent"] == 0 and len(hw["hello_rtt_s"]) == 5, hw
+    from vrtcosim.hil.unit import HardwareUnit
+
+    assert side["outcome"] == "failed" and hw["frames"]["sent"] == 0, hw
+    assert len(hw["hello_rtt_s"]) == HardwareUnit.RTT_PROBES, hw
 
 
 def test_u_with_a_key_an_unauthenticated_error_does_not_end_the_hello():

@@ -25,6 +25,9 @@ from vrtcosim.hil.protocol import (
 from vrtcosim.hil.transport import LinkError
 
 _clock = time.perf_counter_ns
+#: the round-trip probes after the HELLO_ACK: their spacing [s] and how long one may wait [s]
+PROBE_GAP_S = 0.001
+PROBE_TIMEOUT_S = 0.2
 
 
 def error_text(fr) -> str:
@@ -93,41 +96,61 @@ class HelloHandshake:
             raise self._err("setup (HELLO)", start_ns, str(e)) from None
 
     def _measure_rtt(self, hello: bytes) -> List[float]:
-        """Round trips [s] of the HELLO sent again (a rig answers a repeat with the same HELLO_ACK, state kept)."""
+        """Round trips [s] of the HELLO sent again RTT_PROBES times, PROBE_GAP_S apart (a rig answers a repeat
+        with the same HELLO_ACK, state kept): long enough to see the machine's scheduling stalls, not only
+        its best case.  A probe unanswered within PROBE_TIMEOUT_S counts as that long."""
         rtts: List[float] = []
         link = self._link
-        for _ in range(self.RTT_PROBES):
+        for i in range(self.RTT_PROBES):
+            if i:
+                time.sleep(PROBE_GAP_S)
             t0 = time.perf_counter()
             link.send(hello)
-            end = t0 + 0.2
+            end = t0 + PROBE_TIMEOUT_S
             while True:
                 rem = end - time.perf_counter()
                 fr = link.recv(rem) if rem > 0 else None
                 if fr is None:
-                    return rtts  # a rig that does not answer repeats: nothing measured, nothing refused
+                    if not rtts:
+                        return rtts  # a rig that does not answer repeats: nothing measured, nothing refused
+                    rtts.append(PROBE_TIMEOUT_S)
+                    break
                 if (fr.type == HELLO_ACK and fr.seq == self._session and fr.token == self._token
                         and fr.verify(self.key)):
                     rtts.append(time.perf_counter() - t0)
                     break
         return rtts
 
-    def _check_margin(self, t_ns: int, dl: float) -> None:
-        """Before the first COMMAND: a deadline shorter than every measured round trip cannot be met (refused);
-        one leaving less than half of it beside the median round trip is warned."""
+    def _check_margin(self, t_ns: int, dl: float, step_wall_s: float, hold: int) -> None:
+        """Before the first COMMAND, from the round trips probed at the HELLO: a deadline shorter than every one
+        of them cannot be met, and a stall longer than the hold's wall time would end the run (both refused,
+        saying what to change); a p99 leaving less than half the deadline as margin is warned."""
         rtts = sorted(getattr(self, "_hello_rtt", None) or [])
         if not rtts:
             return
-        med, best = rtts[len(rtts) // 2], rtts[0]
+        best, worst = rtts[0], rtts[-1]
+        p99 = rtts[min(len(rtts) - 1, math.ceil(0.99 * len(rtts)) - 1)]
+        n = len(rtts)
         if best >= dl:  # even the fastest of the probes: not a passing stall
-            raise self._err("step", t_ns, f"the rig's round trip is {best * 1e3:.3g} ms (the fastest of {len(rtts)} "
+            raise self._err("step", t_ns, f"the rig's round trip is {best * 1e3:.3g} ms (the fastest of {n} "
                                           f"at the HELLO), no shorter than the deadline {dl * 1e3:.3g} ms: every "
                                           f"step would miss it. Use a longer --step, a longer deadline "
                                           f"(?deadline= in the rig URL) or --priority; nothing was sent to the rig")
-        if med > 0.5 * dl:
-            warnings.warn(f"unit '{self.name}': the rig's round trip ({med * 1e3:.3g} ms, median at the HELLO) "
-                          f"leaves less than half the deadline ({dl * 1e3:.3g} ms) as margin: expect missed "
-                          f"frames under load (a longer --step, ?deadline= or --priority helps)", RuntimeWarning,
-                          stacklevel=2)
+        # the wall time after which a silent rig ends the run: hold + 1 steps, each missed one lasting its
+        # wall time or, if longer, the deadline waited out
+        per_miss = max(step_wall_s, dl)
+        if worst > (hold + 1) * per_miss:
+            raise self._err("step", t_ns, f"the rig's round trip reached {worst * 1e3:.3g} ms among {n} probes at "
+                                          f"the HELLO (median {rtts[n // 2] * 1e3:.3g} ms): this machine stalls "
+                                          f"longer than the hold bridges ({hold} steps of {per_miss * 1e3:.3g} ms"
+                                          f"), and such a stall mid-run would end it. Use a longer --step, a "
+                                          f"longer hold (?hold= in the rig URL), --priority, or a quieter machine; "
+                                          f"nothing was sent to the rig")
+        if p99 > 0.5 * dl:
+            warnings.warn(f"unit '{self.name}': the rig's round trip ({p99 * 1e3:.3g} ms, p99 of {n} at the HELLO) "
+                          f"leaves less than half the deadline ({dl * 1e3:.3g} ms) as margin: expect late answers "
+                          f"(used one step later, within the hold) under load (a longer --step, ?deadline= or "
+                          f"--priority helps)", RuntimeWarning, stacklevel=2)
 
     def _accept_ack(self, fr, start_ns) -> None:
         try:

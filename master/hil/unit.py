@@ -213,8 +213,8 @@ class HardwareUnit(HelloHandshake, Reception, Unit):
             raise self._err("setup (open link)", start_ns, str(e)) from None
         self._hello(start_ns, stop_ns)
 
-    #: HELLO repeats after the HELLO_ACK whose round trips the first step compares with its deadline
-    RTT_PROBES = 5
+    #: HELLO repeats after the HELLO_ACK whose round trips the first step compares with its deadline and hold
+    RTT_PROBES = 50
 
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         ins, outs = self.channels.input_names, self.channels.output_names
@@ -266,9 +266,11 @@ class HardwareUnit(HelloHandshake, Reception, Unit):
                     continue
                 self._other_frame(fr, seq, t_ns, _clock())
             dl = self.deadline_s if self.deadline_s is not None else 0.5 * h_ns / NS / self.rtf
+            if self.hold is None:
+                self.hold = self.hold_steps if self.hold_steps is not None else default_hold(h_ns / NS / self.rtf)
             if not self._margin_checked and self.check_margin:  # before the first COMMAND
                 self._margin_checked = True
-                self._check_margin(t_ns, dl)
+                self._check_margin(t_ns, dl, h_ns / NS / self.rtf, self.hold)
             sent = _clock()
             link.send(self._codec.encode(COMMAND, self._in_vals, seq, t_ns, h_ns, sent))
             st["sent"] += 1
@@ -293,8 +295,6 @@ class HardwareUnit(HelloHandshake, Reception, Unit):
             self._dead = True
             self.safe_state()
             raise self._err("step", t_ns, f"lost the link to the rig: {e}") from None
-        if self.hold is None:
-            self.hold = self.hold_steps if self.hold_steps is not None else default_hold(h_ns / NS / self.rtf)
         if got is None or not self._on_time(got, seq, t_ns, (_clock() - sent) * 1e-9):
             self._missed(seq, sent, t_ns, dl)
 
