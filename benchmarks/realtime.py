@@ -171,10 +171,15 @@ def main(argv=None) -> int:
 
 
 def _report(rate, runs):
-    aborted = [r for r in runs if r["aborted"] is not None]
-    if len(runs) > 1 or aborted:
-        print(f"{rate:6g} Hz: aborted {len(aborted)} of {len(runs)} runs ({100 * len(aborted) / len(runs):.0f} %)"
-              + "".join(f"\n    abort after {r['steps']} steps: {r['aborted'][:160]}" for r in aborted), flush=True)
+    ended = [r for r in runs if r["aborted"] is not None]
+    refused = [r for r in ended if "nothing was sent to the rig" in r["aborted"]]  # before the first step
+    aborted = [r for r in ended if r not in refused]
+    if len(runs) > 1 or ended:
+        n = len(runs)
+        print(f"{rate:6g} Hz: {n - len(ended)} of {n} runs completed, {len(refused)} refused before the first step, "
+              f"aborted mid-run {len(aborted)} of {n} ({100 * len(aborted) / n:.0f} %)"
+              + "".join(f"\n    refused: {r['aborted'][:240]}" for r in refused)
+              + "".join(f"\n    abort after {r['steps']} steps: {r['aborted'][:240]}" for r in aborted), flush=True)
     for r in runs:
         if r["aborted"] is not None:
             continue

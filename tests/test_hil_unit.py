@@ -6,11 +6,13 @@ a timeout; pytest-timeout guards the tests themselves.
 """
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -455,3 +457,41 @@ def test_rig_ping_and_rig_cli_errors():
         r = subprocess.run(cli + ["rig", *args], capture_output=True, text=True, timeout=30)
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
+
+
+FIXTURE_MODELS = Path(__file__).resolve().parent / "models"
+
+
+def test_the_rig_serves_the_models_of_the_registry_a_registered_one_included(monkeypatch):
+    """`vrtcosim rig --unit` knows what the model registry knows: the test's fifth model, registered from
+    outside the product, is served over a live session; an unknown name is one clear line."""
+    from vrtcosim.units import models as M
+
+    # registered as a user's package would be (the variable and the path), for this process and the rig's
+    monkeypatch.setenv("VRTCOSIM_MODELS", "sensor_models")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(FIXTURE_MODELS), os.environ.get("PYTHONPATH", "")]))
+    monkeypatch.syspath_prepend(str(FIXTURE_MODELS))
+    try:
+        cmap = ChannelMap("sensor", [Channel("position", "m")], [Channel("noise", "m")])
+        with RigProcess("--unit", "sensor", "--watchdog", "5") as rig:
+            u = HardwareUnit("sensor", rig.url, cmap, variables=spec_variables("sensor"), hello_timeout_s=5.0,
+                             deadline_s=0.5, check_margin=False)
+            u.setup({"noise_level": 0.0}, 0, None)
+            u.bind(["position"], ["noise"])
+            for k in range(5):
+                u.set_inputs([0.1 * k])
+                u.step(k * 1_000_000, 1_000_000)
+            assert u.stats["received"] == 5 and list(u.get_outputs()) == [0.0]  # noise_level 0: no noise
+            u.free()
+            log = rig.stop()
+        assert "drives 'sensor'" in log and "STOP received after 5 commands" in log
+        with pytest.raises(ValueError, match=r"--unit 'snesor': no such model \(did you mean: sensor\?\) \(the "
+                                             r"registered models: thruster, vehicle, controller, ocean, sensor\)"):
+            RigServer("snesor", "udp://127.0.0.1:0")
+    finally:
+        monkeypatch.undo()
+        M.registry()
+    r = subprocess.run([sys.executable, "-m", "vrtcosim", "rig", "--unit", "sensor"], capture_output=True, text=True,
+                       timeout=60)  # without the registration: not a model of this installation
+    assert r.returncode == 2 and "invalid choice: 'sensor'" in r.stderr and "thruster" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr

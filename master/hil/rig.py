@@ -45,8 +45,9 @@ from vrtcosim.hil.protocol import (
 )
 from vrtcosim.hil.rig_loop import RigLoop
 from vrtcosim.hil.transport import LinkError, TcpServer, listen_link
-from vrtcosim.hil.unit import KNOWN_MODELS, slave_class, spec_variables
+from vrtcosim.hil.unit import slave_class, spec_variables
 from vrtcosim.system import suggest
+from vrtcosim.units.models import MODELS
 from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, command, thrust_series
 
 _clock = time.perf_counter_ns
@@ -394,8 +395,9 @@ class RigServer(RigLoop):
                  sample_rate: float = 10_000.0, timebase: str = "sim", once: bool = False,
                  idle_exit: float = 0.0, quiet: bool = False, log=None, priority: Optional[int] = None,
                  key: Optional[bytes] = None, window: int = SEQ_WINDOW):
-        if model not in KNOWN_MODELS:
-            raise ValueError(f"--unit {model!r} must be one of {', '.join(KNOWN_MODELS)}")
+        if model not in MODELS:  # the model registry: the product's models and the registered ones
+            raise ValueError(f"--unit {model!r}: no such model{suggest(str(model), list(MODELS))} "
+                             f"(the registered models: {', '.join(MODELS)})")
         for k, v in (("latency", latency), ("jitter", jitter), ("idle_exit", idle_exit)):
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"--{k.replace('_', '-')} {v!r} must be >= 0 (seconds)")

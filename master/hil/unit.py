@@ -33,7 +33,7 @@ from vrtcosim.hil.transport import LinkError, open_link
 from vrtcosim.system import suggest
 from vrtcosim.units.api import NS, Unit, UnitError, VarInfo
 from vrtcosim.units.fmu import extracted, variables_of
-from vrtcosim.units.models import MODELS, slave_class
+from vrtcosim.units.models import slave_class
 from vrtcosim.units.python import PythonUnit, spec_variables
 from vrtcosim.units.registry import register_kind
 from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams
@@ -431,8 +431,6 @@ def unit_variables(decl) -> Tuple[str, Dict[str, VarInfo]]:
     model = model or decl.name
     return model, spec_variables(model)
 
-
-KNOWN_MODELS = tuple(MODELS)
 
 
 def infer_channels(system, unit_name: str, *, model: Optional[str] = None, inputs: Iterable[str] = (),
