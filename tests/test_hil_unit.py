@@ -20,11 +20,13 @@ import pytest
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.hil.protocol import (
     COMMAND,
+    ERROR,
     FLAG_SAFE,
     FLAG_WATCHDOG,
     HELLO,
     HELLO_ACK,
     MEASUREMENT,
+    STOP,
     Channel,
     ChannelMap,
     ValuesCodec,
@@ -328,7 +330,9 @@ def test_late_frames_past_the_hold_end_in_safe_state():
     with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
         u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=2, check_margin=False)
         start(u)
-        with pytest.raises(UnitError, match=r"3 consecutive steps \(deadline 0\.5 ms, hold_steps=2"):
+        # (the message says which way the hold ran out: nothing came, or a late answer came in between)
+        with pytest.raises(UnitError, match=r"(3 consecutive steps|newest measurement is 3 steps old \(.*\)) "
+                                            r"\(deadline 0\.5 ms, hold_steps=2"):
             drive(u, 100, pace=True)
         st = u.provenance()["frames"]
         u.free()
@@ -495,3 +499,78 @@ def test_the_rig_serves_the_models_of_the_registry_a_registered_one_included(mon
                        timeout=60)  # without the registration: not a model of this installation
     assert r.returncode == 2 and "invalid choice: 'sensor'" in r.stderr and "thruster" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+
+
+# ------------------------------------------------- a refused COMMAND is a reason, not silence
+def _stop_session(u):  # the session ends under the master (as after a rig restart)
+    u._link.send(encode(json_frame(STOP, {}, token=u._token)))
+
+
+def _new_session(u):  # a HELLO carrying the token ends the session and opens another: the master's token is stale
+    hello = {"protocol": 2, "channels": TMAP.to_dict(), "start_ns": 0}
+    u._link.send(encode(json_frame(HELLO, hello, seq=77, token=u._token)))
+
+
+def _nan_input(u):
+    u.set_inputs([float("nan")])
+
+
+def _two_values(u):
+    u._codec = ValuesCodec(2, TMAP.fmt, token=u._token)
+    u._in_vals = [1.0, 2.0]
+
+
+def _untagged(u):  # with a key: a COMMAND of the session without its tag
+    u._link.send(ValuesCodec(1, token=u._token).encode(COMMAND, [1.0], u._seq, 3 * MS, MS, 0))
+
+
+@pytest.mark.parametrize("spoil, t_ns, reason, keyed", [
+    (_stop_session, 3 * MS, r"COMMAND refused: no session \(it ended, or the rig was restarted\): send HELLO first",
+     False),
+    (_new_session, 3 * MS, r"COMMAND refused: its session token is not this session's \(a stale session: the rig was "
+                           r"restarted or another HELLO opened a new one\); send HELLO", False),
+    (_nan_input, 3 * MS, r"COMMAND refused: input channel 'voltage' is nan, not a finite number", False),
+    (_two_values, 3 * MS, r"COMMAND refused: it carries 2 input values, the session's channel map has 1 \(voltage\)",
+     False),
+    (None, 10**12, r"COMMAND refused: t_ns 1000000000000 is more than 60 s past the rig's time 2000000", False),
+    (_untagged, 3 * MS, r"COMMAND refused: no valid authentication tag \(this rig needs the shared key\)", True),
+], ids=["no_session", "stale_token", "non_finite_value", "wrong_value_count", "too_far_ahead", "no_tag"])
+def test_a_refused_command_reaches_the_master_as_its_reason(tmp_path, spoil, t_ns, reason, keyed):
+    key = b"k" * 32
+    args = ["--unit", "thruster", "--watchdog", "5"]
+    if keyed:
+        (tmp_path / "key").write_bytes(key)
+        args += ["--key-file", str(tmp_path / "key")]
+    with RigProcess(*args) as rig:
+        u = thruster_unit(rig.url, deadline_s=0.5, check_margin=False, key=key if keyed else None)
+        start(u)
+        drive(u, 3)
+        if spoil is not None:
+            spoil(u)
+        t = time.monotonic()
+        with pytest.raises(UnitError, match=rf"step failed at t={t_ns * 1e-9:g} s: the rig reported an error: "
+                                            + reason):
+            u.step(t_ns, MS)
+        assert time.monotonic() - t < 0.45  # the answer, not the deadline (0.5 s) running out
+        assert u.fatal
+        u.free()
+        log = rig.stop()
+    assert "Traceback" not in log
+
+
+def test_a_command_from_another_peer_is_answered_to_it_and_the_session_goes_on():
+    with RigProcess("--unit", "thruster", "--watchdog", "5") as rig:
+        u = thruster_unit(rig.url, deadline_s=0.5, check_margin=False)
+        start(u)
+        drive(u, 3)
+        other = open_link(rig.url)  # another local process that learnt the token
+        try:
+            other.send(ValuesCodec(1, token=u._token).encode(COMMAND, [9.0], 3, 3 * MS, MS, 0))
+            fr = other.recv(2.0)
+        finally:
+            other.close()
+        assert fr is not None and fr.type == ERROR and fr.token == u._token
+        assert "COMMAND refused: this rig is in a session with another master" in fr.json()["message"]
+        rows = drive(u, 3, k0=3)  # the session's own master is not disturbed
+        assert u.stats["received"] == 6 and rows.shape == (3, 3)
+        u.free()

@@ -25,7 +25,6 @@ from vrtcosim import __version__
 from vrtcosim.engine.pacing import set_fifo_priority
 from vrtcosim.hil.protocol import (
     COMMAND,
-    ERROR,
     FLAG_SAFE,
     FLAG_SATURATED,
     FLAG_WATCHDOG,
@@ -41,8 +40,8 @@ from vrtcosim.hil.protocol import (
     ValuesCodec,
     encode,
     json_frame,
-    seq_ahead,
 )
+from vrtcosim.hil.rig_answers import RigAnswers
 from vrtcosim.hil.rig_loop import RigLoop
 from vrtcosim.hil.transport import LinkError, TcpServer, listen_link
 from vrtcosim.hil.unit import slave_class, spec_variables
@@ -338,8 +337,6 @@ def check_map(model: str, cmap: ChannelMap) -> ChannelMap:
     return ChannelMap(model, ins, outs, cmap.dtype)
 
 
-#: consecutive session COMMANDs beyond the window after which the rig takes up their sequence
-RESYNC_FRAMES = 3
 #: how far ahead of the last COMMAND's sequence number the next may be (lost frames)
 SEQ_WINDOW = 64
 REJECT_REASONS = ("version", "peer", "token", "tag", "sequence", "busy", "no_session", "malformed")
@@ -386,7 +383,7 @@ class _Session:
         self.ack: bytes = b""
 
 
-class RigServer(RigLoop):
+class RigServer(RigAnswers, RigLoop):
     """Serve ``model`` on ``listen`` (``udp://``, ``tcp://``, ``pty://``) until STOP (``once``), idle or stop()."""
 
     def __init__(self, model: str, listen: str = "udp://127.0.0.1:5555", *, noise: float = 0.0,
@@ -503,73 +500,6 @@ class RigServer(RigLoop):
             _, _, data = heapq.heappop(self._pending)
             self._send_now(data)
 
-    def _error(self, msg: str, seq: int = 0, peer=None, version: int = VERSION, token: int = 0):
-        self.log(f"error sent to {peer or 'the master'}: {msg}")
-        data = encode(json_frame(ERROR, {"message": msg}, seq=seq, clock_ns=_clock(), token=token),
-                      key=self.key if version == VERSION else None, version=version)
-        self._send_to(data, peer)
-
-    def _answer_failure(self, fr, e: BaseException) -> None:
-        """A frame whose handling failed: ERROR to its sender (the session's token if it is the session's)."""
-        peer = getattr(self._link, "last_addr", None)
-        s = self.session
-        token = s.token if s is not None and getattr(fr, "token", None) == s.token else 0
-        what = {HELLO: "HELLO", COMMAND: "COMMAND", SAFE: "SAFE", STOP: "STOP"}.get(getattr(fr, "type", None), "frame")
-        try:
-            self._error(f"{what} refused: {type(e).__name__}: {str(e)[:200]}", getattr(fr, "seq", 0), peer,
-                        token=token)
-        except Exception as e2:  # noqa: BLE001 - the answer itself failed: logged, the loop goes on
-            self.log(f"could not answer a failed {what}: {e2}")
-
-    def _send_to(self, data: bytes, peer):
-        """Send to ``peer`` (UDP) without making it the link's peer; the stream's other end otherwise."""
-        if peer is not None and hasattr(self._link, "send_to"):
-            try:
-                self._link.send_to(data, peer)
-                self.stats["sent"] += 1
-            except LinkError as e:
-                self.log(f"send to {peer} failed: {e}")
-        else:
-            self._send_now(data)
-
-    def _reject(self, reason: str, fr, peer, detail: str = ""):
-        """Count a refused frame; log it (at most one line per second, then how many were not logged)."""
-        self.stats["rejected"][reason] += 1
-        self.stats["rejected_in"] += 1
-        now = _clock()
-        if now - self._reject_log >= 1_000_000_000:
-            more = f" ({self._reject_quiet} more refused since the last report)" if self._reject_quiet else ""
-            self.log(f"refused {fr.type_name} seq {fr.seq} from {peer or 'the link'}: {reason}"
-                     f"{': ' + detail if detail else ''}{more}", always=True)
-            self._reject_log, self._reject_quiet = now, 0
-        else:
-            self._reject_quiet += 1
-
-    def _authentic(self, s: _Session, fr, peer) -> Optional[str]:
-        """Why a frame is not the session's (None if it is): peer, token, tag, sequence window."""
-        if s.peer is not None and peer is not None and peer != s.peer:
-            return "peer"
-        if fr.token != s.token:
-            return "token"
-        if not fr.verify(self.key):
-            return "tag"
-        if fr.type == COMMAND:
-            ahead = seq_ahead(fr.seq, s.last_seq)
-            if not 0 < ahead <= self.window:
-                # after an outage longer than the window: RESYNC_FRAMES consecutive COMMANDs of the session
-                # (its peer, token and tag) further ahead open a fresh window; a single jump never does
-                run = s.resync[1] + 1 if s.resync and seq_ahead(fr.seq, s.resync[0]) == 1 else 1
-                s.resync = (fr.seq, run) if ahead > 0 else None
-                if ahead > 0 and run >= RESYNC_FRAMES:
-                    self.log(f"resynchronised the session at COMMAND seq {fr.seq} ({ahead} past the last one: "
-                             f"a link outage)")
-                    self.stats["resyncs"] = self.stats.get("resyncs", 0) + 1
-                    s.resync = None
-                    return None
-                return "sequence"
-            s.resync = None
-        return None
-
     # --------------------------------------------------------- handling
     def _rig_time(self, s: _Session, now: int) -> int:
         """The rig's estimate of the master's simulation time now."""
@@ -639,21 +569,27 @@ class RigServer(RigLoop):
     def _command(self, fr, now: int):
         s = self.session
         if s is None:
-            self._error("COMMAND without a session: send HELLO first", fr.seq)
+            self._refuse_command(fr, None, "no_session", "no session (it ended, or the rig was restarted): send "
+                                 "HELLO first")
             return
         try:
             vals = fr.values()
-        except ProtocolError:
-            vals = None
-        if vals is None or len(vals) != s.n_in or not np.all(np.isfinite(vals)):
-            self._reject("malformed", fr, s.peer, "not the session's input values")
+        except ProtocolError as e:
+            self._refuse_command(fr, s.peer, "malformed", f"its payload is not input values ({e})")
+            return
+        if len(vals) != s.n_in:
+            self._refuse_command(fr, s.peer, "malformed", f"it carries {len(vals)} input values, the session's "
+                                 f"channel map has {s.n_in} ({', '.join(s.cmap.input_names) or 'none'})")
+            return
+        bad = [c.name for c, v in zip(s.cmap.inputs, vals) if not np.isfinite(v)]
+        if bad:
+            self._refuse_command(fr, s.peer, "malformed", f"input channel '{bad[0]}' is "
+                                 f"{float(vals[s.cmap.input_names.index(bad[0])])!r}, not a finite number")
             return
         t_end = fr.t_ns if self.timebase == "sim" else self._rig_time(s, now)
         if t_end - s.rig.t_ns > MAX_ADVANCE_NS or fr.h_ns < 0 or fr.h_ns > MAX_ADVANCE_NS:
-            self._reject("malformed", fr, s.peer, f"t_ns {fr.t_ns} / h_ns {fr.h_ns}: more than "
-                         f"{MAX_ADVANCE_NS * 1e-9:g} s past the rig's time in one COMMAND")
-            self._error(f"COMMAND refused: t_ns {fr.t_ns} is more than {MAX_ADVANCE_NS * 1e-9:g} s past the rig's "
-                        f"time {s.rig.t_ns} (or h_ns {fr.h_ns} is out of range)", fr.seq, s.peer, token=s.token)
+            self._refuse_command(fr, s.peer, "malformed", f"t_ns {fr.t_ns} is more than {MAX_ADVANCE_NS * 1e-9:g} s "
+                                 f"past the rig's time {s.rig.t_ns} (or h_ns {fr.h_ns} is out of range)")
             return
         if not s.commands:
             s.first_cmd_wall = now
@@ -696,12 +632,14 @@ class RigServer(RigLoop):
         s = self.session
         if s is None:
             if fr.type == COMMAND:
-                self._error("COMMAND without a session: send HELLO first", fr.seq, peer)
-            self._reject("no_session", fr, peer)
+                self._refuse_command(fr, peer, "no_session", "no session (it ended, or the rig was restarted): "
+                                     "send HELLO first")
+            else:
+                self._reject("no_session", fr, peer)
             return
         why = self._authentic(s, fr, peer)
         if why is not None:
-            self._reject(why, fr, peer)
+            self._refuse_unauthentic(s, fr, peer, why)
             return
         s.last_rx = now
         if fr.type == COMMAND:
