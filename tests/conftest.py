@@ -50,3 +50,21 @@ thruster_fmu = fmu_fixture("thruster")
 vehicle_fmu = fmu_fixture("vehicle")
 controller_fmu = fmu_fixture("controller")
 ocean_fmu = fmu_fixture("ocean")
+
+
+@pytest.fixture(scope="session")
+def hil_timing():
+    """The session's measured loopback round trip and the timing bounds derived from it (tests/hil_timing.py)."""
+    from hil_timing import timing
+
+    return timing()
+
+
+def pytest_report_header(config):
+    """The HIL tests' timing scale, measured only when one of them is collected (see tests/hil_timing.py)."""
+    args = " ".join(str(a) for a in config.args)
+    if "hil" in args or "realtime" in args:
+        from hil_timing import timing
+
+        return f"hil timing: {timing()}"
+    return None

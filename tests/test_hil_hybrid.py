@@ -122,7 +122,7 @@ def test_lost_frames_stop_the_run_in_safe_state_with_rows_written(system, tmp_pa
 def test_rig_killed_mid_run_stops_the_engine_cleanly(system, tmp_path):
     with RigProcess("--unit", "thruster", "--watchdog", "5") as rig:
         hy = system.copy()
-        swap(hy, "thruster", rig.url, deadline_s=0.05)
+        swap(hy, "thruster", rig.url, deadline_s=0.05, hold_steps=10)  # the bound below: within a few steps
         kill = lambda ex, t_end_ns: rig.kill() if t_end_ns == 300_000_000 else None  # noqa: E731
         ex = Execution(hy, record=REC, interval=1e-3, output=tmp_path / "killed.csv", callbacks=[kill])
         with pytest.raises(UnitError, match="unit 'thruster'.*(lost the link to the rig|no valid measurement)"):

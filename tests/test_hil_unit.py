@@ -7,6 +7,7 @@ a timeout; pytest-timeout guards the tests themselves.
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil_timing import timing
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.hil.protocol import (
     COMMAND,
@@ -42,6 +44,10 @@ from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, thrust
 pytestmark = [pytest.mark.timeout(60), pytest.mark.filterwarnings("ignore:real-time overrun:RuntimeWarning")]
 
 MS = 1_000_000
+#: timing bounds sized from the round trip this session measured (floors: the values for an idle machine)
+T = timing()
+#: the rig's watchdog where it is not what a test is about (the emulator's default, 0.1 s, on an idle machine)
+WD = T.watchdog(0.1)
 OUTS = ("thrust_step_average", "thrust", "mean_thrust")
 TMAP = ChannelMap("thruster", [Channel("voltage", "V")], [Channel(n, "N") for n in OUTS])
 
@@ -89,7 +95,7 @@ def samples_10khz(V: float, steps: int) -> np.ndarray:
 
 # ---------------------------------------------------------------- the happy path
 def test_measurements_are_the_10khz_load_cell_one_step_late():
-    with RigProcess("--unit", "thruster") as rig:
+    with RigProcess("--unit", "thruster", "--watchdog", str(WD)) as rig:
         u = thruster_unit(rig.url, deadline_s=0.5)  # not paced: a generous deadline keeps it deterministic
         start(u)
         rows = drive(u, 120, voltage=5.0)
@@ -114,12 +120,12 @@ def test_measurements_are_the_10khz_load_cell_one_step_late():
     assert np.max(np.abs(rows[1:, 0] - exact)) <= 0.5e-4 * dTdt
     assert prov["frames"]["sent"] == 120 and prov["frames"]["received"] == 120
     assert prov["frames"]["lost"] == 0 and prov["rtt_s"]["p50"] > 0
-    assert prov["rig"]["sample_rate_hz"] == 10000 and prov["rig"]["watchdog_s"] == 0.1
+    assert prov["rig"]["sample_rate_hz"] == 10000 and prov["rig"]["watchdog_s"] == WD
     assert "SAFE received" in log and "STOP received after 120 commands" in log
 
 
 def test_parameters_reach_the_rig():
-    with RigProcess("--unit", "thruster") as rig:
+    with RigProcess("--unit", "thruster", "--watchdog", str(WD)) as rig:
         u = thruster_unit(rig.url, deadline_s=0.5)
         start(u, {"K_MC": 2.0, "pulsation": False})
         rows = drive(u, 30, voltage=5.0)
@@ -138,7 +144,7 @@ def test_other_units_can_be_served_vehicle():
 
     cmap = ChannelMap("vehicle", [Channel("thrust", "N"), Channel("current_velocity", "m/s")],
                       [Channel("position", "m"), Channel("velocity", "m/s")])
-    with RigProcess("--unit", "vehicle") as rig:
+    with RigProcess("--unit", "vehicle", "--watchdog", str(WD)) as rig:
         u = HardwareUnit("vehicle", rig.url, cmap, variables=spec_variables("vehicle"), deadline_s=0.5)
         u.setup({"mass": 5.0}, 0, None)
         u.bind(["thrust", "current_velocity"], ["position", "velocity"])
@@ -159,7 +165,7 @@ def test_other_units_can_be_served_vehicle():
 
 @pytest.mark.parametrize("listen", ["pty://", "tcp://127.0.0.1:0"])
 def test_serial_and_tcp_links(listen):
-    with RigProcess("--unit", "thruster", "--listen", listen) as rig:
+    with RigProcess("--unit", "thruster", "--listen", listen, "--watchdog", str(WD)) as rig:
         assert rig.url.startswith("serial://" if listen == "pty://" else "socket://")
         u = thruster_unit(rig.url, deadline_s=0.5)
         start(u)
@@ -253,7 +259,7 @@ def test_hello_rejections_are_explained(cmap, params, msg):
 
 # ---------------------------------------------------------------------- faults
 def test_lost_frames_hold_then_safe_state_and_error():
-    with RigProcess("--unit", "thruster", "--drop", "1") as rig:
+    with RigProcess("--unit", "thruster", "--drop", "1", "--watchdog", str(WD)) as rig:
         u = thruster_unit(rig.url, deadline_s=0.01, hold_steps=3)
         start(u)
         with pytest.raises(UnitError, match=r"at t=0\.003 s: no valid measurement from the rig for 4 consecutive "
@@ -271,7 +277,7 @@ def test_lost_frames_hold_then_safe_state_and_error():
 
 def test_held_value_bridges_short_gaps():
     # drop 30 % of the answers: with a large hold_steps the run goes on and every received value is exact
-    with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3") as rig:
+    with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3", "--watchdog", str(WD)) as rig:
         u = thruster_unit(rig.url, deadline_s=0.02, hold_steps=100)
         start(u)
         rows = drive(u, 100)
@@ -289,9 +295,9 @@ def test_held_value_bridges_short_gaps():
 
 
 def test_corrupted_frames_are_rejected_and_counted():
-    # the watchdog is not what this test is about: 2 s rides out a loaded machine's stalls (0.1 s did not
+    # the watchdog is not what this test is about: 2 s (or more, T) rides out a loaded machine's stalls (0.1 s did not
     # at load 8 on 2 cores: a stall between two COMMANDs tripped it)
-    with RigProcess("--unit", "thruster", "--corrupt", "0.25", "--seed", "1", "--watchdog", "2") as rig:
+    with RigProcess("--unit", "thruster", "--corrupt", "0.25", "--seed", "1", "--watchdog", str(T.watchdog(2.0))) as rig:
         u = thruster_unit(rig.url, deadline_s=0.02, hold_steps=100)
         start(u)
         rows = drive(u, 200)
@@ -308,9 +314,10 @@ def test_corrupted_frames_are_rejected_and_counted():
 
 
 def test_late_frames_are_used_at_the_next_step_within_the_hold():
-    with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
+    hold = T.hold(20, 1e-3)  # 3 ms of latency plus what this machine's stalls add
+    with RigProcess("--unit", "thruster", "--latency", "0.003", "--watchdog", str(WD)) as rig:
         # the deadline is below the rig's latency on purpose: no margin check, the late frames are the test
-        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=20, check_margin=False)
+        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=hold, check_margin=False)
         start(u)
         rows = drive(u, 100, pace=True)
         prov = u.provenance()
@@ -319,15 +326,15 @@ def test_late_frames_are_used_at_the_next_step_within_the_hold():
     # every answer is late (3 ms against a 0.5 ms deadline), each is used once a step has passed, and
     # what the unit outputs is always a true measurement of an earlier step, never older than the hold
     assert st["received"] == 0 and st["late"] >= 90 and st["late_used"] >= 90 and st["missed"] == 100
-    assert 3 <= prov["staleness_max_steps"] <= 20 and prov["hold_steps"] == 20
+    assert 3 <= prov["staleness_max_steps"] <= hold and prov["hold_steps"] == hold
     exact = np.concatenate([[0.0], samples_10khz(5.0, 99).mean(axis=1)])
     for k, r in enumerate(rows[:, 0]):  # the measurement of a step j <= k, at most hold + 1 steps before
         js = np.flatnonzero(np.isclose(exact[:k + 1], r, rtol=0, atol=1e-12))
-        assert js.size and k - js.max() <= 21, (k, r)
+        assert js.size and k - js.max() <= hold + 1, (k, r)
 
 
 def test_late_frames_past_the_hold_end_in_safe_state():
-    with RigProcess("--unit", "thruster", "--latency", "0.003") as rig:
+    with RigProcess("--unit", "thruster", "--latency", "0.003", "--watchdog", str(WD)) as rig:
         u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=2, check_margin=False)
         start(u)
         # (the message says which way the hold ran out: nothing came, or a late answer came in between)
@@ -369,37 +376,39 @@ def test_a_rig_falling_behind_ends_the_run_when_its_newest_measurement_is_older_
 
 
 def test_rig_killed_mid_run_is_a_clear_error():
-    with RigProcess("--unit", "thruster") as rig:
+    with RigProcess("--unit", "thruster", "--watchdog", str(WD)) as rig:
         u = thruster_unit(rig.url, hold_steps=5, deadline_s=0.05)
         start(u)
         t = time.monotonic()
         with pytest.raises(UnitError, match="lost the link to the rig|no valid measurement from the rig"):
             drive(u, 2000, pace=True, hook=lambda k: rig.kill() if k == 100 else None)
-        assert time.monotonic() - t < 1.0  # killed at 0.1 s; detected within a few steps
+        assert time.monotonic() - t < T.wall(1.0)  # killed at 0.1 s; detected within a few steps
         assert u.fatal
         t = time.monotonic()
         u.safe_state()  # on a dead link: returns, does not raise, does not hang
         u.free()
-        assert time.monotonic() - t < 1.0
+        assert time.monotonic() - t < T.wall(1.0)
 
 
 def test_watchdog_fires_when_the_master_stops_sending():
-    with RigProcess("--unit", "thruster", "--watchdog", "0.2") as rig:
-        u = thruster_unit(rig.url, hold_steps=20, deadline_s=0.05)
+    wd = T.watchdog(0.2)
+    with RigProcess("--unit", "thruster", "--watchdog", str(wd)) as rig:
+        u = thruster_unit(rig.url, hold_steps=T.hold(20, 1e-3), deadline_s=0.05)
         start(u)
         drive(u, 100, pace=True)  # 0.1 s at 5 V
-        time.sleep(0.5)  # the master goes silent
+        time.sleep(2.5 * wd)  # the master goes silent
         with pytest.raises(UnitError, match=r"the rig's watchdog tripped \(no valid COMMAND reached it within "
-                                            r"0\.2 s\); the rig is in its safe state"):
+                                            + re.escape(f"{wd:g} s") + r"\); the rig is in its safe state"):
             u.step(100 * MS, MS)
         assert u.watchdog_tripped
         u.free()
         log = rig.stop()
-    assert "watchdog: no valid COMMAND for 0.2 s -> safe state (voltage = 0)" in log
+    assert f"watchdog: no valid COMMAND for {wd:g} s -> safe state (voltage = 0)" in log
 
 
 def test_watchdog_latches_and_the_thrust_decays():
-    with RigProcess("--unit", "thruster", "--watchdog", "0.2", "--timebase", "wall") as rig:
+    wd = T.watchdog(0.2)
+    with RigProcess("--unit", "thruster", "--watchdog", str(wd), "--timebase", "wall") as rig:
         link = open_link(rig.url)
         try:
             hello = {"protocol": 2, "channels": ChannelMap("thruster", ["voltage"], ["mean_thrust"]).to_dict(),
@@ -419,7 +428,7 @@ def test_watchdog_latches_and_the_thrust_decays():
                 before = f.values()[0]
             pacer.stop()
             assert 0.9 < before < 1.0
-            report = link.recv(1.0)  # unsolicited: the rig says it went safe
+            report = link.recv(5 * wd)  # unsolicited: the rig says it went safe
             assert report is not None and report.flags & FLAG_WATCHDOG and report.flags & FLAG_SAFE
             time.sleep(0.1)
             after = []
@@ -436,7 +445,7 @@ def test_watchdog_latches_and_the_thrust_decays():
 
 
 def test_safe_state_on_free_and_terminate():
-    with RigProcess("--unit", "thruster") as rig:
+    with RigProcess("--unit", "thruster", "--watchdog", str(WD)) as rig:
         u = thruster_unit(rig.url, deadline_s=0.5)
         start(u)
         drive(u, 5)
@@ -542,7 +551,8 @@ def test_a_refused_command_reaches_the_master_as_its_reason(tmp_path, spoil, t_n
         (tmp_path / "key").write_bytes(key)
         args += ["--key-file", str(tmp_path / "key")]
     with RigProcess(*args) as rig:
-        u = thruster_unit(rig.url, deadline_s=0.5, check_margin=False, key=key if keyed else None)
+        dl = T.watchdog(0.5)  # long enough that an answer, not the deadline, ends the step
+        u = thruster_unit(rig.url, deadline_s=dl, check_margin=False, key=key if keyed else None)
         start(u)
         drive(u, 3)
         if spoil is not None:
@@ -551,7 +561,7 @@ def test_a_refused_command_reaches_the_master_as_its_reason(tmp_path, spoil, t_n
         with pytest.raises(UnitError, match=rf"step failed at t={t_ns * 1e-9:g} s: the rig reported an error: "
                                             + reason):
             u.step(t_ns, MS)
-        assert time.monotonic() - t < 0.45  # the answer, not the deadline (0.5 s) running out
+        assert time.monotonic() - t < 0.9 * dl  # the answer, not the deadline running out
         assert u.fatal
         u.free()
         log = rig.stop()

@@ -15,9 +15,19 @@ import warnings
 import numpy as np
 import pytest
 
+from hil_timing import timing
 from vrtcosim.engine.pacing import Pacer, RealTimeOverrun
 
 MS = 1_000_000
+#: wall-time allowances sized from the round trip this session measured (tests/hil_timing.py); each is
+#: capped below the figure the mistake it catches would give, so a loaded machine widens a bound but
+#: never so far that the mistake passes
+T = timing()
+
+
+def upto(ideal: float, allowance: float, mistake: float) -> float:
+    """The upper bound of a wall time: the ideal plus the allowance scaled by the machine, below ``mistake``."""
+    return min(ideal + T.wall(allowance), mistake - 0.005)
 
 
 def _run(p: Pacer, steps: int, h_ns: int = MS, work_s: float = 0.0, t0: int = 0, hook=None):
@@ -42,7 +52,7 @@ def test_targets_are_computed_from_the_start_no_drift():
     # 300 * 1.3 ms = 0.39 s; pacing from the start takes 0.300 s (+ the final step's lateness)
     p = Pacer(gc_off=False)
     wall = _run(p, 300, work_s=3e-4, t0=5 * MS)
-    assert 0.300 <= wall < 0.370, wall
+    assert 0.300 <= wall < upto(0.300, 0.070, mistake=0.390), wall
     s = p.summary()
     assert s["steps"] == 301
     assert s["loadavg"] is not None and len(s["loadavg"]) == 3
@@ -53,16 +63,17 @@ def test_lateness_record_matches_the_steps():
     _run(p, 50)
     assert p.lateness.shape == (51,)
     assert np.all(p.lateness >= 0.0)
-    assert np.median(p.lateness) < 1e-3  # on time (a target off by a step would be >= 1 ms late)
+    # on time (a target off by a step would make every step >= 1 ms late; a stall makes only some late)
+    assert np.percentile(p.lateness, 10) < 1e-3
 
 
 def test_rtf_scales_wall_time():
     p = Pacer(rtf=4.0, gc_off=False)
     wall = _run(p, 200, h_ns=MS)  # 0.2 s of simulation at 4x -> 0.05 s (rtf ignored: 0.2 s)
-    assert 0.050 <= wall < 0.120, wall
+    assert 0.050 <= wall < upto(0.050, 0.070, mistake=0.200), wall
     p = Pacer(rtf=0.5, gc_off=False)
     wall = _run(p, 50, h_ns=MS)  # 0.05 s at 0.5x -> 0.1 s (rtf ignored: 0.05 s)
-    assert 0.100 <= wall < 0.180, wall
+    assert 0.100 <= wall < 0.100 + T.wall(0.080), wall  # (rtf ignored: 0.05 s, below the bound)
 
 
 def test_warn_policy_keeps_the_schedule_and_warns_once():
@@ -74,7 +85,7 @@ def test_warn_policy_keeps_the_schedule_and_warns_once():
     assert len(msgs) == 1
     assert p.overruns >= 2
     # the schedule is kept: 100 ms in total, the stalls are caught up afterwards (not kept: 160 ms)
-    assert 0.100 <= wall < 0.145, wall
+    assert 0.100 <= wall < upto(0.100, 0.045, mistake=0.160), wall
     assert p.summary()["slip_s"] == 0.0
 
 
@@ -83,10 +94,11 @@ def test_skip_policy_resynchronises():
     wall = _run(p, 100, hook=lambda k: time.sleep(0.015) if k == 30 else None)
     s = p.summary()
     assert s["overruns"] >= 1
-    assert 0.013 <= s["slip_s"] < 0.060
-    # after the resync the next steps are on time again (no catch-up burst)
+    assert 0.013 <= s["slip_s"] < 0.015 + T.wall(0.045)  # the stall, plus what the machine adds
+    # after the resync the next steps are on time again: a catch-up burst would make each of steps 31-40
+    # 5-14 ms late; a stall of the machine makes only some of them late
     lat = p.lateness
-    assert np.median(lat[35:]) < 5e-4
+    assert np.min(lat[31:41]) < 5e-4 and np.percentile(lat[35:], 10) < 5e-4
     assert wall >= 0.100 + 0.013  # the slip is not made up
 
 
