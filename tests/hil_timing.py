@@ -1,4 +1,4 @@
-"""Timing bounds of the HIL and real-time tests, sized from a round trip measured once per test session.
+"""Timing bounds of the HIL and real-time tests, sized from a round trip measured at the test session's start.
 
 A loaded CI machine (one busy process per core beside the tests) deschedules an ordinary process for
 milliseconds to tens of milliseconds; a test whose watchdog, hold or wall-time bound is fixed for an
@@ -8,15 +8,13 @@ child process echoing it on loopback UDP, ``PROBES`` times ``GAP_S`` apart -- th
 takes, scheduling of both processes included.  Each bound has a floor: the value the test was written
 with, which an idle machine keeps.
 
-    from hil_timing import timing
-    T = timing()           # measured once per session (tests/conftest.py's ``hil_timing`` fixture too)
+    from hil_timing import T   # measured at the session's start, again every REFRESH_S (hil_timing fixture)
     T.watchdog(0.2)        # a rig watchdog that the machine's stalls do not trip: max(0.2, 10 x stall)
     T.hold(20, step_s)     # steps of hold that ride out a stall: max(20, 3 x stall / step)
     T.wall(0.07)           # an allowance for wall time: max(0.07, 0.07 + 2 x stall)
 """
 from __future__ import annotations
 
-import functools
 import math
 import socket
 import subprocess
@@ -32,6 +30,8 @@ GAP_S = 0.001
 PROBE_TIMEOUT_S = 1.0
 #: the most any bound is scaled by a stall (a machine slower than this fails the tests, as it should)
 STALL_CAP_S = 0.5
+#: a measurement older than this is taken again [s] (about 0.25 s each)
+REFRESH_S = 30.0
 
 _ECHO = (
     "import socket, sys\n"
@@ -110,8 +110,28 @@ class Timing:
                 f"ms, max {self.max * 1e3:.3g} ms ({PROBES} probes)")
 
 
-@functools.lru_cache(maxsize=1)
+_last: List = []  # [(Timing, when measured [time.monotonic()])]
+
+
 def timing() -> Timing:
-    """Measured on first use, then the same for the whole session."""
-    r = sorted(measure_round_trips())
-    return Timing(p50=r[len(r) // 2], p99=r[min(len(r) - 1, math.ceil(0.99 * len(r)) - 1)], max=r[-1])
+    """Measured at the session's start (the ``hil_timing`` fixture, or first use), again when the last
+    measurement is older than REFRESH_S: a machine whose load rises mid-session is measured anew."""
+    if not _last or time.monotonic() - _last[0][1] > REFRESH_S:
+        r = sorted(measure_round_trips())
+        t = Timing(p50=r[len(r) // 2], p99=r[min(len(r) - 1, math.ceil(0.99 * len(r)) - 1)], max=r[-1])
+        _last[:] = [(t, time.monotonic())]
+    return _last[0][0]
+
+
+class _Live:
+    """``T.watchdog(0.2)`` etc. on the session's current measurement (see :func:`timing`)."""
+
+    def __getattr__(self, name):
+        return getattr(timing(), name)
+
+    def __str__(self) -> str:
+        return str(timing())
+
+
+#: the bounds on the current measurement: ``from hil_timing import T``
+T = _Live()

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from hil_timing import T
 from vrtcosim.hil.protocol import (
     COMMAND,
     ERROR,
@@ -47,6 +48,27 @@ def _udp(url):
 def _ask(s, addr, data: bytes) -> Frame:
     s.sendto(data, addr)
     return decode(s.recvfrom(70000)[0])
+
+
+def _answer(s, addr, data: bytes, seq: int) -> Frame:
+    """Send ``data`` and return the answer carrying ``seq``, skipping what the fuzz left in flight."""
+    s.setblocking(False)
+    try:
+        while True:
+            s.recvfrom(70000)
+    except BlockingIOError:
+        pass
+    s.settimeout(T.watchdog(2.0))
+    s.sendto(data, addr)
+    end = time.monotonic() + T.watchdog(2.0)
+    while True:
+        s.settimeout(max(0.001, end - time.monotonic()))
+        try:
+            fr = decode(s.recvfrom(70000)[0])
+        except ValueError:
+            continue
+        if fr.seq == seq:
+            return fr
 
 
 @pytest.fixture
@@ -165,19 +187,21 @@ def test_fuzz_a_live_rig_then_serve_a_good_session(rig):
             if n % 50 == 0:
                 time.sleep(0.001)  # a bounded rate: the kernel's receive buffer is not what is tested
         assert rig.alive(), "the rig died under the fuzz"
-        s.settimeout(2.0)
-        time.sleep(0.6)  # the watchdog ends a fuzz-opened session
-        for _ in range(5):  # a session opened by the fuzz may still hold the rig: retry its HELLO until free
+        s.settimeout(T.watchdog(2.0))
+        time.sleep(0.5 + T.wall(0.1))  # the watchdog (0.5 s) ends a fuzz-opened session that was armed
+        # one that never had a valid COMMAND is dropped after max(5 s, 10 watchdogs): retry the HELLO until then
+        until = time.monotonic() + 5.0 + T.wall(1.0)
+        while True:
             s.sendto(encode(json_frame(STOP, {}, token=token)), addr)
-            ack = _ask(s, addr, encode(json_frame(HELLO, _hello())))
-            if ack.type != ERROR:
+            ack = _answer(s, addr, encode(json_frame(HELLO, _hello(), seq=4242)), 4242)
+            if ack.type != ERROR or time.monotonic() > until:
                 break
-            time.sleep(0.6)
+            time.sleep(0.5)
         assert ack.type != ERROR, ack.json()
         codec = ValuesCodec(1, token=ack.token)
         m = None
         for k in range(1, 21):  # a good session: 20 COMMANDs, each answered with a MEASUREMENT
-            m = _ask(s, addr, codec.encode(COMMAND, [1.0], k, k * MS5, MS5, 0))
+            m = _answer(s, addr, codec.encode(COMMAND, [1.0], k, k * MS5, MS5, 0), k)
             assert m.type != ERROR, m.json()
         s.sendto(encode(json_frame(STOP, {}, token=ack.token)), addr)
     finally:
@@ -194,7 +218,7 @@ def test_after_an_outage_longer_than_the_window_the_session_resynchronises():
         codec = ValuesCodec(1, token=ack.token)
         for k in range(1, 6):
             assert _ask(s, addr, codec.encode(COMMAND, [1.0], k, k * MS5, MS5, 0)).seq == k
-        s.settimeout(0.3)
+        s.settimeout(T.watchdog(0.3))  # how long "no answer" is waited for
         s.sendto(codec.encode(COMMAND, [1.0], 1005, 1005 * MS5, MS5, 0), addr)  # one jump: refused, as before
         with pytest.raises(socket.timeout):
             s.recvfrom(70000)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil_timing import timing
+from hil_timing import T
 from vrtcosim.engine.pacing import Pacer
 from vrtcosim.hil.protocol import (
     COMMAND,
@@ -44,10 +44,12 @@ from vrtcosim_fmus.thruster.physics import ThrusterModel, ThrusterParams, thrust
 pytestmark = [pytest.mark.timeout(60), pytest.mark.filterwarnings("ignore:real-time overrun:RuntimeWarning")]
 
 MS = 1_000_000
-#: timing bounds sized from the round trip this session measured (floors: the values for an idle machine)
-T = timing()
-#: the rig's watchdog where it is not what a test is about (the emulator's default, 0.1 s, on an idle machine)
-WD = T.watchdog(0.1)
+
+
+def wd() -> float:
+    """The rig's watchdog where it is not what a test is about (the emulator's default, 0.1 s, on an idle
+    machine; more where this session measured stalls: tests/hil_timing.py)."""
+    return T.watchdog(0.1)
 OUTS = ("thrust_step_average", "thrust", "mean_thrust")
 TMAP = ChannelMap("thruster", [Channel("voltage", "V")], [Channel(n, "N") for n in OUTS])
 
@@ -95,7 +97,8 @@ def samples_10khz(V: float, steps: int) -> np.ndarray:
 
 # ---------------------------------------------------------------- the happy path
 def test_measurements_are_the_10khz_load_cell_one_step_late():
-    with RigProcess("--unit", "thruster", "--watchdog", str(WD)) as rig:
+    watchdog = wd()
+    with RigProcess("--unit", "thruster", "--watchdog", str(watchdog)) as rig:
         u = thruster_unit(rig.url, deadline_s=0.5)  # not paced: a generous deadline keeps it deterministic
         start(u)
         rows = drive(u, 120, voltage=5.0)
@@ -120,12 +123,12 @@ def test_measurements_are_the_10khz_load_cell_one_step_late():
     assert np.max(np.abs(rows[1:, 0] - exact)) <= 0.5e-4 * dTdt
     assert prov["frames"]["sent"] == 120 and prov["frames"]["received"] == 120
     assert prov["frames"]["lost"] == 0 and prov["rtt_s"]["p50"] > 0
-    assert prov["rig"]["sample_rate_hz"] == 10000 and prov["rig"]["watchdog_s"] == WD
+    assert prov["rig"]["sample_rate_hz"] == 10000 and prov["rig"]["watchdog_s"] == watchdog
     assert "SAFE received" in log and "STOP received after 120 commands" in log
 
 
 def test_parameters_reach_the_rig():
-    with RigProcess("--unit", "thruster", "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "thruster", "--watchdog", str(wd())) as rig:
         u = thruster_unit(rig.url, deadline_s=0.5)
         start(u, {"K_MC": 2.0, "pulsation": False})
         rows = drive(u, 30, voltage=5.0)
@@ -144,7 +147,7 @@ def test_other_units_can_be_served_vehicle():
 
     cmap = ChannelMap("vehicle", [Channel("thrust", "N"), Channel("current_velocity", "m/s")],
                       [Channel("position", "m"), Channel("velocity", "m/s")])
-    with RigProcess("--unit", "vehicle", "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "vehicle", "--watchdog", str(wd())) as rig:
         u = HardwareUnit("vehicle", rig.url, cmap, variables=spec_variables("vehicle"), deadline_s=0.5)
         u.setup({"mass": 5.0}, 0, None)
         u.bind(["thrust", "current_velocity"], ["position", "velocity"])
@@ -165,7 +168,7 @@ def test_other_units_can_be_served_vehicle():
 
 @pytest.mark.parametrize("listen", ["pty://", "tcp://127.0.0.1:0"])
 def test_serial_and_tcp_links(listen):
-    with RigProcess("--unit", "thruster", "--listen", listen, "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "thruster", "--listen", listen, "--watchdog", str(wd())) as rig:
         assert rig.url.startswith("serial://" if listen == "pty://" else "socket://")
         u = thruster_unit(rig.url, deadline_s=0.5)
         start(u)
@@ -259,7 +262,7 @@ def test_hello_rejections_are_explained(cmap, params, msg):
 
 # ---------------------------------------------------------------------- faults
 def test_lost_frames_hold_then_safe_state_and_error():
-    with RigProcess("--unit", "thruster", "--drop", "1", "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "thruster", "--drop", "1", "--watchdog", str(wd())) as rig:
         u = thruster_unit(rig.url, deadline_s=0.01, hold_steps=3)
         start(u)
         with pytest.raises(UnitError, match=r"at t=0\.003 s: no valid measurement from the rig for 4 consecutive "
@@ -277,7 +280,7 @@ def test_lost_frames_hold_then_safe_state_and_error():
 
 def test_held_value_bridges_short_gaps():
     # drop 30 % of the answers: with a large hold_steps the run goes on and every received value is exact
-    with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3", "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "thruster", "--drop", "0.3", "--seed", "3", "--watchdog", str(wd())) as rig:
         u = thruster_unit(rig.url, deadline_s=0.02, hold_steps=100)
         start(u)
         rows = drive(u, 100)
@@ -315,7 +318,7 @@ def test_corrupted_frames_are_rejected_and_counted():
 
 def test_late_frames_are_used_at_the_next_step_within_the_hold():
     hold = T.hold(20, 1e-3)  # 3 ms of latency plus what this machine's stalls add
-    with RigProcess("--unit", "thruster", "--latency", "0.003", "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "thruster", "--latency", "0.003", "--watchdog", str(wd())) as rig:
         # the deadline is below the rig's latency on purpose: no margin check, the late frames are the test
         u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=hold, check_margin=False)
         start(u)
@@ -334,7 +337,7 @@ def test_late_frames_are_used_at_the_next_step_within_the_hold():
 
 
 def test_late_frames_past_the_hold_end_in_safe_state():
-    with RigProcess("--unit", "thruster", "--latency", "0.003", "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "thruster", "--latency", "0.003", "--watchdog", str(wd())) as rig:
         u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=2, check_margin=False)
         start(u)
         # (the message says which way the hold ran out: nothing came, or a late answer came in between)
@@ -343,7 +346,8 @@ def test_late_frames_past_the_hold_end_in_safe_state():
             drive(u, 100, pace=True)
         st = u.provenance()["frames"]
         u.free()
-    assert st["received"] == 0 and st["missed"] == 3 and st["safe_acked"] == 1
+    # (3 steps without an answer, or more when a late one came in between and reset the age)
+    assert st["received"] == 0 and st["missed"] >= 3 and st["safe_acked"] == 1
 
 
 class _HalfSpeedRig(RigServer):
@@ -376,7 +380,7 @@ def test_a_rig_falling_behind_ends_the_run_when_its_newest_measurement_is_older_
 
 
 def test_rig_killed_mid_run_is_a_clear_error():
-    with RigProcess("--unit", "thruster", "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "thruster", "--watchdog", str(wd())) as rig:
         u = thruster_unit(rig.url, hold_steps=5, deadline_s=0.05)
         start(u)
         t = time.monotonic()
@@ -445,7 +449,7 @@ def test_watchdog_latches_and_the_thrust_decays():
 
 
 def test_safe_state_on_free_and_terminate():
-    with RigProcess("--unit", "thruster", "--watchdog", str(WD)) as rig:
+    with RigProcess("--unit", "thruster", "--watchdog", str(wd())) as rig:
         u = thruster_unit(rig.url, deadline_s=0.5)
         start(u)
         drive(u, 5)

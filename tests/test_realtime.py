@@ -15,14 +15,10 @@ import warnings
 import numpy as np
 import pytest
 
-from hil_timing import timing
+from hil_timing import T
 from vrtcosim.engine.pacing import Pacer, RealTimeOverrun
 
 MS = 1_000_000
-#: wall-time allowances sized from the round trip this session measured (tests/hil_timing.py); each is
-#: capped below the figure the mistake it catches would give, so a loaded machine widens a bound but
-#: never so far that the mistake passes
-T = timing()
 
 
 def upto(ideal: float, allowance: float, mistake: float) -> float:
