@@ -225,7 +225,7 @@ def test_a_stall_longer_than_the_hold_at_the_hello_is_refused_before_the_first_s
     try:
         u = thruster_unit(rig.url, hold_steps=10)
         start(u)
-        with pytest.raises(UnitError, match=r"at t=0 s: the rig's round trip reached [\d.]+ ms among 50 probes at the "
+        with pytest.raises(UnitError, match=r"at t=0 s: the rig's round trip reached [\d.]+ ms among 100 probes at the "
                                             r"HELLO .*longer than the hold bridges \(10 steps of 1 ms\).* Use a "
                                             r"longer --step, a longer hold \(\?hold= in the rig URL\), --priority, "
                                             r"or a quieter machine; nothing was sent to the rig"):

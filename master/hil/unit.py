@@ -214,7 +214,8 @@ class HardwareUnit(HelloHandshake, Reception, Unit):
         self._hello(start_ns, stop_ns)
 
     #: HELLO repeats after the HELLO_ACK whose round trips the first step compares with its deadline and hold
-    RTT_PROBES = 50
+    #: (1 ms apart: about 0.15 s, enough for a p99 and to meet the stalls of a loaded machine now and then)
+    RTT_PROBES = 100
 
     def bind(self, inputs: Sequence[str], outputs: Sequence[str]) -> None:
         ins, outs = self.channels.input_names, self.channels.output_names
