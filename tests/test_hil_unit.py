@@ -328,8 +328,11 @@ def test_late_frames_are_used_at_the_next_step_within_the_hold():
     st = prov["frames"]
     # every answer is late (3 ms against a 0.5 ms deadline), each is used once a step has passed, and
     # what the unit outputs is always a true measurement of an earlier step, never older than the hold
-    assert st["received"] == 0 and st["late"] >= 90 and st["late_used"] >= 90 and st["missed"] == 100
+    # (all but those still in flight when the loop ends, at most as many as the steps the value held aged;
+    # on loopback the answers come in order, so none is overtaken by a newer one and every late one is used)
+    assert st["received"] == 0 and st["missed"] == 100
     assert 3 <= prov["staleness_max_steps"] <= hold and prov["hold_steps"] == hold
+    assert st["late"] >= 100 - prov["staleness_max_steps"] and st["late_used"] == st["late"]
     exact = np.concatenate([[0.0], samples_10khz(5.0, 99).mean(axis=1)])
     for k, r in enumerate(rows[:, 0]):  # the measurement of a step j <= k, at most hold + 1 steps before
         js = np.flatnonzero(np.isclose(exact[:k + 1], r, rtol=0, atol=1e-12))
