@@ -317,40 +317,45 @@ def test_corrupted_frames_are_rejected_and_counted():
 
 
 def test_late_frames_are_used_at_the_next_step_within_the_hold():
-    hold = T.hold(20, 1e-3)  # 3 ms of latency plus what this machine's stalls add
-    with RigProcess("--unit", "thruster", "--latency", "0.003", "--watchdog", str(wd())) as rig:
+    # 5 ms steps: the rig's physics takes a fraction of a core that a loaded machine still gives it, so
+    # its answers are late by its latency (15 ms: 3 steps), not by a CPU it lacks (1 kHz: 0.3 of a core)
+    hold = T.hold(20, 5e-3)  # 3 steps of latency plus what this machine's stalls add: not what is tested
+    with RigProcess("--unit", "thruster", "--latency", "0.015", "--watchdog", str(wd())) as rig:
         # the deadline is below the rig's latency on purpose: no margin check, the late frames are the test
-        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=hold, check_margin=False)
+        u = thruster_unit(rig.url, deadline_s=2.5e-3, hold_steps=hold, check_margin=False)
         start(u)
-        rows = drive(u, 100, pace=True)
+        rows = drive(u, 100, pace=True, h_ns=5 * MS)
         prov = u.provenance()
         u.free()
     st = prov["frames"]
-    # every answer is late (3 ms against a 0.5 ms deadline), each is used once a step has passed, and
-    # what the unit outputs is always a true measurement of an earlier step, never older than the hold
-    # (all but those still in flight when the loop ends, at most as many as the steps the value held aged;
-    # on loopback the answers come in order, so none is overtaken by a newer one and every late one is used)
-    assert st["received"] == 0 and st["missed"] == 100
+    # the answers are late (15 ms against a 2.5 ms deadline; only a master descheduled past 15 ms finds
+    # one in time), each late one is used once a step has passed, and what the unit outputs is always a true
+    # measurement of an earlier step, never older than the hold.  All late answers arrive but those still in
+    # flight when the loop ends (at most as many as the steps the value held aged); on loopback they come in
+    # order, so none is overtaken by a newer one and every late one is used
+    assert st["received"] + st["missed"] == 100 and st["missed"] >= 50
     assert 3 <= prov["staleness_max_steps"] <= hold and prov["hold_steps"] == hold
-    assert st["late"] >= 100 - prov["staleness_max_steps"] and st["late_used"] == st["late"]
-    exact = np.concatenate([[0.0], samples_10khz(5.0, 99).mean(axis=1)])
+    assert st["late"] >= st["missed"] - prov["staleness_max_steps"] and st["late_used"] == st["late"]
+    t = np.arange(99 * 50) * 1e-4  # the load cell's samples, 50 per 5 ms step
+    exact = np.concatenate([[0.0], thrust_series(ThrusterParams(), t, np.full(t.size, 5.0))["thrust"].reshape(
+        99, 50).mean(axis=1)])
     for k, r in enumerate(rows[:, 0]):  # the measurement of a step j <= k, at most hold + 1 steps before
         js = np.flatnonzero(np.isclose(exact[:k + 1], r, rtol=0, atol=1e-12))
         assert js.size and k - js.max() <= hold + 1, (k, r)
 
 
 def test_late_frames_past_the_hold_end_in_safe_state():
-    with RigProcess("--unit", "thruster", "--latency", "0.003", "--watchdog", str(wd())) as rig:
-        u = thruster_unit(rig.url, deadline_s=5e-4, hold_steps=2, check_margin=False)
+    with RigProcess("--unit", "thruster", "--latency", "0.015", "--watchdog", str(wd())) as rig:
+        u = thruster_unit(rig.url, deadline_s=2.5e-3, hold_steps=2, check_margin=False)
         start(u)
         # (the message says which way the hold ran out: nothing came, or a late answer came in between)
         with pytest.raises(UnitError, match=r"(3 consecutive steps|newest measurement is 3 steps old \(.*\)) "
-                                            r"\(deadline 0\.5 ms, hold_steps=2"):
-            drive(u, 100, pace=True)
+                                            r"\(deadline 2\.5 ms, hold_steps=2"):
+            drive(u, 100, pace=True, h_ns=5 * MS)
         st = u.provenance()["frames"]
         u.free()
     # (3 steps without an answer, or more when a late one came in between and reset the age)
-    assert st["received"] == 0 and st["missed"] >= 3 and st["safe_acked"] == 1
+    assert st["missed"] >= 3 and st["safe_acked"] == 1
 
 
 class _HalfSpeedRig(RigServer):
