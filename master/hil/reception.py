@@ -103,7 +103,9 @@ class Reception:
                 else "no valid measurement since the start")
         what = (f"no valid measurement from the rig for {self._misses} consecutive steps" if not self._late_in_gap
                 else f"the rig's newest measurement is {self._misses} steps old ({self._late_in_gap} late answers "
-                     f"used since the last one on time: the rig answers, but later than the steps go)")
+                     f"used since the last one on time: the rig answers, but later than the steps go; this machine "
+                     f"does not give the master and the rig the CPU this step rate needs: a longer --step, "
+                     f"--priority, or a quieter machine)")
         raise self._err("step", t_ns,
                         f"{what} (deadline {dl * 1e3:.3g} ms, hold_steps={self.hold}; {last}; "
                         f"{st['corrupted'] + self._link_corrupted()} corrupted frames so far); "
