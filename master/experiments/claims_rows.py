@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from vrtcosim.errors import VrtcosimError
+from vrtcosim.experiments.paper_numbers import PAPER
 from vrtcosim.experiments.regimes import REGIME_ORDER as REGIMES
 
 KINDS = ("scored", "method check", "paper inconsistent", "interpretation", "retired")
@@ -248,7 +249,7 @@ def _ol_ratio(s) -> float:
 
 
 def _t1(s):
-    return [within("fitted τ* vs 0.38", get(s, "transient.tau_star_fit") / 0.38 - 1.0, TAU_REL_TOL)]
+    return [within("fitted τ* vs 0.38", get(s, "transient.tau_star_fit") / PAPER["tau_star"] - 1.0, TAU_REL_TOL)]
 
 
 def _t2(s):

@@ -16,6 +16,7 @@ import numpy as np
 from vrtcosim import __version__
 from vrtcosim.design import Design
 from vrtcosim.engine.provenance import git_revision, jsonable  # noqa: F401 - jsonable: the one conversion
+from vrtcosim.experiments.paper_numbers import PAPER  # noqa: F401 - re-exported
 from vrtcosim.experiments.regimes import (  # noqa: F401 - re-exported: the experiments' one import
     REGIME_COLORS,
     REGIME_ORDER,
@@ -25,18 +26,6 @@ from vrtcosim.experiments.regimes import (  # noqa: F401 - re-exported: the expe
     regime_name,
 )
 from vrtcosim.files import make_folder, replace_at_end
-
-#: Paper values used as defaults by the experiments (Sec. IV, VI-B, VII)
-PAPER = {
-    "tau_star": 0.38,  # normalized thrust time constant (Fig. 8/9 mean)
-    "eta": 4.0,  # pulsation amplitude / mean thrust (Sec. IV)
-    "stroke_ratio": 5.0,  # L/D (Sec. III)
-    "pd_gain": 4.0,  # K of eq. 16 (Sec. VI-B)
-    "pd_derivative_time": 0.75,  # T_D of eq. 16 [s]
-    "filter_cutoff": 8.0,  # observer low-pass cutoff [rad/s] (Sec. VII)
-    "load_cell_rate": 10_000.0,  # load cell sampling rate [Hz] (Sec. III)
-}
-
 
 # --------------------------------------------------------------------------- physical design
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Dict, Optional, Tuple
 
 from vrtcosim.experiments.claims_rows import CONVENTIONS
+from vrtcosim.experiments.paper_numbers import PAPER
 from vrtcosim.experiments.regimes import REGIME_ORDER, get_regime
 from vrtcosim.units.api import NS
 
@@ -222,7 +223,7 @@ DEFAULT_LEVELS_N = (0.1, 0.2, 0.4, 0.6, 0.9, 1.2)  # steady thrust levels [N] (t
 @dataclass(frozen=True)
 class TransientSettings:
     levels: Tuple[float, ...] = DEFAULT_LEVELS_N  # steady thrust levels [N]
-    rate: float = 10_000.0  # load-cell sample rate [Hz] (the paper's, Sec. III)
+    rate: float = PAPER["load_cell_rate"]  # load-cell sample rate [Hz] (the paper's, Sec. III)
     noise: float = 0.01  # white load-cell noise std [N]
     seed: int = 1  # noise seed
     records: int = 1  # independent noisy records per level (the paper's data sets: 10)

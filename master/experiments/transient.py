@@ -15,7 +15,7 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from vrtcosim.experiments.common import out_dir, pyplot, save_figure, versions, write_json, write_rows
+from vrtcosim.experiments.common import PAPER, out_dir, pyplot, save_figure, versions, write_json, write_rows
 from vrtcosim.experiments.fit import LoadCellRecord, fit_record, segment_model_thrust
 from vrtcosim.experiments.settings import DEFAULT_LEVELS_N
 from vrtcosim.files import check_input
@@ -395,7 +395,7 @@ def _plots(d: Path, runs, rows, recs, tau_model: float, waveform: str) -> List[P
         ax.errorbar(T, [r["tau_star_fit"] for r in rows], yerr=[r["tau_star_fit_std"] for r in rows], fmt="ks",
                     capsize=3, ms=4, label="± the fit's own std")
     ax.axhline(tau_mean, color="r", label=f"mean of all records {tau_mean:.4f}")
-    ax.axhline(0.38, color="k", ls="--", lw=0.8, label=f"paper's 0.38 (FMU $\\tau^*$ = {tau_model:g})")
+    ax.axhline(PAPER["tau_star"], color="k", ls="--", lw=0.8, label=f"paper's {PAPER['tau_star']:g} (FMU $\\tau^*$ = {tau_model:g})")
     ax.set_xlabel("steady-state thrust $T_{ss}$ [N]")
     ax.set_ylabel(r"$\tau^*$")
     ax.set_title("Normalized time constants, every data set (Fig. 9)")
