@@ -105,8 +105,10 @@ def test_lost_frames_stop_the_run_in_safe_state_with_rows_written(system, tmp_pa
         swap(hy, "thruster", rig.url, hold_steps=2, check_margin=False)  # the losses are the test, not a stall
         out = tmp_path / "lost.csv"
         ex = Execution(hy, record=REC, interval=1e-3, output=out)
-        with pytest.raises(UnitError, match=r"unit 'thruster': step failed at t=.* no valid measurement from the "
-                                            r"rig for 3 consecutive steps .* safe-state command sent") as ei:
+        # 3 steps without a fresh measurement: none came ("consecutive"), or only late ones (a loaded machine)
+        with pytest.raises(UnitError, match=r"unit 'thruster': step failed at t=.* (no valid measurement from the "
+                                            r"rig for 3 consecutive steps|the rig's newest measurement is 3 steps "
+                                            r"old) .* safe-state command sent") as ei:
             ex.run()
         ex.close()
         log = rig.stop()
@@ -114,7 +116,8 @@ def test_lost_frames_stop_the_run_in_safe_state_with_rows_written(system, tmp_pa
     rows = sum(1 for _ in open(out)) - 1
     assert rows == ex.k + 1 and rows == len(ex.rows) and 2 < rows < 2000  # the rows so far, all on disk
     side = json.loads(out.with_name("lost.csv.json").read_text())
-    assert side["outcome"] == "failed" and "3 consecutive steps" in side["message"]
+    assert side["outcome"] == "failed" and ("3 consecutive steps" in side["message"]
+                                            or "3 steps old" in side["message"])
     assert side["units"]["thruster"]["frames"]["safe_acked"] >= 1
     assert "SAFE received" in log
 

@@ -376,8 +376,8 @@ def test_a_rig_falling_behind_ends_the_run_when_its_newest_measurement_is_older_
         start(u)
         with pytest.raises(UnitError, match=r"at t=0\.008 s: the rig's newest measurement is 5 steps old \(4 late "
                                             r"answers used since the last one on time: the rig answers, but later "
-                                            r"than the steps go\) \(deadline 20 ms, hold_steps=4; .*safe-state "
-                                            r"command sent"):
+                                            r"than the steps go; .*: a longer --step, --priority, or a quieter "
+                                            r"machine\) \(deadline 20 ms, hold_steps=4; .*safe-state command sent"):
             drive(u, 100)
         st = u.provenance()["frames"]
         u.free()
