@@ -168,6 +168,18 @@ def test_an_import_failure_is_one_line():
     line = import_failure(e, "Ocean")
     assert "\n" not in line and "cannot import numpy (Original error was: x.so: undefined symbol: PyExc_X)" in line
     assert f"sys.prefix={sys.prefix}" in line and sys.version.split()[0] in line
+    assert "libpython could not be made global" not in line
+
+
+def test_a_failure_to_make_libpython_global_is_named_by_the_import_failure(monkeypatch):
+    from vrtcosim.fmu_build import fmu_prelude as P
+
+    monkeypatch.setattr(P, "LIBPYTHON_FAILURE", [])
+    P.note_libpython_failure(OSError("libpython3.11.so.1.0: cannot open shared object file"))
+    line = P.import_failure(ImportError("undefined symbol: PyExc_X", name="numpy"), "Ocean")
+    assert "\n" not in line
+    assert line.endswith("(libpython could not be made global: OSError: libpython3.11.so.1.0: cannot open shared "
+                         "object file)")
 
 
 MISSING_SCRIPT = r"""

@@ -43,8 +43,8 @@ from {pkg} import _prelude
 
 try:
     _prelude.make_libpython_global()
-except Exception:  # noqa: BLE001  never fatal: a failed import below names what is missing
-    pass
+except Exception as _e:  # noqa: BLE001  never fatal: recorded, and a failed import below names it
+    _prelude.note_libpython_failure(_e)
 try:
     import numpy  # noqa: F401
     _prelude.check_numpy(numpy)

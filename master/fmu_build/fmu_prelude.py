@@ -53,6 +53,15 @@ def check_numpy(numpy):
         raise ImportError(f"No module named 'numpy' (only an empty folder at {where})", name="numpy")
 
 
+#: why libpython could not be made global, if it could not (a failed import then names it)
+LIBPYTHON_FAILURE = []
+
+
+def note_libpython_failure(exc):
+    """Record why :func:`make_libpython_global` failed; not fatal (a Python host needs none of it)."""
+    LIBPYTHON_FAILURE.append(f"{type(exc).__name__}: {exc}")
+
+
 def import_failure(exc, model, module=None):
     """One line for a failed import: the module, this interpreter, and the fix."""
     lines = [s.strip() for s in str(exc).splitlines() if s.strip()]
@@ -62,7 +71,8 @@ def import_failure(exc, model, module=None):
             f"in Python {' '.join(sys.version.split())} with sys.prefix={sys.prefix}; fix: give the host a "
             f"CPython 3 whose site-packages has {name} (set PYTHONHOME=<prefix> and LD_LIBRARY_PATH=<prefix>/lib "
             f"for a Python in its own prefix, or PYTHONPATH=<folder holding {name}>); see "
-            "documentation/externalDependencies.txt")
+            "documentation/externalDependencies.txt"
+            + (f" (libpython could not be made global: {LIBPYTHON_FAILURE[0]})" if LIBPYTHON_FAILURE else ""))
 
 
 def report_import_failure(exc, model, module=None):
@@ -72,6 +82,6 @@ def report_import_failure(exc, model, module=None):
     try:
         sys.stderr.write(line + "\n")
         sys.stderr.flush()
-    except Exception:  # noqa: BLE001  no usable stderr: the logged message remains
+    except (OSError, ValueError, AttributeError):  # no usable stderr (closed, None): the logged line remains
         pass
     return line
