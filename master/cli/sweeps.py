@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from vrtcosim.cli import UserError, command
@@ -145,9 +146,7 @@ def _setup_freqresp(p: argparse.ArgumentParser):
                             "--pd-scaling and no --regime")
         exp = get("open_loop" if args.loop == "open" else "closed_loop")
         label = next(c for c, (_k, scaling, _d) in CONVENTIONS.items() if scaling == args.pd_scaling)
-        quick = exp.settings(quick=True) if args.quick else exp.settings()
-        fs = fr.FreqSettings(law=args.law, pd_scaling=args.pd_scaling,
-                             settle_s=quick.freq.settle_s, fit_s=quick.freq.fit_s)
+        fs = replace(exp.settings(args.quick).freq, law=args.law, pd_scaling=args.pd_scaling)
         try:
             st = exp.settings(args.quick, omega_min=args.omega_min, omega_max=args.omega_max, points=args.points,
                               regimes=tuple(args.regime) if args.regime else None, freq=fs, conventions=(label,))

@@ -63,7 +63,10 @@ class Experiment:
         given = {**(dict(self.QUICK) if quick else {}), **{k: v for k, v in values.items() if v is not None}}
         s = self.Settings(**given)
         check = getattr(s, "validate", None)
-        return check() or s if callable(check) else s
+        if not callable(check):
+            return s
+        checked = check()  # a validate() may return a normalised copy, or None after checking in place
+        return s if checked is None else checked
 
     @classmethod
     def default(cls, setting: str) -> Any:
@@ -158,7 +161,7 @@ def describe(exp: Experiment) -> str:
 
 EXPERIMENTS: Dict[str, Experiment] = {}
 _ORIGIN: Dict[str, str] = {}
-_LOADED: Dict[str, bool] = {}
+_LOADED: set = set()  # the modules whose registrations are read
 
 
 def register(cls=None, *, origin: Optional[str] = None):
@@ -203,15 +206,15 @@ def _load_module(module_name: str, origin: str) -> None:
 
 def experiments() -> Dict[str, Experiment]:
     """name -> experiment: the product's, then the registered ones (entry points, ``VRTCOSIM_EXPERIMENTS``)."""
-    if not _LOADED.get(BUILTIN_MODULE):
+    if BUILTIN_MODULE not in _LOADED:
         importlib.import_module(BUILTIN_MODULE)
-        _LOADED[BUILTIN_MODULE] = True
+        _LOADED.add(BUILTIN_MODULE)
         for ep in entry_points(group=ENTRY_POINT_GROUP):
             _load_module(ep.value.split(":", 1)[0], f"entry point {ENTRY_POINT_GROUP}:{ep.name}")
     for name in filter(None, (s.strip() for s in os.environ.get(ENV_VAR, "").split(","))):
-        if not _LOADED.get(name):
+        if name not in _LOADED:
             _load_module(name, f"{ENV_VAR}={name}")
-            _LOADED[name] = True
+            _LOADED.add(name)
     return EXPERIMENTS
 
 
